@@ -1,0 +1,1 @@
+"""Speed and memory targets, run by ``make bench``; ratios are measured side by side in one run."""

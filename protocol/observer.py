@@ -1,0 +1,147 @@
+r"""The per-agent update rule: one follower's observer, predictors and trigger, written once.
+
+Follower :math:`i` runs, at the sampling instants :math:`t_k = kh` (paper eqs. (compensator),
+(exosystem1), (setrigger)), exactly discretised with :math:`E = e^{Sh}`,
+:math:`\Phi = \int_0^h e^{S\tau}d\tau`:
+
+.. math::
+    \eta_i(t_{k+1}) &= E\,\eta_i(t_k) + \Phi\, \mu d_i \sum_{j\in\mathcal N_i}
+        a_{ij}\big(\hat\eta_j(t_k) - \hat\eta_i(t_k)\big),\\
+    \hat\eta_p(t_{k+1}^-) &= E\,\hat\eta_p(t_k), \qquad p \in \{i\}\cup\mathcal N_i ,
+
+with :math:`\hat\eta_0 = v` (the leader's sample, itself :math:`v(t_{k+1}) = E v(t_k)`).
+
+Conventions (see ``docs/conventions.md``):
+
+* :math:`t_0` is every follower's 0-th event: :math:`\hat\eta_i(0) = \eta_i(0)` is broadcast;
+* at :math:`t_k`, :math:`k \ge 1`, follower :math:`i` fires iff
+  :math:`\|\eta_i(t_k) - \hat\eta_i(t_k^-)\| > f_i(t_k)` (strict); then
+  :math:`\hat\eta_i(t_k) = \eta_i(t_k)` and it broadcasts :math:`(i, k, l, \eta_i(t_k))`;
+* followers adjacent to the leader receive :math:`v(t_k)` at every step.
+
+A step is three calls, in order: :meth:`FollowerObserver.decide` (trigger, maybe a broadcast),
+:meth:`FollowerObserver.receive` for each neighbour broadcast of this step (and the leader's
+sample), then :meth:`FollowerObserver.update`. A broadcast of an earlier step ``m < k`` (late) is
+still applied exactly: the predictor is open loop, so it is rolled forward with :math:`E^{k-m}`.
+A neighbour (or leader sample) that sent nothing keeps its open-loop prediction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from .triggers import Trigger
+
+__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator"]
+
+
+@dataclass(frozen=True)
+class Broadcast:
+    """An event of follower ``sender`` at step ``step``: its ``index``-th event, value ``eta``.
+
+    ``sender = 0`` is a leader sample :math:`v(t_k)` (``index`` = ``step``).
+    """
+
+    sender: int
+    step: int
+    index: int
+    eta: np.ndarray
+
+
+class LeaderGenerator:
+    r"""The leader (leader): :math:`v(t_{k+1}) = e^{Sh} v(t_k)`, sampled every step."""
+
+    def __init__(self, E: np.ndarray, v0: np.ndarray):
+        self.E = np.asarray(E, dtype=float)
+        self.v = np.array(v0, dtype=float)
+        self.k = 0
+
+    def sample(self) -> Broadcast:
+        return Broadcast(0, self.k, self.k, self.v.copy())
+
+    def advance(self) -> None:
+        self.v = self.E @ self.v
+        self.k += 1
+
+
+class FollowerObserver:
+    """Follower ``agent_id``'s mixed time- and event-triggered observer (one state machine)."""
+
+    def __init__(self, agent_id: int, in_neighbours: Mapping[int, float], *, E: np.ndarray,
+                 Phi: np.ndarray, gain: float, trigger: Trigger, h: float, eta0: np.ndarray):
+        if agent_id < 1:
+            raise ValueError(f"follower ids start at 1, got {agent_id}")
+        self.id = agent_id
+        self.E = np.asarray(E, dtype=float)
+        self.Phi = np.asarray(Phi, dtype=float)
+        self.gain = float(gain)  # mu * d_i
+        self.trigger = trigger
+        self.h = float(h)
+        self.neighbours = tuple(sorted(in_neighbours))
+        self.weights = np.array([in_neighbours[j] for j in self.neighbours], dtype=float)
+        self._row = {j: r + 1 for r, j in enumerate(self.neighbours)}  # row 0 is own predictor
+        n = self.E.shape[0]
+        self.eta = np.array(eta0, dtype=float).reshape(n)
+        # predictors hat-eta_p(t_k): row 0 own, then one per in-neighbour (0 = leader)
+        self.pred = np.zeros((1 + len(self.neighbours), n))
+        self.pred_step = np.full(1 + len(self.neighbours), -1, dtype=np.int64)
+        self.k = 0
+        self.events = 0  # index of the next event l
+        self.late = 0    # broadcasts applied after their step (rolled forward)
+        self._decided = False
+
+    # -- the three calls of one step ---------------------------------------------------------
+    def decide(self) -> Broadcast | None:
+        """Evaluate the trigger at :math:`t_k`; on an event reset the own predictor and return it."""
+        if self._decided:
+            raise RuntimeError(f"follower {self.id}: decide() called twice at step {self.k}")
+        self._decided = True
+        if self.k > 0:
+            gap = float(np.linalg.norm(self.eta - self.pred[0]))
+            if not gap > float(self.trigger.threshold(self.k * self.h)):
+                return None
+        self.pred[0] = self.eta
+        self.pred_step[0] = self.k
+        b = Broadcast(self.id, self.k, self.events, self.eta.copy())
+        self.events += 1
+        return b
+
+    def receive(self, b: Broadcast) -> bool:
+        """Apply a neighbour's broadcast (or the leader's sample); return ``True`` if it was late.
+
+        Broadcasts from non-neighbours and ones older than what the predictor already holds are
+        ignored (returns ``False``). A broadcast from a future step is an error.
+        """
+        row = self._row.get(b.sender)
+        if row is None or b.step <= self.pred_step[row]:
+            return False
+        if b.step > self.k:
+            raise ValueError(f"follower {self.id} at step {self.k} got a broadcast of "
+                             f"follower {b.sender} from the future step {b.step}")
+        x = np.asarray(b.eta, dtype=float)
+        late = b.step < self.k
+        if late:
+            x = np.linalg.matrix_power(self.E, self.k - b.step) @ x
+            self.late += 1
+        self.pred[row] = x
+        self.pred_step[row] = b.step
+        return late
+
+    def update(self) -> None:
+        """Advance :math:`\\eta_i` and every predictor from :math:`t_k` to :math:`t_{k+1}`."""
+        if not self._decided:
+            raise RuntimeError(f"follower {self.id}: update() before decide() at step {self.k}")
+        rel = self.weights @ self.pred[1:] - self.weights.sum() * self.pred[0]
+        self.eta = self.E @ self.eta + self.Phi @ (self.gain * rel)
+        self.pred = self.pred @ self.E.T
+        self.k += 1
+        self._decided = False
+
+    # -- views ---------------------------------------------------------------------------------
+    @property
+    def own_prediction(self) -> np.ndarray:
+        """:math:`\\hat\\eta_i(t_k)` (after :meth:`decide`) or :math:`\\hat\\eta_i(t_k^-)` (before)."""
+        return self.pred[0].copy()

@@ -1,0 +1,1 @@
+"""etswarm.scenarios — scenario library, runner, reports, plots, dashboard and the CLI."""
