@@ -1,0 +1,108 @@
+r"""Eigenvalues that survive repeated eigenvalues and Jordan blocks.
+
+Theorem 1 depends on the spectra :math:`\lambda_i(H)` and :math:`\lambda_q(S)` only. A plain
+``eigvals`` is not good enough for the matrices this project meets most: a chain graph gives
+:math:`H` with one eigenvalue 1 in a single Jordan block of size :math:`N`, which LAPACK returns
+spread on a circle of radius :math:`\approx (\varepsilon\|H\|)^{1/N}` (0.03 for :math:`N = 10`),
+enough to invent a graph phase :math:`\theta_i \ne 0` and change the feasible sampling periods.
+
+:func:`robust_eigenvalues` therefore
+
+1. splits the matrix into its strongly connected blocks (of the sparsity digraph): under the
+   topological order of the condensation the matrix is block triangular, so its spectrum is the
+   union of the diagonal blocks' spectra — exact for every triangular structure (chains, trees,
+   DAGs, integrator chains in ``S``), with no rounding at all for 1×1 blocks;
+2. within a block, merges computed eigenvalues that are closer than their first-order error
+   bounds :math:`\kappa(\lambda)\,\varepsilon\,\|A\|` (:math:`\kappa` = the eigenvalue condition
+   number from left and right eigenvectors): such eigenvalues are indistinguishable in floating
+   point, and the mean of the cluster is accurate to :math:`O(\varepsilon)` (it is a trace);
+3. sets real or imaginary parts below their error bound to exactly zero, so that the partition
+   :math:`\mathcal Q_1..\mathcal Q_4` of the paper (eq. (partitionof1ton)) is decided correctly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import eig
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+__all__ = ["robust_eigenvalues", "EIG_SAFETY", "MAX_MERGE"]
+
+#: multiple of the first-order error bound within which computed eigenvalues are merged
+EIG_SAFETY = 16.0
+#: eigenvalues farther apart than this (relative to the norm) are never merged
+MAX_MERGE = 1e-4
+_EPS = np.finfo(float).eps
+
+
+def _union_find(n: int, edges: np.ndarray) -> np.ndarray:
+    parent = np.arange(n)
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return int(a)
+
+    for a, b in edges:
+        ra, rb = find(int(a)), find(int(b))
+        if ra != rb:
+            parent[rb] = ra
+    return np.array([find(i) for i in range(n)])
+
+
+def _block_eigenvalues(B: np.ndarray) -> np.ndarray:
+    if B.shape[0] == 1:
+        return B[0].astype(complex)
+    w, vl, vr = eig(B, left=True, right=True)
+    n = w.shape[0]
+    scale = max(float(np.linalg.norm(B, 2)), np.finfo(float).tiny)
+    dist = np.abs(w[:, None] - w[None, :])
+    # (a) numerically equal eigenvalues (semisimple repeats come out equal to rounding); their
+    #     individual condition numbers are meaningless, use the group's spectral projector
+    groups = _union_find(n, np.argwhere(np.triu(dist <= 1e3 * _EPS * scale, 1)))
+    kappa = np.empty(n)
+    for g in np.unique(groups):
+        C = groups == g
+        M = vl[:, C].conj().T @ vr[:, C]
+        try:
+            P = vr[:, C] @ np.linalg.solve(M, vl[:, C].conj().T)
+            kappa[C] = np.linalg.norm(P, 2)
+        except np.linalg.LinAlgError:
+            kappa[C] = 1.0 / _EPS
+        if not np.isfinite(kappa[C]).all():
+            kappa[C] = 1.0 / _EPS
+    # (b) eigenvalues closer than their first-order error bounds kappa*eps*|B| are one
+    #     eigenvalue (a perturbed Jordan block spreads as eps^(1/m) with kappa ~ eps^(1/m - 1));
+    #     never merge beyond MAX_MERGE*|B|
+    err = np.minimum(EIG_SAFETY * kappa * _EPS * scale, MAX_MERGE * scale) + 4 * _EPS * scale
+    roots = _union_find(n, np.argwhere(np.triu(dist <= err[:, None] + err[None, :], 1)))
+    out = w.copy()
+    cerr = err.copy()
+    for r in np.unique(roots):
+        members = roots == r
+        out[members] = w[members].mean()
+        cerr[members] = err[members].max()
+    # (c) parts below their error bound are zero (decides Q1..Q4 of the paper)
+    re = np.where(np.abs(out.real) <= cerr, 0.0, out.real)
+    im = np.where(np.abs(out.imag) <= cerr, 0.0, out.imag)
+    return re + 1j * im
+
+
+def robust_eigenvalues(A: np.ndarray) -> np.ndarray:
+    """All eigenvalues of the real square matrix ``A`` with multiplicity, sorted by (Re, Im).
+
+    See the module docstring for the three steps. The result is exactly conjugate-symmetric.
+    """
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    ncomp, labels = connected_components(csr_matrix(A != 0), directed=True, connection="strong")
+    parts = [_block_eigenvalues(A[np.ix_(labels == c, labels == c)]) for c in range(ncomp)]
+    w = np.concatenate(parts) if parts else np.zeros(0, complex)
+    assert w.shape[0] == n
+    # enforce exact conjugate symmetry (real input): pair each Im>0 with its conjugate
+    pos = w[w.imag > 0]
+    w = np.concatenate([w[w.imag == 0], pos, pos.conj()])
+    order = np.lexsort((w.imag, w.real))
+    return w[order]
