@@ -9,6 +9,7 @@ class SpecError(ValueError):
     """A scenario or argument is invalid; the message names the field and the fix."""
 
     def __init__(self, message: str, *, field: str | None = None, source: str | None = None):
+        self.message = message
         self.field = field
         self.source = source
         prefix = ""
