@@ -46,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     except SpecError as exc:
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. piped into `head`: not an error of ours
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("etswarm: interrupted", file=sys.stderr)
         return 130

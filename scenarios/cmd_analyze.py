@@ -1,0 +1,165 @@
+"""``etswarm analyze SCENARIO [--h H] [--mu MU] [--sweep H0:H1:N] [--plot FILE] [--json]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from protocol.errors import SpecError
+from protocol.sampling import Spectra
+
+from .analysis import analyze_scenario, effective_H, sweep_scenario
+from .library import open_scenario
+
+__all__ = ["add_parser", "parse_sweep", "render_analysis", "render_sweep"]
+
+
+def parse_sweep(text: str) -> tuple[float, float, int]:
+    parts = text.split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        h0, h1, n = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise SpecError(f"expected H0:H1:N such as 1e-4:0.1:1000, got {text!r}",
+                        field="--sweep") from None
+    return h0, h1, n
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="is h pathological, and why; gains; feasibility map",
+                       description="Theorem 1 (and Corollary 3 with D), the feasible gain "
+                                   "interval, the optimal gain, Property 1's bound.")
+    p.add_argument("scenario", help="a scenario TOML file or a library name")
+    p.add_argument("--h", type=float, help="sampling period (default: the scenario's)")
+    p.add_argument("--mu", type=float, help="observer gain (default: the scenario's)")
+    p.add_argument("--sweep", metavar="H0:H1:N", help="feasibility over N values of h")
+    p.add_argument("--plot", metavar="FILE.png", help="write the (h, mu) feasibility map")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    return x
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = open_scenario(args.scenario)
+    if args.h is not None and not (math.isfinite(args.h) and args.h > 0):
+        raise SpecError(f"must be a finite number > 0, got {args.h!r}", field="--h")
+    if args.mu is not None and not (math.isfinite(args.mu) and args.mu > 0):
+        raise SpecError(f"must be a finite number > 0, got {args.mu!r}", field="--mu")
+    console = Console()
+    if args.sweep:
+        h0, h1, n = parse_sweep(args.sweep)
+        out = sweep_scenario(sc, h0, h1, n)
+        if args.plot:
+            from .plots import feasibility_map
+            out["plot"] = str(feasibility_map(Spectra.of(sc.S(), effective_H(sc)), h0, h1,
+                                              args.plot, mark=(sc.observer.h, sc.observer.mu),
+                                              title=sc.name))
+        if args.json:
+            print(json.dumps(_clean(out)))
+        else:
+            render_sweep(console, sc.name, out)
+        return 0
+    out = analyze_scenario(sc, h=args.h, mu=args.mu)
+    if args.plot:
+        from .plots import feasibility_map
+        h = out["h"]
+        out["plot"] = str(feasibility_map(Spectra.of(sc.S(), effective_H(sc)), h * 0.05, h * 2,
+                                          args.plot, mark=(h, out["mu"]), title=sc.name))
+    if args.json:
+        print(json.dumps(_clean(out)))
+    else:
+        render_analysis(console, sc.name, out)
+    return 0
+
+
+def _c(pair: list[float]) -> str:
+    re, im = pair
+    if im == 0:
+        return f"{re:.6g}"
+    return f"{re:.6g}{im:+.6g}j"
+
+
+def _ok(x: bool | None) -> str:
+    return {True: "[green]yes[/]", False: "[red]NO[/]", None: "—"}[x]
+
+
+def render_analysis(console: Console, name: str, out: dict[str, Any]) -> None:
+    verdict = "[green]non-pathological[/]" if out["feasible"] else "[red]PATHOLOGICAL[/]"
+    console.print(f"[bold]{name}[/]: h = {out['h']:.10g} is {verdict} ({out['observer']})")
+    t = Table(title="Theorem 1 conditions", show_header=True)
+    t.add_column("condition")
+    t.add_column("holds")
+    for k in ("phase", "magnitude", "nonzero_spectral_mapping", "gain_intersection"):
+        t.add_row(k.replace("_", " "), _ok(out["conditions"][k]))
+    console.print(t)
+    g = Table(title="Gains", show_header=False)
+    g.add_column("quantity")
+    g.add_column("value")
+    iv = out["mu_interval"]
+    g.add_row("feasible mu interval", f"({iv[0]:.10g}, {iv[1]:.10g})" if iv else "empty")
+    g.add_row("optimal mu* (exact minimax)", f"{out['mu_optimal']:.10g}")
+    g.add_row("rho(F(mu*))", f"{out['rho_optimal']:.10g}")
+    g.add_row("optimum at", out["optimum_kind"] + ("" if out["property2_holds"] else
+                                                   "  (Property 2 does not hold here)"))
+    g.add_row("Property 1 lower bound", f"{out['rho_lower_bound']:.10g}")
+    g.add_row(f"rho(F(mu)) at mu = {out['mu']:g}",
+              f"{out['rho_at_mu']:.10g}" + ("" if out["mu_in_interval"] else
+                                             "  [red](mu outside the interval)[/]"))
+    g.add_row("eig(H)", ", ".join(_c(z) for z in out["eig_H"]))
+    g.add_row("eig(S)", ", ".join(_c(z) for z in out["eig_S"]))
+    console.print(g)
+    p = Table(title="Eigen-pairs (one per conjugate class)")
+    for col in ("lambda_i(H)", "lambda_q(S)", "Q", "psi", "I", "II", "III", "(mu_lo, mu_hi)"):
+        p.add_column(col)
+    for r in out["pairs"]:
+        iv = r["mu_interval"]
+        p.add_row(_c(r["lambda_H"]), _c(r["lambda_S"]), f"Q{r['Q']}", f"{r['psi']:.5g}",
+                  _ok(r["phase"]), _ok(r["magnitude"]), _ok(r["nonzero_spectral_mapping"]),
+                  f"({iv[0]:.6g}, {iv[1]:.6g})" if iv else "—")
+    console.print(p)
+    for reason in out["reasons"]:
+        console.print(f"[red]•[/] {reason}")
+    cd = out["compare_D"]
+    w = cd["with_D"]
+    console.print(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
+                  f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
+                  f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}")
+
+
+def render_sweep(console: Console, name: str, out: dict[str, Any]) -> None:
+    console.print(f"[bold]{name}[/]: feasible sampling periods (Theorem 1), "
+                  f"{100 * out['feasible_fraction']:.1f}% of the grid")
+    t = Table(title="Feasible intervals of h")
+    t.add_column("from")
+    t.add_column("to")
+    for a, b in out["intervals"]:
+        t.add_row(f"{a:.12g}", f"{b:.12g}")
+    console.print(t)
+    for b in out["boundaries"]:
+        word = "enters" if b["enters"] else "leaves"
+        console.print(f"h = {b['h']:.12g} {word} the feasible set: {b['reason']}")
+    if out["isolated_infeasible"]:
+        console.print("isolated pathological points: "
+                      + ", ".join(f"{x:.12g}" for x in out["isolated_infeasible"]))
+    for label in ("with_D", "without_D"):
+        if label in out["compare_D"]:
+            ivs = out["compare_D"][label]["intervals"]
+            console.print(f"{label.replace('_', ' ')}: "
+                          + ", ".join(f"({a:.6g}, {b:.6g})" for a, b in ivs))
+    for note in out["notes"]:
+        console.print(f"[dim]{note}[/]")

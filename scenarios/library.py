@@ -1,0 +1,32 @@
+"""The scenario library shipped in ``scenarios/library/`` and name resolution for the CLI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from protocol.errors import SpecError
+from protocol.spec import Scenario, load_scenario
+
+__all__ = ["LIBRARY", "library_names", "resolve_scenario", "open_scenario"]
+
+LIBRARY = Path(__file__).resolve().parent / "library"
+
+
+def library_names() -> list[str]:
+    return sorted(p.stem for p in LIBRARY.glob("*.toml"))
+
+
+def resolve_scenario(arg: str) -> Path:
+    """A path to a TOML file, or the name of a library scenario (``paper-example-3``)."""
+    p = Path(arg)
+    if p.is_file():
+        return p
+    lib = LIBRARY / f"{arg.removesuffix('.toml')}.toml"
+    if lib.is_file():
+        return lib
+    raise SpecError(f"no such file, and no library scenario of that name; library: "
+                    f"{', '.join(library_names())}", source=arg)
+
+
+def open_scenario(arg: str) -> Scenario:
+    return load_scenario(resolve_scenario(arg))
