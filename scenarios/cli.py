@@ -19,6 +19,8 @@ __all__ = ["main", "entry", "COMMAND_MODULES"]
 COMMAND_MODULES = [
     "scenarios.cmd_analyze",
     "scenarios.cmd_simulate",
+    "scenarios.cmd_run",
+    "scenarios.cmd_agent",
 ]
 
 

@@ -1,0 +1,5 @@
+"""``python -m scenarios`` is the ``etswarm`` command."""
+
+from scenarios.cli import entry
+
+entry()
