@@ -36,7 +36,7 @@ def zoh(S: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def phi1(z: np.ndarray) -> np.ndarray:
-    r"""The entire function :math:`\varphi_1(z) = (e^z - 1)/z`, :math:`\varphi_1(0) = 1`, elementwise.
+    r"""Elementwise :math:`\varphi_1(z) = (e^z - 1)/z`, :math:`\varphi_1(0) = 1`.
 
     Accurate to rounding for every complex ``z``, including :math:`|z| \ll 1`: the numerator is
     formed as :math:`\mathrm{expm1}(x)\cos y - 2\sin^2(y/2) + j e^x \sin y` for :math:`z = x + jy`,

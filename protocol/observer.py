@@ -95,7 +95,7 @@ class FollowerObserver:
 
     # -- the three calls of one step ---------------------------------------------------------
     def decide(self) -> Broadcast | None:
-        """Evaluate the trigger at :math:`t_k`; on an event reset the own predictor and return it."""
+        """Evaluate the trigger at :math:`t_k`; on an event reset the own predictor, return it."""
         if self._decided:
             raise RuntimeError(f"follower {self.id}: decide() called twice at step {self.k}")
         self._decided = True
@@ -143,5 +143,5 @@ class FollowerObserver:
     # -- views ---------------------------------------------------------------------------------
     @property
     def own_prediction(self) -> np.ndarray:
-        """:math:`\\hat\\eta_i(t_k)` (after :meth:`decide`) or :math:`\\hat\\eta_i(t_k^-)` (before)."""
+        """:math:`\\hat\\eta_i(t_k)` after :meth:`decide`, :math:`\\hat\\eta_i(t_k^-)` before."""
         return self.pred[0].copy()

@@ -167,7 +167,8 @@ def pair_geometry(spectra: Spectra, h: np.ndarray | float) -> PairGeometry:
     # condition III: Im(lambda_q) h = 2 kappa pi (kappa >= 1) on Q3, decided on the exact ratio
     turns = np.abs(lq.imag) * hh / (2 * np.pi)
     kappa = np.rint(turns)
-    zero_map = (qset == 3) & (kappa >= 1) & (np.abs(turns - kappa) <= 8 * _EPS * np.maximum(turns, 1))
+    tol = 8 * _EPS * np.maximum(turns, 1)
+    zero_map = (qset == 3) & (kappa >= 1) & (np.abs(turns - kappa) <= tol)
     zero_map = zero_map | (a == 0)
     safe_a = np.where(zero_map, 1.0, a)
     ewc = e * np.conj(w)
@@ -188,7 +189,7 @@ def pair_geometry(spectra: Spectra, h: np.ndarray | float) -> PairGeometry:
 
 
 def gain_interval(geo: PairGeometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    r"""``(lo, hi, feasible)`` of :math:`\bigcap_{i,q}(\underline\mu_{i,q},\bar\mu_{i,q})\cap(0,\infty)`.
+    r"""``(lo, hi, feasible)`` of the intersection of the pair intervals with :math:`(0,\infty)`.
 
     ``lo, hi`` are NaN where the intersection is empty (Theorem 1 fails).
     """
@@ -328,8 +329,8 @@ def analyze_sampling(spectra: Spectra, h: float) -> SamplingReport:
 
 # --------------------------------------------------------------------------- corollaries
 def continuous_time_gain_limit(spectra: Spectra) -> dict[str, float]:
-    r"""Corollary 1: :math:`\lim_{h\to0}\underline\mu_{i,q} = \mathrm{Re}\lambda_q/\mathrm{Re}\lambda_i`,
-    :math:`\bar\mu_{i,q}\to\infty`.
+    r"""Corollary 1, :math:`h\to0`: :math:`\bar\mu_{i,q}\to\infty` and
+    :math:`\underline\mu_{i,q}\to\mathrm{Re}(\lambda_q)/\mathrm{Re}(\lambda_i)`.
 
     Returns the limit of the lower end of the intersection, ``max_{i,q} Re(l_q)/Re(l_i)``, and
     the paper's closed form ``max_q Re(l_q) / min_i Re(l_i)``; they agree iff

@@ -64,7 +64,7 @@ class Trigger:
 
 @dataclass(frozen=True)
 class ExponentialEnvelope:
-    r"""Constants of (setriggerex): :math:`\sigma_m e^{-\alpha t}\le f_i(t)\le\sigma_M e^{-\alpha t}`.
+    r"""Constants of (setriggerex): :math:`\sigma_m e^{-\alpha t}\le f_i\le\sigma_M e^{-\alpha t}`.
 
     ``valid_until`` is ``inf`` when the bounds hold for all :math:`t \ge 0`, else the last time
     (the horizon) up to which they were verified on the sampling grid.

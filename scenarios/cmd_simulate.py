@@ -1,4 +1,4 @@
-"""``etswarm simulate SCENARIO [--steps K] [--h H] [--mu MU] [--out DIR] [--plot FILE] [--json]``."""
+"""``etswarm simulate SCENARIO [--steps K] [--h H] [--mu MU] [--out DIR] [--plot F] [--json]``."""
 
 from __future__ import annotations
 

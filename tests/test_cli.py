@@ -24,7 +24,7 @@ def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:
 
 def test_analyze_json_contract(capsys: pytest.CaptureFixture[str]) -> None:
     out = _json(capsys, ["analyze", "paper-example-1", "--json"])
-    assert ANALYZE_KEYS <= out.keys()
+    assert out.keys() >= ANALYZE_KEYS
     assert set(out["conditions"]) == {"phase", "magnitude", "nonzero_spectral_mapping",
                                       "gain_intersection"}
     assert out["feasible"] is True and out["mu_interval"][0] == 0.0
@@ -53,7 +53,7 @@ def test_analyze_sweep_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) 
 def test_simulate_json_contract(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     out = _json(capsys, ["simulate", "paper-example-3", "--steps", "3000", "--json",
                          "--out", str(tmp_path / "run")])
-    assert SIMULATE_KEYS <= out.keys()
+    assert out.keys() >= SIMULATE_KEYS
     assert out["steps"] == 3000 and out["periodic_broadcasts"] == 4 * 3000
     assert set(out["events"]) == {"1", "2", "3", "4"}
     assert out["total_events"] == sum(out["events"].values())
