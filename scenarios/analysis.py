@@ -113,7 +113,23 @@ def analyze_scenario(scenario: Scenario, *, h: float | None = None, mu: float | 
         "with_D": {k: with_d[k] for k in keep},
         "without_D": {k: (without or out)[k] for k in keep},
     }
+    out["inter_event"] = _inter_event(scenario.with_overrides(h=h, mu=mu))
     return out
+
+
+def _inter_event(scenario: Scenario) -> dict[str, Any] | None:
+    """Theorems 3–4 at the scenario's (h, mu): gamma, beta, s*, tau_d* (None if periodic)."""
+    from .simulation import theorem3_bound  # local: simulation imports this module
+
+    b = theorem3_bound(scenario)
+    if b is None:
+        return None
+    return {"applicable": b.applicable, "reason": b.reason, "gamma": _num(b.gamma),
+            "beta": _num(b.beta), "beta_method": b.beta_info.method if b.beta_info else None,
+            "gamma_e_alpha_h": _num(b.gamma * math.exp(b.alpha * b.h)), "chi1": _num(b.chi1),
+            "chi2": _num(b.chi2), "s_star": _num(b.s_star), "tau_d_star": _num(b.tau_d_star),
+            "s_at_k": {str(k): float(b.s(k)) for k in (1, 10, 100, 1000, 10000)},
+            "corollary4": b.skew}
 
 
 def sweep_scenario(scenario: Scenario, h0: float, h1: float, n: int) -> dict[str, Any]:
