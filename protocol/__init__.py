@@ -18,6 +18,7 @@ from .errors import AssumptionError, DimensionError, SpecError
 from .gains import OptimalGain, optimal_gain, property1_bound, rho_at
 from .graph import Topology, topology_from_edges, topology_from_H, unreachable_followers
 from .observer import Broadcast, FollowerObserver, LeaderGenerator
+from .reference import simulate_agents
 from .sampling import (
     SamplingReport,
     Spectra,
@@ -29,6 +30,7 @@ from .sampling import (
     sinusoidal_feasible_periods,
 )
 from .scaling import ScalingResult, fisher_fuller_scaling
+from .simulator import NonFiniteStateError, SimulationResult, simulate
 from .spec import Scenario, load_scenario, parse_scenario
 from .spectra import robust_eigenvalues
 from .sweep import PeriodSweep, sweep_periods
@@ -43,5 +45,6 @@ __all__ = [
     "fisher_fuller_scaling", "gain_interval", "load_scenario", "optimal_gain", "pair_geometry",
     "parse_scenario", "phi1", "property1_bound", "rho_at", "robust_eigenvalues",
     "sinusoidal_feasible_periods", "sweep_periods", "topology_from_H", "topology_from_edges",
-    "transient_constant", "unreachable_followers", "zoh",
+    "transient_constant", "unreachable_followers", "zoh", "simulate", "simulate_agents",
+    "SimulationResult", "NonFiniteStateError",
 ]
