@@ -1,0 +1,240 @@
+"""Wire messages of a swarm run: named, versioned types with pure ``encode``/``decode``.
+
+Every message starts with the same 3-byte prefix ``magic (0xE7) | version | kind`` and is packed
+little-endian with :mod:`struct` (binary floats, never JSON):
+
+========================  ======================================================================
+``VectorMessage``          ``<BBB H Q Q H`` + n × ``float64``: sender, step k, index l, n, values
+  kind 1 ``ETA``           a follower's event broadcast :math:`(i, k, l, \\eta_i(t_k))`, sender >= 1
+  kind 2 ``SAMPLE``        the leader's sample :math:`v(t_k)` (sender 0, index = step)
+``StartMessage`` kind 3    ``<BBB q Q d d d Q``: epoch (Unix ns), steps, h, time scale, receive
+                           window (fraction of a step), plan digest
+``StopMessage`` kind 4     ``<BBB B``: reason (0 done, 1 aborted)
+``TelemetryMessage`` 5     ``<BBB H Q Q Q B``: sender, step reached, events, late messages, done
+========================  ======================================================================
+
+:func:`decode` validates everything it reads: length (exact), magic, version, kind, that ``n``
+matches the length (and the expected dimension if given), finite values, and ids in range. Any
+failure raises :class:`MessageError` (a ``ValueError``) naming what was wrong. The vector
+messages are 23 + 8n bytes (39 B for Example 3's n = 2).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from .observer import Broadcast
+
+__all__ = ["MAGIC", "VERSION", "Kind", "MessageError", "VectorMessage", "StartMessage",
+           "StopMessage", "TelemetryMessage", "Message", "decode", "vector_size",
+           "MAX_FOLLOWERS"]
+
+MAGIC = 0xE7
+VERSION = 1
+MAX_FOLLOWERS = 0xFFFF  # sender is a u16
+_PREFIX = struct.Struct("<BBB")
+_VEC = struct.Struct("<BBBHQQH")
+_START = struct.Struct("<BBBqQdddQ")
+_STOP = struct.Struct("<BBBB")
+_TELE = struct.Struct("<BBBHQQQB")
+_U64 = (1 << 64) - 1
+
+
+class Kind(IntEnum):
+    ETA = 1
+    SAMPLE = 2
+    START = 3
+    STOP = 4
+    TELEMETRY = 5
+
+
+class MessageError(ValueError):
+    """A byte string is not a valid message of this protocol version."""
+
+
+def vector_size(n: int) -> int:
+    """Bytes on the wire of a vector message of dimension ``n``."""
+    return _VEC.size + 8 * n
+
+
+def _check_u64(name: str, x: int) -> None:
+    if not isinstance(x, (int, np.integer)) or not 0 <= int(x) <= _U64:
+        raise MessageError(f"{name} must be an integer in [0, 2^64), got {x!r}")
+
+
+@dataclass(frozen=True)
+class VectorMessage:
+    """A follower's event broadcast (``Kind.ETA``) or the leader's sample (``Kind.SAMPLE``)."""
+
+    kind: Kind
+    sender: int
+    step: int
+    index: int
+    values: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if self.kind not in (Kind.ETA, Kind.SAMPLE):
+            raise MessageError(f"a vector message is ETA or SAMPLE, not {self.kind!r}")
+        if not 0 <= self.sender <= MAX_FOLLOWERS:
+            raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}")
+        if self.kind == Kind.SAMPLE and self.sender != 0:
+            raise MessageError(f"a leader sample comes from sender 0, got {self.sender}")
+        if self.kind == Kind.ETA and self.sender == 0:
+            raise MessageError("an event broadcast comes from a follower (sender >= 1), got 0")
+        _check_u64("step", self.step)
+        _check_u64("index", self.index)
+        if self.kind == Kind.SAMPLE and self.index != self.step:
+            raise MessageError(f"a leader sample has index == step, got {self.index} != "
+                               f"{self.step}")
+        if not 1 <= len(self.values) <= 0xFFFF:
+            raise MessageError(f"vector length must be in [1, 65535], got {len(self.values)}")
+        if not all(math.isfinite(x) for x in self.values):
+            raise MessageError("vector values must be finite")
+
+    @classmethod
+    def from_broadcast(cls, b: Broadcast) -> VectorMessage:
+        """Wrap an observer :class:`~protocol.observer.Broadcast` (sender 0 -> a leader sample)."""
+        kind = Kind.SAMPLE if b.sender == 0 else Kind.ETA
+        values = tuple(float(x) for x in np.asarray(b.eta, dtype=float).ravel())
+        return cls(kind, int(b.sender), int(b.step), int(b.index), values)
+
+    def to_broadcast(self) -> Broadcast:
+        return Broadcast(self.sender, self.step, self.index, np.array(self.values, dtype=float))
+
+    def encode(self) -> bytes:
+        n = len(self.values)
+        return _VEC.pack(MAGIC, VERSION, int(self.kind), self.sender, self.step, self.index,
+                         n) + struct.pack(f"<{n}d", *self.values)
+
+
+@dataclass(frozen=True)
+class StartMessage:
+    """The runner's start: step k begins at ``epoch_ns + k * h * time_scale`` (Unix time, ns)."""
+
+    epoch_ns: int
+    steps: int
+    h: float
+    time_scale: float
+    window: float
+    digest: int
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.epoch_ns, (int, np.integer)) or not 0 < self.epoch_ns < 1 << 63:
+            raise MessageError(f"epoch must be a positive Unix time in ns, got {self.epoch_ns!r}")
+        _check_u64("steps", self.steps)
+        _check_u64("digest", self.digest)
+        for name, x in (("h", self.h), ("time_scale", self.time_scale)):
+            if not (math.isfinite(x) and x > 0):
+                raise MessageError(f"{name} must be a finite number > 0, got {x!r}")
+        if not (math.isfinite(self.window) and 0 < self.window <= 1):
+            raise MessageError(f"window must be a fraction of a step in (0, 1], got "
+                               f"{self.window!r}")
+
+    @property
+    def period_ns(self) -> float:
+        """Wall-clock nanoseconds per step."""
+        return self.h * self.time_scale * 1e9
+
+    def encode(self) -> bytes:
+        return _START.pack(MAGIC, VERSION, int(Kind.START), self.epoch_ns, self.steps, self.h,
+                           self.time_scale, self.window, self.digest)
+
+
+@dataclass(frozen=True)
+class StopMessage:
+    """The runner's stop: ``reason`` 0 = the run is over, 1 = aborted."""
+
+    reason: int = 0
+
+    def __post_init__(self) -> None:
+        if self.reason not in (0, 1):
+            raise MessageError(f"stop reason must be 0 (done) or 1 (aborted), got {self.reason}")
+
+    def encode(self) -> bytes:
+        return _STOP.pack(MAGIC, VERSION, int(Kind.STOP), self.reason)
+
+
+@dataclass(frozen=True)
+class TelemetryMessage:
+    """An agent's progress: last step reached, events so far, late broadcasts, finished."""
+
+    sender: int
+    step: int
+    events: int
+    late: int
+    done: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.sender <= MAX_FOLLOWERS:
+            raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}")
+        for name in ("step", "events", "late"):
+            _check_u64(name, getattr(self, name))
+
+    def encode(self) -> bytes:
+        return _TELE.pack(MAGIC, VERSION, int(Kind.TELEMETRY), self.sender, self.step,
+                          self.events, self.late, 1 if self.done else 0)
+
+
+Message = VectorMessage | StartMessage | StopMessage | TelemetryMessage
+
+
+def decode(data: bytes | bytearray | memoryview, *, n: int | None = None,
+           max_sender: int | None = None, kinds: tuple[Kind, ...] | None = None) -> Message:
+    """Decode and validate one message.
+
+    ``n``: the expected vector dimension; ``max_sender``: the largest valid agent id (N);
+    ``kinds``: the kinds acceptable here. Raises :class:`MessageError` on anything invalid.
+    """
+    buf = bytes(data)
+    if len(buf) < _PREFIX.size:
+        raise MessageError(f"message too short: {len(buf)} bytes")
+    magic, version, kind_b = _PREFIX.unpack_from(buf)
+    if magic != MAGIC:
+        raise MessageError(f"bad magic byte 0x{magic:02x} (expected 0x{MAGIC:02x})")
+    if version != VERSION:
+        raise MessageError(f"unsupported protocol version {version} (this is version {VERSION})")
+    try:
+        kind = Kind(kind_b)
+    except ValueError:
+        raise MessageError(f"unknown message kind {kind_b}") from None
+    if kinds is not None and kind not in kinds:
+        raise MessageError(f"unexpected message kind {kind.name} here")
+    try:
+        msg = _decode_body(kind, buf, n)
+    except struct.error as exc:
+        raise MessageError(f"malformed {kind.name} message: {exc}") from None
+    sender = getattr(msg, "sender", None)
+    if max_sender is not None and sender is not None and sender > max_sender:
+        raise MessageError(f"sender {sender} out of range: agents are 0..{max_sender}")
+    return msg
+
+
+def _decode_body(kind: Kind, buf: bytes, n: int | None) -> Message:
+    if kind in (Kind.ETA, Kind.SAMPLE):
+        if len(buf) < _VEC.size:
+            raise MessageError(f"{kind.name} message too short: {len(buf)} bytes")
+        _, _, _, sender, step, index, dim = _VEC.unpack_from(buf)
+        if len(buf) != vector_size(dim):
+            raise MessageError(f"{kind.name} message says n = {dim} ({vector_size(dim)} bytes) "
+                               f"but has {len(buf)} bytes")
+        if n is not None and dim != n:
+            raise MessageError(f"vector dimension {dim} does not match the system's n = {n}")
+        values = struct.unpack_from(f"<{dim}d", buf, _VEC.size)
+        return VectorMessage(kind, sender, step, index, values)
+    layout = {Kind.START: _START, Kind.STOP: _STOP, Kind.TELEMETRY: _TELE}[kind]
+    if len(buf) != layout.size:
+        raise MessageError(f"{kind.name} message must be {layout.size} bytes, got {len(buf)}")
+    fields = layout.unpack(buf)[3:]
+    if kind == Kind.START:
+        return StartMessage(*fields)
+    if kind == Kind.STOP:
+        return StopMessage(*fields)
+    if fields[4] not in (0, 1):
+        raise MessageError(f"telemetry 'done' flag must be 0 or 1, got {fields[4]}")
+    sender, step, events, late, done = fields
+    return TelemetryMessage(sender, step, events, late, done=bool(done))
