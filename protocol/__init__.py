@@ -4,47 +4,75 @@ The system spec, graph to H, discretisation, the per-agent observer and trigger 
 triggering functions, the theory (sampling feasibility, gains, inter-event bounds), the exact
 reference simulator, and the wire messages and key expressions. No sockets, no processes, no
 printing, no asyncio, no Zenoh (``tests/test_cli.py`` checks).
+
+Names are imported lazily (PEP 562): an agent process that needs only
+``protocol.observer`` and ``protocol.messages`` does not pay for scipy and pydantic.
 """
 
-from .bounds import (
-    BoundCheck,
-    InterEventBound,
-    TransientConstant,
-    check_inter_event_steps,
-    transient_constant,
-)
-from .discretize import phi1, zoh
-from .errors import AssumptionError, DimensionError, SpecError
-from .gains import OptimalGain, optimal_gain, property1_bound, rho_at
-from .graph import Topology, topology_from_edges, topology_from_H, unreachable_followers
-from .observer import Broadcast, FollowerObserver, LeaderGenerator
-from .reference import simulate_agents
-from .sampling import (
-    SamplingReport,
-    Spectra,
-    analyze_sampling,
-    continuous_time_gain_limit,
-    feasible_mask,
-    gain_interval,
-    pair_geometry,
-    sinusoidal_feasible_periods,
-)
-from .scaling import ScalingResult, fisher_fuller_scaling
-from .simulator import NonFiniteStateError, SimulationResult, simulate
-from .spec import Scenario, load_scenario, parse_scenario
-from .spectra import robust_eigenvalues
-from .sweep import PeriodSweep, sweep_periods
-from .triggers import ExponentialEnvelope, Trigger, exponential_envelope
+from __future__ import annotations
 
-__all__ = [
-    "AssumptionError", "BoundCheck", "Broadcast", "DimensionError", "ExponentialEnvelope",
-    "FollowerObserver", "InterEventBound", "LeaderGenerator", "OptimalGain", "PeriodSweep",
-    "SamplingReport", "ScalingResult", "Scenario", "SpecError", "Spectra", "Topology",
-    "TransientConstant", "Trigger", "analyze_sampling", "check_inter_event_steps",
-    "continuous_time_gain_limit", "exponential_envelope", "feasible_mask",
-    "fisher_fuller_scaling", "gain_interval", "load_scenario", "optimal_gain", "pair_geometry",
-    "parse_scenario", "phi1", "property1_bound", "rho_at", "robust_eigenvalues",
-    "sinusoidal_feasible_periods", "sweep_periods", "topology_from_H", "topology_from_edges",
-    "transient_constant", "unreachable_followers", "zoh", "simulate", "simulate_agents",
-    "SimulationResult", "NonFiniteStateError",
-]
+import importlib
+from typing import Any
+
+#: public name -> submodule that defines it
+_EXPORTS: dict[str, str] = {
+    "AssumptionError": "errors",
+    "BoundCheck": "bounds",
+    "Broadcast": "observer",
+    "DimensionError": "errors",
+    "ExponentialEnvelope": "triggers",
+    "FollowerObserver": "observer",
+    "InterEventBound": "bounds",
+    "LeaderGenerator": "observer",
+    "NonFiniteStateError": "simulator",
+    "OptimalGain": "gains",
+    "PeriodSweep": "sweep",
+    "SamplingReport": "sampling",
+    "ScalingResult": "scaling",
+    "Scenario": "spec",
+    "SimulationResult": "simulator",
+    "SpecError": "errors",
+    "Spectra": "sampling",
+    "Topology": "graph",
+    "TransientConstant": "bounds",
+    "Trigger": "triggers",
+    "analyze_sampling": "sampling",
+    "check_inter_event_steps": "bounds",
+    "continuous_time_gain_limit": "sampling",
+    "exponential_envelope": "triggers",
+    "feasible_mask": "sampling",
+    "fisher_fuller_scaling": "scaling",
+    "gain_interval": "sampling",
+    "load_scenario": "spec",
+    "optimal_gain": "gains",
+    "pair_geometry": "sampling",
+    "parse_scenario": "spec",
+    "phi1": "discretize",
+    "property1_bound": "gains",
+    "rho_at": "gains",
+    "robust_eigenvalues": "spectra",
+    "simulate": "simulator",
+    "simulate_agents": "reference",
+    "sinusoidal_feasible_periods": "sampling",
+    "sweep_periods": "sweep",
+    "topology_from_H": "graph",
+    "topology_from_edges": "graph",
+    "transient_constant": "bounds",
+    "unreachable_followers": "graph",
+    "zoh": "discretize",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'protocol' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

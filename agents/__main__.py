@@ -1,0 +1,11 @@
+"""``python -m agents SCENARIO --id I ...``: one agent process (see :mod:`agents.cli`).
+
+Starts fast: ``protocol``'s names are imported lazily, so an agent that loads ``plan.npz``
+imports numpy and Zenoh only (a TOML scenario still imports ``protocol.spec``).
+"""
+
+import sys
+
+from agents.cli import main
+
+sys.exit(main())

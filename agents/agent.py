@@ -1,0 +1,170 @@
+"""The step loops of the leader and of a follower, over an injected clock and transport.
+
+These wrap :mod:`protocol.observer` — the one per-agent update rule — and add only time and
+messages. A follower's step :math:`k` (schedule :class:`~agents.clock.StepSchedule`):
+
+Decisions are made at :math:`t_0..t_K` and updates up to :math:`t_K`, as in
+:func:`protocol.simulator.simulate`.
+
+1. wake at ``tick(k)``; :meth:`FollowerObserver.decide` evaluates the trigger at :math:`t_k`
+   and, on an event, the broadcast :math:`(i, k, l, \\eta_i(t_k))` is published — the only thing
+   a follower ever puts on the data path;
+2. wait until ``deadline(k)`` (the receive window; with ``window = 1`` it is the next tick, so a
+   step costs one wake-up), then apply every neighbour broadcast and leader sample received for
+   steps :math:`\\le k` (:meth:`FollowerObserver.receive`; one of an earlier step is late: the
+   observer rolls it forward with :math:`e^{Sh(k-m)}` and the trace counts a deadline miss),
+   keeping those of later steps for later;
+3. :meth:`FollowerObserver.update` to :math:`t_{k+1}`.
+
+The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
+:meth:`Inbox.put` (an append to a deque: no wake-up of the loop per message); the loop drains it
+once per step. ``publish(payload, send_unix_ns)`` is the transport's send.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+from collections.abc import Callable
+
+from protocol.messages import Kind, MessageError, TelemetryMessage, VectorMessage, decode
+from protocol.observer import FollowerObserver, LeaderGenerator
+
+from .clock import Clock, StepSchedule
+from .trace import TraceRecorder
+
+__all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish"]
+
+log = logging.getLogger(__name__)
+
+#: ``publish(payload, send_unix_ns)``
+Publish = Callable[[bytes, int], None]
+
+
+class Inbox:
+    """Messages handed over from transport threads: ``(payload, send_ns, recv_ns)``."""
+
+    def __init__(self) -> None:
+        self._q: collections.deque[tuple[bytes, int, int]] = collections.deque()
+
+    def put(self, payload: bytes, send_ns: int, recv_ns: int) -> None:
+        self._q.append((payload, send_ns, recv_ns))  # deque.append is thread-safe
+
+    def drain(self) -> list[tuple[bytes, int, int]]:
+        out = []
+        q = self._q
+        while q:
+            out.append(q.popleft())
+        return out
+
+
+class _Agent:
+    def __init__(self, agent_id: int, *, publish: Publish, clock: Clock, trace: TraceRecorder):
+        self.id = agent_id
+        self._publish = publish
+        self.clock = clock
+        self.trace = trace
+        self.step = 0          # steps completed
+        self.done = False
+
+    def _tick(self, k: int, schedule: StepSchedule, woke: int) -> None:
+        self.trace.tick_late_ns[k] = max(0, woke - schedule.tick(k))
+
+    def _send(self, msg: VectorMessage) -> None:
+        t = self.clock.unix_now_ns()
+        self._publish(msg.encode(), t)
+        self.trace.record_tx(msg.step, msg.index, t)
+
+    def telemetry(self) -> TelemetryMessage:
+        return TelemetryMessage(self.id, self.step, len(self.trace.tx), self.trace.late,
+                                self.done)
+
+
+class LeaderAgent(_Agent):
+    """Agent 0: :math:`v(t_k) = e^{Sh} v(t_{k-1})`, published at every tick."""
+
+    def __init__(self, generator: LeaderGenerator, *, publish: Publish, clock: Clock,
+                 trace: TraceRecorder):
+        super().__init__(0, publish=publish, clock=clock, trace=trace)
+        self.gen = generator
+        trace.states[0] = generator.v
+
+    async def run(self, schedule: StepSchedule, steps: int) -> None:
+        for k in range(steps):
+            woke = await self.clock.wait_until(schedule.tick(k))
+            self._tick(k, schedule, woke)
+            self._send(VectorMessage.from_broadcast(self.gen.sample()))
+            self.gen.advance()
+            self.trace.states[k + 1] = self.gen.v
+            self.step = k + 1
+        self.trace.steps_done = self.step
+        self.trace.completed = True
+        self.done = True
+
+
+class FollowerAgent(_Agent):
+    """Follower ``i``: the observer :class:`~protocol.observer.FollowerObserver` on a schedule."""
+
+    def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
+                 clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None):
+        super().__init__(observer.id, publish=publish, clock=clock, trace=trace)
+        self.obs = observer
+        self.n = observer.E.shape[0]
+        self.max_sender = max_sender
+        self.inbox = inbox if inbox is not None else Inbox()
+        self._pending: list[tuple[VectorMessage, int, int]] = []  # decoded, step > current k
+        trace.states[0] = observer.eta
+
+    def _collect(self) -> None:
+        for payload, send_ns, recv_ns in self.inbox.drain():
+            try:
+                msg = decode(payload, n=self.n, max_sender=self.max_sender,
+                             kinds=(Kind.ETA, Kind.SAMPLE))
+            except MessageError as exc:
+                self.trace.invalid += 1
+                log.warning("follower %d: dropped an invalid message: %s", self.id, exc)
+                continue
+            self._pending.append((msg, send_ns, recv_ns))  # type: ignore[arg-type]
+
+    def _apply(self, k: int) -> None:
+        """Apply every collected message of a step ``<= k`` (oldest first), keep the rest."""
+        self._collect()
+        now: list[tuple[VectorMessage, int, int]] = []
+        later: list[tuple[VectorMessage, int, int]] = []
+        for item in self._pending:
+            (now if item[0].step <= k else later).append(item)
+        self._pending = later
+        now.sort(key=lambda it: (it[0].step, it[0].sender))
+        for msg, send_ns, recv_ns in now:
+            self.obs.receive(msg.to_broadcast())
+            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k)
+
+    async def run(self, schedule: StepSchedule, steps: int) -> None:
+        obs = self.obs
+        for k in range(steps + 1):
+            woke = await self.clock.wait_until(schedule.tick(k))
+            self._tick(k, schedule, woke)
+            b = obs.decide()
+            if b is not None:
+                self._send(VectorMessage.from_broadcast(b))
+            if k == steps:  # decisions at t_0..t_K, updates up to t_K (as protocol.simulator)
+                self.trace.extra["eta_hat"] = obs.own_prediction
+                break
+            await self.clock.wait_until(schedule.deadline(k))
+            self._apply(k)
+            obs.update()
+            self.trace.states[k + 1] = obs.eta
+            self.step = k + 1
+        self.trace.steps_done = self.step
+        self.trace.completed = True
+        self.done = True
+
+    def finish(self, steps: int) -> None:
+        """Record what was never applied (call after a grace period): a message of a step
+        ``< steps`` arrived after the last update (a deadline miss); later ones (the decisions at
+        :math:`t_K`) have no update to feed and are recorded as unused, not late."""
+        self._collect()
+        for msg, send_ns, recv_ns in self._pending:
+            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, -1,
+                                 late=msg.step < steps)
+        self._pending = []
