@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 run: $(STAMP)
-	$(BIN)/etswarm simulate scenarios/library/paper-example-3.toml
+	$(BIN)/etswarm run scenarios/library/paper-example-3.toml --steps 10000 --time-scale 2
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

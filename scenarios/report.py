@@ -1,0 +1,281 @@
+"""The report of a swarm run: theory (Theorem 3) against what the processes measured.
+
+:func:`build_report` turns a :class:`~scenarios.runner.SwarmRun` into one JSON-ready dict of
+named measures, :func:`write_run_files` writes the run directory's tables, and
+:func:`render_report` prints it with rich. Keys (``--json``):
+
+* as ``etswarm simulate --json``: ``steps``, ``events`` (per follower id, excluding the
+  :math:`t_0` event), ``total_events``, ``periodic_broadcasts`` (:math:`N\\cdot` steps),
+  ``gamma``, ``beta``, ``s_star``, ``bound_violations``, ``min_inter_event_steps``,
+  ``final_error`` (:math:`\\max_i\\|\\eta_i(t_K) - v(t_K)\\|`);
+* ``deadline_misses`` (broadcasts and samples applied after their step), ``latency_us``
+  (``p50``, ``p99``, ``max``, ``count``: publish to the receiver's Zenoh callback),
+  ``tick_jitter_us`` (wake-up lateness of the step timer), ``agents`` (processes),
+  ``matches_reference`` (bool: same events, same steps, estimates within ``1e-9``) and
+  ``first_difference`` (``null`` or where the swarm and :func:`protocol.simulator.simulate`
+  first differ);
+* ``followers`` (per follower: events, inter-event steps min/mean/max, smallest margin over the
+  bound :math:`s(k,h)`, violations, late-time minimum step vs :math:`s^*(h)`), ``bound``,
+  ``broadcasts`` (sent vs periodic, count and bytes, saving), ``error`` (over time), ``run``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.messages import vector_size
+
+__all__ = ["build_report", "write_run_files", "render_report", "reference_check",
+           "reference_result", "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE"]
+
+#: estimates must agree with the reference simulator to this (absolute, scaled by max(1, |v|))
+TOLERANCE = 1e-9
+
+
+def swarm_events(run: Any) -> list[np.ndarray]:
+    """Each follower's event steps (including step 0), from its trace."""
+    return [np.asarray(run.traces[i]["tx_step"], dtype=np.int64)
+            for i in range(1, run.plan.followers + 1)]
+
+
+def swarm_errors(run: Any) -> np.ndarray:
+    r""":math:`\|\eta_i(t_k) - v(t_k)\|`, shape (K+1, N), from the traces."""
+    v = run.traces[0]["v"]
+    return np.stack([np.linalg.norm(run.traces[i]["eta"] - v, axis=1)
+                     for i in range(1, run.plan.followers + 1)], axis=1)
+
+
+def _pct(x: np.ndarray, q: float) -> float | None:
+    return float(np.percentile(x, q)) if x.size else None
+
+
+def swarm_result(run: Any) -> Any:
+    """The swarm's outcome as a :class:`protocol.simulator.SimulationResult` (from its traces)."""
+    from protocol.simulator import SimulationResult
+
+    N = run.plan.followers
+    f = [run.traces[i] for i in range(1, N + 1)]
+    eta = np.stack([t["eta"][-1] for t in f])
+    eta_hat = np.stack([t["eta_hat"] if "eta_hat" in t else t["eta"][-1] for t in f])
+    return SimulationResult(steps=run.steps, h=run.plan.h, followers=N,
+                            event_steps=tuple(swarm_events(run)), eta=eta,
+                            v=np.array(run.traces[0]["v"][-1]), error=swarm_errors(run),
+                            eta_hat=eta_hat)
+
+
+def reference_result(run: Any) -> Any:
+    """The exact in-process simulation (:func:`protocol.simulator.simulate`) of the same run."""
+    from protocol.simulator import simulate
+
+    p = run.plan
+    return simulate(p.S, p.topology, h=p.h, mu=p.mu, d=p.d, triggers=list(p.triggers),
+                    v0=p.v0, eta0=p.eta0, steps=run.steps)
+
+
+def reference_check(run: Any, ref: Any) -> tuple[bool, dict[str, Any] | None, float]:
+    """Compare the swarm with the reference: ``(matches, first_difference, max_eta_diff)``."""
+    first: dict[str, Any] | None = None
+    for i, (mine, theirs) in enumerate(zip(swarm_events(run), ref.event_steps, strict=True),
+                                       start=1):
+        mine, theirs = np.asarray(mine), np.asarray(theirs)
+        if mine.shape == theirs.shape and np.array_equal(mine, theirs):
+            continue
+        m = min(mine.size, theirs.size)
+        diff = np.flatnonzero(mine[:m] != theirs[:m])
+        l = int(diff[0]) if diff.size else m
+        step = min(int(mine[l]) if l < mine.size else math.inf,
+                   int(theirs[l]) if l < theirs.size else math.inf)
+        cand = {"what": "events", "follower": i, "event_index": l, "step": step,
+                "swarm_step": int(mine[l]) if l < mine.size else None,
+                "reference_step": int(theirs[l]) if l < theirs.size else None}
+        if first is None or step < first["step"]:
+            first = cand
+    eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.plan.followers + 1)])
+    scale = max(1.0, float(np.abs(ref.v).max()))
+    d_eta = float(np.abs(eta - ref.eta).max()) if np.all(np.isfinite(eta)) else math.inf
+    if first is None and ref.error is not None:
+        err = swarm_errors(run)
+        dev = np.abs(err - ref.error) > TOLERANCE * scale
+        if dev.any():
+            k, i = (int(a[0]) for a in np.nonzero(dev))
+            first = {"what": "estimate", "follower": i + 1, "step": k,
+                     "swarm_error": float(err[k, i]), "reference_error": float(ref.error[k, i])}
+    if first is None and not d_eta <= TOLERANCE * scale:
+        i = int(np.argmax(np.abs(eta - ref.eta).max(axis=1)))
+        first = {"what": "final estimate", "follower": i + 1, "step": run.steps,
+                 "difference": d_eta}
+    return first is None, first, d_eta
+
+
+def build_report(run: Any, scenario: Any, *, reference: Any = None) -> dict[str, Any]:
+    """All measures of one run as a JSON-ready dict (see the module docstring for the keys).
+
+    ``scenario`` is the scenario the swarm ran (overrides applied); ``reference`` a
+    :class:`protocol.simulator.SimulationResult` of it (default: simulated here).
+    """
+    from protocol.bounds import check_inter_event_steps
+
+    from .simulation import SimulationRun, simulation_report, theorem3_bound
+
+    p = run.plan
+    N, K = p.followers, run.steps
+    res = swarm_result(run)
+    bound = theorem3_bound(scenario)
+    run.bound = bound  # reused by write_run_files (beta can take seconds for large N)
+    check = check_inter_event_steps(res.event_steps, bound, horizon=K) \
+        if bound is not None else None
+    report = simulation_report(SimulationRun(scenario, res, bound, check,
+                                             float(run.timings.get("run_s", 0.0))))
+    ref = reference if reference is not None else reference_result(run)
+    matches, first, d_eta = reference_check(run, ref)
+
+    for row, ev in zip(report["per_follower"], res.event_steps, strict=True):
+        if bound is not None and ev.size > 1:
+            sb = np.asarray(bound.s(ev[1:]), dtype=float)
+            row["bound_at_events"] = {"first": float(sb[0]), "last": float(sb[-1]),
+                                      "max": float(sb.max())}
+
+    rx = [run.traces[i] for i in range(1, N + 1)]
+    lat = np.concatenate([(t["rx_recv_ns"] - t["rx_send_ns"]) / 1e3 for t in rx])
+    lat = lat[np.isfinite(lat) & (lat >= 0)]
+    late = int(sum(int(np.sum(t["rx_late"])) for t in rx))
+    late_eta = int(sum(int(np.sum(t["rx_late"] & (t["rx_sender"] > 0))) for t in rx))
+    ticks = np.concatenate([t["tick_late_ns"][t["tick_late_ns"] >= 0] / 1e3
+                            for t in run.traces.values()])
+    total = res.total_events
+    msg = vector_size(p.n)
+    periodic = N * K
+    err = res.error
+    idx = np.unique(np.linspace(0, K, min(K + 1, 11)).round().astype(int))
+    report.update({
+        "deadline_misses": late,
+        "latency_us": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
+                       "max": float(lat.max()) if lat.size else None, "count": int(lat.size)},
+        "tick_jitter_us": {"p50": _pct(ticks, 50), "p99": _pct(ticks, 99),
+                           "max": float(ticks.max()) if ticks.size else None},
+        "agents": N + 1,
+        "matches_reference": bool(matches),
+        "first_difference": first,
+        "broadcasts": {
+            "sent": total, "initial": N, "periodic": periodic,
+            "bytes_sent": total * msg, "bytes_periodic": periodic * msg,
+            "message_bytes": msg,
+            "saving": (1.0 - total / periodic) if periodic else None,
+            "deadline_misses_events": late_eta, "deadline_misses_samples": late - late_eta,
+            "received": int(lat.size),
+        },
+        "error": {"step": idx.tolist(), "t": (idx * p.h).tolist(),
+                  "max": err[idx].max(axis=1).tolist()},
+        "reference": {"max_final_eta_difference": d_eta, "tolerance": TOLERANCE,
+                      "events": {str(i + 1): int(len(e) - 1)
+                                 for i, e in enumerate(ref.event_steps)}},
+        "run": {"run_id": run.run_id, "run_dir": str(run.run_dir),
+                "time_scale": run.start.time_scale, "window": run.start.window,
+                "period_ms": p.h * run.start.time_scale * 1e3,
+                "timings_s": {k: round(v, 4) for k, v in run.timings.items()},
+                "invalid_messages": int(sum(t["meta"].get("invalid", 0)
+                                            for t in run.traces.values()))},
+    })
+    return report
+
+
+
+def write_run_files(run: Any, report: dict[str, Any], scenario: Any) -> None:
+    """``events.csv``, ``error.csv``, ``wire.csv`` and ``report.json`` in the run directory."""
+    from .simulation import theorem3_bound
+
+    d = Path(run.run_dir)
+    bound = run.bound if getattr(run, "bound", None) is not None else theorem3_bound(scenario)
+    with open(d / "events.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["follower", "l", "step", "t", "inter_event_steps", "bound_s", "margin"])
+        for i, ev in enumerate(swarm_events(run), start=1):
+            sb = np.asarray(bound.s(ev[1:]), dtype=float) if bound is not None and ev.size > 1 \
+                else np.full(max(0, ev.size - 1), np.nan)
+            for l, k in enumerate(ev):
+                s = int(k - ev[l - 1]) if l else ""
+                b = f"{sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
+                m = f"{s - sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
+                w.writerow([i, l, int(k), f"{k * run.plan.h:.9g}", s, b, m])
+    err = swarm_errors(run)
+    N = run.plan.followers
+    with open(d / "error.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "t", *[f"e{i}" for i in range(1, N + 1)]])
+        for k, row in enumerate(err):
+            w.writerow([k, f"{k * run.plan.h:.9g}", *[f"{x:.12g}" for x in row]])
+    with open(d / "wire.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["kind", "sender", "step", "index", "bytes", "send_ns", "recv_ns"])
+        w.writerows(run.wire)
+    (d / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+
+
+def _fmt(x: Any, fmt: str = ".4g") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    return format(x, fmt)
+
+
+def render_report(report: dict[str, Any]) -> Any:
+    """A rich renderable (tables) of the report."""
+    from rich.console import Group
+    from rich.table import Table
+
+    r, f = report, _fmt
+    head = Table(title=f"swarm run {r['run']['run_id']} — {r['scenario']}", show_header=False,
+                 title_justify="left")
+    head.add_column("measure")
+    head.add_column("value")
+    b = r["broadcasts"]
+    lat, tj = r["latency_us"], r["tick_jitter_us"]
+    ok = "[green]yes[/]" if r["matches_reference"] else "[red]NO[/]"
+    where = "" if r["first_difference"] is None else f" — first difference: {r['first_difference']}"
+    head.add_row("agents (processes)", str(r["agents"]))
+    head.add_row("steps, h, time scale", f"{r['steps']}, {r['h']:g}, "
+                 f"{r['run']['time_scale']:g} ({r['run']['period_ms']:.3g} ms per step)")
+    head.add_row("matches reference simulator", ok + where)
+    saving = 100 * b["saving"] if b["saving"] is not None else None
+    head.add_row("broadcasts sent / periodic", f"{b['sent']} / {b['periodic']} "
+                 f"(saving {f(saving, '.2f')} %; plus {b['initial']} at t0)")
+    head.add_row("bytes sent / periodic", f"{b['bytes_sent']} / {b['bytes_periodic']} "
+                 f"({b['message_bytes']} B per message)")
+    head.add_row("gamma, beta, s*(h)", f"{f(r['gamma'], '.6g')}, {f(r['beta'], '.6g')}, "
+                 f"{f(r['s_star'], '.6g')}")
+    if r.get("bound_applicable"):
+        head.add_row("Theorem 3 bound check", f"{r['bound_checked']} intervals, "
+                     f"{r['bound_violations']} violations, min margin "
+                     f"{f(r.get('bound_min_margin'))}")
+    else:
+        head.add_row("Theorem 3 bound check", f"not applicable: {r.get('bound_reason')}")
+    head.add_row("deadline misses", f"{r['deadline_misses']} (events "
+                 f"{b['deadline_misses_events']}, leader samples {b['deadline_misses_samples']})")
+    head.add_row("delivery latency p50 / p99 / max", f"{f(lat['p50'], '.1f')} / "
+                 f"{f(lat['p99'], '.1f')} / {f(lat['max'], '.1f')} µs ({lat['count']} messages)")
+    head.add_row("tick jitter p50 / p99 / max", f"{f(tj['p50'], '.1f')} / {f(tj['p99'], '.1f')} "
+                 f"/ {f(tj['max'], '.1f')} µs")
+    head.add_row("final error max_i |eta_i - v|", f(r["final_error"], ".3e"))
+
+    per = Table(title="followers: inter-event steps vs Theorem 3", title_justify="left")
+    for c in ("id", "events", "s min", "s mean", "s max", "s(k,h) last", "margin min",
+              "viol.", "late s min", "s*(h)"):
+        per.add_column(c, justify="right")
+    for fo in r["per_follower"]:
+        per.add_row(str(fo["follower"]), str(fo["events"] - 1), f(fo.get("min_step"), "d"),
+                    f(fo.get("mean_step"), ".1f"), f(fo.get("max_step"), "d"),
+                    f(fo.get("bound_at_events", {}).get("last"), ".3f"),
+                    f(fo.get("min_margin"), ".3f"), f(fo.get("violations"), "d"),
+                    f(fo.get("late_min_step"), "d"), f(r["s_star"], ".3f"))
+
+    err = Table(title="estimation error max_i |eta_i(t) - v(t)|", title_justify="left")
+    err.add_column("t", justify="right")
+    err.add_column("error", justify="right")
+    for t, e in zip(r["error"]["t"], r["error"]["max"], strict=True):
+        err.add_row(f"{t:.4g}", f"{e:.3e}")
+    return Group(head, per, err)

@@ -1,0 +1,137 @@
+"""Helpers for the agent and swarm tests: plans, a virtual-time in-memory swarm, process checks."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from agents.agent import FollowerAgent, LeaderAgent
+from agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
+from agents.memory import MemoryBus
+from agents.plan import SwarmPlan, plan_from_scenario
+from agents.trace import TraceRecorder
+from protocol.keys import key
+from protocol.spec import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+LIBRARY = ROOT / "scenarios" / "library"
+
+
+def example3(steps: int = 1200, **overrides) -> object:
+    sc = load_scenario(LIBRARY / "paper-example-3.toml")
+    return sc.with_overrides(steps=steps, **overrides)
+
+
+def example3_plan(steps: int = 1200) -> SwarmPlan:
+    return plan_from_scenario(example3(steps))
+
+
+def virtual_swarm(plan: SwarmPlan, steps: int, *, period_s: float = 1e-3, window: float = 1.0,
+                  delay: Callable[[str, bytes], float] | None = None
+                  ) -> tuple[LeaderAgent, list[FollowerAgent]]:
+    """Run the whole swarm on one virtual-time loop over the in-memory bus."""
+    async def main():
+        loop = asyncio.get_running_loop()
+        clock = LoopClock()
+        bus = MemoryBus(loop, delay=delay)
+        leader = LeaderAgent(plan.leader(), publish=bus.publisher(key("t", "v")), clock=clock,
+                             trace=TraceRecorder(0, steps=steps, n=plan.n))
+        fs = [FollowerAgent(plan.follower(i), max_sender=plan.followers,
+                            publish=bus.publisher(key("t", "eta", i)), clock=clock,
+                            trace=TraceRecorder(i, steps=steps, n=plan.n))
+              for i in range(1, plan.followers + 1)]
+        for f in fs:
+            for j in plan.in_neighbours(f.id):
+                bus.subscribe(key("t", "v") if j == 0 else key("t", "eta", j), f.inbox.put)
+        sched = StepSchedule(clock.now_ns() + 10**6, period_s * 1e9, window)
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(leader.run(sched, steps))
+            for f in fs:
+                tg.create_task(f.run(sched, steps))
+        await clock.wait_until(sched.deadline(steps))
+        for f in fs:
+            f.finish(steps)
+        return leader, fs
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
+        return r.run(main())
+
+
+def reference(plan: SwarmPlan, steps: int):
+    from protocol.simulator import simulate
+
+    return simulate(plan.S, plan.topology, h=plan.h, mu=plan.mu, d=plan.d,
+                    triggers=list(plan.triggers), v0=plan.v0, eta0=plan.eta0, steps=steps)
+
+
+def random_scenario_toml(N: int, seed: int, *, steps: int, sigma: float = 0.2,
+                         alpha: float = 0.25, name: str = "random-digraph") -> str:
+    """A scenario of N followers on a random digraph with a spanning tree rooted at the leader."""
+    rng = np.random.default_rng(seed)
+    edges: set[tuple[int, int]] = set()
+    order = rng.permutation(np.arange(1, N + 1))
+    for pos, i in enumerate(order):
+        parent = 0 if pos == 0 else int(rng.choice([0, *order[:pos]]) if pos < 3
+                                        else rng.choice(order[:pos]))
+        edges.add((parent, int(i)))
+    for _ in range(N):
+        j, i = (int(x) for x in rng.integers(1, N + 1, size=2))
+        if i != j:
+            edges.add((j, i))
+    e = ", ".join(f"[{j},{i}]" for j, i in sorted(edges))
+    return f'''name = "{name}"
+description = "{N} followers on a random digraph (seed {seed})"
+
+[system]
+S = [[0.0, 1.0], [-1.0, 0.0]]
+
+[graph]
+followers = {N}
+edges = [{e}]
+
+[observer]
+h = 0.001
+mu = 1.5
+
+[trigger]
+kind = "exponential"
+sigma = {sigma}
+alpha = {alpha}
+
+[initial]
+v = [1.0, 0.0]
+eta = "random"
+
+[run]
+steps = {steps}
+seed = {seed}
+'''
+
+
+def children_of(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(d))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """True if ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"

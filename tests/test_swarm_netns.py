@@ -1,0 +1,102 @@
+"""A real two-host run: two network namespaces joined by a veth pair (TEST-NET-1 addresses).
+
+Host A (192.0.2.1) runs the runner and agents 0, 1, 2; host B (192.0.2.2) runs agents 3 and 4,
+started by hand with ``python -m agents SCENARIO --connect tcp/192.0.2.1:<port> --listen
+tcp/192.0.2.2:0`` — exactly the LAN recipe of docs/swarm.md. The namespaces have no other
+interface than the veth (and their own loopback), so no traffic leaves them. Needs root and
+iproute2; skipped with the reason otherwise. Everything is removed in ``finally``.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+from swarmkit import LIBRARY, ROOT, alive
+
+CLI = "import sys; from scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+STEPS, TIME_SCALE, PORT = 1200, 8, 7447
+A_IP, B_IP = "192.0.2.1", "192.0.2.2"
+
+
+def _ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+
+
+@pytest.fixture
+def two_hosts():
+    if shutil.which("ip") is None:
+        pytest.skip("iproute2 ('ip') is not installed")
+    if os.geteuid() != 0:
+        pytest.skip("network namespaces need root")
+    tag = f"{os.getpid() % 100000}"
+    ns_a, ns_b = f"etsw-a-{tag}", f"etsw-b-{tag}"
+    va, vb = f"etsa{tag}", f"etsb{tag}"
+    r = _ip("netns", "add", ns_a)
+    if r.returncode != 0:
+        pytest.skip(f"'ip netns add' is not permitted here: {r.stderr.strip()}")
+    try:
+        steps = [
+            ("netns", "add", ns_b),
+            ("link", "add", va, "type", "veth", "peer", "name", vb),
+            ("link", "set", va, "netns", ns_a),
+            ("link", "set", vb, "netns", ns_b),
+            ("-n", ns_a, "addr", "add", f"{A_IP}/24", "dev", va),
+            ("-n", ns_b, "addr", "add", f"{B_IP}/24", "dev", vb),
+            ("-n", ns_a, "link", "set", va, "up"),
+            ("-n", ns_b, "link", "set", vb, "up"),
+            ("-n", ns_a, "link", "set", "lo", "up"),
+            ("-n", ns_b, "link", "set", "lo", "up"),
+        ]
+        for s in steps:
+            r = _ip(*s)
+            if r.returncode != 0:
+                pytest.skip(f"cannot set up the namespaces ('ip {' '.join(s)}'): "
+                            f"{r.stderr.strip()}")
+        yield ns_a, ns_b
+    finally:
+        _ip("netns", "del", ns_b)  # deleting a namespace removes its end of the veth pair
+        _ip("netns", "del", ns_a)
+
+
+def test_agents_on_two_hosts(tmp_path, two_hosts):
+    ns_a, ns_b = two_hosts
+    run_id = f"netns-{os.getpid()}"
+    scenario = str(LIBRARY / "paper-example-3.toml")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    runner = subprocess.Popen(
+        ["ip", "netns", "exec", ns_a, sys.executable, "-c", CLI, "run", scenario,
+         "--steps", str(STEPS), "--time-scale", str(TIME_SCALE), "--json",
+         "--listen", f"tcp/{A_IP}:{PORT}", "--agent-listen", f"tcp/{A_IP}:0",
+         "--remote", "3,4", "--run-id", run_id, "--out", str(tmp_path / "run")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    remote = [subprocess.Popen(
+        ["ip", "netns", "exec", ns_b, sys.executable, "-m", "agents", scenario, "--id", str(i),
+         "--connect", f"tcp/{A_IP}:{PORT}", "--listen", f"tcp/{B_IP}:0", "--run-id", run_id,
+         "--trace-out", str(tmp_path / f"remote-{i}.npz")],
+        stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"remote-{i}.log", "w"),  # noqa: SIM115
+        cwd=ROOT, env=env) for i in (3, 4)]
+    try:
+        out, err = runner.communicate(timeout=90)
+        assert runner.returncode == 0, err[-3000:]
+        report = json.loads(out)
+        for p in remote:
+            assert p.wait(timeout=30) == 0, (tmp_path / "remote-3.log").read_text()[-2000:]
+        assert report["agents"] == 5
+        assert report["broadcasts"]["deadline_misses_events"] == 0, report["broadcasts"]
+        assert report["matches_reference"] is True, report["first_difference"]
+        assert report["total_events"] == 4
+        assert (tmp_path / "remote-3.npz").is_file()  # --trace-out written by the agent
+    finally:
+        for p in [runner, *remote]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(timeout=10)
+        assert not any(alive(p.pid) for p in [runner, *remote])
