@@ -22,7 +22,7 @@ from .validate import as_matrix
 __all__ = ["zoh", "phi1"]
 
 
-def zoh(S: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+def zoh(S: object, h: float) -> tuple[np.ndarray, np.ndarray]:
     r"""Return ``(E, Phi)`` with :math:`E = e^{Sh}` and :math:`\Phi = \int_0^h e^{S\tau}d\tau`."""
     S = as_matrix(S, name="S", square=True)
     if not np.isfinite(h) or h <= 0:

@@ -65,7 +65,7 @@ def unreachable_followers(A: np.ndarray, a0: np.ndarray) -> list[int]:
     """Followers (1-based) with no directed path from the leader."""
     N = a0.shape[0]
     seen = np.zeros(N, dtype=bool)
-    frontier = list(np.flatnonzero(a0 != 0))
+    frontier = [int(i) for i in np.flatnonzero(a0 != 0)]
     seen[frontier] = True
     while frontier:
         j = frontier.pop()

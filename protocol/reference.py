@@ -15,6 +15,7 @@ This is slow and obviously faithful; :func:`protocol.simulator.simulate` is chec
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from .triggers import Trigger
 __all__ = ["simulate_agents"]
 
 
-def _neighbours(topology: object, A: object, a0: np.ndarray) -> list[dict[int, float]]:
+def _neighbours(topology: object, A: Any, a0: np.ndarray) -> list[dict[int, float]]:
     """In-neighbour maps ``{j: a_ij}`` (0 = leader), from ``topology.in_neighbours`` if dense."""
     N = a0.shape[0]
     if isinstance(getattr(topology, "A", None), np.ndarray) and hasattr(topology, "in_neighbours"):

@@ -190,7 +190,7 @@ def _prepare(S: object, topology: object, *, h: float, mu: float, d: object,
         X = np.array(np.broadcast_to(np.asarray(eta0, dtype=float), (N, n)))
     except (TypeError, ValueError):
         raise SpecError(f"must broadcast to shape ({N}, {n}), got shape "
-                        f"{np.shape(eta0)}", field="eta0") from None
+                        f"{np.shape(np.asarray(eta0, dtype=object))}", field="eta0") from None
     if not np.all(np.isfinite(X)):
         raise SpecError("contains NaN or infinite entries; every entry must be finite",
                         field="eta0")

@@ -669,7 +669,7 @@ def _validate(data: object, source: str) -> Scenario:
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise _from_pydantic(exc.errors()[0], source) from None
+        raise _from_pydantic(dict(exc.errors()[0]), source) from None
     except SpecError as exc:  # raised outside pydantic's wrapping (defensive)
         raise _with_source(exc, source) from None
     scenario._source = source
