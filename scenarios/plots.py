@@ -48,12 +48,7 @@ def feasibility_map(spectra: Spectra, h0: float, h1: float, path: str | Path, *,
     ax.set_ylim(bottom, top)
     ax.set_title(title or "Feasibility map (Theorem 1)")
     ax.legend(loc="upper right", fontsize=8)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.ndarray],
@@ -76,6 +71,10 @@ def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.nda
     a2.set_ylabel("inter-event steps")
     a2.legend(fontsize=7, ncol=4)
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

@@ -187,7 +187,8 @@ def build_report(run: Any, scenario: Any, *, reference: Any = None) -> dict[str,
 
 
 def write_run_files(run: Any, report: dict[str, Any], scenario: Any) -> None:
-    """``events.csv``, ``error.csv``, ``wire.csv`` and ``report.json`` in the run directory."""
+    """``events.csv``, ``error.csv``, ``wire.csv``, ``report.json`` and ``report.png`` (errors
+    over time, inter-event steps vs Theorem 3's s(k,h)) in the run directory."""
     from .simulation import theorem3_bound
 
     d = Path(run.run_dir)
@@ -215,6 +216,12 @@ def write_run_files(run: Any, report: dict[str, Any], scenario: Any) -> None:
         w.writerow(["kind", "sender", "step", "index", "bytes", "send_ns", "recv_ns"])
         w.writerows(run.wire)
     (d / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    from .plots import simulation_figure
+
+    K = err.shape[0] - 1
+    curve = bound.s(np.arange(K + 1)) if bound is not None and bound.applicable else None
+    simulation_figure(np.arange(K + 1) * run.plan.h, err, swarm_events(run), curve, run.plan.h,
+                      d / "report.png", title=f"{scenario.name}: swarm of {N + 1} processes")
 
 
 def _fmt(x: Any, fmt: str = ".4g") -> str:
