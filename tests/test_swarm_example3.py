@@ -62,8 +62,8 @@ def test_run_directory(swarm_run):
     assert len(ev) == 4 + 4 and set(ev["follower"].astype(int)) == {1, 2, 3, 4}
     err = np.genfromtxt(out / "error.csv", delimiter=",", names=True)
     assert len(err) == STEPS + 1
-    np.testing.assert_allclose(err["e1"][-1], report["per_follower"][0].get("final_error",
-                                                                            err["e1"][-1]))
+    last = max(err[f"e{i}"][-1] for i in range(1, 5))
+    assert last == pytest.approx(report["final_error"], rel=1e-9)
     with np.load(out / "agents" / "agent-0.npz") as z:
         assert str(z["role"]) == "leader" and z["v"].shape == (STEPS + 1, 2)
 
