@@ -34,7 +34,7 @@ _EXPORTS: dict[str, str] = {
     "SpecError": "errors",
     "Spectra": "sampling",
     "Topology": "graph",
-    "TransientConstant": "bounds",
+    "TransientConstant": "transient",
     "Trigger": "triggers",
     "analyze_sampling": "sampling",
     "check_inter_event_steps": "bounds",
@@ -57,7 +57,7 @@ _EXPORTS: dict[str, str] = {
     "sweep_periods": "sweep",
     "topology_from_H": "graph",
     "topology_from_edges": "graph",
-    "transient_constant": "bounds",
+    "transient_constant": "transient",
     "unreachable_followers": "graph",
     "zoh": "discretize",
 }
