@@ -301,11 +301,14 @@ class InterEventBound:
     def from_system(cls, S: np.ndarray, Hd: np.ndarray, h: float, mu: float,
                     envelope: ExponentialEnvelope, eta_tilde0_norm: float,
                     beta: TransientConstant | None = None, *,
-                    corollary4: bool | None = None) -> InterEventBound:
+                    corollary4: bool | None = None,
+                    beta_time_budget: float | None = None) -> InterEventBound:
         r"""Build the bound from the leader matrix ``S``, effective ``Hd``, ``h``, ``mu``.
 
         :math:`F = I_N\otimes E - \mu H_d\otimes\Phi`, :math:`G = \mu H_d\otimes\Phi` (``np.kron``,
         exact ZOH), :math:`\beta,\gamma` from :func:`transient_constant` unless ``beta`` is given.
+        ``beta_time_budget`` (seconds) caps the scan for ``beta`` (then ``beta_info.method``
+        says ``CAP`` and the value is a lower bound of the sup); ``None`` scans to convergence.
         ``corollary4``: ``None`` (default) uses Corollary 4 iff
         :math:`\|S+S^T\|\le10^{-12}\|S\|` (covers :math:`S = 0`); ``False`` always uses
         Theorem 3's :math:`(e^{\|S\|sh}-1)/\|S\|`; ``True`` forces :math:`sh`, which the proof
@@ -341,7 +344,7 @@ class InterEventBound:
         else:
             skew = False
         if beta is None:
-            beta = transient_constant(F)
+            beta = transient_constant(F, time_budget=beta_time_budget)
         else:
             rho = float(np.max(np.abs(np.linalg.eigvals(F))))
             if beta.gamma < rho * (1 - 1e-9) and math.isfinite(beta.value):

@@ -28,6 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, help="horizon in steps (default: the scenario's)")
     p.add_argument("--h", type=float, help="sampling period (default: the scenario's)")
     p.add_argument("--mu", type=float, help="observer gain (default: the scenario's)")
+    p.add_argument("--beta-budget", type=float, default=20.0, metavar="S",
+                   help="seconds the scan for Theorem 3's beta may take (default 20)")
     p.add_argument("--out", metavar="DIR", help="write result.npz, report.json and a figure")
     p.add_argument("--plot", metavar="FILE.png", help="write the error / inter-event figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -43,7 +45,10 @@ def run(args: argparse.Namespace) -> int:
         if v is not None and not (math.isfinite(v) and v > 0):
             raise SpecError(f"must be a finite number > 0, got {v!r}", field=f"--{name}")
     sc = sc.with_overrides(h=args.h, mu=args.mu, steps=args.steps)
-    run_ = run_simulation(sc)
+    if not (math.isfinite(args.beta_budget) and args.beta_budget > 0):
+        raise SpecError(f"must be a number of seconds > 0, got {args.beta_budget!r}",
+                        field="--beta-budget")
+    run_ = run_simulation(sc, beta_time_budget=args.beta_budget)
     out = simulation_report(run_)
     res = run_.result
     bound_curve = None
@@ -93,7 +98,8 @@ def render_simulation(console: Console, out: dict[str, Any]) -> None:
                   f"{out['periodic_broadcasts']} periodic ({saving:.2f}% saved)")
     if out["gamma"] is not None:
         s_star = out["s_star"]
-        console.print(f"gamma = {out['gamma']:.10g}, beta = {out['beta']}, s*(h) = "
+        cert = "" if out["beta_certified"] else " (scan capped: a lower bound, see --beta-budget)"
+        console.print(f"gamma = {out['gamma']:.10g}, beta = {out['beta']}{cert}, s*(h) = "
                       f"{s_star if s_star is None else f'{s_star:.6g}'}; bound violations: "
                       f"{out['bound_violations']} of {out['bound_checked']} intervals")
     else:

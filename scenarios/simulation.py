@@ -20,7 +20,8 @@ from protocol.spec import Scenario
 
 from .analysis import effective_H
 
-__all__ = ["SimulationRun", "run_simulation", "simulation_report", "theorem3_bound"]
+__all__ = ["SimulationRun", "run_simulation", "simulation_report", "theorem3_bound",
+           "beta_certified", "BETA_TIME_BUDGET"]
 
 
 @dataclass(frozen=True)
@@ -32,8 +33,17 @@ class SimulationRun:
     wall_time_s: float
 
 
-def theorem3_bound(scenario: Scenario) -> InterEventBound | None:
-    """Theorem 3's bound for the scenario (``None`` for a periodic trigger: no f_i > 0)."""
+#: seconds the scan for beta may take (it grows with (N n)^3 per power and with 1/(1 - rho_2/rho))
+BETA_TIME_BUDGET = 20.0
+
+
+def theorem3_bound(scenario: Scenario, *, beta_time_budget: float | None = BETA_TIME_BUDGET
+                   ) -> InterEventBound | None:
+    """Theorem 3's bound for the scenario (``None`` for a periodic trigger: no f_i > 0).
+
+    The scan for beta stops after ``beta_time_budget`` seconds; a capped beta is a lower bound
+    of the sup (the report's ``beta_certified`` is then false and the check may be optimistic).
+    """
     env = scenario.envelope()
     if env is None:
         return None
@@ -41,21 +51,31 @@ def theorem3_bound(scenario: Scenario) -> InterEventBound | None:
     v0 = scenario.v0()
     return InterEventBound.from_system(scenario.S(), effective_H(scenario), scenario.observer.h,
                                        scenario.observer.mu, env,
-                                       float(np.linalg.norm(eta0 - v0[None, :])))
+                                       float(np.linalg.norm(eta0 - v0[None, :])),
+                                       beta_time_budget=beta_time_budget)
 
 
-def run_simulation(scenario: Scenario, *, record_errors: bool = True) -> SimulationRun:
+def run_simulation(scenario: Scenario, *, record_errors: bool = True,
+                   beta_time_budget: float | None = BETA_TIME_BUDGET) -> SimulationRun:
     t0 = time.perf_counter()
     res = simulate(scenario.S(), scenario.topology(), h=scenario.observer.h,
                    mu=scenario.observer.mu, d=scenario.gains(), triggers=scenario.triggers(),
                    v0=scenario.v0(), eta0=scenario.eta0(), steps=scenario.run.steps,
                    record_errors=record_errors)
     wall = time.perf_counter() - t0
-    bound = theorem3_bound(scenario)
+    bound = theorem3_bound(scenario, beta_time_budget=beta_time_budget)
     check = None
     if bound is not None:
         check = check_inter_event_steps(res.event_steps, bound, horizon=res.steps)
     return SimulationRun(scenario, res, bound, check, wall)
+
+
+def beta_certified(bound: InterEventBound) -> bool:
+    """``True`` when beta is the converged sup (not cut by a cap) or equals its rigorous bound."""
+    info = bound.beta_info
+    if info is None or not math.isfinite(bound.beta):
+        return False
+    return "CAP" not in info.method or (info.upper is not None and info.upper <= info.value)
 
 
 def _f(x: float | None) -> float | None:
@@ -84,6 +104,7 @@ def simulation_report(run: SimulationRun) -> dict[str, Any]:
         "broadcast_saving": 1.0 - res.total_events / periodic if periodic else 0.0,
         "gamma": _f(bound.gamma) if bound else None,
         "beta": _f(bound.beta) if bound else None,
+        "beta_certified": beta_certified(bound) if bound else None,
         "s_star": _f(bound.s_star) if bound else None,
         "tau_d_star": _f(bound.tau_d_star) if bound else None,
         "bound_violations": check.violations if check else 0,
@@ -109,6 +130,7 @@ def simulation_report(run: SimulationRun) -> dict[str, Any]:
             "sigma_M": bound.sigma_M, "alpha": bound.alpha, "corollary4": bound.skew,
             "gamma_e_alpha_h": _f(bound.gamma * math.exp(bound.alpha * bound.h)),
             "beta_method": bound.beta_info.method if bound.beta_info else None,
+            "beta_certified": beta_certified(bound),
             "norm_G": bound.norm_G, "norm_H": bound.norm_H, "norm_S": bound.norm_S,
         }
     return out
