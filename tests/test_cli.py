@@ -134,3 +134,13 @@ def test_protocol_imports_no_transport() -> None:
             assert not names & forbidden, f"{f.name} imports {names & forbidden}"
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
                 assert node.func.id != "print", f"{f.name} prints"
+
+
+def test_simulate_beta_budget_marks_a_capped_beta(capsys: pytest.CaptureFixture[str]) -> None:
+    full = _json(capsys, ["simulate", "paper-example-3", "--steps", "200", "--json"])
+    assert full["beta_certified"] is True
+    capped = _json(capsys, ["simulate", "paper-example-3", "--steps", "200", "--json",
+                            "--beta-budget", "1e-6"])
+    assert capped["beta_certified"] is False
+    assert "CAP" in capped["bound"]["beta_method"]
+    assert capped["beta"] <= full["beta"] + 1e-12   # a capped scan is a lower bound
