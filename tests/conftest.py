@@ -5,3 +5,10 @@ import os
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+# property tests are derandomized, so that a CI run is reproducible; explore with
+# `pytest --hypothesis-seed=N` (or a profile of your own) when changing the code under test
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("etswarm", derandomize=True, deadline=None)
+settings.load_profile("etswarm")

@@ -365,9 +365,18 @@ def test_s_residual_property(gamma, alpha, h, norm_S, skew, eta0, sigma_m, k):
     if k * L > 600:
         return                                   # plain floating point cannot check it
     q = k if L == 0 else math.expm1(k * L) / math.expm1(L)
-    lhs, rhs = lhs_rhs(b, s, np.array([a * math.exp(k * L) + c * q]))
+    chi = a * math.exp(k * L) + c * q
     assert s[0] > 0
-    assert lhs[0] / rhs[0] == pytest.approx(1.0, abs=1e-11)
+    # both sides of (solutionS) in log form, so that gamma^(-s) may exceed the float range
+    sv = float(s[0])
+    z = 0.0 if b.skew else b.norm_S * sv * b.h
+    log_growth = 0.0 if z == 0 else (z + math.log(-math.expm1(-z)) - math.log(z))
+    log_lhs = math.log(sv * b.h) + log_growth
+    terms = [math.log(b.chi1) + b.alpha * b.h * sv]
+    if chi > 0:
+        terms.append(-sv * math.log(b.gamma) + math.log(chi))
+    log_rhs = math.log(b.sigma_m) - float(np.logaddexp.reduce(terms))
+    assert log_lhs == pytest.approx(log_rhs, abs=1e-11)
 
 
 def test_chi1_consistency_is_checked():
