@@ -39,7 +39,6 @@ Theorem 1's conditions in this geometry, for each pair :math:`(i, q)`:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -384,13 +383,3 @@ def sinusoidal_feasible_periods(spectra: Spectra, h_max: float) -> list[tuple[fl
             k += 1
         result = ivs if result is None else _intersect(result, ivs)
     return result or []
-
-
-def pair_labels(spectra: Spectra, pairs: Sequence[int]) -> list[str]:
-    """Human-readable labels of eigen-pairs (by their row in ``spectra.pairs``)."""
-    out = []
-    for p in pairs:
-        i, q = spectra.pairs[p]
-        out.append(f"(lambda_i(H) = {_fmt(spectra.lam_H[i])}, lambda_q(S) = "
-                   f"{_fmt(spectra.lam_S[q])})")
-    return out
