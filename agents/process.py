@@ -50,6 +50,7 @@ from protocol.messages import (
 
 from .agent import FollowerAgent, Inbox, LeaderAgent
 from .clock import Clock, StepSchedule, real_clock
+from .lifecycle import run_until_signal
 from .plan import SwarmPlan
 from .trace import TraceRecorder
 from .zenoh_config import LOOPBACK_ANY_PORT, make_config
@@ -482,24 +483,9 @@ def agent_main(plan_path: str | Path, opts: AgentOptions) -> int:
     plan = load_any_plan(plan_path)
     if opts.rt_priority:
         set_realtime_priority(opts.rt_priority)
-    received: list[int] = []
-
-    async def main() -> int:
-        task = asyncio.current_task()
-        assert task is not None
-        loop = asyncio.get_running_loop()
-
-        def on_signal(sig: int) -> None:
-            received.append(sig)
-            task.cancel()
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, on_signal, sig)
-        return await run_agent(plan, opts)
-
-    try:
-        return asyncio.run(main())
-    except asyncio.CancelledError:
-        sig = received[0] if received else signal.SIGTERM
+    code, sig = run_until_signal(lambda: run_agent(plan, opts))
+    if sig is not None:
         log.info("agent %d stopped by signal %d", opts.agent_id, sig)
         return 128 + sig
+    assert code is not None
+    return code

@@ -42,6 +42,7 @@ from typing import Any
 
 import zenoh
 
+from agents.lifecycle import run_until_signal
 from agents.plan import SwarmPlan, plan_from_scenario
 from agents.trace import load_trace
 from agents.zenoh_config import LOOPBACK_ANY_PORT, make_config
@@ -529,23 +530,8 @@ def run_swarm(scenario: Any, cfg: RunConfig | None = None, *,
               progress: Callable[[RunProgress], None] | None = None) -> SwarmRun:
     """Run ``scenario`` as a swarm of processes; SIGINT/SIGTERM stop it and its agents."""
     runner = _Runner(scenario, cfg or RunConfig(), progress)
-    received: list[int] = []
-
-    async def main() -> SwarmRun:
-        task = asyncio.current_task()
-        assert task is not None
-        loop = asyncio.get_running_loop()
-
-        def on_signal(sig: int) -> None:
-            received.append(sig)
-            task.cancel()
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, on_signal, sig)
-        return await runner.run()
-
-    try:
-        return asyncio.run(main())
-    except asyncio.CancelledError:
-        raise KeyboardInterrupt(f"stopped by signal {received[0] if received else '?'}") \
-            from None
+    result, sig = run_until_signal(runner.run)
+    if sig is not None:
+        raise KeyboardInterrupt(f"stopped by signal {sig}")
+    assert result is not None
+    return result
