@@ -344,7 +344,12 @@ class InterEventBound:
         else:
             skew = False
         if beta is None:
-            beta = transient_constant(F, time_budget=beta_time_budget)
+            rho = float(np.max(np.abs(np.linalg.eigvals(F))))
+            if rho >= 1:  # F is not Schur: Theorem 3 does not apply, no need to scan for beta
+                beta = TransientConstant(math.inf, rho, f"not computed: gamma = rho(F) = {rho!r} "
+                                         ">= 1 (F is not Schur)", 0, False, None)
+            else:
+                beta = transient_constant(F, time_budget=beta_time_budget)
         else:
             rho = float(np.max(np.abs(np.linalg.eigvals(F))))
             if beta.gamma < rho * (1 - 1e-9) and math.isfinite(beta.value):

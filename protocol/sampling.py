@@ -301,8 +301,8 @@ def analyze_sampling(spectra: Spectra, h: float) -> SamplingReport:
             reasons.append(f"no mu > 0 for {where}")
     # (IV): intersection of the intervals of the pairs that pass I-III
     okp = ok
-    iv = bool(np.any(okp))
-    if iv:
+    iv = True  # vacuous when no pair passes I-III (those conditions then say why)
+    if np.any(okp):
         lo_p = np.where(okp, np.maximum(geo.lo[0], 0.0), -np.inf)
         hi_p = np.where(okp, geo.hi[0], np.inf)
         lo_b, hi_b = int(np.argmax(lo_p)), int(np.argmin(hi_p))
