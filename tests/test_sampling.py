@@ -164,7 +164,9 @@ def test_condition_iii_at_exact_multiple_of_the_period() -> None:
     H = np.array([[1.0]])
     sp = Spectra.of(S, H)
     rep = analyze_sampling(sp, np.pi)  # Im(l) h = 2 pi
-    assert not rep.feasible and not rep.conditions["nonzero_spectral_mapping"]
+    assert not rep.feasible
+    assert rep.conditions == {"phase": True, "magnitude": True,
+                              "nonzero_spectral_mapping": False, "gain_intersection": True}
     assert "non-zero spectral mapping (III)" in rep.reasons[0]
     assert spectral_radius(S, H, np.pi, 0.3) == pytest.approx(1.0, abs=1e-12)
 
