@@ -14,6 +14,7 @@ from protocol.errors import SpecError
 from protocol.sampling import Spectra
 
 from .analysis import analyze_scenario, effective_H, sweep_scenario
+from .argtypes import positive_float
 from .library import open_scenario
 
 __all__ = ["add_parser", "parse_sweep", "render_analysis", "render_sweep"]
@@ -36,8 +37,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Theorem 1 (and Corollary 3 with D), the feasible gain "
                                    "interval, the optimal gain, Property 1's bound.")
     p.add_argument("scenario", help="a scenario TOML file or a library name")
-    p.add_argument("--h", type=float, help="sampling period (default: the scenario's)")
-    p.add_argument("--mu", type=float, help="observer gain (default: the scenario's)")
+    p.add_argument("--h", type=positive_float, help="sampling period (default: the scenario's)")
+    p.add_argument("--mu", type=positive_float, help="observer gain (default: the scenario's)")
     p.add_argument("--sweep", metavar="H0:H1:N", help="feasibility over N values of h")
     p.add_argument("--plot", metavar="FILE.png", help="write the (h, mu) feasibility map")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -56,10 +57,6 @@ def _clean(x: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     sc = open_scenario(args.scenario)
-    if args.h is not None and not (math.isfinite(args.h) and args.h > 0):
-        raise SpecError(f"must be a finite number > 0, got {args.h!r}", field="--h")
-    if args.mu is not None and not (math.isfinite(args.mu) and args.mu > 0):
-        raise SpecError(f"must be a finite number > 0, got {args.mu!r}", field="--mu")
     console = Console()
     if args.sweep:
         h0, h1, n = parse_sweep(args.sweep)

@@ -18,6 +18,8 @@ from typing import Any
 
 from protocol.errors import SpecError
 
+from .argtypes import positive_float
+
 __all__ = ["add_parser", "run", "parse_ids"]
 
 
@@ -42,7 +44,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "common epoch, collect their traces, compare with the exact simulator and "
                     "report the measures (events, bound check, latency, deadline misses).")
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML or library name")
-    p.add_argument("--time-scale", type=float, default=1.0, metavar="X",
+    p.add_argument("--time-scale", type=positive_float, default=1.0, metavar="X",
                    help="wall seconds per model second (1 = real time, 3 = three times slower)")
     p.add_argument("--steps", type=int, default=None, metavar="K", help="override run.steps")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -60,7 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="where the spawned agents listen (on a LAN: tcp/<this host>:0)")
     p.add_argument("--remote", type=parse_ids, default=(), metavar="IDS",
                    help="agent ids not spawned here (start them with 'etswarm agent')")
-    p.add_argument("--ready-timeout", type=float, default=30.0, metavar="S")
+    p.add_argument("--ready-timeout", type=positive_float, default=30.0, metavar="S")
     p.add_argument("--lead", type=float, default=0.5, metavar="S",
                    help="seconds from the start message to t0")
     p.add_argument("--lowlatency", action="store_true", help="Zenoh low-latency transport")
@@ -105,8 +107,6 @@ def run(args: argparse.Namespace) -> int:
     scenario = open_scenario(args.scenario)
     if args.steps is not None and args.steps < 1:
         raise SpecError(f"must be an integer >= 1, got {args.steps}", field="--steps")
-    if not args.time_scale > 0:
-        raise SpecError(f"must be > 0, got {args.time_scale}", field="--time-scale")
     if not 0 < args.window <= 1:
         raise SpecError(f"must be in (0, 1], got {args.window}", field="--window")
     cfg = RunConfig(time_scale=args.time_scale, steps=args.steps, window=args.window,

@@ -14,6 +14,7 @@ from rich.table import Table
 
 from protocol.errors import SpecError
 
+from .argtypes import positive_float
 from .library import open_scenario
 from .simulation import run_simulation, simulation_report
 
@@ -26,9 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "instants and compare inter-event steps with s(k,h).")
     p.add_argument("scenario", help="a scenario TOML file or a library name")
     p.add_argument("--steps", type=int, help="horizon in steps (default: the scenario's)")
-    p.add_argument("--h", type=float, help="sampling period (default: the scenario's)")
-    p.add_argument("--mu", type=float, help="observer gain (default: the scenario's)")
-    p.add_argument("--beta-budget", type=float, default=20.0, metavar="S",
+    p.add_argument("--h", type=positive_float, help="sampling period (default: the scenario's)")
+    p.add_argument("--mu", type=positive_float, help="observer gain (default: the scenario's)")
+    p.add_argument("--beta-budget", type=positive_float, default=20.0, metavar="S",
                    help="seconds the scan for Theorem 3's beta may take (default 20)")
     p.add_argument("--out", metavar="DIR", help="write result.npz, report.json and a figure")
     p.add_argument("--plot", metavar="FILE.png", help="write the error / inter-event figure")
@@ -40,14 +41,7 @@ def run(args: argparse.Namespace) -> int:
     sc = open_scenario(args.scenario)
     if args.steps is not None and args.steps < 1:
         raise SpecError(f"must be an integer >= 1, got {args.steps}", field="--steps")
-    for name in ("h", "mu"):
-        v = getattr(args, name)
-        if v is not None and not (math.isfinite(v) and v > 0):
-            raise SpecError(f"must be a finite number > 0, got {v!r}", field=f"--{name}")
     sc = sc.with_overrides(h=args.h, mu=args.mu, steps=args.steps)
-    if not (math.isfinite(args.beta_budget) and args.beta_budget > 0):
-        raise SpecError(f"must be a number of seconds > 0, got {args.beta_budget!r}",
-                        field="--beta-budget")
     run_ = run_simulation(sc, beta_time_budget=args.beta_budget)
     out = simulation_report(run_)
     res = run_.result

@@ -144,3 +144,14 @@ def test_simulate_beta_budget_marks_a_capped_beta(capsys: pytest.CaptureFixture[
     assert capped["beta_certified"] is False
     assert "CAP" in capped["bound"]["beta_method"]
     assert capped["beta"] <= full["beta"] + 1e-12   # a capped scan is a lower bound
+
+
+@pytest.mark.parametrize("argv, flag", [(["analyze", "paper-example-3", "--h", "nan"], "--h"),
+                                        (["simulate", "paper-example-3", "--mu", "-1"], "--mu"),
+                                        (["run", "paper-example-3", "--time-scale", "0"],
+                                         "--time-scale")])
+def test_bad_numeric_flags_exit_2_naming_the_flag(argv: list[str], flag: str,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"argument {flag}: must be a finite number > 0" in err
