@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/pytest -q
 
 run: $(STAMP)
 	$(BIN)/etswarm run scenarios/library/paper-example-3.toml --steps 10000 --time-scale 2

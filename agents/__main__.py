@@ -6,6 +6,6 @@ imports numpy and Zenoh only (a TOML scenario still imports ``protocol.spec``).
 
 import sys
 
-from agents.cli import main
+from etswarm.agents.cli import main
 
 sys.exit(main())

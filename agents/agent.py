@@ -27,8 +27,8 @@ import collections
 import logging
 from collections.abc import Callable
 
-from protocol.messages import Kind, MessageError, TelemetryMessage, VectorMessage, decode
-from protocol.observer import FollowerObserver, LeaderGenerator
+from etswarm.protocol.messages import Kind, MessageError, TelemetryMessage, VectorMessage, decode
+from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 
 from .clock import Clock, StepSchedule
 from .trace import TraceRecorder

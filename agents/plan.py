@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from protocol.graph import Topology
-from protocol.observer import FollowerObserver, LeaderGenerator
-from protocol.triggers import Trigger
+from etswarm.protocol.graph import Topology
+from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
+from etswarm.protocol.triggers import Trigger
 
 __all__ = ["SwarmPlan", "plan_from_scenario", "load_plan"]
 
@@ -125,7 +125,7 @@ def load_plan(path: str | Path) -> SwarmPlan:
 
 def plan_from_scenario(scenario: Any) -> SwarmPlan:
     """Build the plan of a :class:`protocol.spec.Scenario` (overrides already applied)."""
-    from protocol.discretize import zoh  # scipy: only where a scenario is turned into a plan
+    from etswarm.protocol.discretize import zoh  # scipy: only where a scenario is turned into a plan
 
     S = np.asarray(scenario.S(), dtype=float)
     h = float(scenario.observer.h)

@@ -38,8 +38,8 @@ from typing import Any
 
 import zenoh
 
-from protocol.keys import RUNNER, key, parse_key
-from protocol.messages import (
+from etswarm.protocol.keys import RUNNER, key, parse_key
+from etswarm.protocol.messages import (
     Kind,
     MessageError,
     StartMessage,
@@ -111,7 +111,7 @@ def load_any_plan(path: str | Path) -> SwarmPlan:
     p = Path(path)
     if p.suffix == ".npz":
         return load_plan(p)
-    from protocol.spec import load_scenario
+    from etswarm.protocol.spec import load_scenario
 
     return plan_from_scenario(load_scenario(p))
 

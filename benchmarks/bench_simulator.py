@@ -17,11 +17,11 @@ from collections.abc import Callable
 import numpy as np
 from scipy import sparse
 
-from protocol.discretize import zoh
-from protocol.graph import Topology, topology_from_edges
-from protocol.reference import simulate_agents
-from protocol.simulator import simulate
-from protocol.triggers import Trigger
+from etswarm.protocol.discretize import zoh
+from etswarm.protocol.graph import Topology, topology_from_edges
+from etswarm.protocol.reference import simulate_agents
+from etswarm.protocol.simulator import simulate
+from etswarm.protocol.triggers import Trigger
 
 S_EX3 = np.array([[0.0, 1.0], [-1.0, 0.0]])
 EDGES_EX3 = [[0, 1], [0, 2], [4, 1], [1, 2], [4, 3], [3, 4], [3, 2], [2, 3], [2, 4]]

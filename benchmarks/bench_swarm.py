@@ -32,8 +32,8 @@ PERIOD_NS = 1_000_000
 
 # -- helper processes --------------------------------------------------------------------------
 async def _paced_send(send: Any, count: int) -> None:
-    from agents.clock import real_clock
-    from protocol.messages import Kind, VectorMessage
+    from etswarm.agents.clock import real_clock
+    from etswarm.protocol.messages import Kind, VectorMessage
 
     clock = real_clock()
     t0 = clock.now_ns() + 200_000_000
@@ -51,8 +51,8 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
 
     import zenoh
 
-    from agents.agent import Inbox
-    from agents.zenoh_config import make_config
+    from etswarm.agents.agent import Inbox
+    from etswarm.agents.zenoh_config import make_config
 
     inbox = Inbox()
     done = threading.Event()
@@ -79,7 +79,7 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
 def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
     import zenoh
 
-    from agents.zenoh_config import make_config
+    from etswarm.agents.zenoh_config import make_config
 
     with zenoh.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
                                 lowlatency=lowlatency)) as session:
@@ -164,7 +164,7 @@ def _pair(recv_args: list[str], send_args: list[str], timeout: float = 60.0) -> 
 
 
 def latency_rows() -> list[dict[str, Any]]:
-    from scenarios.runner import free_tcp_port
+    from etswarm.scenarios.runner import free_tcp_port
 
     port = free_tcp_port()
     z = _pair(["zrecv", f"tcp/127.0.0.1:{port}", str(MESSAGES)],
@@ -212,9 +212,9 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
                            ) -> list[dict[str, Any]]:
     import os
 
-    from protocol.spec import load_scenario
-    from scenarios.report import reference_check, reference_result
-    from scenarios.runner import RunConfig, run_swarm
+    from etswarm.protocol.spec import load_scenario
+    from etswarm.scenarios.report import reference_check, reference_result
+    from etswarm.scenarios.runner import RunConfig, run_swarm
 
     if rt_priority and os.geteuid() != 0:
         return []
@@ -244,8 +244,8 @@ def fifty_rows(steps: int = 500) -> list[dict[str, Any]]:
     sys.path.insert(0, str(ROOT / "tests"))
     from swarmkit import random_scenario_toml
 
-    from protocol.spec import parse_scenario
-    from scenarios.runner import RunConfig, run_swarm
+    from etswarm.protocol.spec import parse_scenario
+    from etswarm.scenarios.runner import RunConfig, run_swarm
 
     sc = parse_scenario(random_scenario_toml(50, seed=11, steps=steps))
     with tempfile.TemporaryDirectory() as d:

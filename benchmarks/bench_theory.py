@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from protocol.brute_force import brute_force_gain_interval
-from protocol.gains import optimal_gain
-from protocol.sampling import Spectra, gain_interval, pair_geometry
-from protocol.sweep import sweep_periods
+from etswarm.protocol.brute_force import brute_force_gain_interval
+from etswarm.protocol.gains import optimal_gain
+from etswarm.protocol.sampling import Spectra, gain_interval, pair_geometry
+from etswarm.protocol.sweep import sweep_periods
 
 S1 = np.array([[0.0, 100.0], [-100.0, 0.0]])
 H1 = np.array([[2.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, -1.0, 2.0]])

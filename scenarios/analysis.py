@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from protocol.gains import optimal_gain, property1_bound, rho_at
-from protocol.sampling import (
+from etswarm.protocol.gains import optimal_gain, property1_bound, rho_at
+from etswarm.protocol.sampling import (
     SamplingReport,
     Spectra,
     analyze_sampling,
@@ -20,10 +20,10 @@ from protocol.sampling import (
     pair_geometry,
     sinusoidal_feasible_periods,
 )
-from protocol.scaling import fisher_fuller_scaling
-from protocol.spec import Scenario
-from protocol.spectra import robust_eigenvalues
-from protocol.sweep import sweep_periods
+from etswarm.protocol.scaling import fisher_fuller_scaling
+from etswarm.protocol.spec import Scenario
+from etswarm.protocol.spectra import robust_eigenvalues
+from etswarm.protocol.sweep import sweep_periods
 
 __all__ = ["analyze_scenario", "sweep_scenario", "effective_H", "pairs_table"]
 
@@ -140,7 +140,7 @@ def sweep_scenario(scenario: Scenario, h0: float, h1: float, n: int) -> dict[str
     spectra = Spectra.of(S, effective_H(scenario))
     sw = sweep_periods(spectra, h0, h1, n)
     geo = pair_geometry(spectra, sw.h)
-    from protocol.sampling import gain_interval  # local: keeps the import list short
+    from etswarm.protocol.sampling import gain_interval  # local: keeps the import list short
     lo, hi, feas = gain_interval(geo)
     og = optimal_gain(geo)
     if scenario.observer.D is not None:

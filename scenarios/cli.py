@@ -11,16 +11,16 @@ import argparse
 import importlib
 import sys
 
-from protocol.errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 __all__ = ["main", "entry", "COMMAND_MODULES"]
 
 #: subcommand modules, in the order ``etswarm --help`` lists them
 COMMAND_MODULES = [
-    "scenarios.cmd_analyze",
-    "scenarios.cmd_simulate",
-    "scenarios.cmd_run",
-    "scenarios.cmd_agent",
+    "etswarm.scenarios.cmd_analyze",
+    "etswarm.scenarios.cmd_simulate",
+    "etswarm.scenarios.cmd_run",
+    "etswarm.scenarios.cmd_agent",
 ]
 
 

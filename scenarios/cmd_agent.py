@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from agents.cli import add_arguments, options_from_args
-from agents.process import agent_main
+from etswarm.agents.cli import add_arguments, options_from_args
+from etswarm.agents.process import agent_main
 
 __all__ = ["add_parser", "run"]
 

@@ -10,8 +10,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from protocol.errors import SpecError
-from protocol.sampling import Spectra
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.sampling import Spectra
 
 from .analysis import analyze_scenario, effective_H, sweep_scenario
 from .argtypes import positive_float

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from protocol.errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 from .argtypes import positive_float
 

@@ -12,7 +12,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from protocol.errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 from .argtypes import positive_float
 from .library import open_scenario

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from protocol.errors import SpecError
-from protocol.spec import Scenario, load_scenario
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.spec import Scenario, load_scenario
 
 __all__ = ["LIBRARY", "library_names", "resolve_scenario", "open_scenario"]
 

@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from protocol.gains import optimal_gain, rho_at  # noqa: E402
-from protocol.sampling import Spectra, gain_interval, pair_geometry  # noqa: E402
+from etswarm.protocol.gains import optimal_gain, rho_at  # noqa: E402
+from etswarm.protocol.sampling import Spectra, gain_interval, pair_geometry  # noqa: E402
 
 __all__ = ["feasibility_map", "simulation_figure"]
 

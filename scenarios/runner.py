@@ -42,17 +42,16 @@ from typing import Any
 
 import zenoh
 
-from agents.lifecycle import run_until_signal
-from agents.plan import SwarmPlan, plan_from_scenario
-from agents.trace import load_trace
-from agents.zenoh_config import LOOPBACK_ANY_PORT, make_config
-from protocol.keys import RUNNER, key, parse_key
-from protocol.messages import StartMessage, StopMessage, TelemetryMessage, decode
+from etswarm.agents.lifecycle import run_until_signal
+from etswarm.agents.plan import SwarmPlan, plan_from_scenario
+from etswarm.agents.trace import load_trace
+from etswarm.agents.zenoh_config import LOOPBACK_ANY_PORT, make_config
+from etswarm.protocol.keys import RUNNER, key, parse_key
+from etswarm.protocol.messages import StartMessage, StopMessage, TelemetryMessage, decode
 
 __all__ = ["STAR_ABOVE", "RunConfig", "RunProgress", "SwarmRun", "SwarmError", "ChildSet",
            "run_swarm", "free_tcp_port", "make_run_id"]
 
-_PROJECT_ROOT = Path(__file__).resolve().parent.parent
 #: with topology "auto", swarms of more agents than this run as a star (router + clients):
 #: a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up with at n = 51
 STAR_ABOVE = 24
@@ -143,8 +142,6 @@ class ChildSet:
 
     def spawn(self, agent_id: int, argv: list[str], log_path: Path) -> None:
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(
-            [str(_PROJECT_ROOT), *filter(None, [env.get("PYTHONPATH")])])
         log = open(log_path, "wb")  # noqa: SIM115 - closed in close()
         self._logs[agent_id] = log
         self.log_paths[agent_id] = log_path
@@ -303,7 +300,7 @@ class _Runner:
         raise SwarmError(f"cannot listen on the rendezvous endpoint: {last}")
 
     def _agent_argv(self, i: int, endpoint: str) -> list[str]:
-        argv = [self.cfg.python, "-m", "agents", str(self.run_dir / "plan.npz"), "--id", str(i),
+        argv = [self.cfg.python, "-m", "etswarm.agents", str(self.run_dir / "plan.npz"), "--id", str(i),
                 "--connect", endpoint, "--listen", self.cfg.agent_listen,
                 "--run-id", self.run_id, "--parent-pid", str(os.getpid()),
                 "--ready-timeout", str(self.cfg.ready_timeout),

@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from protocol.bounds import BoundCheck, InterEventBound, check_inter_event_steps
-from protocol.simulator import SimulationResult, simulate
-from protocol.spec import Scenario
+from etswarm.protocol.bounds import BoundCheck, InterEventBound, check_inter_event_steps
+from etswarm.protocol.simulator import SimulationResult, simulate
+from etswarm.protocol.spec import Scenario
 
 from .analysis import effective_H
 

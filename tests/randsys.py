@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.graph import Topology
+from etswarm.protocol.graph import Topology
 
 
 def random_S(rng: np.random.Generator, n_blocks: int | None = None, *, transform: bool = True

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.agent import FollowerAgent, LeaderAgent
-from agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
-from agents.memory import MemoryBus
-from agents.plan import SwarmPlan, plan_from_scenario
-from agents.trace import TraceRecorder
-from protocol.keys import key
-from protocol.spec import load_scenario
+from etswarm.agents.agent import FollowerAgent, LeaderAgent
+from etswarm.agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
+from etswarm.agents.memory import MemoryBus
+from etswarm.agents.plan import SwarmPlan, plan_from_scenario
+from etswarm.agents.trace import TraceRecorder
+from etswarm.protocol.keys import key
+from etswarm.protocol.spec import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 LIBRARY = ROOT / "scenarios" / "library"
@@ -62,7 +62,7 @@ def virtual_swarm(plan: SwarmPlan, steps: int, *, period_s: float = 1e-3, window
 
 
 def reference(plan: SwarmPlan, steps: int):
-    from protocol.simulator import simulate
+    from etswarm.protocol.simulator import simulate
 
     return simulate(plan.S, plan.topology, h=plan.h, mu=plan.mu, d=plan.d,
                     triggers=list(plan.triggers), v0=plan.v0, eta0=plan.eta0, steps=steps)

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from agents.clock import LoopClock, StepSchedule, TimerfdClock, VirtualTimeLoop, timerfd_available
+from etswarm.agents.clock import LoopClock, StepSchedule, TimerfdClock, VirtualTimeLoop, timerfd_available
 
 
 def test_schedule():

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from swarmkit import ROOT, example3
 
-from agents.plan import load_plan, plan_from_scenario
-from agents.trace import TraceRecorder, load_trace
-from protocol.discretize import zoh
+from etswarm.agents.plan import load_plan, plan_from_scenario
+from etswarm.agents.trace import TraceRecorder, load_trace
+from etswarm.protocol.discretize import zoh
 
 
 def test_plan_round_trip_and_digest(tmp_path):
@@ -75,20 +75,20 @@ def _modules_after(code: str) -> set[str]:
 
 def test_protocol_stays_pure():
     # the wire modules on their own (protocol/__init__ imports its re-exports lazily)
-    mods = _modules_after("import protocol.keys, protocol.messages, protocol.observer")
+    mods = _modules_after("import etswarm.protocol.keys, etswarm.protocol.messages, etswarm.protocol.observer")
     for bad in ("zenoh", "asyncio", "socket", "selectors", "scenarios"):
         assert bad not in mods, bad
 
 
 def test_agents_import_protocol_only():
-    mods = _modules_after("import agents.process, agents.agent, agents.plan, agents.cli")
-    assert not any(m == "scenarios" or m.startswith("scenarios.") for m in mods)
+    mods = _modules_after("import etswarm.agents.process, etswarm.agents.agent, etswarm.agents.plan, etswarm.agents.cli")
+    assert not any(m.startswith("etswarm.scenarios") for m in mods)
 
 
 def test_agent_entry_point_starts_light():
     # what `python -m agents` imports before loading a plan.npz: no scipy, no pydantic
-    mods = _modules_after("import agents.process, agents.plan, agents.cli\n"
-                          "from agents.process import load_any_plan")
-    assert "zenoh" in mods and "protocol.observer" in mods
-    for heavy in ("scipy", "pydantic", "protocol.spec", "protocol.bounds"):
+    mods = _modules_after("import etswarm.agents.process, etswarm.agents.plan, etswarm.agents.cli\n"
+                          "from etswarm.agents.process import load_any_plan")
+    assert "zenoh" in mods and "etswarm.protocol.observer" in mods
+    for heavy in ("scipy", "pydantic", "etswarm.protocol.spec", "etswarm.protocol.bounds"):
         assert heavy not in mods, heavy

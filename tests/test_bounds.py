@@ -18,15 +18,15 @@ from hypothesis import strategies as st
 from scipy.linalg import block_diag
 from scipy.optimize import brentq
 
-from protocol.bounds import (
+from etswarm.protocol.bounds import (
     InterEventBound,
     TransientConstant,
     check_inter_event_steps,
     transient_constant,
 )
-from protocol.discretize import zoh
-from protocol.errors import DimensionError, SpecError
-from protocol.triggers import ExponentialEnvelope
+from etswarm.protocol.discretize import zoh
+from etswarm.protocol.errors import DimensionError, SpecError
+from etswarm.protocol.triggers import ExponentialEnvelope
 
 # ---------------------------------------------------------------------------------------------
 # Example 3 of the paper

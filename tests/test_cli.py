@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.cli import main
+from etswarm.scenarios.cli import main
 
 ANALYZE_KEYS = {"h", "feasible", "conditions", "mu_interval", "mu_optimal", "rho_optimal",
                 "rho_lower_bound", "rho_at_mu", "eig_H", "eig_S", "reasons"}
@@ -89,7 +89,7 @@ def test_bad_scenario_exits_2_without_traceback(case: str, tmp_path: Path) -> No
              for ln in text.splitlines()]
     p = tmp_path / "bad.toml"
     p.write_text("\n".join(lines))
-    r = subprocess.run([sys.executable, "-m", "scenarios", "analyze", str(p), "--json"],
+    r = subprocess.run([sys.executable, "-m", "etswarm", "analyze", str(p), "--json"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
@@ -101,7 +101,7 @@ def test_unreachable_follower_is_named(tmp_path: Path) -> None:
                                     "[2,4]]", "edges = [[0,1],[1,2],[4,3],[3,4]]")
     p = tmp_path / "cut.toml"
     p.write_text(text)
-    r = subprocess.run([sys.executable, "-m", "scenarios", "simulate", str(p)],
+    r = subprocess.run([sys.executable, "-m", "etswarm", "simulate", str(p)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "follower(s) 3, 4" in r.stderr
@@ -112,9 +112,9 @@ def test_protocol_imports_no_transport() -> None:
     source imports no socket, subprocess, threading, zenoh, asyncio, rich, and never prints."""
     import ast
 
-    code = ("import sys, pkgutil, importlib, protocol\n"
+    code = ("import sys, pkgutil, importlib\nimport etswarm.protocol as protocol\n"
             "for m in pkgutil.iter_modules(protocol.__path__):\n"
-            "    importlib.import_module('protocol.' + m.name)\n"
+            "    importlib.import_module('etswarm.protocol.' + m.name)\n"
             "bad = [m for m in ('zenoh', 'asyncio', 'rich') if m in sys.modules]\n"
             "print(','.join(bad))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

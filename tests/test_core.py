@@ -10,14 +10,14 @@ from randsys import random_S
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
-from protocol.brute_force import spectral_radius
-from protocol.discretize import phi1, zoh
-from protocol.errors import SpecError
-from protocol.observer import Broadcast, FollowerObserver, LeaderGenerator
-from protocol.sampling import Spectra, sinusoidal_feasible_periods
-from protocol.scaling import fisher_fuller_scaling
-from protocol.sweep import sweep_periods
-from protocol.triggers import Trigger, exponential_envelope
+from etswarm.protocol.brute_force import spectral_radius
+from etswarm.protocol.discretize import phi1, zoh
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.observer import Broadcast, FollowerObserver, LeaderGenerator
+from etswarm.protocol.sampling import Spectra, sinusoidal_feasible_periods
+from etswarm.protocol.scaling import fisher_fuller_scaling
+from etswarm.protocol.sweep import sweep_periods
+from etswarm.protocol.triggers import Trigger, exponential_envelope
 
 
 @pytest.mark.parametrize("seed", range(5))

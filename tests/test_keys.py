@@ -2,7 +2,7 @@
 
 import pytest
 
-from protocol.keys import KINDS, RUNNER, key, parse_key, valid_run_id
+from etswarm.protocol.keys import KINDS, RUNNER, key, parse_key, valid_run_id
 
 
 @pytest.mark.parametrize(("kind", "who", "expected"), [

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from protocol.messages import (
+from etswarm.protocol.messages import (
     MAGIC,
     VERSION,
     Kind,
@@ -20,7 +20,7 @@ from protocol.messages import (
     decode,
     vector_size,
 )
-from protocol.observer import Broadcast
+from etswarm.protocol.observer import Broadcast
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 u64 = st.integers(0, 2**64 - 1)

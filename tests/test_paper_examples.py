@@ -11,18 +11,18 @@ import math
 import numpy as np
 import pytest
 
-from protocol.brute_force import brute_force_gain_interval, build_F, spectral_radius
-from protocol.gains import optimal_gain
-from protocol.sampling import (
+from etswarm.protocol.brute_force import brute_force_gain_interval, build_F, spectral_radius
+from etswarm.protocol.gains import optimal_gain
+from etswarm.protocol.sampling import (
     Spectra,
     analyze_sampling,
     pair_geometry,
     sinusoidal_feasible_periods,
 )
-from protocol.spectra import robust_eigenvalues
-from protocol.sweep import sweep_periods
-from scenarios.library import open_scenario
-from scenarios.simulation import run_simulation
+from etswarm.protocol.spectra import robust_eigenvalues
+from etswarm.protocol.sweep import sweep_periods
+from etswarm.scenarios.library import open_scenario
+from etswarm.scenarios.simulation import run_simulation
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from randsys import random_S, random_topology
 
-from protocol.brute_force import build_F, spectral_radius
-from protocol.gains import optimal_gain, property1_bound, rho_at
-from protocol.sampling import (
+from etswarm.protocol.brute_force import build_F, spectral_radius
+from etswarm.protocol.gains import optimal_gain, property1_bound, rho_at
+from etswarm.protocol.sampling import (
     Spectra,
     analyze_sampling,
     continuous_time_gain_limit,
@@ -20,7 +20,7 @@ from protocol.sampling import (
     pair_geometry,
     q_set,
 )
-from protocol.spectra import robust_eigenvalues
+from etswarm.protocol.spectra import robust_eigenvalues
 
 
 def _brute_rho(F: np.ndarray) -> float:

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.errors import AssumptionError, DimensionError
-from protocol.graph import Topology, topology_from_edges
-from protocol.scaling import (
+from etswarm.protocol.errors import AssumptionError, DimensionError
+from etswarm.protocol.graph import Topology, topology_from_edges
+from etswarm.protocol.scaling import (
     IDENTITY_GAP,
     REAL_TOL,
     ScalingError,

@@ -18,12 +18,12 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy import sparse
 
-from protocol.discretize import zoh
-from protocol.errors import SpecError
-from protocol.graph import Topology, topology_from_edges
-from protocol.reference import simulate_agents
-from protocol.simulator import NonFiniteStateError, SimulationResult, simulate
-from protocol.triggers import TRIGGER_KINDS, Trigger
+from etswarm.protocol.discretize import zoh
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.graph import Topology, topology_from_edges
+from etswarm.protocol.reference import simulate_agents
+from etswarm.protocol.simulator import NonFiniteStateError, SimulationResult, simulate
+from etswarm.protocol.triggers import TRIGGER_KINDS, Trigger
 
 METHODS = ("pattern", "quiet")
 S_EX3 = np.array([[0.0, 1.0], [-1.0, 0.0]])

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.errors import AssumptionError, SpecError
-from protocol.spec import load_scenario, parse_scenario, scenario_from_dict
-from protocol.triggers import Trigger
+from etswarm.protocol.errors import AssumptionError, SpecError
+from etswarm.protocol.spec import load_scenario, parse_scenario, scenario_from_dict
+from etswarm.protocol.triggers import Trigger
 
 LIBRARY = Path(__file__).resolve().parents[1] / "scenarios" / "library"
 
@@ -343,7 +343,7 @@ def test_invalid_scenario_raises_precise_spec_error(text, match):
     with pytest.raises(SpecError, match=match) as info:
         parse_scenario(text, source="ex.toml")
     assert str(info.value).startswith("ex.toml: ")
-    assert type(info.value).__module__ == "protocol.errors"
+    assert type(info.value).__module__ == "etswarm.protocol.errors"
 
 
 def test_field_attribute_is_the_dotted_path():

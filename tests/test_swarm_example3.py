@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from swarmkit import ROOT, example3, reference
 
-from agents.plan import plan_from_scenario
+from etswarm.agents.plan import plan_from_scenario
 
 STEPS = 1200          # events: followers 1, 2 at step 578, followers 3, 4 at 1155
 TIME_SCALE = 8        # 8 ms of wall time per step: ~10 s
-CLI = "import sys; from scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 SIMULATE_KEYS = {"steps", "events", "total_events", "periodic_broadcasts", "gamma", "beta",
                  "s_star", "bound_violations", "min_inter_event_steps", "final_error"}
 
@@ -81,7 +81,7 @@ def test_bound_and_measures_reported(swarm_run):
 def test_report_renders(swarm_run):
     from rich.console import Console
 
-    from scenarios.report import render_report
+    from etswarm.scenarios.report import render_report
 
     report, _ = swarm_run
     console = Console(width=110, record=True, color_system=None)

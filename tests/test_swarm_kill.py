@@ -8,9 +8,9 @@ import time
 import pytest
 from swarmkit import ROOT, alive, children_of
 
-from agents.trace import load_trace
+from etswarm.agents.trace import load_trace
 
-CLI = "import sys; from scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def _start_runner(out, *extra):

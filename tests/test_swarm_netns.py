@@ -17,7 +17,7 @@ import sys
 import pytest
 from swarmkit import LIBRARY, ROOT, alive
 
-CLI = "import sys; from scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 STEPS, TIME_SCALE, PORT = 1200, 8, 7447
 A_IP, B_IP = "192.0.2.1", "192.0.2.2"
 
@@ -66,7 +66,7 @@ def test_agents_on_two_hosts(tmp_path, two_hosts):
     ns_a, ns_b = two_hosts
     run_id = f"netns-{os.getpid()}"
     scenario = str(LIBRARY / "paper-example-3.toml")
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = dict(os.environ)
     runner = subprocess.Popen(
         ["ip", "netns", "exec", ns_a, sys.executable, "-c", CLI, "run", scenario,
          "--steps", str(STEPS), "--time-scale", str(TIME_SCALE), "--json",
@@ -74,7 +74,7 @@ def test_agents_on_two_hosts(tmp_path, two_hosts):
          "--remote", "3,4", "--run-id", run_id, "--out", str(tmp_path / "run")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     remote = [subprocess.Popen(
-        ["ip", "netns", "exec", ns_b, sys.executable, "-m", "agents", scenario, "--id", str(i),
+        ["ip", "netns", "exec", ns_b, sys.executable, "-m", "etswarm.agents", scenario, "--id", str(i),
          "--connect", f"tcp/{A_IP}:{PORT}", "--listen", f"tcp/{B_IP}:0", "--run-id", run_id,
          "--trace-out", str(tmp_path / f"remote-{i}.npz")],
         stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"remote-{i}.log", "w"),  # noqa: SIM115

@@ -5,7 +5,7 @@ import sys
 
 from swarmkit import ROOT
 
-CLI = "import sys; from scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def test_missing_agents_are_named(tmp_path):

@@ -3,9 +3,9 @@
 import pytest
 from swarmkit import random_scenario_toml
 
-from protocol.spec import parse_scenario
-from scenarios.report import build_report, write_run_files
-from scenarios.runner import RunConfig, run_swarm
+from etswarm.protocol.spec import parse_scenario
+from etswarm.scenarios.report import build_report, write_run_files
+from etswarm.scenarios.runner import RunConfig, run_swarm
 
 STEPS = 250
 TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits

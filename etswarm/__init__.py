@@ -1,0 +1,1 @@
+"""etswarm: distributed mixed time- and event-triggered observers (placeholder, see API below)."""
