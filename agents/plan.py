@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from etswarm.protocol.graph import Topology
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 from etswarm.protocol.triggers import Trigger
@@ -125,7 +124,9 @@ def load_plan(path: str | Path) -> SwarmPlan:
 
 def plan_from_scenario(scenario: Any) -> SwarmPlan:
     """Build the plan of a :class:`protocol.spec.Scenario` (overrides already applied)."""
-    from etswarm.protocol.discretize import zoh  # scipy: only where a scenario is turned into a plan
+    from etswarm.protocol.discretize import (
+        zoh,  # scipy: only where a scenario is turned into a plan
+    )
 
     S = np.asarray(scenario.S(), dtype=float)
     h = float(scenario.observer.h)

@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
 from etswarm.protocol.keys import RUNNER, key, parse_key
 from etswarm.protocol.messages import (
     Kind,

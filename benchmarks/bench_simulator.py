@@ -15,13 +15,12 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from scipy import sparse
-
 from etswarm.protocol.discretize import zoh
 from etswarm.protocol.graph import Topology, topology_from_edges
-from etswarm.protocol.reference import simulate_agents
-from etswarm.protocol.simulator import simulate
+from etswarm.protocol.sim.reference import simulate_agents
+from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.triggers import Trigger
+from scipy import sparse
 
 S_EX3 = np.array([[0.0, 1.0], [-1.0, 0.0]])
 EDGES_EX3 = [[0, 1], [0, 2], [4, 1], [1, 2], [4, 3], [3, 4], [3, 2], [2, 3], [2, 4]]

@@ -50,7 +50,6 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
     import threading
 
     import zenoh
-
     from etswarm.agents.agent import Inbox
     from etswarm.agents.zenoh_config import make_config
 
@@ -78,7 +77,6 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
 
 def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
     import zenoh
-
     from etswarm.agents.zenoh_config import make_config
 
     with zenoh.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
@@ -242,10 +240,9 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
 
 def fifty_rows(steps: int = 500) -> list[dict[str, Any]]:
     sys.path.insert(0, str(ROOT / "tests"))
-    from swarmkit import random_scenario_toml
-
     from etswarm.protocol.spec import parse_scenario
     from etswarm.scenarios.runner import RunConfig, run_swarm
+    from swarmkit import random_scenario_toml
 
     sc = parse_scenario(random_scenario_toml(50, seed=11, steps=steps))
     with tempfile.TemporaryDirectory() as d:

@@ -11,11 +11,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
-
-from etswarm.protocol.brute_force import brute_force_gain_interval
-from etswarm.protocol.gains import optimal_gain
-from etswarm.protocol.sampling import Spectra, gain_interval, pair_geometry
-from etswarm.protocol.sweep import sweep_periods
+from etswarm.protocol.spectra import Spectra
+from etswarm.protocol.theory.brute_force import brute_force_gain_interval
+from etswarm.protocol.theory.gains import optimal_gain
+from etswarm.protocol.theory.sampling import gain_interval, pair_geometry
+from etswarm.protocol.theory.sweep import sweep_periods
 
 S1 = np.array([[0.0, 100.0], [-100.0, 0.0]])
 H1 = np.array([[2.0, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, -1.0, 2.0]])

@@ -22,12 +22,16 @@ enough to invent a graph phase :math:`\theta_i \ne 0` and change the feasible sa
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import eig
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["robust_eigenvalues", "EIG_SAFETY", "MAX_MERGE"]
+from .errors import SpecError
+
+__all__ = ["robust_eigenvalues", "Spectra", "EIG_SAFETY", "MAX_MERGE"]
 
 #: multiple of the first-order error bound within which computed eigenvalues are merged
 EIG_SAFETY = 16.0
@@ -106,3 +110,42 @@ def robust_eigenvalues(A: np.ndarray) -> np.ndarray:
     w = np.concatenate([w[w.imag == 0], pos, pos.conj()])
     order = np.lexsort((w.imag, w.real))
     return w[order]
+
+
+@dataclass(frozen=True)
+class Spectra:
+    r"""Distinct eigenvalues of :math:`H` (or :math:`DH`) and :math:`S` with multiplicities.
+
+    Everything Theorem 1 needs of the two matrices: by the Lemma of eq. (12) the eigenvalues of
+    :math:`F(\mu)` are :math:`e^{\lambda_q h} - \mu\lambda_i\int_0^h e^{\lambda_q\tau}d\tau`.
+    Only one of each conjugate pair of eigen-pairs :math:`(\lambda_i,\lambda_q)` and
+    :math:`(\bar\lambda_i,\bar\lambda_q)` is needed (they give conjugate eigenvalues of
+    :math:`F`); :attr:`pairs` lists the representatives as index pairs into ``lam_H``, ``lam_S``.
+    """
+
+    lam_H: np.ndarray
+    mult_H: np.ndarray
+    lam_S: np.ndarray
+    mult_S: np.ndarray
+    pairs: np.ndarray  # (P, 2) int: (index into lam_H, index into lam_S)
+
+    @classmethod
+    def of(cls, S: np.ndarray, H: np.ndarray) -> Spectra:
+        """The spectra of ``S`` and ``H`` (by :func:`robust_eigenvalues`), checked against
+        Assumption 1 (every eigenvalue of ``H`` in the open right half-plane)."""
+        lH, mH = np.unique(robust_eigenvalues(H), return_counts=True)
+        lS, mS = np.unique(robust_eigenvalues(S), return_counts=True)
+        if np.any(lH.real <= 0):
+            raise SpecError("every eigenvalue of H must have a positive real part (Assumption 1); "
+                            f"got {lH[lH.real <= 0]}", field="graph")
+        pairs = [(i, q) for i, li in enumerate(lH) for q, lq in enumerate(lS)
+                 if lq.imag > 0 or (lq.imag == 0 and li.imag >= 0)]
+        return cls(lH, mH, lS, mS, np.array(pairs, dtype=np.int64).reshape(-1, 2))
+
+    @property
+    def pair_lam_H(self) -> np.ndarray:
+        return self.lam_H[self.pairs[:, 0]]
+
+    @property
+    def pair_lam_S(self) -> np.ndarray:
+        return self.lam_S[self.pairs[:, 1]]

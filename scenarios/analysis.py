@@ -10,9 +10,10 @@ import math
 from typing import Any
 
 import numpy as np
-
-from etswarm.protocol.gains import optimal_gain, property1_bound, rho_at
-from etswarm.protocol.sampling import (
+from etswarm.protocol.spec import Scenario
+from etswarm.protocol.spectra import robust_eigenvalues
+from etswarm.protocol.theory.gains import optimal_gain, property1_bound, rho_at
+from etswarm.protocol.theory.sampling import (
     SamplingReport,
     Spectra,
     analyze_sampling,
@@ -20,10 +21,8 @@ from etswarm.protocol.sampling import (
     pair_geometry,
     sinusoidal_feasible_periods,
 )
-from etswarm.protocol.scaling import fisher_fuller_scaling
-from etswarm.protocol.spec import Scenario
-from etswarm.protocol.spectra import robust_eigenvalues
-from etswarm.protocol.sweep import sweep_periods
+from etswarm.protocol.theory.scaling import fisher_fuller_scaling
+from etswarm.protocol.theory.sweep import sweep_periods
 
 __all__ = ["analyze_scenario", "sweep_scenario", "effective_H", "pairs_table"]
 
@@ -140,7 +139,7 @@ def sweep_scenario(scenario: Scenario, h0: float, h1: float, n: int) -> dict[str
     spectra = Spectra.of(S, effective_H(scenario))
     sw = sweep_periods(spectra, h0, h1, n)
     geo = pair_geometry(spectra, sw.h)
-    from etswarm.protocol.sampling import gain_interval  # local: keeps the import list short
+    from etswarm.protocol.theory.sampling import gain_interval  # local: keeps the import list short
     lo, hi, feas = gain_interval(geo)
     og = optimal_gain(geo)
     if scenario.observer.D is not None:

@@ -7,11 +7,10 @@ import json
 import math
 from typing import Any
 
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.spectra import Spectra
 from rich.console import Console
 from rich.table import Table
-
-from etswarm.protocol.errors import SpecError
-from etswarm.protocol.sampling import Spectra
 
 from .analysis import analyze_scenario, effective_H, sweep_scenario
 from .argtypes import positive_float

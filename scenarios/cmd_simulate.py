@@ -9,10 +9,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from etswarm.protocol.errors import SpecError
 from rich.console import Console
 from rich.table import Table
-
-from etswarm.protocol.errors import SpecError
 
 from .argtypes import positive_float
 from .library import open_scenario

@@ -9,9 +9,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from etswarm.protocol.gains import optimal_gain, rho_at  # noqa: E402
-from etswarm.protocol.sampling import Spectra, gain_interval, pair_geometry  # noqa: E402
+from etswarm.protocol.spectra import Spectra  # noqa: E402
+from etswarm.protocol.theory.gains import optimal_gain, rho_at  # noqa: E402
+from etswarm.protocol.theory.sampling import gain_interval, pair_geometry  # noqa: E402
 
 __all__ = ["feasibility_map", "simulation_figure"]
 

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from etswarm.protocol.messages import vector_size
 
 __all__ = ["build_report", "write_run_files", "render_report", "reference_check",
@@ -57,7 +56,7 @@ def _pct(x: np.ndarray, q: float) -> float | None:
 
 def swarm_result(run: Any) -> Any:
     """The swarm's outcome as a :class:`protocol.simulator.SimulationResult` (from its traces)."""
-    from etswarm.protocol.simulator import SimulationResult
+    from etswarm.protocol.sim.simulator import SimulationResult
 
     N = run.plan.followers
     f = [run.traces[i] for i in range(1, N + 1)]
@@ -71,7 +70,7 @@ def swarm_result(run: Any) -> Any:
 
 def reference_result(run: Any) -> Any:
     """The exact in-process simulation (:func:`protocol.simulator.simulate`) of the same run."""
-    from etswarm.protocol.simulator import simulate
+    from etswarm.protocol.sim.simulator import simulate
 
     p = run.plan
     return simulate(p.S, p.topology, h=p.h, mu=p.mu, d=p.d, triggers=list(p.triggers),
@@ -119,7 +118,7 @@ def build_report(run: Any, scenario: Any, *, reference: Any = None) -> dict[str,
     ``scenario`` is the scenario the swarm ran (overrides applied); ``reference`` a
     :class:`protocol.simulator.SimulationResult` of it (default: simulated here).
     """
-    from etswarm.protocol.bounds import check_inter_event_steps
+    from etswarm.protocol.theory.bounds import check_inter_event_steps
 
     from .simulation import SimulationRun, simulation_report, theorem3_bound
 

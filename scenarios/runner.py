@@ -41,7 +41,6 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
 from etswarm.agents.lifecycle import run_until_signal
 from etswarm.agents.plan import SwarmPlan, plan_from_scenario
 from etswarm.agents.trace import load_trace

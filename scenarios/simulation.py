@@ -13,10 +13,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
-from etswarm.protocol.bounds import BoundCheck, InterEventBound, check_inter_event_steps
-from etswarm.protocol.simulator import SimulationResult, simulate
+from etswarm.protocol.sim.simulator import SimulationResult, simulate
 from etswarm.protocol.spec import Scenario
+from etswarm.protocol.theory.bounds import BoundCheck, InterEventBound, check_inter_event_steps
 
 from .analysis import effective_H
 

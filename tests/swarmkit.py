@@ -8,7 +8,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-
 from etswarm.agents.agent import FollowerAgent, LeaderAgent
 from etswarm.agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
 from etswarm.agents.memory import MemoryBus
@@ -62,7 +61,7 @@ def virtual_swarm(plan: SwarmPlan, steps: int, *, period_s: float = 1e-3, window
 
 
 def reference(plan: SwarmPlan, steps: int):
-    from etswarm.protocol.simulator import simulate
+    from etswarm.protocol.sim.simulator import simulate
 
     return simulate(plan.S, plan.topology, h=plan.h, mu=plan.mu, d=plan.d,
                     triggers=list(plan.triggers), v0=plan.v0, eta0=plan.eta0, steps=steps)

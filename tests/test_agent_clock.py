@@ -4,8 +4,13 @@ import asyncio
 import time
 
 import pytest
-
-from etswarm.agents.clock import LoopClock, StepSchedule, TimerfdClock, VirtualTimeLoop, timerfd_available
+from etswarm.agents.clock import (
+    LoopClock,
+    StepSchedule,
+    TimerfdClock,
+    VirtualTimeLoop,
+    timerfd_available,
+)
 
 
 def test_schedule():

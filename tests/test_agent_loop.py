@@ -2,13 +2,12 @@
 
 import numpy as np
 import pytest
-from swarmkit import example3_plan, reference, virtual_swarm
-
 from etswarm.agents.agent import FollowerAgent
 from etswarm.agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
 from etswarm.agents.trace import TraceRecorder
 from etswarm.protocol.keys import key
 from etswarm.protocol.messages import Kind, VectorMessage, decode
+from swarmkit import example3_plan, reference, virtual_swarm
 
 STEPS = 1200  # Example 3: followers 1, 2 fire at 578, followers 3, 4 at 1155
 

@@ -5,11 +5,10 @@ import sys
 
 import numpy as np
 import pytest
-from swarmkit import ROOT, example3
-
 from etswarm.agents.plan import load_plan, plan_from_scenario
 from etswarm.agents.trace import TraceRecorder, load_trace
 from etswarm.protocol.discretize import zoh
+from swarmkit import ROOT, example3
 
 
 def test_plan_round_trip_and_digest(tmp_path):
@@ -90,5 +89,5 @@ def test_agent_entry_point_starts_light():
     mods = _modules_after("import etswarm.agents.process, etswarm.agents.plan, etswarm.agents.cli\n"
                           "from etswarm.agents.process import load_any_plan")
     assert "zenoh" in mods and "etswarm.protocol.observer" in mods
-    for heavy in ("scipy", "pydantic", "etswarm.protocol.spec", "etswarm.protocol.bounds"):
+    for heavy in ("scipy", "pydantic", "etswarm.protocol.spec", "etswarm.protocol.theory.bounds"):
         assert heavy not in mods, heavy

@@ -13,20 +13,19 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.linalg import block_diag
-from scipy.optimize import brentq
-
-from etswarm.protocol.bounds import (
+from etswarm.protocol.discretize import zoh
+from etswarm.protocol.errors import DimensionError, SpecError
+from etswarm.protocol.theory.bounds import (
     InterEventBound,
     TransientConstant,
     check_inter_event_steps,
     transient_constant,
 )
-from etswarm.protocol.discretize import zoh
-from etswarm.protocol.errors import DimensionError, SpecError
 from etswarm.protocol.triggers import ExponentialEnvelope
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.linalg import block_diag
+from scipy.optimize import brentq
 
 # ---------------------------------------------------------------------------------------------
 # Example 3 of the paper

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from etswarm.scenarios.cli import main
 
 ANALYZE_KEYS = {"h", "feasible", "conditions", "mu_interval", "mu_optimal", "rho_optimal",
@@ -113,8 +112,8 @@ def test_protocol_imports_no_transport() -> None:
     import ast
 
     code = ("import sys, pkgutil, importlib\nimport etswarm.protocol as protocol\n"
-            "for m in pkgutil.iter_modules(protocol.__path__):\n"
-            "    importlib.import_module('etswarm.protocol.' + m.name)\n"
+            "for m in pkgutil.walk_packages(protocol.__path__, 'etswarm.protocol.'):\n"
+            "    importlib.import_module(m.name)\n"
             "bad = [m for m in ('zenoh', 'asyncio', 'rich') if m in sys.modules]\n"
             "print(','.join(bad))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
@@ -122,7 +121,7 @@ def test_protocol_imports_no_transport() -> None:
     assert r.stdout.strip() == ""
     forbidden = {"socket", "subprocess", "threading", "zenoh", "asyncio", "rich", "multiprocessing"}
     root = Path(__file__).resolve().parents[1] / "protocol"
-    for f in sorted(root.glob("*.py")):
+    for f in sorted(root.rglob("*.py")):
         tree = ast.parse(f.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):

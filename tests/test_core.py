@@ -6,18 +6,18 @@ import math
 
 import numpy as np
 import pytest
-from randsys import random_S
-from scipy.integrate import quad_vec
-from scipy.linalg import expm
-
-from etswarm.protocol.brute_force import spectral_radius
 from etswarm.protocol.discretize import phi1, zoh
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.observer import Broadcast, FollowerObserver, LeaderGenerator
-from etswarm.protocol.sampling import Spectra, sinusoidal_feasible_periods
-from etswarm.protocol.scaling import fisher_fuller_scaling
-from etswarm.protocol.sweep import sweep_periods
+from etswarm.protocol.spectra import Spectra
+from etswarm.protocol.theory.brute_force import spectral_radius
+from etswarm.protocol.theory.sampling import sinusoidal_feasible_periods
+from etswarm.protocol.theory.scaling import fisher_fuller_scaling
+from etswarm.protocol.theory.sweep import sweep_periods
 from etswarm.protocol.triggers import Trigger, exponential_envelope
+from randsys import random_S
+from scipy.integrate import quad_vec
+from scipy.linalg import expm
 
 
 @pytest.mark.parametrize("seed", range(5))

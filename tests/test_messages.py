@@ -5,9 +5,6 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
-
 from etswarm.protocol.messages import (
     MAGIC,
     VERSION,
@@ -21,6 +18,8 @@ from etswarm.protocol.messages import (
     vector_size,
 )
 from etswarm.protocol.observer import Broadcast
+from hypothesis import given
+from hypothesis import strategies as st
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 u64 = st.integers(0, 2**64 - 1)

@@ -10,17 +10,15 @@ import math
 
 import numpy as np
 import pytest
-
-from etswarm.protocol.brute_force import brute_force_gain_interval, build_F, spectral_radius
-from etswarm.protocol.gains import optimal_gain
-from etswarm.protocol.sampling import (
-    Spectra,
+from etswarm.protocol.spectra import Spectra, robust_eigenvalues
+from etswarm.protocol.theory.brute_force import brute_force_gain_interval, build_F, spectral_radius
+from etswarm.protocol.theory.gains import optimal_gain
+from etswarm.protocol.theory.sampling import (
     analyze_sampling,
     pair_geometry,
     sinusoidal_feasible_periods,
 )
-from etswarm.protocol.spectra import robust_eigenvalues
-from etswarm.protocol.sweep import sweep_periods
+from etswarm.protocol.theory.sweep import sweep_periods
 from etswarm.scenarios.library import open_scenario
 from etswarm.scenarios.simulation import run_simulation
 

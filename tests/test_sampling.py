@@ -8,19 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from randsys import random_S, random_topology
-
-from etswarm.protocol.brute_force import build_F, spectral_radius
-from etswarm.protocol.gains import optimal_gain, property1_bound, rho_at
-from etswarm.protocol.sampling import (
-    Spectra,
+from etswarm.protocol.spectra import Spectra, robust_eigenvalues
+from etswarm.protocol.theory.brute_force import build_F, spectral_radius
+from etswarm.protocol.theory.gains import optimal_gain, property1_bound, rho_at
+from etswarm.protocol.theory.sampling import (
     analyze_sampling,
     continuous_time_gain_limit,
     gain_interval,
     pair_geometry,
     q_set,
 )
-from etswarm.protocol.spectra import robust_eigenvalues
+from randsys import random_S, random_topology
 
 
 def _brute_rho(F: np.ndarray) -> float:

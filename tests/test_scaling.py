@@ -6,12 +6,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from etswarm.protocol.errors import AssumptionError, DimensionError
 from etswarm.protocol.graph import Topology, topology_from_edges
-from etswarm.protocol.scaling import (
+from etswarm.protocol.theory.scaling import (
     IDENTITY_GAP,
     REAL_TOL,
     ScalingError,
@@ -22,6 +19,8 @@ from etswarm.protocol.scaling import (
     spectral_robustness,
     spectral_separation,
 )
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 # Example 1 (Fig. 1 of the paper): 0->1, 3->2, 1->3, 2->1, 2->3.
 EX1_EDGES = [[0, 1], [3, 2], [1, 3], [2, 1], [2, 3]]

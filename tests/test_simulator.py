@@ -14,16 +14,15 @@ from functools import cache
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
-from hypothesis import strategies as st
-from scipy import sparse
-
 from etswarm.protocol.discretize import zoh
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.graph import Topology, topology_from_edges
-from etswarm.protocol.reference import simulate_agents
-from etswarm.protocol.simulator import NonFiniteStateError, SimulationResult, simulate
+from etswarm.protocol.sim.reference import simulate_agents
+from etswarm.protocol.sim.simulator import NonFiniteStateError, SimulationResult, simulate
 from etswarm.protocol.triggers import TRIGGER_KINDS, Trigger
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from scipy import sparse
 
 METHODS = ("pattern", "quiet")
 S_EX3 = np.array([[0.0, 1.0], [-1.0, 0.0]])

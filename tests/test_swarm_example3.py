@@ -6,9 +6,8 @@ import sys
 
 import numpy as np
 import pytest
-from swarmkit import ROOT, example3, reference
-
 from etswarm.agents.plan import plan_from_scenario
+from swarmkit import ROOT, example3, reference
 
 STEPS = 1200          # events: followers 1, 2 at step 578, followers 3, 4 at 1155
 TIME_SCALE = 8        # 8 ms of wall time per step: ~10 s
@@ -79,9 +78,8 @@ def test_bound_and_measures_reported(swarm_run):
 
 
 def test_report_renders(swarm_run):
-    from rich.console import Console
-
     from etswarm.scenarios.report import render_report
+    from rich.console import Console
 
     report, _ = swarm_run
     console = Console(width=110, record=True, color_system=None)

@@ -1,11 +1,10 @@
 """20 followers on a random digraph as 21 processes on localhost; the report checks the bound."""
 
 import pytest
-from swarmkit import random_scenario_toml
-
 from etswarm.protocol.spec import parse_scenario
 from etswarm.scenarios.report import build_report, write_run_files
 from etswarm.scenarios.runner import RunConfig, run_swarm
+from swarmkit import random_scenario_toml
 
 STEPS = 250
 TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits

@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import SpecError
+from ..errors import SpecError
+from ..spectra import Spectra
 from .gains import optimal_gain
-from .sampling import Spectra, analyze_sampling, feasible_mask, pair_geometry
+from .sampling import analyze_sampling, feasible_mask, pair_geometry
 
 __all__ = ["Boundary", "PeriodSweep", "sweep_periods", "POINTS_PER_TURN"]
 

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from .observer import FollowerObserver, LeaderGenerator
+from ..observer import FollowerObserver, LeaderGenerator
+from ..triggers import Trigger
 from .simulator import _E_OVERFLOW, _V_OVERFLOW, NonFiniteStateError, SimulationResult, _prepare
-from .triggers import Trigger
 
 __all__ = ["simulate_agents"]
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import schur, solve_sylvester
 
-from .errors import SpecError
-from .validate import as_matrix
+from ..errors import SpecError
+from ..validate import as_matrix
 
 __all__ = ["TransientConstant", "transient_constant"]
 

@@ -56,10 +56,10 @@ from typing import Literal
 import numpy as np
 from scipy import sparse
 
-from .discretize import zoh
-from .errors import SpecError
-from .triggers import Trigger
-from .validate import as_matrix, as_vector
+from ..discretize import zoh
+from ..errors import SpecError
+from ..triggers import Trigger
+from ..validate import as_matrix, as_vector
 
 __all__ = ["SimulationResult", "NonFiniteStateError", "simulate"]
 

@@ -43,12 +43,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .discretize import phi1
-from .errors import SpecError
-from .spectra import robust_eigenvalues
+from ..discretize import phi1
+from ..errors import SpecError
+from ..spectra import Spectra
 
 __all__ = [
-    "Spectra", "PairGeometry", "pair_geometry", "q_set", "feasible_mask", "gain_interval",
+    "PairGeometry", "pair_geometry", "q_set", "feasible_mask", "gain_interval",
     "EigenPairReport", "SamplingReport", "analyze_sampling", "continuous_time_gain_limit",
     "sinusoidal_feasible_periods",
 ]
@@ -63,46 +63,6 @@ def q_set(lam: complex) -> int:
     if lam.real < 0:
         return 2
     return 3 if lam.imag != 0 else 4
-
-
-@dataclass(frozen=True)
-class Spectra:
-    r"""Distinct eigenvalues of :math:`H` (or :math:`DH`) and :math:`S` with multiplicities.
-
-    Only one of each conjugate pair of eigen-pairs :math:`(\lambda_i,\lambda_q)` and
-    :math:`(\bar\lambda_i,\bar\lambda_q)` is needed (they give conjugate eigenvalues of
-    :math:`F`); :attr:`pairs` lists the representatives as index pairs into ``lam_H``, ``lam_S``.
-    """
-
-    lam_H: np.ndarray
-    mult_H: np.ndarray
-    lam_S: np.ndarray
-    mult_S: np.ndarray
-    pairs: np.ndarray  # (P, 2) int: (index into lam_H, index into lam_S)
-
-    @classmethod
-    def of(cls, S: np.ndarray, H: np.ndarray) -> Spectra:
-        lH, mH = _distinct(robust_eigenvalues(H))
-        lS, mS = _distinct(robust_eigenvalues(S))
-        if np.any(lH.real <= 0):
-            raise SpecError("every eigenvalue of H must have a positive real part (Assumption 1); "
-                            f"got {lH[lH.real <= 0]}", field="graph")
-        pairs = [(i, q) for i, li in enumerate(lH) for q, lq in enumerate(lS)
-                 if lq.imag > 0 or (lq.imag == 0 and li.imag >= 0)]
-        return cls(lH, mH, lS, mS, np.array(pairs, dtype=np.int64).reshape(-1, 2))
-
-    @property
-    def pair_lam_H(self) -> np.ndarray:
-        return self.lam_H[self.pairs[:, 0]]
-
-    @property
-    def pair_lam_S(self) -> np.ndarray:
-        return self.lam_S[self.pairs[:, 1]]
-
-
-def _distinct(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    vals, counts = np.unique(w, return_counts=True)
-    return vals, counts
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
-from .errors import AssumptionError
-from .validate import as_matrix
+from ..errors import AssumptionError
+from ..validate import as_matrix
 
 __all__ = [
     "IDENTITY_GAP",

@@ -48,11 +48,11 @@ from typing import Any
 
 import numpy as np
 
-from .discretize import zoh
-from .errors import DimensionError, SpecError
+from ..discretize import zoh
+from ..errors import DimensionError, SpecError
+from ..triggers import ExponentialEnvelope
+from ..validate import as_matrix
 from .transient import TransientConstant, transient_constant
-from .triggers import ExponentialEnvelope
-from .validate import as_matrix
 
 __all__ = [
     "TransientConstant",
