@@ -8,7 +8,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: test run bench lint venv clean
+.PHONY: test run bench lint structure venv clean
 
 venv: $(STAMP)
 
@@ -22,14 +22,17 @@ test: $(STAMP)
 	$(BIN)/pytest -q
 
 run: $(STAMP)
-	$(BIN)/etswarm run scenarios/library/paper-example-3.toml --steps 10000 --time-scale 2
+	$(BIN)/etswarm run paper-example-3 --steps 10000 --time-scale 2
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
 
+structure: $(STAMP)
+	$(BIN)/python tests/importgraph.py
+
 lint: $(STAMP)
-	$(BIN)/ruff check protocol agents scenarios tests benchmarks
-	$(BIN)/mypy protocol
+	$(BIN)/ruff check protocol agents scenarios etswarm tests benchmarks
+	$(BIN)/mypy protocol agents
 
 clean:
 	rm -rf $(VENV) build *.egg-info

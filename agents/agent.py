@@ -18,7 +18,8 @@ Decisions are made at :math:`t_0..t_K` and updates up to :math:`t_K`, as in
 
 The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
 :meth:`Inbox.put` (an append to a deque: no wake-up of the loop per message); the loop drains it
-once per step. ``publish(payload, send_unix_ns)`` is the transport's send.
+once per step. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts the
+send time in the publication's attachment).
 """
 
 from __future__ import annotations
@@ -27,7 +28,14 @@ import collections
 import logging
 from collections.abc import Callable
 
-from etswarm.protocol.messages import Kind, MessageError, TelemetryMessage, VectorMessage, decode
+from etswarm.protocol.messages import (
+    Kind,
+    MessageError,
+    TelemetryMessage,
+    VectorMessage,
+    decode,
+    decode_send_time,
+)
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 
 from .clock import Clock, StepSchedule
@@ -42,19 +50,25 @@ Publish = Callable[[bytes, int], None]
 
 
 class Inbox:
-    """Messages handed over from transport threads: ``(payload, send_ns, recv_ns)``."""
+    """Publications handed over from transport threads; a transport sink (:meth:`put`).
+
+    :meth:`put` only appends (``deque.append`` is thread-safe and wakes nobody); the loop
+    drains once per step, decoding each send-time attachment there, off the receive path.
+    """
 
     def __init__(self) -> None:
-        self._q: collections.deque[tuple[bytes, int, int]] = collections.deque()
+        self._q: collections.deque[tuple[bytes, bytes | None, int]] = collections.deque()
 
-    def put(self, payload: bytes, send_ns: int, recv_ns: int) -> None:
-        self._q.append((payload, send_ns, recv_ns))  # deque.append is thread-safe
+    def put(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
+        self._q.append((payload, attachment, recv_ns))
 
     def drain(self) -> list[tuple[bytes, int, int]]:
+        """Everything received so far as ``(payload, send_ns, recv_ns)``, oldest first."""
         out = []
         q = self._q
         while q:
-            out.append(q.popleft())
+            payload, att, recv_ns = q.popleft()
+            out.append((payload, decode_send_time(att), recv_ns))
         return out
 
 

@@ -1,21 +1,35 @@
-"""Arguments of ``etswarm agent`` (also ``python -m agents``: faster, no ``scenarios`` import).
+"""One agent process: its arguments, and its entry point (``python -m etswarm.agents``).
 
 ``etswarm agent SCENARIO --id I [--connect EP ...] [--listen EP ...] [--run-id R]`` runs one
 agent: ``I = 0`` is the leader, ``1..N`` the followers. ``SCENARIO`` is a scenario TOML or a run
 directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>`` and
-``--listen tcp/<this-host's-address>:0`` (an address the other hosts can reach);
+``--listen tcp/<this host's address>:0`` (an address the other hosts can reach);
 ``--multicast`` turns on Zenoh multicast scouting (off by default).
+
+``python -m etswarm.agents`` starts light: a ``plan.npz`` needs numpy and Zenoh only (no scipy,
+no pydantic), which matters when a runner starts dozens of agents on two cores.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
+import sys
 from pathlib import Path
 
-from .process import AgentOptions, agent_main
-from .zenoh_config import LOOPBACK_ANY_PORT
+from etswarm.protocol.problem import Problem
 
-__all__ = ["add_arguments", "options_from_args", "main"]
+from .clock import real_clock
+from .lifecycle import run_until_signal
+from .oshooks import set_parent_death_signal, set_realtime_priority
+from .process import AgentOptions, run_agent_over
+from .zenoh_config import LOOPBACK_ANY_PORT, make_config
+
+__all__ = ["add_arguments", "options_from_args", "load_any_plan", "run_agent", "agent_main",
+           "main"]
+
+log = logging.getLogger("etswarm.agent")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,8 +73,53 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
                         start_timeout=args.start_timeout, rt_priority=args.rt_priority)
 
 
+def load_any_plan(path: str | Path) -> Problem:
+    """A ``plan.npz`` (fast: numpy only) or a scenario TOML (via :mod:`etswarm.protocol.spec`)."""
+    p = Path(path)
+    if p.suffix == ".npz":
+        return Problem.load(p)
+    from etswarm.protocol.spec import load_scenario
+
+    return Problem.from_scenario(load_scenario(p))
+
+
+async def run_agent(problem: Problem, opts: AgentOptions) -> int:
+    """Run one agent over a Zenoh session built from ``opts``; the session is always closed."""
+    from .zenoh_transport import ZenohTransport
+
+    listen = [] if opts.mode == "client" else opts.listen
+    conf = make_config(listen=listen, connect=opts.connect, mode=opts.mode,
+                       multicast=opts.multicast, multicast_interface=opts.multicast_interface,
+                       lowlatency=opts.lowlatency)
+    clock = real_clock()
+    transport = ZenohTransport.open(conf)
+    try:
+        return await run_agent_over(problem, opts, transport, clock)
+    finally:
+        clock.close()
+        transport.close()
+
+
+def agent_main(plan_path: str | Path, opts: AgentOptions) -> int:
+    """Process entry: logging, parent-death signal, plan, signals, :func:`run_agent`."""
+    logging.basicConfig(level=os.environ.get("ETSWARM_LOG", "INFO"), stream=sys.stderr,
+                        format=f"%(asctime)s agent[{opts.agent_id}] %(levelname)s %(message)s")
+    if opts.parent_pid is not None:
+        set_parent_death_signal(opts.parent_pid)
+    problem = load_any_plan(plan_path)
+    if opts.rt_priority:
+        set_realtime_priority(opts.rt_priority)
+    code, sig = run_until_signal(lambda: run_agent(problem, opts))
+    if sig is not None:
+        log.info("agent %d stopped by signal %d", opts.agent_id, sig)
+        return 128 + sig
+    assert code is not None
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agents", description="Run one swarm agent.")
+    p = argparse.ArgumentParser(prog="python -m etswarm.agents",
+                                description="Run one swarm agent.", allow_abbrev=False)
     add_arguments(p)
     args = p.parse_args(argv)
     return agent_main(args.scenario, options_from_args(args))

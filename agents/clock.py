@@ -126,6 +126,7 @@ class TimerfdClock:
         return time.time_ns()
 
     def _arm(self, t_ns: int) -> None:
+        assert _LIBC is not None
         spec = _Itimerspec()
         spec.it_value.tv_sec, spec.it_value.tv_nsec = divmod(max(int(t_ns), 1), 1_000_000_000)
         if _LIBC.timerfd_settime(self._fd, _TFD_TIMER_ABSTIME, ctypes.byref(spec), None) != 0:

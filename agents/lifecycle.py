@@ -1,7 +1,9 @@
-"""``asyncio.run`` with a graceful stop: SIGINT and SIGTERM cancel the main task.
+"""The two waits every process of a swarm needs: a graceful stop on signals, and "the first of".
 
-Shared by the agent process and the swarm runner, so both turn a signal into the same clean
-shutdown (every ``finally`` runs: sessions closed, traces written, children ended).
+:func:`run_until_signal` is ``asyncio.run`` where SIGINT and SIGTERM cancel the main task, so an
+agent and the runner turn a signal into the same clean shutdown (every ``finally`` runs:
+sessions closed, traces written, children ended). :func:`wait_first` waits for the first of
+several events (the runner's start, its stop, its disappearance), with a timeout.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import signal
 from collections.abc import Awaitable, Callable
 from typing import TypeVar
 
-__all__ = ["run_until_signal"]
+__all__ = ["run_until_signal", "wait_first"]
 
 T = TypeVar("T")
 
@@ -38,3 +40,24 @@ def run_until_signal(main: Callable[[], Awaitable[T]]) -> tuple[T | None, int | 
         return asyncio.run(guarded()), None
     except asyncio.CancelledError:
         return None, (received[0] if received else int(signal.SIGTERM))
+
+
+async def wait_first(*events: asyncio.Event | asyncio.Future[object],
+                     timeout: float | None = None) -> int | None:
+    """Wait until one of ``events`` (events or futures) is set/done; return its position, or
+    ``None`` after ``timeout`` seconds. Nothing is left running."""
+    for i, ev in enumerate(events):
+        if ev.is_set() if isinstance(ev, asyncio.Event) else ev.done():
+            return i
+    waiters = [asyncio.ensure_future(ev.wait()) if isinstance(ev, asyncio.Event)
+               else asyncio.ensure_future(asyncio.shield(ev)) for ev in events]
+    try:
+        done, _ = await asyncio.wait(waiters, timeout=timeout,
+                                     return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for w in waiters:
+            w.cancel()
+    for i, w in enumerate(waiters):
+        if w in done:
+            return i
+    return None

@@ -1,46 +1,160 @@
-"""An in-memory transport for tests: a key -> subscribers bus with programmable delays.
+"""An in-memory network of transports on one event loop, with programmable delays.
 
-Runs on one event loop (typically :class:`~agents.clock.VirtualTimeLoop`): ``publish`` schedules
-each delivery with ``loop.call_at(now + delay)``, where ``delay(key, payload)`` returns seconds
-(default 0), so tests can make a given broadcast late on purpose. The same ``Publish`` /
-``Inbox.put`` interfaces as the Zenoh transport, so the agent code is the same.
+:class:`MemoryNetwork` plays Zenoh's part for tests and in-process swarms: every
+:meth:`MemoryNetwork.session` is a :class:`MemoryTransport` (the same
+:class:`~etswarm.agents.transport.Transport` protocol as a Zenoh session), with key expressions
+matched by :func:`~etswarm.protocol.keys.key_matches`, liveliness tokens whose watchers see
+history, appearance and — when a session closes — disappearance, queryables and queries.
+Deliveries are scheduled with ``loop.call_at(now + delay(key, payload))``; under
+:class:`~etswarm.agents.clock.VirtualTimeLoop` a whole swarm of thousands of steps runs in
+milliseconds, exactly reproducibly, and a test can make any publication late on purpose.
 """
 
 from __future__ import annotations
 
 import asyncio
-from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
-from .agent import Publish
+from etswarm.protocol.keys import key_matches
 
-__all__ = ["MemoryBus"]
+from .transport import PresenceSink, Query, Reply, Sink
 
-Sink = Callable[[bytes, int, int], None]
+__all__ = ["MemoryNetwork", "MemoryTransport"]
+
+Delay = Callable[[str, bytes], float]
 
 
-class MemoryBus:
-    """Exact-key publish/subscribe on one loop, with per-message delivery delays."""
+@dataclass(eq=False)
+class _Query:
+    replies: list[Reply] = field(default_factory=list)
+    done: asyncio.Event = field(default_factory=asyncio.Event)
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, *,
-                 delay: Callable[[str, bytes], float] | None = None,
+    def reply(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
+        self.replies.append(Reply(key, bytes(payload), attachment))
+
+    def reply_err(self, message: str) -> None:
+        pass
+
+    def drop(self) -> None:
+        self.done.set()
+
+
+class MemoryNetwork:
+    """The shared medium of several :class:`MemoryTransport` sessions on one loop.
+
+    ``delay(key, payload)`` is the delivery delay in seconds (default 0); ``sent`` records
+    every publication ``(key, payload)`` in order.
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, *, delay: Delay | None = None,
                  now_ns: Callable[[], int] | None = None):
-        self._loop = loop
-        self._subs: dict[str, list[Sink]] = defaultdict(list)
-        self._delay = delay or (lambda key, payload: 0.0)
-        self._now_ns = now_ns or (lambda: round(loop.time() * 1e9))
+        self.loop = loop
+        self.delay: Delay = delay or (lambda key, payload: 0.0)
+        self.now_ns = now_ns or (lambda: round(loop.time() * 1e9))
         self.sent: list[tuple[str, bytes]] = []
+        self._subs: list[tuple[str, Sink, MemoryTransport]] = []
+        self._watchers: list[tuple[str, PresenceSink, MemoryTransport]] = []
+        self._tokens: list[tuple[str, MemoryTransport]] = []
+        self._queryables: list[tuple[str, Callable[[Query], None], MemoryTransport]] = []
 
-    def subscribe(self, key: str, sink: Sink) -> None:
-        self._subs[key].append(sink)
+    def session(self, name: str = "") -> MemoryTransport:
+        return MemoryTransport(self, name)
 
-    def publisher(self, key: str) -> Publish:
-        def publish(payload: bytes, send_ns: int) -> None:
-            self.sent.append((key, payload))
-            d = float(self._delay(key, payload))
-            for sink in self._subs.get(key, ()):
-                self._loop.call_at(self._loop.time() + d, self._deliver, sink, payload, send_ns)
-        return publish
+    # -- used by the sessions ----------------------------------------------------------------
+    def publish(self, key: str, payload: bytes, attachment: bytes | None) -> None:
+        self.sent.append((key, payload))
+        d = float(self.delay(key, payload))
+        for expr, sink, owner in list(self._subs):
+            if key_matches(expr, key):
+                self.loop.call_at(self.loop.time() + d, self._deliver, sink, owner, payload,
+                                  attachment)
 
-    def _deliver(self, sink: Sink, payload: bytes, send_ns: int) -> None:
-        sink(payload, send_ns, self._now_ns())
+    def _deliver(self, sink: Sink, owner: MemoryTransport, payload: bytes,
+                 attachment: bytes | None) -> None:
+        if not owner.closed:
+            sink(payload, attachment, self.now_ns())
+
+    def presence(self, key: str, alive: bool) -> None:
+        for expr, sink, owner in list(self._watchers):
+            if key_matches(expr, key):
+                self.loop.call_soon(self._notify, sink, owner, key, alive)
+
+    @staticmethod
+    def _notify(sink: PresenceSink, owner: MemoryTransport, key: str, alive: bool) -> None:
+        if not owner.closed:
+            sink(key, alive)
+
+    def drop_session(self, s: MemoryTransport) -> None:
+        self._subs = [x for x in self._subs if x[2] is not s]
+        self._watchers = [x for x in self._watchers if x[2] is not s]
+        self._queryables = [x for x in self._queryables if x[2] is not s]
+        gone = [k for k, owner in self._tokens if owner is s]
+        self._tokens = [x for x in self._tokens if x[1] is not s]
+        for k in gone:
+            if not any(k2 == k for k2, _ in self._tokens):
+                self.presence(k, False)
+
+
+class _Publisher:
+    def __init__(self, net: MemoryNetwork, key: str):
+        self.net, self.key = net, key
+
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self.net.publish(self.key, bytes(payload), attachment)
+
+    def warm(self) -> None:
+        pass
+
+
+class MemoryTransport:
+    """One session on a :class:`MemoryNetwork` (a :class:`~.transport.Transport`)."""
+
+    def __init__(self, net: MemoryNetwork, name: str = ""):
+        self.net, self.name = net, name
+        self.closed = False
+
+    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
+                  ) -> _Publisher:
+        return _Publisher(self.net, key)
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.net.publish(key, bytes(payload), None)
+
+    def subscribe(self, key_expr: str, sink: Sink) -> None:
+        self.net._subs.append((key_expr, sink, self))
+
+    def token(self, key: str) -> None:
+        fresh = not any(k == key for k, _ in self.net._tokens)
+        self.net._tokens.append((key, self))
+        if fresh:
+            self.net.presence(key, True)
+
+    def watch_presence(self, key_expr: str, sink: PresenceSink) -> None:
+        self.net._watchers.append((key_expr, sink, self))
+        for k in sorted({k for k, _ in self.net._tokens if key_matches(key_expr, k)}):
+            self.net.loop.call_soon(self.net._notify, sink, self, k, True)
+
+    def queryable(self, key: str, handler: Callable[[Query], None]) -> None:
+        self.net._queryables.append((key, handler, self))
+
+    async def query(self, selector: str, timeout: float) -> list[Reply]:
+        queries = []
+        for key, handler, owner in list(self.net._queryables):
+            if key_matches(selector, key) and not owner.closed:
+                q = _Query()
+                queries.append(q)
+                handler(q)
+        if queries:
+            waits = [asyncio.ensure_future(q.done.wait()) for q in queries]
+            try:
+                await asyncio.wait(waits, timeout=timeout)
+            finally:
+                for w in waits:
+                    w.cancel()
+        return [r for q in queries for r in q.replies]
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.net.drop_session(self)

@@ -97,11 +97,6 @@ class TraceRecorder:
         np.savez(buf, **self.arrays())  # type: ignore[arg-type]
         return buf.getvalue()
 
-    def save(self, path: str | Path) -> None:
-        tmp = Path(str(path) + ".tmp")
-        tmp.write_bytes(self.to_npz_bytes())
-        tmp.replace(path)
-
 
 def load_trace(source: str | Path | bytes) -> dict[str, Any]:
     """Load a trace (path or ``.npz`` bytes) into a dict; ``meta`` is parsed from JSON."""

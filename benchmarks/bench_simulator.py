@@ -15,12 +15,26 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from scipy import sparse
+
 from etswarm.protocol.discretize import zoh
 from etswarm.protocol.graph import Topology, topology_from_edges
-from etswarm.protocol.sim.reference import simulate_agents
-from etswarm.protocol.sim.simulator import simulate
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim import reference, simulator
+from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.triggers import Trigger
-from scipy import sparse
+
+
+def simulate(S: np.ndarray, top: Topology, *, record_errors: bool = True, **kw: object
+             ) -> SimulationResult:
+    """The whole path from arrays: build the Problem (validation, ZOH), then simulate."""
+    return simulator.simulate(Problem.from_arrays(S, top, **kw),  # type: ignore[arg-type]
+                              record_errors=record_errors)
+
+
+def simulate_agents(S: np.ndarray, top: Topology, **kw: object) -> SimulationResult:
+    return reference.simulate_agents(Problem.from_arrays(S, top, **kw))  # type: ignore[arg-type]
+
 
 S_EX3 = np.array([[0.0, 1.0], [-1.0, 0.0]])
 EDGES_EX3 = [[0, 1], [0, 2], [4, 1], [1, 2], [4, 3], [3, 4], [3, 2], [2, 3], [2, 4]]
@@ -144,6 +158,9 @@ def run() -> list[dict]:
                             lambda: simulate(S_EX3, top, record_errors=False, **kw), repeats=3)
     res = simulate(S_EX3, top, **kw)
     row("simulate 10^4 followers x 1000 steps", t_big, "s", "<= 2 s", t_big <= 2.0)
+    prob = Problem.from_arrays(S_EX3, top, **kw)  # type: ignore[arg-type]
+    (t_only,) = best_of(lambda: simulator.simulate(prob), repeats=3)
+    row("same, Problem built beforehand (simulate alone)", t_only, "s")
     row("simulate 10^4 x 1000, record_errors=False", t_lean, "s")
     row("10^4 x 1000: follower-steps per second", 1e7 / t_big, "1/s")
     row("10^4 x 1000: events after t0", res.total_events, "events")

@@ -50,6 +50,7 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
     import threading
 
     import zenoh
+
     from etswarm.agents.agent import Inbox
     from etswarm.agents.zenoh_config import make_config
 
@@ -57,10 +58,9 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
     done = threading.Event()
     got = [0]
 
-    def cb(s: zenoh.Sample) -> None:  # exactly the agents' receive path
+    def cb(s: zenoh.Sample) -> None:  # exactly the agents' receive path (ZenohTransport)
         att = s.attachment
-        inbox.put(s.payload.to_bytes(), int.from_bytes(att.to_bytes(), "little") if att else 0,
-                  time.time_ns())
+        inbox.put(s.payload.to_bytes(), None if att is None else att.to_bytes(), time.time_ns())
         got[0] += 1
         if got[0] >= count:
             done.set()
@@ -77,7 +77,9 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
 
 def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
     import zenoh
+
     from etswarm.agents.zenoh_config import make_config
+    from etswarm.protocol.messages import encode_send_time
 
     with zenoh.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
                                 lowlatency=lowlatency)) as session:
@@ -93,8 +95,7 @@ def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
                 "bench/ready", lambda s: loop.call_soon_threadsafe(ready.set), history=True)
             async with asyncio.timeout(20):
                 await ready.wait()
-            await _paced_send(lambda p, t: pub.put(p, attachment=t.to_bytes(8, "little")),
-                              count)
+            await _paced_send(lambda p, t: pub.put(p, attachment=encode_send_time(t)), count)
             del sub
 
         asyncio.run(main())
@@ -162,7 +163,7 @@ def _pair(recv_args: list[str], send_args: list[str], timeout: float = 60.0) -> 
 
 
 def latency_rows() -> list[dict[str, Any]]:
-    from etswarm.scenarios.runner import free_tcp_port
+    from etswarm.agents.swarm import free_tcp_port
 
     port = free_tcp_port()
     z = _pair(["zrecv", f"tcp/127.0.0.1:{port}", str(MESSAGES)],
@@ -210,18 +211,21 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
                            ) -> list[dict[str, Any]]:
     import os
 
+    from etswarm.agents.runner import RunConfig
+    from etswarm.agents.swarm import run_swarm
+    from etswarm.protocol.problem import Problem
+    from etswarm.protocol.sim.simulator import simulate
     from etswarm.protocol.spec import load_scenario
-    from etswarm.scenarios.report import reference_check, reference_result
-    from etswarm.scenarios.runner import RunConfig, run_swarm
+    from etswarm.scenarios.report import reference_check
 
     if rt_priority and os.geteuid() != 0:
         return []
     sc = load_scenario(ROOT / "scenarios" / "library" / "paper-example-3.toml")
     with tempfile.TemporaryDirectory() as d:
-        run = run_swarm(sc, RunConfig(time_scale=1.0, steps=steps, out=Path(d) / "run",
-                                      rt_priority=rt_priority))
+        run = run_swarm(Problem.from_scenario(sc, steps=steps),
+                        RunConfig(time_scale=1.0, out=Path(d) / "run", rt_priority=rt_priority))
     late, rx, lat, ticks = _misses(run)
-    ok, _, _ = reference_check(run, reference_result(run))
+    ok, _, _ = reference_check(run, simulate(run.problem))
     frac = 100.0 * late / max(1, rx)
     tag = "Example 3 real time" + (f" SCHED_FIFO {rt_priority}" if rt_priority else "")
     return [
@@ -240,13 +244,17 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
 
 def fifty_rows(steps: int = 500) -> list[dict[str, Any]]:
     sys.path.insert(0, str(ROOT / "tests"))
-    from etswarm.protocol.spec import parse_scenario
-    from etswarm.scenarios.runner import RunConfig, run_swarm
     from swarmkit import random_scenario_toml
+
+    from etswarm.agents.runner import RunConfig
+    from etswarm.agents.swarm import run_swarm
+    from etswarm.protocol.problem import Problem
+    from etswarm.protocol.spec import parse_scenario
 
     sc = parse_scenario(random_scenario_toml(50, seed=11, steps=steps))
     with tempfile.TemporaryDirectory() as d:
-        run = run_swarm(sc, RunConfig(time_scale=10.0, out=Path(d) / "run", ready_timeout=60))
+        run = run_swarm(Problem.from_scenario(sc),
+                        RunConfig(time_scale=10.0, out=Path(d) / "run", ready_timeout=60))
     late, rx, lat, ticks = _misses(run)
     frac = 100.0 * late / max(1, rx)
     ready = run.timings["ready_s"]

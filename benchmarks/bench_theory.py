@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
 from etswarm.protocol.spectra import Spectra
 from etswarm.protocol.theory.brute_force import brute_force_gain_interval
 from etswarm.protocol.theory.gains import optimal_gain

@@ -1,1 +1,63 @@
-"""etswarm: distributed mixed time- and event-triggered observers (placeholder, see API below)."""
+"""etswarm: distributed mixed time- and event-triggered observers of linear systems.
+
+The toolkit and runtime after Wang, Shu & Chen, *Distributed Time- and Event-Triggered
+Observers for Linear Systems: Non-Pathological Sampling and Inter-Event Dynamics*. One
+installed name, three layers:
+
+* :mod:`etswarm.protocol` — pure: the scenario model, the :class:`Problem` of a run, the
+  theory (Theorems 1-4, Corollaries 1-4, Properties 1-2), the exact simulators, the wire;
+* :mod:`etswarm.agents` — the runtime: agent processes over Eclipse Zenoh, the runner;
+* :mod:`etswarm.scenarios` — the face: the scenario library, the ``etswarm`` command,
+  reports, plots.
+
+For scripts and notebooks::
+
+    import etswarm
+    p = etswarm.load("paper-example-3")         # a scenario file or a library name
+    a = etswarm.analyze(p)                      # is h pathological, and why; mu*; Theorem 3
+    r = etswarm.simulate(p)                     # exact simulation: r.event_steps, r.error ...
+    s = etswarm.run(p, out="runs/ex3", in_process=True)   # the swarm runtime, in process
+    rec = etswarm.open_run("runs/ex3")          # a finished run directory
+
+Names are imported on first use, so ``import etswarm.agents`` (an agent process) stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.2.0"
+
+#: public name -> module that defines it
+_EXPORTS = {
+    "load": "etswarm.scenarios.api",
+    "analyze": "etswarm.scenarios.api",
+    "sweep": "etswarm.scenarios.api",
+    "simulate": "etswarm.scenarios.api",
+    "check_bound": "etswarm.scenarios.api",
+    "run": "etswarm.scenarios.api",
+    "open_run": "etswarm.scenarios.api",
+    "Analysis": "etswarm.scenarios.api",
+    "RunRecord": "etswarm.scenarios.api",
+    "Problem": "etswarm.protocol.problem",
+    "Scenario": "etswarm.protocol.spec",
+    "SimulationResult": "etswarm.protocol.sim.result",
+    "SpecError": "etswarm.protocol.errors",
+    "SwarmRun": "etswarm.agents.runner",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'etswarm' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

@@ -1,21 +1,27 @@
 r"""The communication digraph and its leader-following matrix :math:`H`.
 
-Vertex 0 is the leader, vertices :math:`1..N` the followers. An edge ``[j, i]`` (from ``j`` to
-``i``) means follower ``i`` receives from ``j`` with weight :math:`a_{ij} > 0`. With
-:math:`A = [a_{ij}]_{i,j=1}^N` and leader weights :math:`a_{i0}`,
+Vertex 0 is the leader, vertices :math:`1..N` the followers (Section II-A). An edge ``[j, i]``
+(from ``j`` to ``i``) means follower ``i`` receives from ``j`` with weight :math:`a_{ij} > 0`.
+With :math:`A = [a_{ij}]_{i,j=1}^N` and leader weights :math:`a_{i0}`,
 
 .. math:: H = \mathrm{diag}(A\mathbf 1 + a_0) - A ,
 
 so that :math:`\sum_{j\in\mathcal N_i}(\hat\eta_j - \hat\eta_i) = -[(H\otimes I_n)(\hat\eta -
-\mathbf 1\otimes v)]_i` (eq. (relaH)). Assumption 1 (a spanning tree rooted at 0) holds iff every
+\mathbf 1\otimes v)]_i` (eq. (8)). Assumption 1 (a spanning tree rooted at 0) holds iff every
 follower is reachable from the leader, and then every eigenvalue of :math:`H` has a positive real
 part (:math:`H` is a nonsingular M-matrix).
+
+:class:`Topology` keeps :math:`A` in compressed sparse rows (plain numpy arrays: row ``i-1``
+lists follower ``i``'s in-neighbours), so a graph of :math:`10^4` followers costs its edges, not
+:math:`N^2`, and an agent that loads one needs no scipy. Dense and ``scipy.sparse`` views are
+made on demand.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -25,73 +31,172 @@ from .validate import as_matrix
 __all__ = ["Topology", "topology_from_edges", "topology_from_H", "unreachable_followers"]
 
 
-@dataclass(frozen=True)
 class Topology:
-    """Adjacency ``A`` (N×N, ``A[i-1, j-1] = a_ij``), leader weights ``a0`` (N,), and ``H``."""
+    """The digraph: ``A`` (N×N, ``A[i-1, j-1] = a_ij``) as CSR arrays, leader weights ``a0`` (N,).
 
-    A: np.ndarray
-    a0: np.ndarray
+    ``Topology(A, a0)`` takes ``A`` dense or ``scipy.sparse``; :meth:`from_csr` takes the arrays.
+    """
+
+    def __init__(self, A: Any, a0: Any):
+        a0 = np.array(a0, dtype=float).reshape(-1)
+        N = a0.shape[0]
+        if hasattr(A, "tocsr"):                       # scipy.sparse, without importing it
+            C = A.tocsr(copy=True)
+            C.sum_duplicates()
+            C.sort_indices()
+            if C.shape != (N, N):
+                raise SpecError(f"has shape {C.shape} but should be ({N}, {N})",
+                                field="topology.A")
+            indptr, indices, data = C.indptr, C.indices, C.data
+        else:
+            D = as_matrix(A, name="topology.A", rows=N, cols=N) if N else np.zeros((0, 0))
+            rows, cols = np.nonzero(D)
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=N))])
+            indices, data = cols, D[rows, cols]
+        keep = np.asarray(data) != 0
+        self._init(np.asarray(indptr), np.asarray(indices), np.asarray(data, dtype=float), a0,
+                   keep)
+
+    def _init(self, indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, a0: np.ndarray,
+              keep: np.ndarray | None = None) -> None:
+        if keep is not None and not keep.all():      # drop explicit zeros, keep CSR order
+            row = np.repeat(np.arange(a0.shape[0]), np.diff(indptr))[keep]
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(row, minlength=a0.shape[0]))])
+            indices, data = indices[keep], data[keep]
+        self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
+        self.indices = np.ascontiguousarray(indices, dtype=np.int64)
+        self.weights = np.ascontiguousarray(data, dtype=float)
+        self.a0 = np.ascontiguousarray(a0, dtype=float)
+        for arr in (self.indptr, self.indices, self.weights, self.a0):
+            arr.setflags(write=False)
+
+    @classmethod
+    def from_csr(cls, indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray,
+                 a0: np.ndarray) -> Topology:
+        """From CSR arrays (column indices sorted within each row)."""
+        t = cls.__new__(cls)
+        t._init(np.asarray(indptr), np.asarray(indices), np.asarray(weights, dtype=float),
+                np.asarray(a0, dtype=float))
+        return t
 
     @property
     def followers(self) -> int:
         return int(self.a0.shape[0])
 
     @property
+    def edge_count(self) -> int:
+        """Edges between followers plus edges from the leader."""
+        return int(self.indices.shape[0] + np.count_nonzero(self.a0))
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        """Dense adjacency (N×N); for small graphs, tests and the dense theory."""
+        N = self.followers
+        out = np.zeros((N, N))
+        out[np.repeat(np.arange(N), np.diff(self.indptr)), self.indices] = self.weights
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def in_degree(self) -> np.ndarray:
+        r""":math:`A\mathbf 1 + a_0`, the diagonal of :math:`H`."""
+        rows = np.repeat(np.arange(self.followers), np.diff(self.indptr))
+        return np.bincount(rows, weights=self.weights, minlength=self.followers) + self.a0
+
+    @property
     def H(self) -> np.ndarray:
-        return np.diag(self.A.sum(axis=1) + self.a0) - self.A
+        """The leader-following matrix, dense (N×N)."""
+        return np.diag(self.in_degree) - self.A
+
+    def H_sparse(self) -> Any:
+        """:math:`H` as a ``scipy.sparse.csr_array`` (imports scipy)."""
+        from scipy import sparse
+
+        N = self.followers
+        A = sparse.csr_array((self.weights, self.indices, self.indptr), shape=(N, N))
+        return sparse.csr_array(sparse.diags_array(self.in_degree) - A)
+
+    def A_sparse(self) -> Any:
+        """:math:`A` as a ``scipy.sparse.csr_array`` (imports scipy)."""
+        from scipy import sparse
+
+        N = self.followers
+        return sparse.csr_array((self.weights, self.indices, self.indptr), shape=(N, N))
 
     def in_neighbours(self, i: int) -> dict[int, float]:
         """Follower ``i``'s in-neighbours ``{j: a_ij}`` (``j = 0`` is the leader), ``i`` in 1..N."""
-        row = self.A[i - 1]
-        out = {int(j) + 1: float(row[j]) for j in np.flatnonzero(row)}
+        lo, hi = self.indptr[i - 1], self.indptr[i]
+        out = {int(j) + 1: float(w) for j, w in zip(self.indices[lo:hi], self.weights[lo:hi],
+                                                     strict=True)}
         if self.a0[i - 1] != 0:
             out = {0: float(self.a0[i - 1]), **out}
         return out
 
+    @cached_property
+    def _listeners(self) -> list[list[int]]:
+        """``_listeners[j]``: followers that receive from vertex ``j`` (0 = leader), sorted."""
+        N = self.followers
+        rows = np.repeat(np.arange(1, N + 1), np.diff(self.indptr))
+        order = np.lexsort((rows, self.indices))
+        cols, rows = self.indices[order] + 1, rows[order]
+        out: list[list[int]] = [[int(i) + 1 for i in np.flatnonzero(self.a0)]]
+        bounds = np.searchsorted(cols, np.arange(1, N + 2))
+        out += [rows[bounds[j]:bounds[j + 1]].tolist() for j in range(N)]
+        return out
+
     def out_neighbours(self, j: int) -> list[int]:
         """Followers that listen to vertex ``j`` (``j = 0`` is the leader)."""
-        col = self.a0 if j == 0 else self.A[:, j - 1]
-        return [int(i) + 1 for i in np.flatnonzero(col)]
+        return list(self._listeners[j])
 
     def edges(self) -> list[tuple[int, int]]:
         """All edges ``(from, to)``, leader edges first."""
         out = [(0, i) for i in self.out_neighbours(0)]
-        rows, cols = np.nonzero(self.A)
-        out += sorted((int(c) + 1, int(r) + 1) for r, c in zip(rows, cols, strict=True))
+        rows = np.repeat(np.arange(1, self.followers + 1), np.diff(self.indptr))
+        out += sorted(zip((self.indices + 1).tolist(), rows.tolist(), strict=True))
         return out
 
 
-def unreachable_followers(A: np.ndarray, a0: np.ndarray) -> list[int]:
-    """Followers (1-based) with no directed path from the leader."""
+def _reachable(indptr: np.ndarray, indices: np.ndarray, a0: np.ndarray) -> np.ndarray:
+    """Followers reachable from the leader (a boolean mask), by a search over the out-edges."""
     N = a0.shape[0]
+    rows = np.repeat(np.arange(N), np.diff(indptr))
+    order = np.argsort(indices, kind="stable")
+    dst, bounds = rows[order], np.searchsorted(indices[order], np.arange(N + 1))
     seen = np.zeros(N, dtype=bool)
-    frontier = [int(i) for i in np.flatnonzero(a0 != 0)]
+    frontier = np.flatnonzero(a0 != 0)
     seen[frontier] = True
-    while frontier:
-        j = frontier.pop()
-        for i in np.flatnonzero(A[:, j] != 0):
-            if not seen[i]:
-                seen[i] = True
-                frontier.append(int(i))
-    return [int(i) + 1 for i in np.flatnonzero(~seen)]
+    while frontier.size:
+        nxt = np.concatenate([dst[bounds[j]:bounds[j + 1]] for j in frontier])
+        nxt = np.unique(nxt[~seen[nxt]])
+        seen[nxt] = True
+        frontier = nxt
+    return seen
 
 
-def _check_assumption1(A: np.ndarray, a0: np.ndarray, field: str) -> None:
-    missing = unreachable_followers(A, a0)
+def unreachable_followers(A: Any, a0: np.ndarray) -> list[int]:
+    """Followers (1-based) with no directed path from the leader (``A`` dense or sparse)."""
+    t = A if isinstance(A, Topology) else Topology(A, a0)
+    return [int(i) + 1 for i in np.flatnonzero(~_reachable(t.indptr, t.indices, t.a0))]
+
+
+def _check_assumption1(t: Topology, field: str) -> None:
+    missing = unreachable_followers(t, t.a0)
     if missing:
+        shown = ", ".join(map(str, missing[:20])) + (f" and {len(missing) - 20} more"
+                                                     if len(missing) > 20 else "")
         raise AssumptionError(
             "no spanning tree rooted at the leader (Assumption 1): the leader cannot reach "
-            f"follower(s) {', '.join(map(str, missing))}; add an edge into them from the leader "
+            f"follower(s) {shown}; add an edge into them from the leader "
             "or from a follower it reaches", field=field)
 
 
 def topology_from_edges(followers: int, edges: Sequence[Sequence[float]],
                         *, field: str = "graph.edges") -> Topology:
     """Build the topology from ``[from, to]`` or ``[from, to, weight]`` edges; 0 is the leader."""
-    if not isinstance(followers, int) or followers < 1:
+    if not isinstance(followers, int) or isinstance(followers, bool) or followers < 1:
         raise SpecError(f"must be an integer >= 1, got {followers!r}", field="graph.followers")
-    A = np.zeros((followers, followers))
     a0 = np.zeros(followers)
+    inner: dict[tuple[int, int], float] = {}
     for e, edge in enumerate(edges):
         where = f"{field}[{e}]"
         if len(edge) not in (2, 3):
@@ -118,11 +223,17 @@ def topology_from_edges(followers: int, edges: Sequence[Sequence[float]],
                 raise SpecError(f"duplicate edge [0, {i}]", field=where)
             a0[i - 1] = w
         else:
-            if A[i - 1, j - 1]:
+            if (i, j) in inner:
                 raise SpecError(f"duplicate edge [{j}, {i}]", field=where)
-            A[i - 1, j - 1] = w
-    _check_assumption1(A, a0, field)
-    return Topology(A, a0)
+            inner[(i, j)] = w
+    keys = sorted(inner)
+    rows = np.array([i - 1 for i, _ in keys], dtype=np.int64)
+    cols = np.array([j - 1 for _, j in keys], dtype=np.int64)
+    weights = np.array([inner[k] for k in keys], dtype=float)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=followers))])
+    t = Topology.from_csr(indptr, cols, weights, a0)
+    _check_assumption1(t, field)
+    return t
 
 
 def topology_from_H(H: object, *, field: str = "graph.H") -> Topology:
@@ -145,6 +256,6 @@ def topology_from_H(H: object, *, field: str = "graph.H") -> Topology:
         raise SpecError(f"row {r} sums to {a0[r]:g} < 0; each row sum of H is the leader weight "
                         "a_i0 >= 0", field=field)
     a0 = np.where(np.abs(a0) <= tol, 0.0, a0)
-    A = -off
-    _check_assumption1(A, a0, field)
-    return Topology(A, a0)
+    t = Topology(-off, a0)
+    _check_assumption1(t, field)
+    return t

@@ -12,7 +12,9 @@ A run owns the subtree ``etswarm/<run-id>/``::
     etswarm/<run>/status/<i>       queryable: agent i's status (JSON: id, pid, host, plan digest)
 
 ``who`` may be ``"*"`` to build a subscription that matches every agent. :func:`parse_key` is
-the inverse for concrete keys. Pure: no Zenoh import, strings only.
+the inverse for concrete keys, :func:`key_matches` decides whether a key expression with
+wildcards (``*`` one chunk, ``**`` any number) matches a concrete key, as Zenoh does. Pure: no
+Zenoh import, strings only.
 """
 
 from __future__ import annotations
@@ -20,7 +22,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-__all__ = ["ROOT", "KINDS", "RUNNER", "key", "parse_key", "ParsedKey", "valid_run_id"]
+__all__ = ["ROOT", "KINDS", "RUNNER", "key", "parse_key", "ParsedKey", "valid_run_id",
+           "key_matches"]
 
 ROOT = "etswarm"
 RUNNER = "runner"
@@ -115,3 +118,26 @@ def parse_key(expr: str) -> ParsedKey:
         if ok and not (kind == "eta" and who == 0):
             return ParsedKey(run_id, kind, who)
     raise ValueError(f"not an etswarm key: {expr!r}")
+
+
+def key_matches(expr: str, concrete: str) -> bool:
+    """Whether the key expression ``expr`` (chunks ``*``: exactly one, ``**``: zero or more)
+    matches the wildcard-free key ``concrete``.
+
+    >>> key_matches("etswarm/r1/obs/*/eta", "etswarm/r1/obs/3/eta")
+    True
+    >>> key_matches("etswarm/**", "etswarm/r1/ctl")
+    True
+    """
+    pat, key_ = expr.split("/"), concrete.split("/")
+
+    def match(i: int, j: int) -> bool:
+        if i == len(pat):
+            return j == len(key_)
+        if pat[i] == "**":
+            return any(match(i + 1, m) for m in range(j, len(key_) + 1))
+        if j == len(key_):
+            return False
+        return (pat[i] == "*" or pat[i] == key_[j]) and match(i + 1, j + 1)
+
+    return match(0, 0)

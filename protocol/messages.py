@@ -21,6 +21,7 @@ messages are 23 + 8n bytes (39 B for Example 3's n = 2).
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 from dataclasses import dataclass
@@ -32,14 +33,15 @@ from .observer import Broadcast
 
 __all__ = ["MAGIC", "VERSION", "Kind", "MessageError", "VectorMessage", "StartMessage",
            "StopMessage", "TelemetryMessage", "Message", "decode", "vector_size",
-           "MAX_FOLLOWERS"]
+           "MAX_FOLLOWERS", "encode_send_time", "decode_send_time", "ChunkHeader",
+           "split_chunks", "join_chunks", "StatusRecord", "AGENT_STATES"]
 
 MAGIC = 0xE7
-VERSION = 1
+VERSION = 2
 MAX_FOLLOWERS = 0xFFFF  # sender is a u16
 _PREFIX = struct.Struct("<BBB")
 _VEC = struct.Struct("<BBBHQQH")
-_START = struct.Struct("<BBBqQdddQ")
+_START = struct.Struct("<BBBqQddQ")
 _STOP = struct.Struct("<BBBB")
 _TELE = struct.Struct("<BBBHQQQB")
 _U64 = (1 << 64) - 1
@@ -114,12 +116,15 @@ class VectorMessage:
 
 @dataclass(frozen=True)
 class StartMessage:
-    """The runner's start: step k begins at ``epoch_ns + k * h * time_scale`` (Unix time, ns)."""
+    """The runner's start: step k begins at ``epoch_ns + k * period_ns`` (Unix time, ns).
+
+    ``period_ns`` is wall-clock time per step (the model's ``h`` times the run's time scale);
+    ``digest`` names the plan every agent must hold.
+    """
 
     epoch_ns: int
     steps: int
-    h: float
-    time_scale: float
+    period_ns: float
     window: float
     digest: int
 
@@ -128,21 +133,16 @@ class StartMessage:
             raise MessageError(f"epoch must be a positive Unix time in ns, got {self.epoch_ns!r}")
         _check_u64("steps", self.steps)
         _check_u64("digest", self.digest)
-        for name, x in (("h", self.h), ("time_scale", self.time_scale)):
-            if not (math.isfinite(x) and x > 0):
-                raise MessageError(f"{name} must be a finite number > 0, got {x!r}")
+        if not (math.isfinite(self.period_ns) and self.period_ns > 0):
+            raise MessageError(f"period must be a finite number of ns > 0, got "
+                               f"{self.period_ns!r}")
         if not (math.isfinite(self.window) and 0 < self.window <= 1):
             raise MessageError(f"window must be a fraction of a step in (0, 1], got "
                                f"{self.window!r}")
 
-    @property
-    def period_ns(self) -> float:
-        """Wall-clock nanoseconds per step."""
-        return self.h * self.time_scale * 1e9
-
     def encode(self) -> bytes:
-        return _START.pack(MAGIC, VERSION, int(Kind.START), self.epoch_ns, self.steps, self.h,
-                           self.time_scale, self.window, self.digest)
+        return _START.pack(MAGIC, VERSION, int(Kind.START), self.epoch_ns, self.steps,
+                           self.period_ns, self.window, self.digest)
 
 
 @dataclass(frozen=True)
@@ -238,3 +238,114 @@ def _decode_body(kind: Kind, buf: bytes, n: int | None) -> Message:
         raise MessageError(f"telemetry 'done' flag must be 0 or 1, got {fields[4]}")
     sender, step, events, late, done = fields
     return TelemetryMessage(sender, step, events, late, done=bool(done))
+
+
+# -- the send-time attachment of a data publication ------------------------------------------
+_SEND_TIME = struct.Struct("<q")
+
+
+def encode_send_time(unix_ns: int) -> bytes:
+    """The 8-byte attachment of a data publication: its Unix send time in ns."""
+    return _SEND_TIME.pack(int(unix_ns))
+
+
+def decode_send_time(attachment: bytes | bytearray | memoryview | None) -> int:
+    """The send time of a publication's attachment; 0 (unknown) if absent or not 8 bytes."""
+    if attachment is None or len(attachment) != _SEND_TIME.size:
+        return 0
+    return int(_SEND_TIME.unpack(bytes(attachment))[0])
+
+
+# -- chunks of a large reply -----------------------------------------------------------------
+_CHUNK = struct.Struct("<II")
+
+
+@dataclass(frozen=True)
+class ChunkHeader:
+    """Part ``index`` of ``count`` of a payload sent as several query replies."""
+
+    index: int
+    count: int
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.count, int) and 1 <= self.count < 1 << 32
+                and isinstance(self.index, int) and 0 <= self.index < self.count):
+            raise MessageError(f"chunk {self.index!r} of {self.count!r}: need 0 <= index < "
+                               "count < 2^32")
+
+    def encode(self) -> bytes:
+        return _CHUNK.pack(self.index, self.count)
+
+    @classmethod
+    def decode(cls, data: bytes | bytearray | memoryview | None) -> ChunkHeader:
+        """The header of a reply; no attachment means a payload of one chunk."""
+        if data is None:
+            return cls(0, 1)
+        if len(data) != _CHUNK.size:
+            raise MessageError(f"chunk header must be {_CHUNK.size} bytes, got {len(data)}")
+        return cls(*_CHUNK.unpack(bytes(data)))
+
+
+def split_chunks(data: bytes, size: int) -> list[tuple[ChunkHeader, bytes]]:
+    """``data`` as (header, part) pairs of at most ``size`` bytes (one part if empty)."""
+    if size < 1:
+        raise ValueError(f"chunk size must be >= 1, got {size}")
+    parts = [data[i:i + size] for i in range(0, len(data), size)] or [b""]
+    return [(ChunkHeader(i, len(parts)), part) for i, part in enumerate(parts)]
+
+
+def join_chunks(parts: dict[int, bytes], count: int) -> bytes | None:
+    """The payload from its parts by index, or ``None`` while any of ``0..count-1`` is missing."""
+    if len(parts) != count or any(i not in parts for i in range(count)):
+        return None
+    return b"".join(parts[i] for i in range(count))
+
+
+# -- the status record -----------------------------------------------------------------------
+#: the states an agent reports, in the order it goes through them
+AGENT_STATES = ("joining", "ready", "running", "done", "aborted")
+
+
+@dataclass(frozen=True)
+class StatusRecord:
+    """What an agent answers on ``status/<id>``: who and where it is, which plan, how far."""
+
+    id: int
+    role: str
+    pid: int
+    host: str
+    run_id: str
+    digest: int
+    state: str
+    step: int
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.id, int) and 0 <= self.id <= MAX_FOLLOWERS):
+            raise MessageError(f"status id must be an agent id, got {self.id!r}")
+        if self.role not in ("leader", "follower"):
+            raise MessageError(f"status role must be leader or follower, got {self.role!r}")
+        if self.state not in AGENT_STATES:
+            raise MessageError(f"status state must be one of {', '.join(AGENT_STATES)}, got "
+                               f"{self.state!r}")
+        for name in ("pid", "step", "digest"):
+            _check_u64(name, getattr(self, name))
+        for name in ("host", "run_id"):
+            if not isinstance(getattr(self, name), str):
+                raise MessageError(f"status {name} must be a string")
+
+    def encode(self) -> bytes:
+        return json.dumps({"id": self.id, "role": self.role, "pid": self.pid,
+                           "host": self.host, "run_id": self.run_id,
+                           "digest": f"{self.digest:016x}", "state": self.state,
+                           "step": self.step}).encode()
+
+    @classmethod
+    def decode(cls, data: bytes | bytearray | memoryview) -> StatusRecord:
+        try:
+            raw = json.loads(bytes(data).decode())
+            fields = {k: raw[k] for k in ("id", "role", "pid", "host", "run_id", "state",
+                                          "step")}
+            digest = int(raw["digest"], 16)
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+            raise MessageError(f"not a status record: {exc}") from None
+        return cls(digest=digest, **fields)

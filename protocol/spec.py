@@ -44,21 +44,14 @@ True
 
 from __future__ import annotations
 
-import difflib
-import math
 import re
 import tomllib
-import types
-import typing
-from collections.abc import Sequence
 from os import PathLike
 from pathlib import Path
-from typing import Annotated, Any
 
 import numpy as np
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Field,
     PrivateAttr,
     ValidationError,
@@ -67,9 +60,22 @@ from pydantic import (
 )
 
 from .errors import SpecError
-from .graph import Topology, topology_from_edges, topology_from_H
-from .triggers import TRIGGER_KINDS, ExponentialEnvelope, Trigger, exponential_envelope
-from .validate import as_matrix
+from .graph import Topology
+from .spec_errors import describe, from_pydantic, with_source
+from .spec_sections import (
+    CONFIG,
+    ETA_KEYWORDS,
+    GraphSpec,
+    InitialSpec,
+    ObserverSpec,
+    RunSpec,
+    SystemSpec,
+    TriggerOverride,
+    TriggerSpec,
+    count,
+)
+from .spec_toml import emit_toml
+from .triggers import ExponentialEnvelope, Trigger, exponential_envelope
 
 __all__ = [
     "ETA_KEYWORDS",
@@ -86,246 +92,7 @@ __all__ = [
     "scenario_from_dict",
 ]
 
-#: string values accepted by ``initial.eta``
-ETA_KEYWORDS = ("zeros", "random")
-
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
-
-_CONFIG = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
-
-Positive = Annotated[float, Field(gt=0)]
-
-
-class _InsideError(ValueError):
-    """A validator's error at ``sub``, a location *inside* the field being validated."""
-
-    def __init__(self, sub: tuple[int | str, ...], message: str):
-        super().__init__(message)
-        self.sub = sub
-        self.message = message
-
-
-def _is_number(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
-
-
-def _count(k: int, noun: str) -> str:
-    """``"1 entry"``, ``"3 entries"``, ``"2 vectors"``."""
-    if k == 1:
-        return f"1 {noun}"
-    return f"{k} {noun[:-1]}ies" if noun.endswith("y") else f"{k} {noun}s"
-
-
-def _square_matrix(rows: list[list[float]], name: str) -> list[list[float]]:
-    """Check that ``rows`` is a non-empty square matrix (ragged rows named), return it."""
-    if not rows:
-        raise SpecError("is empty; expected a non-empty square matrix [[...], ...]", field=name)
-    for r, row in enumerate(rows[1:], start=1):
-        if len(row) != len(rows[0]):
-            raise SpecError(f"row {r} has {_count(len(row), 'entry')} but row 0 has "
-                            f"{_count(len(rows[0]), 'entry')}; "
-                            "every row must have the same length", field=name)
-    as_matrix(rows, name=name, square=True)
-    return rows
-
-
-class SystemSpec(BaseModel):
-    r"""``[system]``: the leader :math:`\dot v = S v`, :math:`v\in\mathbb R^n` (eq. (leader))."""
-
-    model_config = _CONFIG
-
-    S: list[list[float]] = Field(description="leader matrix, n×n",
-                                 examples=[[[0.0, 1.0], [-1.0, 0.0]]])
-
-    @field_validator("S")
-    @classmethod
-    def _check_S(cls, S: list[list[float]]) -> list[list[float]]:
-        return _square_matrix(S, "system.S")
-
-
-class GraphSpec(BaseModel):
-    """``[graph]``: followers ``1..N`` and edges ``[from, to(, weight)]`` (0 = leader), or ``H``.
-
-    Exactly one of ``edges`` and ``H`` is given; with ``edges``, ``followers`` is required, with
-    ``H`` it is optional but must equal the size of ``H``. Assumption 1 (a spanning tree rooted
-    at the leader) is checked either way.
-    """
-
-    model_config = _CONFIG
-
-    followers: Annotated[int, Field(ge=1)] | None = Field(default=None, examples=[4])
-    edges: list[list[int | float]] | None = Field(default=None, examples=[[[0, 1], [1, 2]]])
-    H: list[list[float]] | None = Field(default=None, examples=[[[1.0, 0.0], [-1.0, 1.0]]])
-
-    @field_validator("edges", mode="before")
-    @classmethod
-    def _check_edges(cls, edges: object) -> object:
-        if not isinstance(edges, list):
-            return edges  # pydantic reports the type
-        out: list[list[int | float]] = []
-        for e, edge in enumerate(edges):
-            if not isinstance(edge, list) or len(edge) not in (2, 3):
-                raise _InsideError((e,), "expected [from, to] or [from, to, weight], got "
-                                         f"{edge!r}")
-            for pos, what in ((0, "from"), (1, "to")):
-                if not isinstance(edge[pos], int) or isinstance(edge[pos], bool):
-                    raise _InsideError((e,), f"'{what}' must be an integer vertex id "
-                                             f"(0 = leader, 1..N = followers), got {edge[pos]!r}")
-            if len(edge) == 3:
-                if not _is_number(edge[2]):
-                    raise _InsideError((e,), f"weight must be a number > 0, got {edge[2]!r}")
-                out.append([edge[0], edge[1], float(edge[2])])
-            else:
-                out.append([edge[0], edge[1]])
-        return out
-
-    @field_validator("H")
-    @classmethod
-    def _check_H(cls, H: list[list[float]] | None) -> list[list[float]] | None:
-        return None if H is None else _square_matrix(H, "graph.H")
-
-    @model_validator(mode="after")
-    def _check_graph(self) -> GraphSpec:
-        if self.edges is not None and self.H is not None:
-            raise SpecError("give either 'edges' (with 'followers') or 'H', not both; remove one",
-                            field="graph")
-        if self.edges is None and self.H is None:
-            raise SpecError("no graph given; add 'edges = [[0, 1], ...]' (with 'followers') or "
-                            "'H = [[...]]'", field="graph")
-        if self.H is not None and self.followers is not None and self.followers != len(self.H):
-            raise SpecError(f"is {self.followers} but graph.H is {len(self.H)}×{len(self.H)}; "
-                            "make them agree or drop 'followers'", field="graph.followers")
-        self.topology()  # Assumption 1 and the edge checks of protocol.graph
-        return self
-
-    @property
-    def N(self) -> int:
-        """Number of followers."""
-        return self.followers if self.followers is not None else len(self.H or ())
-
-    def topology(self) -> Topology:
-        """The :class:`~protocol.graph.Topology` (``A``, ``a0``, ``H``) of this graph."""
-        if self.edges is not None:
-            if self.followers is None:
-                raise SpecError("required when the graph is given by 'edges'; add "
-                                "'followers = N'", field="graph.followers")
-            return topology_from_edges(self.followers, self.edges, field="graph.edges")
-        return topology_from_H(self.H, field="graph.H")
-
-
-class ObserverSpec(BaseModel):
-    r"""``[observer]``: sampling period :math:`h>0`, gain :math:`\mu>0`, optional gains :math:`d_i`.
-
-    ``D`` are the :math:`d_i > 0` of the modified observer (compensatorcancel), chosen so that
-    :math:`DH` has real, positive, distinct eigenvalues (Corollary 3); one per follower.
-    """
-
-    model_config = _CONFIG
-
-    h: Positive = Field(description="sampling period", examples=[0.001])
-    mu: Positive = Field(description="observer gain", examples=[1.5])
-    D: list[Positive] | None = Field(default=None, examples=[[1.0, 1.0, 4.0]])
-
-
-def _valid_kind(kind: str | None) -> str | None:
-    if kind is not None and kind not in TRIGGER_KINDS:
-        raise ValueError(f"unknown trigger kind {kind!r}; expected one of "
-                         f"{', '.join(TRIGGER_KINDS)}")
-    return kind
-
-
-class TriggerOverride(BaseModel):
-    """``[[trigger.agents]]``: replaces ``kind``/``sigma``/``alpha`` for follower ``id``."""
-
-    model_config = _CONFIG
-
-    id: int = Field(description="follower 1..N", examples=[2])
-    kind: str | None = Field(default=None, examples=["exponential"])
-    sigma: Positive | None = Field(default=None, examples=[0.5])
-    alpha: Annotated[float, Field(ge=0)] | None = Field(default=None, examples=[0.25])
-
-    @field_validator("kind")
-    @classmethod
-    def _check_kind(cls, kind: str | None) -> str | None:
-        return _valid_kind(kind)
-
-    @model_validator(mode="after")
-    def _check_nonempty(self) -> TriggerOverride:
-        if self.kind is None and self.sigma is None and self.alpha is None:
-            raise ValueError(f"the override for follower {self.id} changes nothing; give at "
-                             "least one of kind, sigma, alpha")
-        return self
-
-
-class TriggerSpec(BaseModel):
-    r"""``[trigger]``: the triggering function :math:`f_i(t_k)` of (setrigger) for every follower.
-
-    ``exponential`` :math:`\sigma e^{-\alpha t}`, ``reciprocal`` :math:`\sigma/(\alpha t+1)`,
-    ``log`` :math:`\sigma\ln(1+e^{-\alpha t})`, ``periodic`` (fire at every step, the purely
-    time-triggered observer). ``bound_alpha`` is the rate of the exponential envelope
-    (setriggerex) used by Theorems 3–4 (see :func:`protocol.triggers.exponential_envelope`).
-    """
-
-    model_config = _CONFIG
-
-    kind: str = Field(examples=["exponential"])
-    sigma: Positive = 1.0
-    alpha: Annotated[float, Field(ge=0)] = 0.0
-    bound_alpha: Annotated[float, Field(ge=0)] | None = Field(default=None, examples=[0.1])
-    agents: list[TriggerOverride] = Field(default_factory=list)
-
-    @field_validator("kind")
-    @classmethod
-    def _check_kind(cls, kind: str) -> str:
-        _valid_kind(kind)
-        return kind
-
-
-class InitialSpec(BaseModel):
-    """``[initial]``: leader state ``v`` (length n) and follower estimates ``eta``.
-
-    ``eta`` is ``"zeros"`` (default), ``"random"`` (standard normal, seeded by ``run.seed``), or
-    one vector of length n per follower.
-    """
-
-    model_config = _CONFIG
-
-    v: list[float] = Field(examples=[[1.0, 0.0]])
-    eta: str | list[list[float]] = Field(default="zeros", examples=["zeros"])
-
-    @field_validator("eta", mode="before")
-    @classmethod
-    def _check_eta(cls, eta: object) -> object:
-        if isinstance(eta, str):
-            if eta not in ETA_KEYWORDS:
-                raise ValueError(f"unknown value {eta!r}; expected "
-                                 f"{' or '.join(map(repr, ETA_KEYWORDS))}, or a list with one "
-                                 "vector per follower")
-            return eta
-        if not isinstance(eta, list):
-            raise ValueError(f"expected {' or '.join(map(repr, ETA_KEYWORDS))}, or a list with "
-                             f"one vector per follower, got {eta!r}")
-        out = []
-        for i, row in enumerate(eta):
-            if not isinstance(row, list):
-                raise _InsideError((i,), f"expected a vector [x1, ..., xn], got {row!r}")
-            for q, x in enumerate(row):
-                if not _is_number(x):
-                    raise _InsideError((i, q), f"expected a number, got {x!r}")
-                if not math.isfinite(x):
-                    raise _InsideError((i, q), f"must be a finite number, got {x!r}; NaN and "
-                                               "inf are not allowed")
-            out.append([float(x) for x in row])
-        return out
-
-
-class RunSpec(BaseModel):
-    """``[run]``: number of sampling steps and the seed of every random draw."""
-
-    model_config = _CONFIG
-
-    steps: Annotated[int, Field(ge=1)] = Field(examples=[20000])
-    seed: Annotated[int, Field(ge=0)] = 0
 
 
 class Scenario(BaseModel):
@@ -335,7 +102,7 @@ class Scenario(BaseModel):
     content, not where it was loaded from.
     """
 
-    model_config = _CONFIG
+    model_config = CONFIG
 
     name: str = Field(examples=["paper-example-3"])
     description: str = ""
@@ -361,8 +128,8 @@ class Scenario(BaseModel):
         n, N = self.n, self.followers
         D = self.observer.D
         if D is not None and len(D) != N:
-            raise SpecError(f"has {_count(len(D), 'entry')} but there are "
-                            f"{_count(N, 'follower')}; give one gain d_i per follower",
+            raise SpecError(f"has {count(len(D), 'entry')} but there are "
+                            f"{count(N, 'follower')}; give one gain d_i per follower",
                             field="observer.D")
         seen: dict[int, int] = {}
         for k, override in enumerate(self.trigger.agents):
@@ -376,17 +143,17 @@ class Scenario(BaseModel):
             seen[override.id] = k
         if len(self.initial.v) != n:
             raise SpecError(f"has length {len(self.initial.v)} but system.S is {n}×{n}; give "
-                            f"{_count(n, 'entry')}", field="initial.v")
+                            f"{count(n, 'entry')}", field="initial.v")
         eta = self.initial.eta
         if isinstance(eta, list):
             if len(eta) != N:
-                raise SpecError(f"has {_count(len(eta), 'vector')} but there are "
-                                f"{_count(N, 'follower')}; give one vector per follower, or "
+                raise SpecError(f"has {count(len(eta), 'vector')} but there are "
+                                f"{count(N, 'follower')}; give one vector per follower, or "
                                 "\"zeros\" or \"random\"", field="initial.eta")
             for i, row in enumerate(eta):
                 if len(row) != n:
                     raise SpecError(f"has length {len(row)} but system.S is {n}×{n}; give "
-                                    f"{_count(n, 'entry')}", field=f"initial.eta[{i}]")
+                                    f"{count(n, 'entry')}", field=f"initial.eta[{i}]")
         self.triggers()
         return self
 
@@ -471,6 +238,8 @@ class Scenario(BaseModel):
                        steps: int | None = None, seed: int | None = None) -> Scenario:
         """A validated copy with ``observer.h``, ``observer.mu``, ``run.steps``, ``run.seed``
         replaced where given; invalid values raise :class:`SpecError` naming the field."""
+        if h is None and mu is None and steps is None and seed is None:
+            return self
         data = self.model_dump()
         for section, key, value in (("observer", "h", h), ("observer", "mu", mu),
                                     ("run", "steps", steps), ("run", "seed", seed)):
@@ -480,178 +249,7 @@ class Scenario(BaseModel):
 
     def to_toml(self) -> str:
         """This scenario as TOML text that :func:`parse_scenario` reads back to an equal one."""
-        lines: list[str] = []
-        _emit(self, "", lines)
-        return "\n".join(lines).strip("\n") + "\n"
-
-
-# -- TOML emitter (the fixed shape above; no dependency) -------------------------------------
-
-def _toml_str(s: str) -> str:
-    out = []
-    for ch in s:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ch == "\n":
-            out.append("\\n")
-        elif (ord(ch) < 0x20 and ch != "\t") or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04X}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_value(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write non-finite float {value!r}")
-        return repr(value)
-    if isinstance(value, str):
-        return _toml_str(value)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} as TOML")
-
-
-def _model_in(annotation: object) -> type[BaseModel] | None:
-    """The model class inside ``annotation`` (``M``, ``M | None``, ``list[M]``), if any."""
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return annotation
-    if typing.get_origin(annotation) in (list, typing.Union, types.UnionType, Annotated):
-        for arg in typing.get_args(annotation):
-            found = _model_in(arg)
-            if found is not None:
-                return found
-    return None
-
-
-def _emit(model: BaseModel, path: str, lines: list[str]) -> None:
-    tables: list[tuple[str, BaseModel]] = []
-    arrays: list[tuple[str, list[BaseModel]]] = []
-    for key, info in type(model).model_fields.items():
-        value = getattr(model, key)
-        if value is None or value == "" or (value == [] and _model_in(info.annotation)):
-            continue
-        if isinstance(value, BaseModel):
-            tables.append((key, value))
-        elif isinstance(value, list) and value and isinstance(value[0], BaseModel):
-            arrays.append((key, value))
-        else:
-            line = f"{key} = {_toml_value(value)}"
-            if len(line) > 100 and isinstance(value, list):
-                line = f"{key} = [\n" + "".join(f"    {_toml_value(x)},\n" for x in value) + "]"
-            lines.append(line)
-    for key, sub in tables:
-        full = f"{path}.{key}" if path else key
-        lines += ["", f"[{full}]"]
-        _emit(sub, full, lines)
-    for key, items in arrays:
-        full = f"{path}.{key}" if path else key
-        for item in items:
-            lines += ["", f"[[{full}]]"]
-            _emit(item, full, lines)
-
-
-# -- errors ------------------------------------------------------------------------------------
-
-def _join(loc: Sequence[int | str]) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out
-
-
-def _model_at(loc: Sequence[int | str]) -> type[BaseModel] | None:
-    """The model class that validates the table at ``loc`` (``()`` is the whole file)."""
-    cls: type[BaseModel] | None = Scenario
-    for part in loc:
-        if isinstance(part, int):
-            continue
-        if cls is None or part not in cls.model_fields:
-            return None
-        cls = _model_in(cls.model_fields[part].annotation)
-    return cls
-
-
-def _where(loc: Sequence[int | str]) -> str:
-    if not loc:
-        return "at the top level"
-    return f"in {_join(loc)}" if any(isinstance(p, int) for p in loc) else f"in [{_join(loc)}]"
-
-
-def _describe(x: object) -> str:
-    if isinstance(x, dict):
-        return "a table"
-    if isinstance(x, bool):
-        return "true" if x else "false"
-    if isinstance(x, list):
-        return f"the list {x!r}" if len(repr(x)) <= 60 else "a list"
-    return repr(x)
-
-
-def _raw_message(exc: SpecError) -> str:
-    """The message of ``exc`` without the ``source: field: `` prefix."""
-    text = getattr(exc, "message", None) or str(exc)
-    for prefix in (exc.source, exc.field):
-        if prefix and text.startswith(f"{prefix}: "):
-            text = text[len(prefix) + 2:]
-    return text
-
-
-def _with_source(exc: SpecError, source: str) -> SpecError:
-    return type(exc)(_raw_message(exc), field=exc.field, source=source)
-
-
-def _from_pydantic(err: dict[str, Any], source: str) -> SpecError:
-    """Turn the first pydantic error into a :class:`SpecError` with a dotted field."""
-    kind, loc, given = err["type"], tuple(err["loc"]), err.get("input")
-    ctx = err.get("ctx") or {}
-    cause = ctx.get("error")
-    if isinstance(cause, SpecError):
-        return _with_source(cause, source)
-    if isinstance(cause, _InsideError):
-        return SpecError(cause.message, field=_join(loc + cause.sub), source=source)
-    field = _join(loc)
-    if kind == "missing":
-        parent, key = loc[:-1], loc[-1]
-        cls = _model_at(parent)
-        info = cls.model_fields.get(str(key)) if cls is not None else None
-        if info is not None and _model_in(info.annotation) is not None:
-            return SpecError(f"required section [{field}] is missing; add it "
-                             "(see docs/scenario-format.md)", field=field, source=source)
-        hint = ""
-        if info is not None and info.examples:
-            hint = f", e.g. {key} = {_toml_value(info.examples[0])}"
-        return SpecError(f"required key '{key}' is missing {_where(parent)}; add it{hint}",
-                         field=field, source=source)
-    if kind == "extra_forbidden":
-        parent, key = loc[:-1], loc[-1]
-        cls = _model_at(parent)
-        names = list(cls.model_fields) if cls is not None else []
-        close = difflib.get_close_matches(str(key), names, n=1)
-        guess = f"did you mean '{close[0]}'? " if close else ""
-        return SpecError(f"unknown key '{key}' {_where(parent)}; {guess}allowed keys are "
-                         f"{', '.join(names)}", field=field, source=source)
-    messages = {
-        "model_type": f"expected a table ([{field}] section), got {_describe(given)}",
-        "model_attributes_type": f"expected a table ([{field}] section), got {_describe(given)}",
-        "float_type": f"expected a number, got {_describe(given)}",
-        "int_type": f"expected an integer, got {_describe(given)}",
-        "string_type": f"expected a string in double quotes, got {_describe(given)}",
-        "list_type": f"expected a list [...], got {_describe(given)}",
-        "finite_number": f"must be a finite number, got {_describe(given)}; NaN and inf are "
-                         "not allowed",
-        "greater_than": f"must be > {ctx.get('gt', 0):g}, got {_describe(given)}",
-        "greater_than_equal": f"must be >= {ctx.get('ge', 0):g}, got {_describe(given)}",
-    }
-    if kind in messages:
-        return SpecError(messages[kind], field=field, source=source)
-    message = str(cause) if cause is not None else err["msg"]
-    return SpecError(message, field=field or None, source=source)
+        return emit_toml(self)
 
 
 def scenario_from_dict(data: object, source: str = "<dict>") -> Scenario:
@@ -665,13 +263,13 @@ def scenario_from_dict(data: object, source: str = "<dict>") -> Scenario:
 
 def _validate(data: object, source: str) -> Scenario:
     if not isinstance(data, dict):
-        raise SpecError(f"expected a table of sections, got {_describe(data)}", source=source)
+        raise SpecError(f"expected a table of sections, got {describe(data)}", source=source)
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise _from_pydantic(dict(exc.errors()[0]), source) from None
+        raise from_pydantic(dict(exc.errors()[0]), source, Scenario) from None
     except SpecError as exc:  # raised outside pydantic's wrapping (defensive)
-        raise _with_source(exc, source) from None
+        raise with_source(exc, source) from None
     scenario._source = source
     return scenario
 

@@ -1,48 +1,42 @@
-"""``etswarm analyze``: Theorem 1 and the gains for a scenario, as a JSON-ready dict.
+"""``etswarm analyze``: Theorem 1 and the gains of a problem, as JSON-ready dicts.
 
-The keys of :func:`analyze_scenario` and :func:`sweep_scenario` are a contract other tools parse:
-extend them, never rename or drop one.
+The keys of :func:`analyze` and :func:`sweep` are a contract other tools parse: extend them,
+never rename or drop one.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
-from etswarm.protocol.spec import Scenario
-from etswarm.protocol.spectra import robust_eigenvalues
+
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.spectra import Spectra, robust_eigenvalues
+from etswarm.protocol.theory.bounds import theorem3_bound
 from etswarm.protocol.theory.gains import optimal_gain, property1_bound, rho_at
 from etswarm.protocol.theory.sampling import (
     SamplingReport,
-    Spectra,
     analyze_sampling,
     continuous_time_gain_limit,
+    gain_interval,
     pair_geometry,
     sinusoidal_feasible_periods,
 )
 from etswarm.protocol.theory.scaling import fisher_fuller_scaling
 from etswarm.protocol.theory.sweep import sweep_periods
 
-__all__ = ["analyze_scenario", "sweep_scenario", "effective_H", "pairs_table"]
+from .jsonout import json_safe
 
-
-def effective_H(scenario: Scenario) -> np.ndarray:
-    """``D H`` (Corollary 3) — ``H`` itself when the scenario has no ``D``."""
-    return np.diag(scenario.gains()) @ scenario.topology().H
+__all__ = ["analyze", "sweep", "pairs_table", "theorem1_at", "inter_event_summary"]
 
 
 def _pairs(v: np.ndarray) -> list[list[float]]:
     return [[float(z.real), float(z.imag)] for z in v]
 
 
-def _num(x: float | None) -> float | None:
-    if x is None or not math.isfinite(x):
-        return None
-    return float(x)
-
-
 def pairs_table(rep: SamplingReport) -> list[dict[str, Any]]:
+    """Theorem 1 per eigen-pair (one per conjugate class): the quantities of eq. (6), the
+    conditions I-III and the pair's gain interval (13)."""
     return [{
         "lambda_H": [p.lam_H.real, p.lam_H.imag], "lambda_S": [p.lam_S.real, p.lam_S.imag],
         "Q": p.q_set, "U": p.U, "V": p.V, "phi": p.phi, "psi": p.psi,
@@ -51,8 +45,10 @@ def pairs_table(rep: SamplingReport) -> list[dict[str, Any]]:
     } for p in rep.pairs]
 
 
-def _theorem1(S: np.ndarray, Hd: np.ndarray, h: float, mu: float) -> dict[str, Any]:
-    spectra = Spectra.of(S, Hd)
+def theorem1_at(spectra: Spectra, S: np.ndarray, Hd: np.ndarray, h: float, mu: float
+                ) -> dict[str, Any]:
+    """Theorem 1 (Corollary 3 with :math:`DH`), Properties 1-2 and :math:`\\rho(F(\\mu))` at
+    one ``h``, for the spectra of ``S`` and ``Hd``."""
     rep = analyze_sampling(spectra, h)
     geo = pair_geometry(spectra, np.array([h]))
     og = optimal_gain(geo)
@@ -73,99 +69,94 @@ def _theorem1(S: np.ndarray, Hd: np.ndarray, h: float, mu: float) -> dict[str, A
         "eig_S": _pairs(robust_eigenvalues(S)),
         "reasons": rep.reasons,
         "pairs": pairs_table(rep),
-        "_spectra": spectra,
     }
 
 
-def analyze_scenario(scenario: Scenario, *, h: float | None = None, mu: float | None = None
-                     ) -> dict[str, Any]:
-    """Theorem 1 (Corollary 3 when the scenario has ``D``), Properties 1–2, Corollaries 1–2,
-    and the same analysis with and without a diagonal scaling ``D``."""
-    h = scenario.observer.h if h is None else float(h)
-    mu = scenario.observer.mu if mu is None else float(mu)
-    S = scenario.S()
-    H = scenario.topology().H
-    has_D = scenario.observer.D is not None
-    out = _theorem1(S, effective_H(scenario), h, mu)
-    spectra: Spectra = out.pop("_spectra")
+def _scaling(problem: Problem) -> tuple[np.ndarray, str]:
+    """The scenario's own ``D``, or a Fisher-Fuller ``D`` (Corollary 3) to compare with."""
+    if not np.all(problem.d == 1.0):
+        return problem.d, "scenario"
+    return fisher_fuller_scaling(problem.H, objective="robustness").d, "fisher-fuller"
+
+
+def analyze(problem: Problem) -> dict[str, Any]:
+    """Theorem 1 (Corollary 3 when the problem has ``D``), Properties 1-2, Corollaries 1-2,
+    the same analysis with and without a diagonal scaling ``D``, and Theorems 3-4."""
+    S, H, h, mu = problem.S, problem.H, problem.h, problem.mu
+    has_D = not np.all(problem.d == 1.0)
+    spectra = problem.spectra
+    out = theorem1_at(spectra, S, problem.Hd, h, mu)
     out["observer"] = "modified (Corollary 3, D H)" if has_D else "plain (Theorem 1, H)"
     out["property2_holds"] = out["optimum_kind"] == "intersection"
     out["corollary1"] = continuous_time_gain_limit(spectra)
     if np.all(spectra.lam_S.real == 0) and np.all(spectra.lam_S != 0):
         ivs = sinusoidal_feasible_periods(spectra, max(4 * h, h + 1e-12))
         out["corollary2_intervals"] = [[a, b] for a, b in ivs]
-    # what D buys
+    d, source = _scaling(problem)
     if has_D:
-        d, source = scenario.gains(), "scenario"
-        without = _theorem1(S, H, h, mu)
-        without.pop("_spectra")
+        without = theorem1_at(Spectra.of(S, H), S, H, h, mu)
+        with_d = out
     else:
-        d, source = fisher_fuller_scaling(H, objective="robustness").d, "fisher-fuller"
-        without = None
-    with_d = _theorem1(S, np.diag(d) @ H, h, mu)
-    with_d.pop("_spectra")
+        without = out
+        DH = d[:, None] * H
+        with_d = theorem1_at(Spectra.of(S, DH), S, DH, h, mu)
     keep = ("feasible", "conditions", "mu_interval", "mu_optimal", "rho_optimal", "eig_H",
             "reasons")
     out["compare_D"] = {
         "D": [float(x) for x in d],
         "D_source": source,
         "with_D": {k: with_d[k] for k in keep},
-        "without_D": {k: (without or out)[k] for k in keep},
+        "without_D": {k: without[k] for k in keep},
     }
-    out["inter_event"] = _inter_event(scenario.with_overrides(h=h, mu=mu))
-    return out
+    out["inter_event"] = inter_event_summary(problem)
+    return json_safe(out)
 
 
-def _inter_event(scenario: Scenario) -> dict[str, Any] | None:
-    """Theorems 3–4 at the scenario's (h, mu): gamma, beta, s*, tau_d* (None if periodic)."""
-    from .simulation import theorem3_bound  # local: simulation imports this module
-
-    b = theorem3_bound(scenario)
+def inter_event_summary(problem: Problem) -> dict[str, Any] | None:
+    """Theorems 3-4 at the problem's (h, mu): gamma, beta, s*, tau_d* (None if periodic)."""
+    b = theorem3_bound(problem)
     if b is None:
         return None
-    return {"applicable": b.applicable, "reason": b.reason, "gamma": _num(b.gamma),
-            "beta": _num(b.beta), "beta_method": b.beta_info.method if b.beta_info else None,
-            "gamma_e_alpha_h": _num(b.gamma * math.exp(b.alpha * b.h)), "chi1": _num(b.chi1),
-            "chi2": _num(b.chi2), "s_star": _num(b.s_star), "tau_d_star": _num(b.tau_d_star),
+    return {"applicable": b.applicable, "reason": b.reason, "gamma": b.gamma,
+            "beta": b.beta, "beta_method": b.beta_info.method if b.beta_info else None,
+            "gamma_e_alpha_h": b.x, "chi1": b.chi1, "chi2": b.chi2, "s_star": b.s_star,
+            "tau_d_star": b.tau_d_star,
             "s_at_k": {str(k): float(b.s(k)) for k in (1, 10, 100, 1000, 10000)},
             "corollary4": b.skew}
 
 
-def sweep_scenario(scenario: Scenario, h0: float, h1: float, n: int) -> dict[str, Any]:
+def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
     """Theorem 1 over ``n`` values of ``h`` in ``[h0, h1]``, the exact boundaries of the feasible
     set, the per-``h`` gain interval and optimal gain, and the same with a scaling ``D``."""
-    S = scenario.S()
-    H = scenario.topology().H
-    spectra = Spectra.of(S, effective_H(scenario))
+    S, H = problem.S, problem.H
+    spectra = problem.spectra
     sw = sweep_periods(spectra, h0, h1, n)
     geo = pair_geometry(spectra, sw.h)
-    from etswarm.protocol.theory.sampling import gain_interval  # local: keeps the import list short
     lo, hi, feas = gain_interval(geo)
     og = optimal_gain(geo)
-    if scenario.observer.D is not None:
+    d, source = _scaling(problem)
+    if source == "scenario":
         other, label = Spectra.of(S, H), "without_D"
-        d = scenario.gains()
     else:
-        d = fisher_fuller_scaling(H, objective="robustness").d
-        other, label = Spectra.of(S, np.diag(d) @ H), "with_D"
+        other, label = Spectra.of(S, d[:, None] * H), "with_D"
     sw2 = sweep_periods(other, h0, h1, n)
-    return {
+    return json_safe({
         "h": [float(x) for x in sw.h],
         "feasible": [bool(x) for x in sw.feasible],
         "intervals": [[a, b] for a, b in sw.intervals],
         "boundaries": [{"h": b.h, "enters": b.enters, "conditions": b.conditions,
                         "reason": b.reason} for b in sw.boundaries],
         "isolated_infeasible": sw.isolated_infeasible,
-        "mu_lo": [_num(x) for x in lo], "mu_hi": [_num(x) for x in hi],
+        "mu_lo": list(lo), "mu_hi": list(hi),
         "mu_optimal": [float(x) for x in og.mu], "rho_optimal": [float(x) for x in og.rho],
         "feasible_fraction": float(np.mean(feas)),
         "grid_points": sw.grid_points,
         "notes": sw.notes,
         "compare_D": {
             "D": [float(x) for x in d],
-            "D_source": "scenario" if scenario.observer.D is not None else "fisher-fuller",
+            "D_source": source,
             label: {"intervals": [[a, b] for a, b in sw2.intervals],
                     "isolated_infeasible": sw2.isolated_infeasible,
                     "feasible_fraction": float(np.mean(sw2.feasible))},
         },
-    }
+    })

@@ -1,8 +1,8 @@
 """The ``etswarm`` command line: ``main(argv) -> int``, logic lives in the ``cmd_*`` modules.
 
 Each command module exposes ``add_parser(subparsers)`` (which sets ``func``) and keeps its logic
-in plain functions. Bad input (:class:`protocol.errors.SpecError`) prints one line naming the
-file, the field and the fix, and exits with code 2, never with a traceback.
+in plain functions. Bad input (:class:`etswarm.protocol.errors.SpecError`) prints one line
+naming the file, the field and the fix, and exits with code 2, never with a traceback.
 """
 
 from __future__ import annotations
@@ -28,13 +28,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="etswarm",
         description="Distributed mixed time- and event-triggered observers: analyse, simulate, "
-                    "and run a swarm.")
+                    "and run a swarm.", allow_abbrev=False)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).add_parser(sub)
     return parser
-
-
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,20 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from etswarm.protocol.errors import SpecError
-from etswarm.protocol.spectra import Spectra
-from rich.console import Console
+from rich.console import Console, Group, RenderableType
 from rich.table import Table
+from rich.text import Text
 
-from .analysis import analyze_scenario, effective_H, sweep_scenario
+from etswarm.protocol.errors import SpecError
+
+from .analysis import analyze, sweep
 from .argtypes import positive_float
-from .library import open_scenario
+from .jsonout import dumps
+from .library import open_problem
 
-__all__ = ["add_parser", "parse_sweep", "render_analysis", "render_sweep"]
+__all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep"]
 
 
 def parse_sweep(text: str) -> tuple[float, float, int]:
@@ -31,10 +33,26 @@ def parse_sweep(text: str) -> tuple[float, float, int]:
     return h0, h1, n
 
 
+@dataclass(frozen=True)
+class AnalyzeOptions:
+    scenario: str
+    h: float | None = None
+    mu: float | None = None
+    sweep: tuple[float, float, int] | None = None
+    plot: Path | None = None
+    json: bool = False
+
+    @classmethod
+    def from_args(cls, a: argparse.Namespace) -> AnalyzeOptions:
+        return cls(a.scenario, a.h, a.mu, parse_sweep(a.sweep) if a.sweep else None,
+                   Path(a.plot) if a.plot else None, a.json)
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="is h pathological, and why; gains; feasibility map",
                        description="Theorem 1 (and Corollary 3 with D), the feasible gain "
-                                   "interval, the optimal gain, Property 1's bound.")
+                                   "interval, the optimal gain, Property 1's bound.",
+                       allow_abbrev=False)
     p.add_argument("scenario", help="a scenario TOML file or a library name")
     p.add_argument("--h", type=positive_float, help="sampling period (default: the scenario's)")
     p.add_argument("--mu", type=positive_float, help="observer gain (default: the scenario's)")
@@ -44,42 +62,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _clean(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
-    return x
-
-
 def run(args: argparse.Namespace) -> int:
-    sc = open_scenario(args.scenario)
-    console = Console()
-    if args.sweep:
-        h0, h1, n = parse_sweep(args.sweep)
-        out = sweep_scenario(sc, h0, h1, n)
-        if args.plot:
-            from .plots import feasibility_map
-            out["plot"] = str(feasibility_map(Spectra.of(sc.S(), effective_H(sc)), h0, h1,
-                                              args.plot, mark=(sc.observer.h, sc.observer.mu),
-                                              title=sc.name))
-        if args.json:
-            print(json.dumps(_clean(out)))
-        else:
-            render_sweep(console, sc.name, out)
-        return 0
-    out = analyze_scenario(sc, h=args.h, mu=args.mu)
-    if args.plot:
-        from .plots import feasibility_map
-        h = out["h"]
-        out["plot"] = str(feasibility_map(Spectra.of(sc.S(), effective_H(sc)), h * 0.05, h * 2,
-                                          args.plot, mark=(h, out["mu"]), title=sc.name))
-    if args.json:
-        print(json.dumps(_clean(out)))
+    opts = AnalyzeOptions.from_args(args)
+    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu)
+    if opts.sweep is not None:
+        h0, h1, n = opts.sweep
+        out = sweep(problem, h0, h1, n)
+        lo_h, hi_h = h0, h1
+        renderable = render_sweep(problem.name, out)
     else:
-        render_analysis(console, sc.name, out)
+        out = analyze(problem)
+        lo_h, hi_h = problem.h * 0.05, problem.h * 2
+        renderable = render_analysis(problem.name, out)
+    if opts.plot is not None:
+        from .plots import feasibility_map
+
+        out["plot"] = str(feasibility_map(problem.spectra, lo_h, hi_h, opts.plot,
+                                          mark=(problem.h, problem.mu), title=problem.name))
+    if opts.json:
+        print(dumps(out))
+    else:
+        Console().print(renderable)
     return 0
 
 
@@ -94,15 +97,16 @@ def _ok(x: bool | None) -> str:
     return {True: "[green]yes[/]", False: "[red]NO[/]", None: "—"}[x]
 
 
-def render_analysis(console: Console, name: str, out: dict[str, Any]) -> None:
+def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
+    """The report of ``etswarm analyze`` as rich renderables."""
     verdict = "[green]non-pathological[/]" if out["feasible"] else "[red]PATHOLOGICAL[/]"
-    console.print(f"[bold]{name}[/]: h = {out['h']:.10g} is {verdict} ({out['observer']})")
+    parts: list[RenderableType] = [Text.from_markup(
+        f"[bold]{name}[/]: h = {out['h']:.10g} is {verdict} ({out['observer']})")]
     t = Table(title="Theorem 1 conditions", show_header=True)
     t.add_column("condition")
     t.add_column("holds")
     for k in ("phase", "magnitude", "nonzero_spectral_mapping", "gain_intersection"):
         t.add_row(k.replace("_", " "), _ok(out["conditions"][k]))
-    console.print(t)
     g = Table(title="Gains", show_header=False)
     g.add_column("quantity")
     g.add_column("value")
@@ -118,7 +122,6 @@ def render_analysis(console: Console, name: str, out: dict[str, Any]) -> None:
                                              "  [red](mu outside the interval)[/]"))
     g.add_row("eig(H)", ", ".join(_c(z) for z in out["eig_H"]))
     g.add_row("eig(S)", ", ".join(_c(z) for z in out["eig_S"]))
-    console.print(g)
     p = Table(title="Eigen-pairs (one per conjugate class)")
     for col in ("lambda_i(H)", "lambda_q(S)", "Q", "psi", "I", "II", "III", "(mu_lo, mu_hi)"):
         p.add_column(col)
@@ -127,35 +130,37 @@ def render_analysis(console: Console, name: str, out: dict[str, Any]) -> None:
         p.add_row(_c(r["lambda_H"]), _c(r["lambda_S"]), f"Q{r['Q']}", f"{r['psi']:.5g}",
                   _ok(r["phase"]), _ok(r["magnitude"]), _ok(r["nonzero_spectral_mapping"]),
                   f"({iv[0]:.6g}, {iv[1]:.6g})" if iv else "—")
-    console.print(p)
-    for reason in out["reasons"]:
-        console.print(f"[red]•[/] {reason}")
+    parts += [t, g, p]
+    parts += [Text.from_markup(f"[red]•[/] {reason}") for reason in out["reasons"]]
     cd = out["compare_D"]
     w = cd["with_D"]
-    console.print(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
-                  f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
-                  f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}")
+    parts.append(Text(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
+                      f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
+                      f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}"))
+    return Group(*parts)
 
 
-def render_sweep(console: Console, name: str, out: dict[str, Any]) -> None:
-    console.print(f"[bold]{name}[/]: feasible sampling periods (Theorem 1), "
-                  f"{100 * out['feasible_fraction']:.1f}% of the grid")
+def render_sweep(name: str, out: dict[str, Any]) -> RenderableType:
+    """The report of ``etswarm analyze --sweep`` as rich renderables."""
+    parts: list[RenderableType] = [Text.from_markup(
+        f"[bold]{name}[/]: feasible sampling periods (Theorem 1), "
+        f"{100 * out['feasible_fraction']:.1f}% of the grid")]
     t = Table(title="Feasible intervals of h")
     t.add_column("from")
     t.add_column("to")
     for a, b in out["intervals"]:
         t.add_row(f"{a:.12g}", f"{b:.12g}")
-    console.print(t)
+    parts.append(t)
     for b in out["boundaries"]:
         word = "enters" if b["enters"] else "leaves"
-        console.print(f"h = {b['h']:.12g} {word} the feasible set: {b['reason']}")
+        parts.append(Text(f"h = {b['h']:.12g} {word} the feasible set: {b['reason']}"))
     if out["isolated_infeasible"]:
-        console.print("isolated pathological points: "
-                      + ", ".join(f"{x:.12g}" for x in out["isolated_infeasible"]))
+        parts.append(Text("isolated pathological points: "
+                          + ", ".join(f"{x:.12g}" for x in out["isolated_infeasible"])))
     for label in ("with_D", "without_D"):
         if label in out["compare_D"]:
             ivs = out["compare_D"][label]["intervals"]
-            console.print(f"{label.replace('_', ' ')}: "
-                          + ", ".join(f"({a:.6g}, {b:.6g})" for a, b in ivs))
-    for note in out["notes"]:
-        console.print(f"[dim]{note}[/]")
+            parts.append(Text(f"{label.replace('_', ' ')}: "
+                              + ", ".join(f"({a:.6g}, {b:.6g})" for a, b in ivs)))
+    parts += [Text(note, style="dim") for note in out["notes"]]
+    return Group(*parts)

@@ -2,7 +2,7 @@
 
 Runs the scenario as a real swarm — the leader and N followers as separate processes over
 Zenoh — checks it against the exact simulator, writes the run directory and prints the report
-(``--json``: one JSON object). A live progress bar shows while it runs when stdout is a
+(``--json``: one JSON object). A live progress display shows while it runs when stdout is a
 terminal (not with ``--json`` or ``--no-dashboard``). LAN options: ``--listen`` (rendezvous
 endpoint), ``--agent-listen`` (where local agents listen), ``--remote`` (agent ids you start
 yourself with ``etswarm agent``, e.g. on other hosts); see ``docs/swarm.md``.
@@ -11,16 +11,32 @@ yourself with ``etswarm agent``, e.g. on other hosts); see ``docs/swarm.md``.
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from etswarm.agents.runner import RunConfig, RunProgress, SwarmError
+from etswarm.agents.swarm import run_swarm
 from etswarm.protocol.errors import SpecError
 
-from .argtypes import positive_float
+from .argtypes import positive_float, positive_int
+from .jsonout import dumps
+from .library import open_problem
+from .report import build_report, render_report, write_run_files
 
-__all__ = ["add_parser", "run", "parse_ids"]
+__all__ = ["add_parser", "run", "parse_ids", "RunOptions", "EXIT_CODES"]
+
+#: the exit codes of ``etswarm run`` (also in ``--help`` and docs/swarm.md)
+EXIT_CODES = {
+    0: "the run ended and matches the exact simulator (or had deadline misses, after which a "
+       "difference is expected)",
+    1: "the run failed (an agent died, timed out or ran another scenario), or it differs from "
+       "the simulator without a deadline miss",
+    2: "bad input: the scenario or an option (one line names the file, the field and the fix)",
+    130: "interrupted (Ctrl-C or SIGTERM); the agents were stopped",
+}
 
 
 def parse_ids(text: str) -> tuple[int, ...]:
@@ -37,16 +53,40 @@ def parse_ids(text: str) -> tuple[int, ...]:
     return tuple(sorted(set(out)))
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    scenario: str
+    steps: int | None
+    json: bool
+    dashboard: bool
+    config: RunConfig
+
+    @classmethod
+    def from_args(cls, a: argparse.Namespace) -> RunOptions:
+        if not 0 < a.window <= 1:
+            raise SpecError(f"must be in (0, 1], got {a.window}", field="--window")
+        cfg = RunConfig(time_scale=a.time_scale, window=a.window, out=a.out, run_id=a.run_id,
+                        listen=a.listen, agent_listen=a.agent_listen, remote=tuple(a.remote),
+                        ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,
+                        multicast=a.multicast, rt_priority=a.rt_priority,
+                        topology=a.topology)
+        return cls(a.scenario, a.steps, a.json,
+                   not a.json and not a.no_dashboard and sys.stdout.isatty(), cfg)
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "run", help="run a scenario as a swarm of processes over Zenoh and report",
         description="Spawn the leader and N followers as separate processes, start them at a "
                     "common epoch, collect their traces, compare with the exact simulator and "
-                    "report the measures (events, bound check, latency, deadline misses).")
+                    "report the measures (events, bound check, latency, deadline misses).",
+        epilog="exit codes: " + "; ".join(f"{k}: {v}" for k, v in EXIT_CODES.items()),
+        allow_abbrev=False)
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML or library name")
     p.add_argument("--time-scale", type=positive_float, default=1.0, metavar="X",
                    help="wall seconds per model second (1 = real time, 3 = three times slower)")
-    p.add_argument("--steps", type=int, default=None, metavar="K", help="override run.steps")
+    p.add_argument("--steps", type=positive_int, default=None, metavar="K",
+                   help="override run.steps")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.add_argument("--no-dashboard", action="store_true", help="no live progress display")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
@@ -78,8 +118,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _progress_display(enabled: bool) -> tuple[Any, Any]:
     """``(callback, context manager)`` of a rich progress bar, or no-ops."""
-    import contextlib
-
     if not enabled:
         return None, contextlib.nullcontext()
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -92,7 +130,7 @@ def _progress_display(enabled: bool) -> tuple[Any, Any]:
                     transient=True)
     task = prog.add_task("swarm", total=1, phase="starting", t=0.0, bc=0, ready="")
 
-    def cb(s: Any) -> None:
+    def cb(s: RunProgress) -> None:
         prog.update(task, total=s.steps, completed=s.step, phase=s.phase, t=s.model_time,
                     bc=s.broadcasts, ready=f"{s.ready}/{s.agents}")
 
@@ -100,37 +138,22 @@ def _progress_display(enabled: bool) -> tuple[Any, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .library import open_scenario
-    from .report import build_report, render_report, write_run_files
-    from .runner import RunConfig, SwarmError, run_swarm
-
-    scenario = open_scenario(args.scenario)
-    if args.steps is not None and args.steps < 1:
-        raise SpecError(f"must be an integer >= 1, got {args.steps}", field="--steps")
-    if not 0 < args.window <= 1:
-        raise SpecError(f"must be in (0, 1], got {args.window}", field="--window")
-    cfg = RunConfig(time_scale=args.time_scale, steps=args.steps, window=args.window,
-                    out=args.out, run_id=args.run_id, listen=args.listen,
-                    agent_listen=args.agent_listen, remote=tuple(args.remote),
-                    ready_timeout=args.ready_timeout, lead=args.lead,
-                    lowlatency=args.lowlatency, multicast=args.multicast,
-                    rt_priority=args.rt_priority, topology=args.topology)
-    show = not args.json and not args.no_dashboard and sys.stdout.isatty()
-    cb, display = _progress_display(show)
-    if args.remote:
-        print(f"etswarm: waiting for agents {', '.join(map(str, args.remote))} to join "
+    opts = RunOptions.from_args(args)
+    sc, problem = open_problem(opts.scenario, steps=opts.steps)
+    cb, display = _progress_display(opts.dashboard)
+    if opts.config.remote:
+        print(f"etswarm: waiting for agents {', '.join(map(str, opts.config.remote))} to join "
               "(start them with 'etswarm agent')", file=sys.stderr)
     try:
         with display:
-            result = run_swarm(scenario, cfg, progress=cb)
+            result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(), progress=cb)
     except SwarmError as exc:
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 1
-    sc = scenario.with_overrides(steps=args.steps) if args.steps else scenario
-    report = build_report(result, sc)
-    write_run_files(result, report, sc)
-    if args.json:
-        print(json.dumps(report))
+    report, bound = build_report(result)
+    write_run_files(result, report, bound)
+    if opts.json:
+        print(dumps(report))
     else:
         from rich.console import Console
 

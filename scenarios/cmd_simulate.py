@@ -3,79 +3,114 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from etswarm.protocol.errors import SpecError
-from rich.console import Console
+from rich.console import Console, Group, RenderableType
 from rich.table import Table
+from rich.text import Text
 
-from .argtypes import positive_float
-from .library import open_scenario
-from .simulation import run_simulation, simulation_report
+from etswarm.agents.records import atomic_write
+from etswarm.protocol.spec import Scenario
 
-__all__ = ["add_parser", "render_simulation"]
+from .argtypes import positive_float, positive_int
+from .jsonout import dumps
+from .library import open_problem
+from .simulation import SimulationRun, run_simulation, simulation_report
+
+__all__ = ["add_parser", "SimulateOptions", "render_simulation", "write_simulation"]
+
+
+@dataclass(frozen=True)
+class SimulateOptions:
+    scenario: str
+    steps: int | None = None
+    h: float | None = None
+    mu: float | None = None
+    beta_steps: int | None = None
+    out: Path | None = None
+    plot: Path | None = None
+    json: bool = False
+
+    @classmethod
+    def from_args(cls, a: argparse.Namespace) -> SimulateOptions:
+        return cls(a.scenario, a.steps, a.h, a.mu, a.beta_steps,
+                   Path(a.out) if a.out else None, Path(a.plot) if a.plot else None, a.json)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="exact in-process simulation, checked against Theorem 3",
                        description="Simulate the observer network exactly at the sampling "
-                                   "instants and compare inter-event steps with s(k,h).")
+                                   "instants and compare inter-event steps with s(k,h).",
+                       allow_abbrev=False)
     p.add_argument("scenario", help="a scenario TOML file or a library name")
-    p.add_argument("--steps", type=int, help="horizon in steps (default: the scenario's)")
+    p.add_argument("--steps", type=positive_int, help="horizon in steps (default: the "
+                                                      "scenario's)")
     p.add_argument("--h", type=positive_float, help="sampling period (default: the scenario's)")
     p.add_argument("--mu", type=positive_float, help="observer gain (default: the scenario's)")
-    p.add_argument("--beta-budget", type=positive_float, default=20.0, metavar="S",
-                   help="seconds the scan for Theorem 3's beta may take (default 20)")
+    p.add_argument("--beta-steps", type=positive_int, default=None, metavar="K",
+                   help="powers of F the scan for Theorem 3's beta may take (default: about "
+                        "4e10 flops' worth, at most 200000; a count, so reports are the same "
+                        "on every machine)")
     p.add_argument("--out", metavar="DIR", help="write result.npz, report.json and a figure")
     p.add_argument("--plot", metavar="FILE.png", help="write the error / inter-event figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
+def write_simulation(out: Path, sim: SimulationRun, report: dict[str, Any], scenario: Scenario
+                     ) -> None:
+    """``result.npz`` (arrays), ``report.json`` and ``scenario.toml`` in ``out``."""
+    import io
+
+    out.mkdir(parents=True, exist_ok=True)
+    res = sim.result
+    arrays: dict[str, Any] = {"eta": res.eta, "v": res.v, "error": res.error}
+    for i, ev in enumerate(res.event_steps):
+        arrays[f"events_{i + 1}"] = ev
+    if sim.bound is not None and sim.bound.applicable:
+        arrays["s_bound"] = sim.bound.s(np.arange(res.steps + 1))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write(out / "result.npz", buf.getvalue())
+    atomic_write(out / "report.json", dumps(report, indent=2))
+    atomic_write(out / "scenario.toml", scenario.to_toml())
+
+
 def run(args: argparse.Namespace) -> int:
-    sc = open_scenario(args.scenario)
-    if args.steps is not None and args.steps < 1:
-        raise SpecError(f"must be an integer >= 1, got {args.steps}", field="--steps")
-    sc = sc.with_overrides(h=args.h, mu=args.mu, steps=args.steps)
-    run_ = run_simulation(sc, beta_time_budget=args.beta_budget)
-    out = simulation_report(run_)
-    res = run_.result
-    bound_curve = None
-    if run_.bound is not None and run_.bound.applicable:
-        bound_curve = run_.bound.s(np.arange(res.steps + 1))
-    if args.out:
-        d = Path(args.out)
-        d.mkdir(parents=True, exist_ok=True)
-        arrays: dict[str, Any] = {"eta": res.eta, "v": res.v, "error": res.error}
-        for i, ev in enumerate(res.event_steps):
-            arrays[f"events_{i + 1}"] = ev
-        if bound_curve is not None:
-            arrays["s_bound"] = bound_curve
-        np.savez_compressed(d / "result.npz", **arrays)
-        (d / "report.json").write_text(json.dumps(out, indent=2))
-        (d / "scenario.toml").write_text(sc.to_toml())
-        out["out"] = str(d)
-        if not args.plot:
-            args.plot = str(d / "simulation.png")
-    if args.plot and res.error is not None:
+    opts = SimulateOptions.from_args(args)
+    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps)
+    sim = run_simulation(problem, beta_max_steps=opts.beta_steps)
+    out = simulation_report(sim)
+    plot = opts.plot
+    if opts.out is not None:
+        write_simulation(opts.out, sim, out, sc)
+        out["out"] = str(opts.out)
+        plot = plot or opts.out / "simulation.png"
+    res = sim.result
+    if plot is not None and res.error is not None:
         from .plots import simulation_figure
+
+        curve = sim.bound.s(np.arange(res.steps + 1)) \
+            if sim.bound is not None and sim.bound.applicable else None
         t = np.arange(res.steps + 1) * res.h
-        out["plot"] = str(simulation_figure(t, res.error, list(res.event_steps), bound_curve,
-                                            res.h, args.plot, title=sc.name))
-    if args.json:
-        print(json.dumps(out))
+        out["plot"] = str(simulation_figure(t, res.error, list(res.event_steps), curve, res.h,
+                                            plot, title=problem.name))
+    if opts.json:
+        print(dumps(out))
     else:
-        render_simulation(Console(), out)
+        Console().print(render_simulation(out))
     return 0
 
 
-def render_simulation(console: Console, out: dict[str, Any]) -> None:
-    console.print(f"[bold]{out['scenario']}[/]: {out['steps']} steps of h = {out['h']:g} "
-                  f"(mu = {out['mu']:g}) in {out['wall_time_s'] * 1e3:.1f} ms")
+def render_simulation(out: dict[str, Any]) -> RenderableType:
+    """The report of ``etswarm simulate`` as rich renderables."""
+    head = Text.from_markup(
+        f"[bold]{out['scenario']}[/]: {out['steps']} steps of h = {out['h']:g} "
+        f"(mu = {out['mu']:g}) in {out['wall_time_s'] * 1e3:.1f} ms")
     t = Table(title="Per follower (inter-event steps vs Theorem 3)")
     for col in ("follower", "events", "min", "mean", "max", "violations", "min margin"):
         t.add_column(col, justify="right")
@@ -85,16 +120,20 @@ def render_simulation(console: Console, out: dict[str, Any]) -> None:
                   f"{r['mean_step']:.2f}" if r.get("mean_step") is not None else "—",
                   str(r.get("max_step")), str(r.get("violations", "—")),
                   f"{mm:.3f}" if isinstance(mm, float) and math.isfinite(mm) else "—")
-    console.print(t)
     saving = 100 * out["broadcast_saving"]
-    console.print(f"broadcasts: {out['total_events']} event-triggered vs "
-                  f"{out['periodic_broadcasts']} periodic ({saving:.2f}% saved)")
+    lines: list[RenderableType] = [head, t, Text(
+        f"broadcasts: {out['total_events']} event-triggered vs "
+        f"{out['periodic_broadcasts']} periodic ({saving:.2f}% saved)")]
     if out["gamma"] is not None:
         s_star = out["s_star"]
-        cert = "" if out["beta_certified"] else " (scan capped: a lower bound, see --beta-budget)"
-        console.print(f"gamma = {out['gamma']:.10g}, beta = {out['beta']}{cert}, s*(h) = "
-                      f"{s_star if s_star is None else f'{s_star:.6g}'}; bound violations: "
-                      f"{out['bound_violations']} of {out['bound_checked']} intervals")
+        cert = "" if out["beta_certified"] else " (scan capped: a lower bound, see --beta-steps)"
+        lines.append(Text(
+            f"gamma = {out['gamma']:.10g}, beta = {out['beta']}{cert}, s*(h) = "
+            f"{s_star if s_star is None else f'{s_star:.6g}'}; bound violations: "
+            f"{out['bound_violations']} of {out['bound_checked']} intervals"))
     else:
-        console.print(f"[dim]{out['bound_reason']}[/]")
-    console.print(f"final estimation error max_i ||eta_i - v|| = {out['final_error']:.3e}")
+        lines.append(Text(out["bound_reason"], style="dim"))
+    fe = out["final_error"]
+    lines.append(Text("final estimation error max_i ||eta_i - v|| = "
+                      + (f"{fe:.3e}" if fe is not None else "not finite")))
+    return Group(*lines)

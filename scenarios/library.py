@@ -1,13 +1,14 @@
-"""The scenario library shipped in ``scenarios/library/`` and name resolution for the CLI."""
+"""The scenario library shipped in ``scenarios/library/``, and name resolution for the CLI."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec import Scenario, load_scenario
 
-__all__ = ["LIBRARY", "library_names", "resolve_scenario", "open_scenario"]
+__all__ = ["LIBRARY", "library_names", "resolve_scenario", "open_scenario", "open_problem"]
 
 LIBRARY = Path(__file__).resolve().parent / "library"
 
@@ -29,4 +30,12 @@ def resolve_scenario(arg: str) -> Path:
 
 
 def open_scenario(arg: str) -> Scenario:
+    """The validated scenario of a file or library name."""
     return load_scenario(resolve_scenario(arg))
+
+
+def open_problem(arg: str, *, h: float | None = None, mu: float | None = None,
+                 steps: int | None = None) -> tuple[Scenario, Problem]:
+    """The scenario (overrides applied) and its :class:`~etswarm.protocol.problem.Problem`."""
+    sc = open_scenario(arg).with_overrides(h=h, mu=mu, steps=steps)
+    return sc, Problem.from_scenario(sc)

@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
 from etswarm.protocol.spectra import Spectra  # noqa: E402
 from etswarm.protocol.theory.gains import optimal_gain, rho_at  # noqa: E402
 from etswarm.protocol.theory.sampling import gain_interval, pair_geometry  # noqa: E402

@@ -1,6 +1,6 @@
 """The report of a swarm run: theory (Theorem 3) against what the processes measured.
 
-:func:`build_report` turns a :class:`~scenarios.runner.SwarmRun` into one JSON-ready dict of
+:func:`build_report` turns a :class:`~etswarm.agents.runner.SwarmRun` into one JSON-ready dict of
 named measures, :func:`write_run_files` writes the run directory's tables, and
 :func:`render_report` prints it with rich. Keys (``--json``):
 
@@ -12,8 +12,8 @@ named measures, :func:`write_run_files` writes the run directory's tables, and
   (``p50``, ``p99``, ``max``, ``count``: publish to the receiver's Zenoh callback),
   ``tick_jitter_us`` (wake-up lateness of the step timer), ``agents`` (processes),
   ``matches_reference`` (bool: same events, same steps, estimates within ``1e-9``) and
-  ``first_difference`` (``null`` or where the swarm and :func:`protocol.simulator.simulate`
-  first differ);
+  ``first_difference`` (``null`` or where the swarm and
+  :func:`etswarm.protocol.sim.simulator.simulate` first differ);
 * ``followers`` (per follower: events, inter-event steps min/mean/max, smallest margin over the
   bound :math:`s(k,h)`, violations, late-time minimum step vs :math:`s^*(h)`), ``bound``,
   ``broadcasts`` (sent vs periodic, count and bytes, saving), ``error`` (over time), ``run``.
@@ -22,62 +22,61 @@ named measures, :func:`write_run_files` writes the run directory's tables, and
 from __future__ import annotations
 
 import csv
-import json
+import io
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from etswarm.agents.records import RunDirectory
+from etswarm.agents.runner import SwarmRun
 from etswarm.protocol.messages import vector_size
+from etswarm.protocol.sim.result import SimulationResult
+from etswarm.protocol.sim.simulator import simulate
+from etswarm.protocol.theory.bounds import InterEventBound
+
+from .jsonout import dumps, json_safe
+from .simulation import check_against_bound, simulation_report
 
 __all__ = ["build_report", "write_run_files", "render_report", "reference_check",
-           "reference_result", "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE"]
+           "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE"]
 
 #: estimates must agree with the reference simulator to this (absolute, scaled by max(1, |v|))
 TOLERANCE = 1e-9
 
 
-def swarm_events(run: Any) -> list[np.ndarray]:
+def swarm_events(run: SwarmRun) -> list[np.ndarray]:
     """Each follower's event steps (including step 0), from its trace."""
     return [np.asarray(run.traces[i]["tx_step"], dtype=np.int64)
-            for i in range(1, run.plan.followers + 1)]
+            for i in range(1, run.problem.N + 1)]
 
 
-def swarm_errors(run: Any) -> np.ndarray:
+def swarm_errors(run: SwarmRun) -> np.ndarray:
     r""":math:`\|\eta_i(t_k) - v(t_k)\|`, shape (K+1, N), from the traces."""
     v = run.traces[0]["v"]
     return np.stack([np.linalg.norm(run.traces[i]["eta"] - v, axis=1)
-                     for i in range(1, run.plan.followers + 1)], axis=1)
+                     for i in range(1, run.problem.N + 1)], axis=1)
 
 
 def _pct(x: np.ndarray, q: float) -> float | None:
     return float(np.percentile(x, q)) if x.size else None
 
 
-def swarm_result(run: Any) -> Any:
-    """The swarm's outcome as a :class:`protocol.simulator.SimulationResult` (from its traces)."""
-    from etswarm.protocol.sim.simulator import SimulationResult
-
-    N = run.plan.followers
+def swarm_result(run: SwarmRun) -> SimulationResult:
+    """The swarm's outcome as a :class:`~etswarm.protocol.sim.result.SimulationResult` (from
+    its traces)."""
+    N = run.problem.N
     f = [run.traces[i] for i in range(1, N + 1)]
     eta = np.stack([t["eta"][-1] for t in f])
     eta_hat = np.stack([t["eta_hat"] if "eta_hat" in t else t["eta"][-1] for t in f])
-    return SimulationResult(steps=run.steps, h=run.plan.h, followers=N,
+    return SimulationResult(steps=run.steps, h=run.problem.h, followers=N,
                             event_steps=tuple(swarm_events(run)), eta=eta,
                             v=np.array(run.traces[0]["v"][-1]), error=swarm_errors(run),
                             eta_hat=eta_hat)
 
 
-def reference_result(run: Any) -> Any:
-    """The exact in-process simulation (:func:`protocol.simulator.simulate`) of the same run."""
-    from etswarm.protocol.sim.simulator import simulate
-
-    p = run.plan
-    return simulate(p.S, p.topology, h=p.h, mu=p.mu, d=p.d, triggers=list(p.triggers),
-                    v0=p.v0, eta0=p.eta0, steps=run.steps)
-
-
-def reference_check(run: Any, ref: Any) -> tuple[bool, dict[str, Any] | None, float]:
+def reference_check(run: SwarmRun, ref: SimulationResult
+                    ) -> tuple[bool, dict[str, Any] | None, float]:
     """Compare the swarm with the reference: ``(matches, first_difference, max_eta_diff)``."""
     first: dict[str, Any] | None = None
     for i, (mine, theirs) in enumerate(zip(swarm_events(run), ref.event_steps, strict=True),
@@ -95,7 +94,7 @@ def reference_check(run: Any, ref: Any) -> tuple[bool, dict[str, Any] | None, fl
                 "reference_step": int(theirs[l]) if l < theirs.size else None}
         if first is None or step < first["step"]:
             first = cand
-    eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.plan.followers + 1)])
+    eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.problem.N + 1)])
     scale = max(1.0, float(np.abs(ref.v).max()))
     d_eta = float(np.abs(eta - ref.eta).max()) if np.all(np.isfinite(eta)) else math.inf
     if first is None and ref.error is not None:
@@ -112,26 +111,20 @@ def reference_check(run: Any, ref: Any) -> tuple[bool, dict[str, Any] | None, fl
     return first is None, first, d_eta
 
 
-def build_report(run: Any, scenario: Any, *, reference: Any = None) -> dict[str, Any]:
-    """All measures of one run as a JSON-ready dict (see the module docstring for the keys).
+def build_report(run: SwarmRun, *, reference: SimulationResult | None = None
+                 ) -> tuple[dict[str, Any], InterEventBound | None]:
+    """All measures of one run as a JSON-ready dict (see the module docstring for the keys),
+    and Theorem 3's bound (reused by :func:`write_run_files`: beta takes a while for large N).
 
-    ``scenario`` is the scenario the swarm ran (overrides applied); ``reference`` a
-    :class:`protocol.simulator.SimulationResult` of it (default: simulated here).
+    ``reference`` is the exact simulation of ``run.problem`` (default: simulated here).
     """
-    from etswarm.protocol.theory.bounds import check_inter_event_steps
-
-    from .simulation import SimulationRun, simulation_report, theorem3_bound
-
-    p = run.plan
-    N, K = p.followers, run.steps
+    p = run.problem
+    N, K = p.N, run.steps
     res = swarm_result(run)
-    bound = theorem3_bound(scenario)
-    run.bound = bound  # reused by write_run_files (beta can take seconds for large N)
-    check = check_inter_event_steps(res.event_steps, bound, horizon=K) \
-        if bound is not None else None
-    report = simulation_report(SimulationRun(scenario, res, bound, check,
-                                             float(run.timings.get("run_s", 0.0))))
-    ref = reference if reference is not None else reference_result(run)
+    checked = check_against_bound(p, res, wall_time_s=float(run.timings.get("run_s", 0.0)))
+    bound = checked.bound
+    report = simulation_report(checked)
+    ref = reference if reference is not None else simulate(p)
     matches, first, d_eta = reference_check(run, ref)
 
     for row, ev in zip(report["per_follower"], res.event_steps, strict=True):
@@ -175,52 +168,53 @@ def build_report(run: Any, scenario: Any, *, reference: Any = None) -> dict[str,
                       "events": {str(i + 1): int(len(e) - 1)
                                  for i, e in enumerate(ref.event_steps)}},
         "run": {"run_id": run.run_id, "run_dir": str(run.run_dir),
-                "time_scale": run.start.time_scale, "window": run.start.window,
-                "period_ms": p.h * run.start.time_scale * 1e3,
+                "time_scale": run.time_scale, "window": run.start.window,
+                "period_ms": run.start.period_ns / 1e6,
                 "timings_s": {k: round(v, 4) for k, v in run.timings.items()},
                 "invalid_messages": int(sum(t["meta"].get("invalid", 0)
                                             for t in run.traces.values()))},
     })
-    return report
+    return json_safe(report), bound
 
 
+def _csv(rows: list[list[Any]]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf).writerows(rows)
+    return buf.getvalue()
 
-def write_run_files(run: Any, report: dict[str, Any], scenario: Any) -> None:
+
+def write_run_files(run: SwarmRun, report: dict[str, Any], bound: InterEventBound | None
+                    ) -> None:
     """``events.csv``, ``error.csv``, ``wire.csv``, ``report.json`` and ``report.png`` (errors
-    over time, inter-event steps vs Theorem 3's s(k,h)) in the run directory."""
-    from .simulation import theorem3_bound
-
-    d = Path(run.run_dir)
-    bound = run.bound if getattr(run, "bound", None) is not None else theorem3_bound(scenario)
-    with open(d / "events.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["follower", "l", "step", "t", "inter_event_steps", "bound_s", "margin"])
-        for i, ev in enumerate(swarm_events(run), start=1):
-            sb = np.asarray(bound.s(ev[1:]), dtype=float) if bound is not None and ev.size > 1 \
-                else np.full(max(0, ev.size - 1), np.nan)
-            for l, k in enumerate(ev):
-                s = int(k - ev[l - 1]) if l else ""
-                b = f"{sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
-                m = f"{s - sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
-                w.writerow([i, l, int(k), f"{k * run.plan.h:.9g}", s, b, m])
+    over time, inter-event steps vs Theorem 3's s(k,h)) in the run directory, atomically."""
+    d = RunDirectory(run.run_dir)
+    h = run.problem.h
+    rows: list[list[Any]] = [["follower", "l", "step", "t", "inter_event_steps", "bound_s",
+                              "margin"]]
+    for i, ev in enumerate(swarm_events(run), start=1):
+        sb = np.asarray(bound.s(ev[1:]), dtype=float) if bound is not None and ev.size > 1 \
+            else np.full(max(0, ev.size - 1), np.nan)
+        for l, k in enumerate(ev):
+            s = int(k - ev[l - 1]) if l else ""
+            b = f"{sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
+            m = f"{s - sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
+            rows.append([i, l, int(k), f"{k * h:.9g}", s, b, m])
+    d.write("events.csv", _csv(rows))
     err = swarm_errors(run)
-    N = run.plan.followers
-    with open(d / "error.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["step", "t", *[f"e{i}" for i in range(1, N + 1)]])
-        for k, row in enumerate(err):
-            w.writerow([k, f"{k * run.plan.h:.9g}", *[f"{x:.12g}" for x in row]])
-    with open(d / "wire.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["kind", "sender", "step", "index", "bytes", "send_ns", "recv_ns"])
-        w.writerows(run.wire)
-    (d / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    N = run.problem.N
+    rows = [["step", "t", *[f"e{i}" for i in range(1, N + 1)]]]
+    rows += [[k, f"{k * h:.9g}", *[f"{x:.12g}" for x in row]] for k, row in enumerate(err)]
+    d.write("error.csv", _csv(rows))
+    d.write("wire.csv", _csv([["kind", "sender", "step", "index", "bytes", "send_ns",
+                               "recv_ns"], *map(list, run.wire)]))
+    d.write("report.json", dumps(report, indent=2) + "\n")
     from .plots import simulation_figure
 
     K = err.shape[0] - 1
     curve = bound.s(np.arange(K + 1)) if bound is not None and bound.applicable else None
-    simulation_figure(np.arange(K + 1) * run.plan.h, err, swarm_events(run), curve, run.plan.h,
-                      d / "report.png", title=f"{scenario.name}: swarm of {N + 1} processes")
+    simulation_figure(np.arange(K + 1) * h, err, swarm_events(run), curve, h,
+                      d.path / "report.png",
+                      title=f"{run.problem.name}: swarm of {N + 1} processes")
 
 
 def _fmt(x: Any, fmt: str = ".4g") -> str:

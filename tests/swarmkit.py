@@ -1,4 +1,5 @@
-"""Helpers for the agent and swarm tests: plans, a virtual-time in-memory swarm, process checks."""
+"""Helpers for the agent and swarm tests: problems, a virtual-time in-memory swarm of step
+loops, random scenarios, process checks."""
 
 from __future__ import annotations
 
@@ -8,12 +9,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
 from etswarm.agents.agent import FollowerAgent, LeaderAgent
 from etswarm.agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
-from etswarm.agents.memory import MemoryBus
-from etswarm.agents.plan import SwarmPlan, plan_from_scenario
+from etswarm.agents.memory import MemoryNetwork
 from etswarm.agents.trace import TraceRecorder
 from etswarm.protocol.keys import key
+from etswarm.protocol.messages import encode_send_time
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.result import SimulationResult
+from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.spec import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,24 +30,31 @@ def example3(steps: int = 1200, **overrides) -> object:
     return sc.with_overrides(steps=steps, **overrides)
 
 
-def example3_plan(steps: int = 1200) -> SwarmPlan:
-    return plan_from_scenario(example3(steps))
+def example3_problem(steps: int = 1200) -> Problem:
+    return Problem.from_scenario(example3(steps))
 
 
-def virtual_swarm(plan: SwarmPlan, steps: int, *, period_s: float = 1e-3, window: float = 1.0,
+def virtual_swarm(plan: Problem, steps: int, *, period_s: float = 1e-3, window: float = 1.0,
                   delay: Callable[[str, bytes], float] | None = None
                   ) -> tuple[LeaderAgent, list[FollowerAgent]]:
-    """Run the whole swarm on one virtual-time loop over the in-memory bus."""
+    """Run the step loops of the whole swarm on one virtual-time loop over the in-memory
+    network (no lifecycle: see ``etswarm.agents.inprocess`` for the whole runtime)."""
     async def main():
         loop = asyncio.get_running_loop()
         clock = LoopClock()
-        bus = MemoryBus(loop, delay=delay)
-        leader = LeaderAgent(plan.leader(), publish=bus.publisher(key("t", "v")), clock=clock,
+        net = MemoryNetwork(loop, delay=delay)
+        bus = net.session("all")
+
+        def publisher(k: str):
+            pub = bus.publisher(k)
+            return lambda payload, send_ns: pub.put(payload, encode_send_time(send_ns))
+
+        leader = LeaderAgent(plan.leader(), publish=publisher(key("t", "v")), clock=clock,
                              trace=TraceRecorder(0, steps=steps, n=plan.n))
-        fs = [FollowerAgent(plan.follower(i), max_sender=plan.followers,
-                            publish=bus.publisher(key("t", "eta", i)), clock=clock,
+        fs = [FollowerAgent(plan.follower(i), max_sender=plan.N,
+                            publish=publisher(key("t", "eta", i)), clock=clock,
                             trace=TraceRecorder(i, steps=steps, n=plan.n))
-              for i in range(1, plan.followers + 1)]
+              for i in range(1, plan.N + 1)]
         for f in fs:
             for j in plan.in_neighbours(f.id):
                 bus.subscribe(key("t", "v") if j == 0 else key("t", "eta", j), f.inbox.put)
@@ -60,11 +72,9 @@ def virtual_swarm(plan: SwarmPlan, steps: int, *, period_s: float = 1e-3, window
         return r.run(main())
 
 
-def reference(plan: SwarmPlan, steps: int):
-    from etswarm.protocol.sim.simulator import simulate
-
-    return simulate(plan.S, plan.topology, h=plan.h, mu=plan.mu, d=plan.d,
-                    triggers=list(plan.triggers), v0=plan.v0, eta0=plan.eta0, steps=steps)
+def reference(plan: Problem, steps: int) -> SimulationResult:
+    """The exact simulation of ``plan`` over ``steps``."""
+    return simulate(plan.with_steps(steps))
 
 
 def random_scenario_toml(N: int, seed: int, *, steps: int, sigma: float = 0.2,

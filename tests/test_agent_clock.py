@@ -4,6 +4,7 @@ import asyncio
 import time
 
 import pytest
+
 from etswarm.agents.clock import (
     LoopClock,
     StepSchedule,

@@ -2,19 +2,20 @@
 
 import numpy as np
 import pytest
+from swarmkit import example3_problem, reference, virtual_swarm
+
 from etswarm.agents.agent import FollowerAgent
 from etswarm.agents.clock import LoopClock, StepSchedule, VirtualTimeLoop
 from etswarm.agents.trace import TraceRecorder
 from etswarm.protocol.keys import key
-from etswarm.protocol.messages import Kind, VectorMessage, decode
-from swarmkit import example3_plan, reference, virtual_swarm
+from etswarm.protocol.messages import Kind, VectorMessage, decode, encode_send_time
 
 STEPS = 1200  # Example 3: followers 1, 2 fire at 578, followers 3, 4 at 1155
 
 
 @pytest.fixture(scope="module")
 def plan():
-    return example3_plan(STEPS)
+    return example3_problem(STEPS)
 
 
 def test_swarm_matches_reference_event_for_event(plan):
@@ -63,7 +64,7 @@ def test_late_broadcast_is_counted_and_rolled_forward(plan):
 
 
 def test_late_broadcast_prediction_is_exact():
-    plan = example3_plan(10)
+    plan = example3_problem(10)
     f = plan.follower(2)  # neighbours 0, 1, 3
     x = np.array([0.3, -0.7])
     for _ in range(4):
@@ -83,10 +84,11 @@ def test_invalid_messages_are_dropped_and_counted(plan):
         tr = TraceRecorder(1, steps=3, n=2)
         f = FollowerAgent(plan.follower(1), max_sender=4, publish=lambda p, t: None,
                           clock=clock, trace=tr)
-        f.inbox.put(b"garbage", 0, 0)
-        f.inbox.put(VectorMessage(Kind.ETA, 9, 0, 0, (1.0, 2.0)).encode(), 0, 0)  # id > N
-        f.inbox.put(VectorMessage(Kind.ETA, 4, 0, 0, (1.0, 2.0, 3.0)).encode(), 0, 0)  # n = 3
-        f.inbox.put(VectorMessage(Kind.ETA, 4, 0, 0, (1.0, 2.0)).encode(), 5, 7)  # valid
+        f.inbox.put(b"garbage", None, 0)
+        f.inbox.put(VectorMessage(Kind.ETA, 9, 0, 0, (1.0, 2.0)).encode(), None, 0)  # id > N
+        f.inbox.put(VectorMessage(Kind.ETA, 4, 0, 0, (1.0, 2.0, 3.0)).encode(), None, 0)  # n = 3
+        valid = VectorMessage(Kind.ETA, 4, 0, 0, (1.0, 2.0)).encode()
+        f.inbox.put(valid, encode_send_time(5), 7)
         await f.run(StepSchedule(clock.now_ns(), 1e6), 3)
         return f
 
@@ -104,7 +106,7 @@ def test_future_broadcasts_wait_for_their_step(plan):
         tr = TraceRecorder(1, steps=5, n=2)
         f = FollowerAgent(plan.follower(1), max_sender=4, publish=lambda p, t: None,
                           clock=clock, trace=tr)
-        f.inbox.put(VectorMessage(Kind.ETA, 4, 3, 1, (1.0, 2.0)).encode(), 0, 0)
+        f.inbox.put(VectorMessage(Kind.ETA, 4, 3, 1, (1.0, 2.0)).encode(), None, 0)
         await f.run(StepSchedule(clock.now_ns(), 1e6), 5)
         return f
 

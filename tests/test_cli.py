@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from etswarm.scenarios.cli import main
 
 ANALYZE_KEYS = {"h", "feasible", "conditions", "mu_interval", "mu_optimal", "rho_optimal",
@@ -135,13 +136,13 @@ def test_protocol_imports_no_transport() -> None:
                 assert node.func.id != "print", f"{f.name} prints"
 
 
-def test_simulate_beta_budget_marks_a_capped_beta(capsys: pytest.CaptureFixture[str]) -> None:
+def test_simulate_beta_steps_marks_a_capped_beta(capsys: pytest.CaptureFixture[str]) -> None:
     full = _json(capsys, ["simulate", "paper-example-3", "--steps", "200", "--json"])
     assert full["beta_certified"] is True
     capped = _json(capsys, ["simulate", "paper-example-3", "--steps", "200", "--json",
-                            "--beta-budget", "1e-6"])
+                            "--beta-steps", "16"])
     assert capped["beta_certified"] is False
-    assert "CAP" in capped["bound"]["beta_method"]
+    assert "CAP k_max = 16" in capped["bound"]["beta_method"]
     assert capped["beta"] <= full["beta"] + 1e-12   # a capped scan is a lower bound
 
 

@@ -6,6 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from randsys import random_S
+from scipy.integrate import quad_vec
+from scipy.linalg import expm
+
 from etswarm.protocol.discretize import phi1, zoh
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.observer import Broadcast, FollowerObserver, LeaderGenerator
@@ -15,9 +19,6 @@ from etswarm.protocol.theory.sampling import sinusoidal_feasible_periods
 from etswarm.protocol.theory.scaling import fisher_fuller_scaling
 from etswarm.protocol.theory.sweep import sweep_periods
 from etswarm.protocol.triggers import Trigger, exponential_envelope
-from randsys import random_S
-from scipy.integrate import quad_vec
-from scipy.linalg import expm
 
 
 @pytest.mark.parametrize("seed", range(5))

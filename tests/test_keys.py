@@ -1,6 +1,7 @@
 """protocol.keys: one function names every key expression; parse_key is its inverse."""
 
 import pytest
+
 from etswarm.protocol.keys import KINDS, RUNNER, key, parse_key, valid_run_id
 
 

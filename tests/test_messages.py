@@ -1,25 +1,34 @@
 """protocol.messages: versioned binary messages, pure encode/decode, validation of everything."""
 
+import dataclasses
 import math
 import struct
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
 from etswarm.protocol.messages import (
+    AGENT_STATES,
     MAGIC,
     VERSION,
+    ChunkHeader,
     Kind,
     MessageError,
     StartMessage,
+    StatusRecord,
     StopMessage,
     TelemetryMessage,
     VectorMessage,
     decode,
+    decode_send_time,
+    encode_send_time,
+    join_chunks,
+    split_chunks,
     vector_size,
 )
 from etswarm.protocol.observer import Broadcast
-from hypothesis import given
-from hypothesis import strategies as st
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 u64 = st.integers(0, 2**64 - 1)
@@ -59,10 +68,10 @@ def test_broadcast_conversion():
     assert VectorMessage.from_broadcast(Broadcast(0, 5, 5, np.ones(2))).kind == Kind.SAMPLE
 
 
-@given(epoch=st.integers(1, 2**63 - 1), steps=u64,
-       h=st.floats(1e-9, 1e3), ts=st.floats(1e-3, 1e3), w=st.floats(1e-6, 1.0), dg=u64)
-def test_start_round_trip(epoch, steps, h, ts, w, dg):
-    m = StartMessage(epoch, steps, h, ts, w, dg)
+@given(epoch=st.integers(1, 2**63 - 1), steps=u64, period=st.floats(1.0, 1e15),
+       w=st.floats(1e-6, 1.0), dg=u64)
+def test_start_round_trip(epoch, steps, period, w, dg):
+    m = StartMessage(epoch, steps, period, w, dg)
     assert decode(m.encode()) == m
 
 
@@ -100,7 +109,7 @@ def _vec(n=2, sender=1, kind=1, dim=None, values=None):
     (_vec(), {"kinds": (Kind.START,)}, "unexpected message kind ETA"),
     (StopMessage(0).encode() + b"x", {}, "STOP message must be 4 bytes"),
     (bytes([MAGIC, VERSION, 4, 7]), {}, "stop reason"),
-    (StartMessage(1, 1, 0.1, 1.0, 1.0, 0).encode()[:-1], {}, "START message must be"),
+    (StartMessage(1, 1, 1e6, 1.0, 0).encode()[:-1], {}, "START message must be"),
 ])
 def test_decode_rejects(data, kw, match):
     with pytest.raises(MessageError, match=match):
@@ -109,12 +118,71 @@ def test_decode_rejects(data, kw, match):
 
 def test_start_validates_fields():
     with pytest.raises(MessageError, match="window"):
-        StartMessage(1, 1, 0.1, 1.0, 1.5, 0)
-    with pytest.raises(MessageError, match="time_scale"):
-        StartMessage(1, 1, 0.1, 0.0, 1.0, 0)
+        StartMessage(1, 1, 1e6, 1.5, 0)
+    with pytest.raises(MessageError, match="period"):
+        StartMessage(1, 1, 0.0, 1.0, 0)
+    with pytest.raises(MessageError, match="period"):
+        StartMessage(1, 1, math.inf, 1.0, 0)
     with pytest.raises(MessageError, match="epoch"):
-        StartMessage(0, 1, 0.1, 1.0, 1.0, 0)
-    assert StartMessage(1, 1, 0.002, 5.0, 1.0, 0).period_ns == pytest.approx(1e7)
+        StartMessage(0, 1, 1e6, 1.0, 0)
+
+
+def test_start_carries_pacing_not_the_model():
+    # h reaches an agent once, in its plan; the start has the wall-clock period and the digest
+    fields = {f.name for f in dataclasses.fields(StartMessage)}
+    assert fields == {"epoch_ns", "steps", "period_ns", "window", "digest"}
+    assert len(StartMessage(1, 1, 1e6, 1.0, 0).encode()) == 3 + 8 + 8 + 8 + 8 + 8
+
+
+@given(t=st.integers(-2**63, 2**63 - 1))
+def test_send_time_round_trip(t):
+    att = encode_send_time(t)
+    assert len(att) == 8 and decode_send_time(att) == t
+
+
+def test_send_time_absent_or_malformed_is_unknown():
+    assert decode_send_time(None) == 0
+    assert decode_send_time(b"1234567") == 0 and decode_send_time(bytes(9)) == 0
+
+
+@given(data=st.binary(max_size=300), size=st.integers(1, 64))
+def test_chunks_round_trip(data, size):
+    chunks = split_chunks(data, size)
+    assert all(len(p) <= size for _, p in chunks)
+    wire = [(h.encode(), p) for h, p in chunks]          # what crosses: attachment + payload
+    parts = {}
+    for att, p in reversed(wire):                         # any arrival order
+        head = ChunkHeader.decode(att)
+        parts[head.index] = p
+        count = head.count
+    assert join_chunks(parts, count) == data
+    if count > 1:
+        parts.pop(0)
+        assert join_chunks(parts, count) is None          # a lost chunk is never papered over
+
+
+def test_chunk_header_validation():
+    assert ChunkHeader.decode(None) == ChunkHeader(0, 1)  # no attachment: a single part
+    with pytest.raises(MessageError, match="8 bytes"):
+        ChunkHeader.decode(b"abc")
+    with pytest.raises(MessageError, match="index"):
+        ChunkHeader.decode(struct.pack("<II", 3, 3))
+
+
+@given(i=st.integers(0, 0xFFFF), pid=st.integers(1, 2**31), host=st.text(max_size=20),
+       state=st.sampled_from(AGENT_STATES), step=u64, digest=u64)
+def test_status_round_trip(i, pid, host, state, step, digest):
+    r = StatusRecord(i, "leader" if i == 0 else "follower", pid, host, "run-1", digest, state,
+                     step)
+    assert StatusRecord.decode(r.encode()) == r
+
+
+@pytest.mark.parametrize("raw", [b"", b"{", b"[]", b'{"id": 1}', b"\xff\xfe",
+                                 b'{"id": 1, "role": "x", "pid": 1, "host": "", "run_id": "",'
+                                 b' "state": "done", "step": 0, "digest": "00"}'])
+def test_status_rejects(raw):
+    with pytest.raises(MessageError):
+        StatusRecord.decode(raw)
 
 
 def test_message_error_is_value_error():

@@ -1,4 +1,4 @@
-"""The paper's three examples (Section 6), reproduced; disagreements are errata (docs/errata.md).
+"""The paper's three examples (Section V), reproduced; disagreements are errata (docs/errata.md).
 
 Every expected number says where it comes from: "paper" (printed in the paper, to its digits),
 or "brute force" (protocol.brute_force: F(mu) built with expm, its spectral radius by eigvals).
@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+
 from etswarm.protocol.spectra import Spectra, robust_eigenvalues
 from etswarm.protocol.theory.brute_force import brute_force_gain_interval, build_F, spectral_radius
 from etswarm.protocol.theory.gains import optimal_gain
@@ -19,7 +20,7 @@ from etswarm.protocol.theory.sampling import (
     sinusoidal_feasible_periods,
 )
 from etswarm.protocol.theory.sweep import sweep_periods
-from etswarm.scenarios.library import open_scenario
+from etswarm.scenarios.library import open_problem, open_scenario
 from etswarm.scenarios.simulation import run_simulation
 
 
@@ -126,7 +127,7 @@ def test_example3_gamma_and_beta() -> None:
     F = build_F(S, H, 0.001, 1.5)
     gamma = float(np.max(np.abs(np.linalg.eigvals(F))))
     assert round(gamma, 4) == 0.9994
-    run = run_simulation(sc.with_overrides(steps=2000))
+    run = run_simulation(open_problem("paper-example-3", steps=2000)[1])
     assert run.bound.gamma == pytest.approx(gamma, rel=1e-12)
     A = F / gamma
     M = np.linalg.matrix_power(A, 40000)
@@ -141,7 +142,7 @@ def test_example3_gamma_and_beta() -> None:
 def test_example3_inter_event_steps_respect_theorem3(name: str, finite_s_star: bool) -> None:
     """Theorem 3 holds on the paper's Example 3 (20 000 steps): no measured inter-event step is
     <= s(k,h); gamma e^(alpha h) < 1 for alpha = 0.25 (s* exists), >= 1 for alpha = 2."""
-    run = run_simulation(open_scenario(name))
+    run = run_simulation(open_problem(name)[1])
     assert run.check.checked == run.result.total_events > 0
     assert run.check.violations == 0
     x = run.bound.gamma * math.exp(run.bound.alpha * run.bound.h)

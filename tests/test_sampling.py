@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from randsys import random_S, random_topology
+
 from etswarm.protocol.spectra import Spectra, robust_eigenvalues
 from etswarm.protocol.theory.brute_force import build_F, spectral_radius
 from etswarm.protocol.theory.gains import optimal_gain, property1_bound, rho_at
@@ -18,7 +20,6 @@ from etswarm.protocol.theory.sampling import (
     pair_geometry,
     q_set,
 )
-from randsys import random_S, random_topology
 
 
 def _brute_rho(F: np.ndarray) -> float:

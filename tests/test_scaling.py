@@ -6,6 +6,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from etswarm.protocol.errors import AssumptionError, DimensionError
 from etswarm.protocol.graph import Topology, topology_from_edges
 from etswarm.protocol.theory.scaling import (
@@ -19,8 +22,6 @@ from etswarm.protocol.theory.scaling import (
     spectral_robustness,
     spectral_separation,
 )
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 # Example 1 (Fig. 1 of the paper): 0->1, 3->2, 1->3, 2->1, 2->3.
 EX1_EDGES = [[0, 1], [3, 2], [1, 3], [2, 1], [2, 3]]

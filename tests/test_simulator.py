@@ -14,21 +14,35 @@ from functools import cache
 
 import numpy as np
 import pytest
-from etswarm.protocol.discretize import zoh
-from etswarm.protocol.errors import SpecError
-from etswarm.protocol.graph import Topology, topology_from_edges
-from etswarm.protocol.sim.reference import simulate_agents
-from etswarm.protocol.sim.simulator import NonFiniteStateError, SimulationResult, simulate
-from etswarm.protocol.triggers import TRIGGER_KINDS, Trigger
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy import sparse
+
+from etswarm.protocol.discretize import zoh
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.graph import Topology, topology_from_edges
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.reference import simulate_agents
+from etswarm.protocol.sim.simulator import NonFiniteStateError, SimulationResult, simulate
+from etswarm.protocol.triggers import TRIGGER_KINDS, Trigger
 
 METHODS = ("pattern", "quiet")
 S_EX3 = np.array([[0.0, 1.0], [-1.0, 0.0]])
 EDGES_EX3 = [[0, 1], [0, 2], [4, 1], [1, 2], [4, 3], [3, 4], [3, 2], [2, 3], [2, 4]]
 S_EX1 = np.array([[0.0, 100.0], [-100.0, 0.0]])
 EDGES_EX1 = [[0, 1], [3, 2], [1, 3], [2, 1], [2, 3]]
+
+
+def sim(S: object, top: object, *, method: str = "auto", record_errors: bool = True,
+        **kw: object) -> SimulationResult:
+    """:func:`simulate` of the problem built from these arrays."""
+    return simulate(Problem.from_arrays(S, top, **kw), method=method,  # type: ignore[arg-type]
+                    record_errors=record_errors)
+
+
+def sim_agents(S: object, top: object, **kw: object) -> SimulationResult:
+    """:func:`simulate_agents` of the problem built from these arrays."""
+    return simulate_agents(Problem.from_arrays(S, top, **kw))  # type: ignore[arg-type]
 
 
 def _example3(alpha: float, steps: int = 5000) -> dict:
@@ -38,7 +52,7 @@ def _example3(alpha: float, steps: int = 5000) -> dict:
 
 @cache
 def _reference_example3(alpha: float) -> SimulationResult:
-    return simulate_agents(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(alpha))
+    return sim_agents(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(alpha))
 
 
 def _leader_norms(S: np.ndarray, h: float, v0: np.ndarray, steps: int) -> np.ndarray:
@@ -71,7 +85,7 @@ def assert_same(a: SimulationResult, r: SimulationResult, S: np.ndarray, kw: dic
 @pytest.mark.parametrize("alpha", [0.25, 2.0])
 def test_example3_matches_reference(alpha: float, method: str) -> None:
     kw = _example3(alpha)
-    a = simulate(S_EX3, topology_from_edges(4, EDGES_EX3), method=method, **kw)
+    a = sim(S_EX3, topology_from_edges(4, EDGES_EX3), method=method, **kw)
     r = _reference_example3(alpha)
     assert_same(a, r, S_EX3, kw)
     assert r.total_events > 0
@@ -81,15 +95,15 @@ def test_example3_alpha2_full_horizon_matches_reference() -> None:
     """20000 steps: irregular events, cyclic patterns, then everybody fires at every step."""
     kw = _example3(2.0, steps=20000)
     top = topology_from_edges(4, EDGES_EX3)
-    assert_same(simulate(S_EX3, top, **kw), simulate_agents(S_EX3, top, **kw), S_EX3, kw)
+    assert_same(sim(S_EX3, top, **kw), sim_agents(S_EX3, top, **kw), S_EX3, kw)
 
 
 def test_example3_alpha2_degrades_to_time_triggered() -> None:
     """Paper, Example 3: a fast trigger (gamma e^{alpha h} >= 1) ends in firing at every step."""
-    r = simulate(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(2.0, steps=20000))
+    r = sim(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(2.0, steps=20000))
     for i in range(1, 5):
         assert np.all(r.inter_event_steps(i)[-1000:] == 1)
-    slow = simulate(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(0.25, steps=20000))
+    slow = sim(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(0.25, steps=20000))
     assert slow.total_events < 100 < r.total_events
     assert slow.final_error < 0.01
 
@@ -100,8 +114,8 @@ def test_example1_periodic_matches_reference(method: str) -> None:
     np.testing.assert_array_equal(top.H, [[2, -1, 0], [0, 1, -1], [-1, -1, 2]])  # paper, Ex. 1
     kw = dict(h=0.2, mu=25.0, triggers=Trigger("periodic"), v0=[1.0, 0.0], eta0=0.0,
               steps=600)
-    a = simulate(S_EX1, top, method=method, **kw)
-    assert_same(a, simulate_agents(S_EX1, top, **kw), S_EX1, kw)
+    a = sim(S_EX1, top, method=method, **kw)
+    assert_same(a, sim_agents(S_EX1, top, **kw), S_EX1, kw)
     assert a.total_events == 3 * 600
     assert a.final_error < 1e-6          # h = 0.2, mu = 25 is non-pathological (Example 1)
 
@@ -115,7 +129,7 @@ def test_time_triggered_error_is_F_power(method: str) -> None:
     h, mu, steps = 0.05, 0.8, 300
     rng = np.random.default_rng(3)
     v0, eta0 = rng.normal(size=2), rng.normal(size=(4, 2))
-    res = simulate(S_EX3, top, h=h, mu=mu, d=d, triggers=Trigger("periodic"), v0=v0,
+    res = sim(S_EX3, top, h=h, mu=mu, d=d, triggers=Trigger("periodic"), v0=v0,
                    eta0=eta0, steps=steps, method=method)
     E, Phi = zoh(S_EX3, h)
     F = np.kron(np.eye(4), E) - mu * np.kron(d[:, None] * top.H, Phi)
@@ -133,7 +147,7 @@ def test_quiet_closed_form(method: str) -> None:
     top = topology_from_edges(1, [[0, 1, 2.0]])
     h, mu, d, steps = 0.01, 0.3, [1.5], 400
     v0, eta0 = np.array([1.0, -0.5]), np.array([[0.2, 0.1]])
-    res = simulate(S_EX3, top, h=h, mu=mu, d=d, triggers=Trigger("exponential", 1e9, 0.0),
+    res = sim(S_EX3, top, h=h, mu=mu, d=d, triggers=Trigger("exponential", 1e9, 0.0),
                    v0=v0, eta0=eta0, steps=steps, method=method)
     assert res.total_events == 0
     E, Phi = zoh(S_EX3, h)
@@ -152,7 +166,7 @@ def test_trigger_is_strict(method: str) -> None:
     assert (E[0, 0], Phi[0, 0]) == (1.0, 0.5)
     kw = dict(h=0.5, mu=1.0, triggers=Trigger("exponential", 1.0, 0.0), v0=[1.0], eta0=0.0,
               steps=4)
-    for res in (simulate([[0.0]], top, method=method, **kw), simulate_agents([[0.0]], top, **kw)):
+    for res in (sim([[0.0]], top, method=method, **kw), sim_agents([[0.0]], top, **kw)):
         np.testing.assert_array_equal(res.event_steps[0], [0, 3])
 
 
@@ -263,7 +277,7 @@ def _well_conditioned_case(seed: int) -> tuple[np.ndarray, Topology, dict, Simul
     """The first of seeds ``seed, seed + 1000, ...`` whose problem is well conditioned."""
     for attempt in range(10):
         S, top, kw = _random_case(seed + 1000 * attempt)
-        r = simulate_agents(S, top, **kw)
+        r = sim_agents(S, top, **kw)
         if _conditioning(S, top, kw, r) <= 1e3:
             return S, top, kw, r
     raise AssertionError(f"no well-conditioned case near seed {seed}")
@@ -273,7 +287,7 @@ def _well_conditioned_case(seed: int) -> tuple[np.ndarray, Topology, dict, Simul
 @pytest.mark.parametrize("seed", range(40))
 def test_random_networks_match_reference(seed: int, method: str) -> None:
     S, top, kw, r = _well_conditioned_case(seed)
-    a = simulate(S, top, method=method, **kw)
+    a = sim(S, top, method=method, **kw)
     assert_same(a, r, S, kw)
 
 
@@ -302,7 +316,7 @@ def _larger_case() -> tuple[Topology, dict, SimulationResult]:
         kw = dict(h=0.05, mu=_best_mu(S_EX3, top, d, 0.05)[0], d=d, v0=[1.0, 0.0],
                   eta0=rng.normal(size=(24, 2)), steps=200,
                   triggers=[Trigger("exponential", 0.5, 0.1 + 0.02 * i) for i in range(24)])
-        r = simulate_agents(S_EX3, top, **kw)
+        r = sim_agents(S_EX3, top, **kw)
         if _conditioning(S_EX3, top, kw, r) <= 1e3:
             return top, kw, r
     raise AssertionError("no well-conditioned draw")
@@ -312,7 +326,7 @@ def _larger_case() -> tuple[Topology, dict, SimulationResult]:
 def test_larger_network_sparse_adjacency(method: str) -> None:
     """``auto`` picks the quiet engine here (2Nn = 96 > 32); ``A`` given as a CSR matrix."""
     top, kw, r = _larger_case()
-    a = simulate(S_EX3, Topology(sparse.csr_array(top.A), top.a0), method=method, **kw)
+    a = sim(S_EX3, Topology(sparse.csr_array(top.A), top.a0), method=method, **kw)
     assert_same(a, r, S_EX3, kw)
     assert r.total_events > 100
 
@@ -324,7 +338,7 @@ def test_larger_network_sparse_adjacency(method: str) -> None:
 def test_invariants(seed: int, steps: int, record: bool, method: str) -> None:
     S, top, kw = _random_case(seed, max_followers=6)
     kw["steps"] = steps
-    a = simulate(S, top, record_errors=record, method=method, **kw)
+    a = sim(S, top, record_errors=record, method=method, **kw)
     assert a.error is None if not record else a.error.shape == (steps + 1, top.followers)
     for i, ev in enumerate(a.event_steps, start=1):
         assert ev[0] == 0 and np.all(np.diff(ev) > 0) and ev[-1] <= steps
@@ -332,7 +346,7 @@ def test_invariants(seed: int, steps: int, record: bool, method: str) -> None:
             np.testing.assert_array_equal(ev, np.arange(steps + 1))
         np.testing.assert_array_equal(a.inter_event_steps(i), np.diff(ev))
     assert a.total_events == sum(len(ev) - 1 for ev in a.event_steps)
-    r = simulate_agents(S, top, **kw)
+    r = sim_agents(S, top, **kw)
     assume(_conditioning(S, top, kw, r) <= 1e3)
     for x, y in zip(a.event_steps, r.event_steps, strict=True):
         np.testing.assert_array_equal(x, y)
@@ -341,8 +355,8 @@ def test_invariants(seed: int, steps: int, record: bool, method: str) -> None:
 
 # -- result object, errors -----------------------------------------------------------------------
 def test_result_api() -> None:
-    a = simulate(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(0.25, steps=3000))
-    b = simulate(S_EX3, topology_from_edges(4, EDGES_EX3), record_errors=False,
+    a = sim(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(0.25, steps=3000))
+    b = sim(S_EX3, topology_from_edges(4, EDGES_EX3), record_errors=False,
                  **_example3(0.25, steps=3000))
     assert b.error is None
     assert b.final_error == pytest.approx(a.final_error, rel=1e-12)
@@ -354,7 +368,7 @@ def test_result_api() -> None:
     with pytest.raises(ValueError):
         a.eta[0, 0] = 1.0                # read-only
     np.testing.assert_allclose(a.error[0], 1.0)
-    e0 = simulate(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(0.25, steps=0))
+    e0 = sim(S_EX3, topology_from_edges(4, EDGES_EX3), **_example3(0.25, steps=0))
     assert [list(e) for e in e0.event_steps] == [[0]] * 4 and e0.total_events == 0
 
 
@@ -364,9 +378,9 @@ def test_overflow_names_the_step(mu: float, where: str, method: str) -> None:
     top = topology_from_edges(2, [[0, 1], [1, 2]])
     kw = dict(h=0.5, mu=mu, triggers=Trigger("periodic"), v0=[1.0], eta0=0.0, steps=2000)
     with pytest.raises(NonFiniteStateError, match=where) as ours:
-        simulate([[1.0]], top, method=method, **kw)
+        sim([[1.0]], top, method=method, **kw)
     with pytest.raises(NonFiniteStateError, match=where) as ref:
-        simulate_agents([[1.0]], top, **kw)
+        sim_agents([[1.0]], top, **kw)
     assert ours.value.step == ref.value.step
     assert f"at step {ours.value.step} " in str(ours.value)
 
@@ -386,11 +400,11 @@ def test_overflow_names_the_step(mu: float, where: str, method: str) -> None:
 def test_invalid_arguments(change: dict, match: str) -> None:
     kw = {**_example3(0.25, steps=10), **change}
     with pytest.raises(SpecError, match=match):
-        simulate(S_EX3, topology_from_edges(4, EDGES_EX3), **kw)
+        sim(S_EX3, topology_from_edges(4, EDGES_EX3), **kw)
 
 
 def test_pattern_engine_refuses_huge_networks() -> None:
     top = Topology(sparse.csr_array((300, 300)), np.ones(300))
     with pytest.raises(SpecError, match="method: the pattern engine works with dense"):
-        simulate(S_EX3, top, method="pattern", **_example3(0.25, steps=10))
-    assert simulate(S_EX3, top, **_example3(0.25, steps=10)).followers == 300
+        sim(S_EX3, top, method="pattern", **_example3(0.25, steps=10))
+    assert sim(S_EX3, top, **_example3(0.25, steps=10)).followers == 300

@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from etswarm.protocol.errors import AssumptionError, SpecError
 from etswarm.protocol.spec import load_scenario, parse_scenario, scenario_from_dict
 from etswarm.protocol.triggers import Trigger
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 LIBRARY = Path(__file__).resolve().parents[1] / "scenarios" / "library"
 

@@ -6,8 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from etswarm.agents.plan import plan_from_scenario
-from swarmkit import ROOT, example3, reference
+from swarmkit import ROOT, example3_problem, reference
 
 STEPS = 1200          # events: followers 1, 2 at step 578, followers 3, 4 at 1155
 TIME_SCALE = 8        # 8 ms of wall time per step: ~10 s
@@ -42,7 +41,7 @@ def test_matches_reference_event_for_event(swarm_run):
     assert report["broadcasts"]["deadline_misses_events"] == 0, report["broadcasts"]
     assert report["matches_reference"] is True, report["first_difference"]
     assert report["first_difference"] is None
-    ref = reference(plan_from_scenario(example3(STEPS)), STEPS)
+    ref = reference(example3_problem(STEPS), STEPS)
     assert report["events"] == {str(i + 1): len(e) - 1 for i, e in enumerate(ref.event_steps)}
     assert report["total_events"] == 4
     for i, ev in enumerate(ref.event_steps, start=1):
@@ -78,8 +77,9 @@ def test_bound_and_measures_reported(swarm_run):
 
 
 def test_report_renders(swarm_run):
-    from etswarm.scenarios.report import render_report
     from rich.console import Console
+
+    from etswarm.scenarios.report import render_report
 
     report, _ = swarm_run
     console = Console(width=110, record=True, color_system=None)

@@ -6,8 +6,9 @@ import sys
 import time
 
 import pytest
-from etswarm.agents.trace import load_trace
 from swarmkit import ROOT, alive, children_of
+
+from etswarm.agents.trace import load_trace
 
 CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 

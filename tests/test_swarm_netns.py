@@ -74,8 +74,9 @@ def test_agents_on_two_hosts(tmp_path, two_hosts):
          "--remote", "3,4", "--run-id", run_id, "--out", str(tmp_path / "run")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     remote = [subprocess.Popen(
-        ["ip", "netns", "exec", ns_b, sys.executable, "-m", "etswarm.agents", scenario, "--id", str(i),
-         "--connect", f"tcp/{A_IP}:{PORT}", "--listen", f"tcp/{B_IP}:0", "--run-id", run_id,
+        ["ip", "netns", "exec", ns_b, sys.executable, "-m", "etswarm.agents", scenario,
+         "--id", str(i), "--connect", f"tcp/{A_IP}:{PORT}", "--listen", f"tcp/{B_IP}:0",
+         "--run-id", run_id,
          "--trace-out", str(tmp_path / f"remote-{i}.npz")],
         stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"remote-{i}.log", "w"),  # noqa: SIM115
         cwd=ROOT, env=env) for i in (3, 4)]

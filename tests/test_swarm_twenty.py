@@ -1,10 +1,13 @@
 """20 followers on a random digraph as 21 processes on localhost; the report checks the bound."""
 
 import pytest
+from swarmkit import random_scenario_toml
+
+from etswarm.agents.runner import RunConfig
+from etswarm.agents.swarm import run_swarm
+from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec import parse_scenario
 from etswarm.scenarios.report import build_report, write_run_files
-from etswarm.scenarios.runner import RunConfig, run_swarm
-from swarmkit import random_scenario_toml
 
 STEPS = 250
 TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits
@@ -14,9 +17,10 @@ TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits
 def twenty(tmp_path_factory):
     sc = parse_scenario(random_scenario_toml(20, seed=7, steps=STEPS))
     out = tmp_path_factory.mktemp("twenty") / "run"
-    run = run_swarm(sc, RunConfig(time_scale=TIME_SCALE, out=out, ready_timeout=60))
-    report = build_report(run, sc)
-    write_run_files(run, report, sc)
+    run = run_swarm(Problem.from_scenario(sc), RunConfig(time_scale=TIME_SCALE, out=out,
+                                                         ready_timeout=60))
+    report, bound = build_report(run)
+    write_run_files(run, report, bound)
     return run, report
 
 

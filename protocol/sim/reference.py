@@ -1,43 +1,26 @@
 r"""Reference simulator: the network as N per-agent state machines, stepped in a Python loop.
 
-Each follower is a :class:`~protocol.observer.FollowerObserver` (the one implementation of the
-update rule, paper eqs. (compensatorcancel), (exosystem1), (setrigger)) and the leader a
-:class:`~protocol.observer.LeaderGenerator`. At every sampling instant :math:`t_k`:
+Each follower is a :class:`~etswarm.protocol.observer.FollowerObserver` (the one implementation
+of the update rule, paper eqs. (25), (3), (4)) and the leader a
+:class:`~etswarm.protocol.observer.LeaderGenerator`. At every sampling instant :math:`t_k`:
 
 1. every follower calls ``decide()`` (at :math:`t_0` everybody broadcasts);
 2. the leader's sample :math:`v(t_k)` and every broadcast of this step are delivered, via
    ``receive()``, to the sender's out-neighbours;
 3. every follower calls ``update()`` and the leader advances (not after the last step).
 
-This is slow and obviously faithful; :func:`protocol.simulator.simulate` is checked against it.
+This is slow and obviously faithful; :func:`etswarm.protocol.sim.simulator.simulate` is checked
+against it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
-
 import numpy as np
 
-from ..observer import FollowerObserver, LeaderGenerator
-from ..triggers import Trigger
-from .simulator import _E_OVERFLOW, _V_OVERFLOW, NonFiniteStateError, SimulationResult, _prepare
+from ..problem import Problem
+from .result import NonFiniteStateError, SimulationResult
 
 __all__ = ["simulate_agents"]
-
-
-def _neighbours(topology: object, A: Any, a0: np.ndarray) -> list[dict[int, float]]:
-    """In-neighbour maps ``{j: a_ij}`` (0 = leader), from ``topology.in_neighbours`` if dense."""
-    N = a0.shape[0]
-    if isinstance(getattr(topology, "A", None), np.ndarray) and hasattr(topology, "in_neighbours"):
-        return [topology.in_neighbours(i) for i in range(1, N + 1)]
-    out = []
-    for r in range(N):
-        lo, hi = A.indptr[r], A.indptr[r + 1]
-        row = {int(j) + 1: float(w) for j, w in zip(A.indices[lo:hi], A.data[lo:hi], strict=True)
-               if w != 0}
-        out.append({0: float(a0[r]), **row} if a0[r] != 0 else row)
-    return out
 
 
 def _norm(x: np.ndarray) -> float:
@@ -49,27 +32,19 @@ def _norm(x: np.ndarray) -> float:
     return r
 
 
-def simulate_agents(S: object, topology: object, *, h: float, mu: float, d: object = None,
-                    triggers: Trigger | Sequence[Trigger], v0: object, eta0: object,
-                    steps: int) -> SimulationResult:
-    r"""Step N :class:`FollowerObserver` s and a :class:`LeaderGenerator` for ``steps`` steps.
+def simulate_agents(problem: Problem) -> SimulationResult:
+    r"""Step N :class:`FollowerObserver` s and a :class:`LeaderGenerator` for ``problem.steps``.
 
-    Same arguments, conventions and result as :func:`protocol.simulator.simulate` (errors are
-    always recorded): follower ``i`` gets gain :math:`\mu d_i` and in-neighbours
-    ``topology.in_neighbours(i)``. Raises :class:`~protocol.simulator.NonFiniteStateError` at the
-    first step where :math:`v(t_k)` or some :math:`\eta_i(t_k) - v(t_k)` is not finite.
+    Same conventions and result as :func:`etswarm.protocol.sim.simulator.simulate` (errors are
+    always recorded): follower ``i`` is ``problem.follower(i)`` (gain :math:`\mu d_i`, its
+    in-neighbours). Raises :class:`NonFiniteStateError` at the first step where :math:`v(t_k)`
+    or some :math:`\eta_i(t_k) - v(t_k)` is not finite.
     """
-    p = _prepare(S, topology, h=h, mu=mu, d=d, triggers=triggers, v0=v0, eta0=eta0, steps=steps)
+    p = problem
     N = p.N
-    nbrs = _neighbours(topology, p.A, p.a0)
-    agents = [FollowerObserver(i, nbrs[i - 1], E=p.E, Phi=p.Phi, gain=float(p.gains[i - 1]),
-                               trigger=p.triggers[i - 1], h=p.h, eta0=p.eta0[i - 1])
-              for i in range(1, N + 1)]
-    listeners: list[list[int]] = [[] for _ in range(N + 1)]
-    for i, nb in enumerate(nbrs, start=1):
-        for j in nb:
-            listeners[j].append(i)
-    leader = LeaderGenerator(p.E, p.v0)
+    agents = [p.follower(i) for i in range(1, N + 1)]
+    listeners = [p.out_neighbours(j) for j in range(N + 1)]
+    leader = p.leader()
     error = np.empty((p.steps + 1, N))
     events: list[list[int]] = [[] for _ in range(N)]
     with np.errstate(all="ignore"):        # overflow is detected and reported below
@@ -78,7 +53,8 @@ def simulate_agents(S: object, topology: object, *, h: float, mu: float, d: obje
                 error[k, i] = _norm(a.eta - leader.v)
             if not (np.all(np.isfinite(leader.v)) and np.all(np.isfinite(error[k]))):
                 raise NonFiniteStateError(
-                    k, p.h, _E_OVERFLOW if np.all(np.isfinite(leader.v)) else _V_OVERFLOW)
+                    k, p.h, NonFiniteStateError.ESTIMATE if np.all(np.isfinite(leader.v))
+                    else NonFiniteStateError.LEADER)
             sent = [b for a in agents if (b := a.decide()) is not None]
             sample = leader.sample()
             for i in listeners[0]:

@@ -41,7 +41,6 @@ See ``docs/bounds.md`` for the numerics and the check of the paper's Example 3.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -49,18 +48,13 @@ from typing import Any
 import numpy as np
 
 from ..discretize import zoh
-from ..errors import DimensionError, SpecError
+from ..errors import SpecError
+from ..problem import Problem
 from ..triggers import ExponentialEnvelope
 from ..validate import as_matrix
 from .transient import TransientConstant, transient_constant
 
-__all__ = [
-    "TransientConstant",
-    "transient_constant",
-    "InterEventBound",
-    "BoundCheck",
-    "check_inter_event_steps",
-]
+__all__ = ["InterEventBound", "theorem3_bound", "beta_certified"]
 
 _SKEW_RTOL = 1e-12          # ||S + S^T|| <= _SKEW_RTOL ||S||  ->  Corollary 4 applies
 
@@ -302,13 +296,14 @@ class InterEventBound:
                     envelope: ExponentialEnvelope, eta_tilde0_norm: float,
                     beta: TransientConstant | None = None, *,
                     corollary4: bool | None = None,
-                    beta_time_budget: float | None = None) -> InterEventBound:
+                    beta_max_steps: int | None = None) -> InterEventBound:
         r"""Build the bound from the leader matrix ``S``, effective ``Hd``, ``h``, ``mu``.
 
         :math:`F = I_N\otimes E - \mu H_d\otimes\Phi`, :math:`G = \mu H_d\otimes\Phi` (``np.kron``,
         exact ZOH), :math:`\beta,\gamma` from :func:`transient_constant` unless ``beta`` is given.
-        ``beta_time_budget`` (seconds) caps the scan for ``beta`` (then ``beta_info.method``
-        says ``CAP`` and the value is a lower bound of the sup); ``None`` scans to convergence.
+        ``beta_max_steps`` caps the scan for ``beta`` at that many powers (default
+        :func:`~etswarm.protocol.theory.transient.default_scan_steps`; when it stops the scan,
+        ``beta_info.method`` says ``CAP`` and the value is a lower bound of the sup).
         ``corollary4``: ``None`` (default) uses Corollary 4 iff
         :math:`\|S+S^T\|\le10^{-12}\|S\|` (covers :math:`S = 0`); ``False`` always uses
         Theorem 3's :math:`(e^{\|S\|sh}-1)/\|S\|`; ``True`` forces :math:`sh`, which the proof
@@ -320,6 +315,19 @@ class InterEventBound:
         for name, v in (("h", h), ("mu", mu)):
             if not (math.isfinite(v) and v > 0):
                 raise SpecError(f"must be a finite number > 0, got {v!r}", field=name)
+        N = Hd.shape[0]
+        E, Phi = zoh(S, h)
+        G = mu * np.kron(Hd, Phi)
+        F = np.kron(np.eye(N), E) - G
+        return cls._assemble(S, Hd, F, G, h, mu, envelope, eta_tilde0_norm, beta,
+                             corollary4=corollary4, beta_max_steps=beta_max_steps)
+
+    @classmethod
+    def _assemble(cls, S: np.ndarray, Hd: np.ndarray, F: np.ndarray, G: np.ndarray, h: float,
+                  mu: float, envelope: ExponentialEnvelope, eta_tilde0_norm: float,
+                  beta: TransientConstant | None, *, corollary4: bool | None,
+                  beta_max_steps: int | None) -> InterEventBound:
+        """The section's constants from the matrices of eq. (10) (shared by both builders)."""
         if not (math.isfinite(eta_tilde0_norm) and eta_tilde0_norm >= 0):
             raise SpecError(f"must be a finite number >= 0, got {eta_tilde0_norm!r}",
                             field="eta_tilde0_norm")
@@ -328,9 +336,6 @@ class InterEventBound:
             raise SpecError("needs 0 < sigma_m <= sigma_M and alpha >= 0, got "
                             f"{envelope!r}", field="envelope")
         N = Hd.shape[0]
-        E, Phi = zoh(S, h)
-        F = np.kron(np.eye(N), E) - mu * np.kron(Hd, Phi)
-        G = mu * np.kron(Hd, Phi)
         norm_S = float(np.linalg.norm(S, 2))
         sym = S + S.T
         if corollary4 is None:
@@ -343,18 +348,16 @@ class InterEventBound:
             skew = True
         else:
             skew = False
+        rho = float(np.max(np.abs(np.linalg.eigvals(F))))
         if beta is None:
-            rho = float(np.max(np.abs(np.linalg.eigvals(F))))
             if rho >= 1:  # F is not Schur: Theorem 3 does not apply, no need to scan for beta
                 beta = TransientConstant(math.inf, rho, f"not computed: gamma = rho(F) = {rho!r} "
                                          ">= 1 (F is not Schur)", 0, False, None)
             else:
-                beta = transient_constant(F, time_budget=beta_time_budget)
-        else:
-            rho = float(np.max(np.abs(np.linalg.eigvals(F))))
-            if beta.gamma < rho * (1 - 1e-9) and math.isfinite(beta.value):
-                raise SpecError(f"gamma = {beta.gamma!r} < rho(F) = {rho!r}: this beta was "
-                                "computed for another F", field="beta")
+                beta = transient_constant(F, k_max=beta_max_steps)
+        elif beta.gamma < rho * (1 - 1e-9) and math.isfinite(beta.value):
+            raise SpecError(f"gamma = {beta.gamma!r} < rho(F) = {rho!r}: this beta was "
+                            "computed for another F", field="beta")
         norm_H = float(np.linalg.norm(Hd, 2))
         norm_G = float(np.linalg.norm(G, 2))
         sigma_M = float(envelope.sigma_M)
@@ -373,114 +376,26 @@ class InterEventBound:
                    valid_until=float(envelope.valid_until), beta_info=beta)
 
 
-# --------------------------------------------------------------------------------------------
-# Checking measured inter-event steps against Theorem 3
-# --------------------------------------------------------------------------------------------
+def theorem3_bound(problem: Problem, *, beta_max_steps: int | None = None,
+                   corollary4: bool | None = None) -> InterEventBound | None:
+    r"""Theorem 3's bound for a run: its :math:`F`, :math:`G`, :math:`H_d` and envelope (30).
 
-@dataclass
-class BoundCheck:
-    r"""Result of :func:`check_inter_event_steps`.
-
-    ``violations`` counts intervals with NOT :math:`s^i_l > s(k_{l+1},h)` among ``checked``;
-    ``min_margin`` is :math:`\min(s^i_l - s(k_{l+1},h))` (``inf`` if nothing was checked);
-    ``skipped`` counts intervals ending after the envelope's ``valid_until``;
-    ``first_violation`` is the earliest (by ``k``) violating interval as a dict
-    ``{follower, l, k, s, bound}`` or ``None``.
+    ``None`` when the triggers have no exponential envelope (``periodic``: :math:`f_i` is not
+    positive, Theorems 3-4 do not apply). ``beta_max_steps`` caps the scan for :math:`\beta`
+    (a number of powers, so the result is the same on every machine; default
+    :func:`~etswarm.protocol.theory.transient.default_scan_steps`).
     """
-
-    violations: int
-    checked: int
-    min_margin: float
-    per_follower: list[dict[str, Any]]
-    first_violation: dict[str, Any] | None
-    skipped: int = 0
-    applicable: bool = True
+    env = problem.envelope
+    if env is None:
+        return None
+    return InterEventBound._assemble(problem.S, problem.Hd, problem.F, problem.G, problem.h,
+                                     problem.mu, env, problem.eta_tilde0_norm, None,
+                                     corollary4=corollary4, beta_max_steps=beta_max_steps)
 
 
-def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEventBound, *,
-                            late_fraction: float = 0.9,
-                            horizon: int | None = None) -> BoundCheck:
-    r"""Compare measured inter-event steps with Theorem 3's bound :math:`s(k,h)`.
-
-    ``event_steps[i]`` is the strictly increasing integer array of the steps at which follower
-    ``i + 1`` fired, **including step 0** (the :math:`t_0` event). Each consecutive pair
-    :math:`(k_l, k_{l+1})` gives :math:`s^i_l = k_{l+1} - k_l`, compared with
-    :math:`s(k_{l+1}, h)` (``k`` is the step of the event that ends the interval); a violation is
-    NOT :math:`s^i_l > s(k_{l+1},h)`. All intervals are evaluated in one vectorised call.
-
-    ``per_follower[i]`` has ``follower``, ``events``, ``intervals``, ``min_step``,
-    ``mean_step``, ``max_step``, ``violations``, ``min_margin``, and, for the intervals ending at
-    or after ``late_fraction * horizon`` (``horizon`` defaults to the last event step of all
-    followers), ``late_min_step`` (or ``None``), ``s_star`` and ``late_minus_s_star``
-    (``late_min_step - s_star``, ``None`` if either is ``None``).
-    """
-    if len(event_steps) != bound.N:
-        raise DimensionError(f"has {len(event_steps)} followers but the bound has N = {bound.N}",
-                             field="event_steps")
-    arrs: list[np.ndarray] = []
-    for i, ev in enumerate(event_steps):
-        a = np.asarray(ev)
-        if a.ndim != 1 or a.size == 0:
-            raise DimensionError(f"must be a non-empty 1-D array, got shape {a.shape}",
-                                 field=f"event_steps[{i}]")
-        if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
-            raise SpecError("must hold integer steps", field=f"event_steps[{i}]")
-        a = a.astype(np.int64)
-        if a[0] != 0:
-            raise SpecError(f"must start with step 0 (the t0 event), starts with {a[0]}",
-                            field=f"event_steps[{i}]")
-        if np.any(np.diff(a) <= 0):
-            raise SpecError("must be strictly increasing", field=f"event_steps[{i}]")
-        arrs.append(a)
-
-    ends = np.concatenate([a[1:] for a in arrs])
-    steps = np.concatenate([np.diff(a) for a in arrs])
-    who = np.concatenate([np.full(a.size - 1, i + 1) for i, a in enumerate(arrs)])
-    ell = np.concatenate([np.arange(a.size - 1) for a in arrs])
-    valid = ends * bound.h <= bound.valid_until
-    sb = np.zeros(ends.shape)
-    if valid.any():
-        sb[valid] = bound.s(ends[valid])
-    margin = steps - sb
-    viol = valid & ~(steps > sb)
-    hz = int(max(a[-1] for a in arrs)) if horizon is None else int(horizon)
-    late = valid & (ends >= late_fraction * hz)
-    s_star = bound.s_star
-
-    per: list[dict[str, Any]] = []
-    for i, a in enumerate(arrs):
-        m = who == i + 1
-        mv = m & valid
-        ml = m & late
-        st = steps[m]
-        late_min = int(steps[ml].min()) if ml.any() else None
-        per.append({
-            "follower": i + 1,
-            "events": int(a.size),
-            "intervals": int(st.size),
-            "min_step": int(st.min()) if st.size else None,
-            "mean_step": float(st.mean()) if st.size else None,
-            "max_step": int(st.max()) if st.size else None,
-            "violations": int(viol[m].sum()),
-            "min_margin": float(margin[mv].min()) if mv.any() else math.inf,
-            "late_min_step": late_min,
-            "s_star": s_star,
-            "late_minus_s_star": (late_min - s_star
-                                  if late_min is not None and s_star is not None else None),
-        })
-
-    first = None
-    if viol.any():
-        iv = np.flatnonzero(viol)
-        j = iv[np.lexsort((who[iv], ends[iv]))[0]]
-        first = {"follower": int(who[j]), "l": int(ell[j]), "k": int(ends[j]),
-                 "s": int(steps[j]), "bound": float(sb[j])}
-    return BoundCheck(
-        violations=int(viol.sum()),
-        checked=int(valid.sum()),
-        min_margin=float(margin[valid].min()) if valid.any() else math.inf,
-        per_follower=per,
-        first_violation=first,
-        skipped=int((~valid).sum()),
-        applicable=bound.applicable,
-    )
+def beta_certified(bound: InterEventBound) -> bool:
+    """``True`` when beta is the converged sup (not cut by a cap) or equals its rigorous bound."""
+    info = bound.beta_info
+    if info is None or not math.isfinite(bound.beta):
+        return False
+    return "CAP" not in info.method or (info.upper is not None and info.upper <= info.value)

@@ -14,13 +14,22 @@ and every graph phase :math:`\theta_i(DH) = 0` (Corollary 3). This module constr
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import scipy.linalg
 
 from ..errors import AssumptionError
 from ..validate import as_matrix
+from .spectral_measures import (
+    REAL_TOL,
+    Objective,
+    kappas,
+    relative_gap,
+    score,
+    spectral_robustness,
+    spectral_separation,
+)
+from .spectral_measures import has_real_simple_spectrum as has_real_simple_spectrum
 
 __all__ = [
     "IDENTITY_GAP",
@@ -37,10 +46,7 @@ __all__ = [
     "spectral_separation",
 ]
 
-Objective = Literal["separation", "robustness"]
 
-#: An eigenvalue counts as real when ``|Im| <= REAL_TOL * max|lambda|``.
-REAL_TOL = 1e-9
 #: The final check demands ``min_relative_gap > VERIFY_GAP``.
 VERIFY_GAP = 1e-9
 #: ``D = I`` is returned at once when ``H`` is admissible with at least this relative gap
@@ -118,124 +124,6 @@ class ScalingResult:
 
 
 # --------------------------------------------------------------------------------------------
-# Spectral measures
-
-
-def _relative_gap(lam: np.ndarray) -> float:
-    """``min(diff(sorted lam)) / max|lam|`` for real ``lam`` (1.0 for one value)."""
-    if lam.size == 1:
-        return 1.0
-    s = np.sort(lam)
-    top = float(np.max(np.abs(s)))
-    if top == 0.0:
-        return 0.0
-    return float(np.min(np.diff(s))) / top
-
-
-def spectral_separation(eigenvalues: object) -> float:
-    r"""Gaps of :math:`0 < \lambda_1 < \dots < \lambda_N`, zero included, over :math:`\lambda_N`.
-
-    .. math:: s = \min(\lambda_1, \lambda_2 - \lambda_1, \dots, \lambda_N - \lambda_{N-1})
-              / \lambda_N \in (0, 1/N],
-
-    or ``-inf`` if an eigenvalue is not positive. Counting the distance to zero penalises a tiny
-    eigenvalue (a tiny :math:`d_k`) as well as two close ones; :math:`s = 1/N` exactly for
-    :math:`\{1, 2, \dots, N\}/N`. A large :math:`\lambda_1/\lambda_N` also widens the
-    intersection in condition (IV) of Corollary 3, whose bounds scale as :math:`1/\lambda_i(DH)`.
-    """
-    lam = np.sort(np.asarray(eigenvalues, dtype=float).ravel())
-    if lam.size == 0 or lam[0] <= 0.0:
-        return -np.inf
-    return float(np.min(np.diff(np.concatenate(([0.0], lam))))) / float(lam[-1])
-
-
-def _admissible_eig(M: np.ndarray, vectors: bool):
-    """``(w, vl, vr)`` of ``M`` sorted by real part if real within tol and positive, else None."""
-    if vectors:
-        w, vl, vr = scipy.linalg.eig(M, left=True, right=True)
-    else:
-        w, vl, vr = np.linalg.eigvals(M), None, None
-    scale = float(np.max(np.abs(w)))
-    if scale == 0.0 or float(np.max(np.abs(w.imag))) > REAL_TOL * scale:
-        return None
-    order = np.argsort(w.real)
-    if w.real[order[0]] <= 0.0:
-        return None
-    if vectors:
-        return w.real[order], vl[:, order], vr[:, order]
-    return w.real[order], None, None
-
-
-def _kappas(vl: np.ndarray, vr: np.ndarray) -> np.ndarray:
-    """Eigenvalue condition numbers ``||x|| ||y|| / |y^H x|`` column by column."""
-    cos = np.abs(np.sum(vl.conj() * vr, axis=0))
-    cos /= np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0)
-    with np.errstate(divide="ignore"):
-        return 1.0 / cos
-
-
-def _robustness(lam: np.ndarray, kap: np.ndarray) -> float:
-    r = lam[0] / kap[0]
-    if lam.size > 1:
-        r = min(r, float(np.min(np.diff(lam) / (kap[:-1] + kap[1:]))))
-    return float(r / lam[-1])
-
-
-def spectral_robustness(M: object) -> float:
-    r"""Relative first-order distance from ``M`` to losing a real, positive, simple spectrum.
-
-    With sorted eigenvalues :math:`0<\lambda_1<\dots<\lambda_N` and condition numbers
-    :math:`\kappa_j = \|x_j\|\|y_j\|/|y_j^H x_j|`,
-
-    .. math:: r = \min\Big(\frac{\lambda_1}{\kappa_1},
-              \min_j \frac{\lambda_{j+1}-\lambda_j}{\kappa_j+\kappa_{j+1}}\Big)\Big/\lambda_N .
-
-    Since :math:`|\delta\lambda_j| \le \kappa_j\|E\|_2 + O(\|E\|^2)`, a perturbation with
-    :math:`\|E\|_2 < r\lambda_N` cannot (to first order) make two eigenvalues meet (the only
-    way real eigenvalues of a real matrix leave the real axis) or one reach zero. ``-inf`` if
-    the spectrum of ``M`` is not real and positive.
-    """
-    M = as_matrix(M, name="M", square=True)
-    eig = _admissible_eig(M, vectors=True)
-    if eig is None:
-        return -np.inf
-    lam, vl, vr = eig
-    return _robustness(lam, _kappas(vl, vr))
-
-
-def has_real_simple_spectrum(M: object, tol: float = REAL_TOL) -> bool:
-    """Whether every eigenvalue of square ``M`` is real and simple, relative to ``max|lambda|``.
-
-    Real: ``|Im| <= tol * max|lambda|``. Simple: consecutive sorted real parts differ by more
-    than ``tol * max|lambda|``. A 1x1 matrix is always simple; the zero matrix of order > 1
-    never is. Positivity is not required.
-    """
-    M = as_matrix(M, name="M", square=True)
-    if M.shape[0] == 1:
-        return True
-    w = np.linalg.eigvals(M)
-    scale = float(np.max(np.abs(w)))
-    if scale == 0.0 or float(np.max(np.abs(w.imag))) > tol * scale:
-        return False
-    return bool(np.min(np.diff(np.sort(w.real))) > tol * scale)
-
-
-def _score(M: np.ndarray, objective: Objective) -> tuple[float, np.ndarray] | None:
-    """``(objective value, sorted eigenvalues)`` if ``M`` is admissible with a value > 0."""
-    eig = _admissible_eig(M, vectors=objective == "robustness")
-    if eig is None:
-        return None
-    lam, vl, vr = eig
-    if objective == "robustness":
-        value = _robustness(lam, _kappas(vl, vr))
-    else:
-        value = spectral_separation(lam)
-    if not (np.isfinite(value) and value > 0.0):
-        return None
-    return value, lam
-
-
-# --------------------------------------------------------------------------------------------
 # Hypothesis of the theorem
 
 
@@ -282,8 +170,8 @@ def _choose_dk(Hk: np.ndarray, d_prev: np.ndarray, lam_prev: np.ndarray, pivot: 
     order; the admissible one of largest score wins, ties to the larger ``d_k``. A pattern
     search in ``log d_k`` refines it.
     """
-    def score(t: float) -> tuple[float, np.ndarray] | None:
-        return _score(np.concatenate((d_prev, [t]))[:, None] * Hk, objective)
+    def score_at(t: float) -> tuple[float, np.ndarray] | None:
+        return score(np.concatenate((d_prev, [t]))[:, None] * Hk, objective)
 
     refs = (1.0, float(lam_prev[-1]) / pivot)
     cands = sorted({float(r * g) for r in refs for g in _GRID}, reverse=True)
@@ -291,7 +179,7 @@ def _choose_dk(Hk: np.ndarray, d_prev: np.ndarray, lam_prev: np.ndarray, pivot: 
     best: tuple[float, float, np.ndarray] | None = None
     for t in cands:
         tried += 1
-        got = score(t)
+        got = score_at(t)
         if got is not None:
             admissible += 1
             if best is None or got[0] > best[1] * _BETTER:
@@ -307,14 +195,14 @@ def _choose_dk(Hk: np.ndarray, d_prev: np.ndarray, lam_prev: np.ndarray, pivot: 
                 "diag(d) @ H real, positive and simple (numerical breakdown; not expected "
                 "under Assumption 1)")
         tried += 1
-        got = score(t)
+        got = score_at(t)
         if got is not None:
             admissible += 1
             best = (t, got[0], got[1])
     for step in _REFINE:
         for t in (best[0] * step, best[0] / step):
             tried += 1
-            got = score(t)
+            got = score_at(t)
             if got is not None:
                 admissible += 1
                 if got[0] > best[1] * _BETTER:
@@ -337,7 +225,7 @@ def _polish(H: np.ndarray, d: np.ndarray, value: float,
                 for factor in (step, 1.0 / step):
                     trial = d.copy()
                     trial[i] *= factor
-                    got = _score(trial[:, None] * H, objective)
+                    got = score(trial[:, None] * H, objective)
                     if got is not None and got[0] > value * _BETTER:
                         d, value = trial / float(trial.max()), got[0]
         if value <= before * (1.0 + 1e-9):
@@ -364,12 +252,12 @@ def _result(H: np.ndarray, d: np.ndarray, required: float, method: str, objectiv
     lam = np.sort(w.real)
     if lam[0] <= 0.0:
         raise ScalingError(f"eigenvalue {lam[0]:.6g} of diag(d) @ H is not positive")
-    gap = _relative_gap(lam)
+    gap = relative_gap(lam)
     if not gap >= required:
         raise ScalingError(f"eigenvalues of diag(d) @ H have relative gap {gap:.3g} < the "
                            f"required {required:.3g}; the best D found is d = {d}")
     _, vl, vr = scipy.linalg.eig(M, left=True, right=True)
-    kap = _kappas(vl, vr)
+    kap = kappas(vl, vr)
     robust = spectral_robustness(M)
     sep = spectral_separation(lam)
     final = robust if objective == "robustness" else sep
@@ -469,8 +357,8 @@ def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
     required = max(VERIFY_GAP * (1.0 + 1e-12), 0.0 if min_gap is None else float(min_gap))
 
     ones = np.ones(N)
-    identity = _score(H, objective)
-    if identity is not None and _relative_gap(identity[1]) >= max(threshold, required):
+    identity = score(H, objective)
+    if identity is not None and relative_gap(identity[1]) >= max(threshold, required):
         return _result(H, ones, required, "identity", objective, (), None)
 
     d = np.ones(1)
@@ -489,6 +377,6 @@ def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
     induction = value
     d, value = _polish(H, d, value, objective)
     if (identity is not None and identity[0] >= value
-            and _relative_gap(identity[1]) >= required):
+            and relative_gap(identity[1]) >= required):
         return _result(H, ones, required, "identity", objective, (), None)
     return _result(H, d, required, "fisher-fuller", objective, tuple(steps), induction)

@@ -1,4 +1,4 @@
-r"""The transient constant of Section "Inter-event analysis": :math:`\|F^k\|_2 \le \beta\gamma^k`.
+r"""The transient constant of Section IV: :math:`\|F^k\|_2 \le \beta\gamma^k`.
 
 :math:`\gamma = \rho(F)` and :math:`\beta = \sup_{k\ge0}\|F^k\|_2/\gamma^k`, computed by
 :func:`transient_constant` (how, exactly, is in its docstring and ``docs/bounds.md``): an infinite
@@ -9,7 +9,6 @@ scanned until the subdominant part has decayed, with a rigorous upper bound alon
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,12 +17,27 @@ from scipy.linalg import schur, solve_sylvester
 from ..errors import SpecError
 from ..validate import as_matrix
 
-__all__ = ["TransientConstant", "transient_constant"]
+__all__ = ["TransientConstant", "transient_constant", "default_scan_steps", "SCAN_FLOPS",
+           "SCAN_STEPS_MAX"]
 
 _EPS = float(np.finfo(float).eps)
 _CLUSTER_RTOL = 1e-5        # dominant eigenvalues closer than this (relative): one cluster
 _SQUARINGS = 20             # growth test on the dominant block up to k = 2**20
 _UPPER_MAX_COND = 1e7       # cond(V) above this: diagonalisability not certified, upper = None
+#: the default cap of the power scan is about this many floating-point operations (one power
+#: and its 2-norm cost about 12 n^3): a few seconds here, and the same on every machine
+SCAN_FLOPS = 4e10
+#: the default cap never exceeds this many powers (and never goes below 4096)
+SCAN_STEPS_MAX = 200_000
+
+
+def default_scan_steps(n: int) -> int:
+    """The default number of powers :func:`transient_constant` may scan for an n×n ``F``.
+
+    A count, not a time: the result (and every report built on it) is the same on a busy and
+    an idle machine. About :data:`SCAN_FLOPS` operations, clamped to [4096, 200000].
+    """
+    return int(min(SCAN_STEPS_MAX, max(4096, SCAN_FLOPS / (12.0 * max(n, 1) ** 3))))
 
 
 # --------------------------------------------------------------------------------------------
@@ -125,14 +139,14 @@ def _power_table(A: np.ndarray, B: int) -> np.ndarray:
     return P[:B]
 
 
-def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int = 200_000,
-                       time_budget: float | None = None, tail_tol: float = 1e-12,
+def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int | None = None,
+                       tail_tol: float = 1e-12,
                        periods: float = 3.0, dominance_rtol: float = 1e-6,
                        quasi_periodic_steps: int = 16384,
                        batch: int | None = None) -> TransientConstant:
     r"""Return :math:`\beta = \sup_{k\ge0}\|F^k\|_2/\gamma^k` (default :math:`\gamma=\rho(F)`).
 
-    This is the constant of the paper's Section "Inter-event analysis",
+    This is the constant of the paper's Section IV,
     :math:`\|F^k(\mu)\|\le\beta\gamma^k`, used by Theorems 3 and 4. How it is computed, with
     :math:`A = F/\gamma` (so :math:`\beta = \sup_k\|A^k\|_2`):
 
@@ -167,8 +181,9 @@ def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int 
        quasi-periodic, its sup may only be approached at large :math:`k`, and at least
        ``quasi_periodic_steps`` steps are scanned; ``value`` is then the scan maximum, a lower
        bound of :math:`\beta` (``method`` says so; see ``upper``). The
-       hard caps ``k_max`` and ``time_budget`` (seconds) are reported in ``method``; if a cap
-       stops the scan, ``value`` is a lower bound of :math:`\beta`.
+       hard cap ``k_max`` (default :func:`default_scan_steps`, a number of powers, never a
+       time, so the result does not depend on the machine's load) is reported in ``method``;
+       if it stops the scan, ``value`` is a lower bound of :math:`\beta`.
     4. ``upper`` (rigorous up to rounding, or ``None``): the smaller of (i)
        :math:`\max(\text{value}, u_{dom} + \text{tail}\cdot\text{value})` when the tail test
        (a) passed, where :math:`u_{dom} = \|X_1V_1\|\,\|V_1^{-1}Y_1\|\ge\sup_k\|A^kP\|` from
@@ -178,6 +193,10 @@ def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int 
     """
     F = as_matrix(F, name="F", square=True)
     n = F.shape[0]
+    if k_max is None:
+        k_max = default_scan_steps(n)
+    if isinstance(k_max, bool) or not isinstance(k_max, (int, np.integer)) or k_max < 1:
+        raise SpecError(f"must be an integer >= 1, got {k_max!r}", field="k_max")
     w = np.linalg.eigvals(F)
     rho = float(np.max(np.abs(w)))
     normF = float(np.linalg.norm(F, 2))
@@ -262,7 +281,6 @@ def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int 
     cur_R = np.eye(n, dtype=B_batch.dtype)
     cur = np.eye(n, dtype=A.dtype)
     value, k, k_arg = 1.0, 0, 0
-    t_start = time.perf_counter()
     tail = nIP
     while True:
         stack = cur @ pows                                   # A^(k+1) .. A^(k+batch)
@@ -286,11 +304,6 @@ def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int 
         if k >= k_max:
             stop = (f"CAP k_max = {k_max} reached (tail {tail:.2e}, required periods "
                     f"{k_req} steps, last increase at k = {k_arg}): value is a lower bound")
-            break
-        if time_budget is not None and time.perf_counter() - t_start > time_budget:
-            stop = (f"CAP time_budget = {time_budget:g} s reached at K = {k} (tail {tail:.2e}, "
-                    f"required {k_req} steps, last increase at k = {k_arg}): value is a lower "
-                    "bound")
             break
     if n_freq >= 2:
         stop += (f"; the dominant part rotates with {n_freq} distinct frequencies "

@@ -1,24 +1,36 @@
-"""Swarm plans (plan.npz), traces (.npz per agent) and the import boundaries of the packages."""
+"""The Problem and its serialisation (plan.npz), traces (.npz per agent), and the import
+boundaries of the packages."""
 
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from etswarm.agents.plan import load_plan, plan_from_scenario
+from swarmkit import ROOT, example3
+
+from etswarm.agents.records import atomic_write
 from etswarm.agents.trace import TraceRecorder, load_trace
 from etswarm.protocol.discretize import zoh
-from swarmkit import ROOT, example3
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+
+
+def plan_from_scenario(sc):
+    return Problem.from_scenario(sc)
 
 
 def test_plan_round_trip_and_digest(tmp_path):
     plan = plan_from_scenario(example3(500))
     plan.save(tmp_path / "plan.npz")
-    back = load_plan(tmp_path / "plan.npz")
+    back = Problem.load(tmp_path / "plan.npz")
     assert back.digest == plan.digest
     assert back.triggers == plan.triggers and back.steps == 500
-    for name in ("S", "E", "Phi", "A", "a0", "d", "v0", "eta0"):
+    assert (back.name, back.h, back.mu, back.bound_alpha) == (plan.name, plan.h, plan.mu, None)
+    for name in ("S", "E", "Phi", "d", "v0", "eta0", "H", "F", "G"):
         np.testing.assert_array_equal(getattr(back, name), getattr(plan, name))
+    for name in ("indptr", "indices", "weights", "a0"):
+        np.testing.assert_array_equal(getattr(back.topology, name), getattr(plan.topology, name))
+    assert Problem.load(plan.to_npz_bytes()).digest == plan.digest
     E, Phi = zoh(plan.S, plan.h)
     np.testing.assert_array_equal(plan.E, E)
     assert back.in_neighbours(2) == {0: 1.0, 1: 1.0, 3: 1.0}
@@ -30,6 +42,12 @@ def test_digest_ignores_steps_but_not_the_model():
     assert plan_from_scenario(example3(900)).digest == a
     assert plan_from_scenario(example3(500, mu=1.4)).digest != a
     assert plan_from_scenario(example3(500, h=0.002)).digest != a
+
+
+def test_plan_of_another_format_is_refused(tmp_path):
+    np.savez(tmp_path / "old.npz", format=np.array("etswarm-plan-1"))
+    with pytest.raises(SpecError, match="not an etswarm plan of format etswarm-plan-2"):
+        Problem.load(tmp_path / "old.npz")
 
 
 def test_follower_observer_from_plan():
@@ -49,7 +67,7 @@ def test_trace_round_trip(tmp_path):
     tr.tick_late_ns[:2] = [5, 7]
     tr.extra["eta_hat"] = np.array([1.0, 2.0])
     tr.completed = True
-    tr.save(tmp_path / "a.npz")
+    atomic_write(tmp_path / "a.npz", tr.to_npz_bytes())
     t = load_trace(tmp_path / "a.npz")
     assert t["agent"] == 2 and t["role"] == "follower" and t["meta"]["completed"]
     assert t["meta"]["run_id"] == "r"
@@ -74,20 +92,26 @@ def _modules_after(code: str) -> set[str]:
 
 def test_protocol_stays_pure():
     # the wire modules on their own (protocol/__init__ imports its re-exports lazily)
-    mods = _modules_after("import etswarm.protocol.keys, etswarm.protocol.messages, etswarm.protocol.observer")
-    for bad in ("zenoh", "asyncio", "socket", "selectors", "scenarios"):
+    mods = _modules_after("import etswarm.protocol.keys, etswarm.protocol.messages, "
+                          "etswarm.protocol.observer, etswarm.protocol.problem")
+    for bad in ("zenoh", "asyncio", "socket", "selectors"):
         assert bad not in mods, bad
+    assert not any(m.startswith(("etswarm.scenarios", "etswarm.agents")) for m in mods)
 
 
 def test_agents_import_protocol_only():
-    mods = _modules_after("import etswarm.agents.process, etswarm.agents.agent, etswarm.agents.plan, etswarm.agents.cli")
+    mods = _modules_after("import etswarm.agents.process, etswarm.agents.agent, "
+                          "etswarm.agents.runner, etswarm.agents.inprocess, etswarm.agents.cli")
     assert not any(m.startswith("etswarm.scenarios") for m in mods)
 
 
-def test_agent_entry_point_starts_light():
-    # what `python -m agents` imports before loading a plan.npz: no scipy, no pydantic
-    mods = _modules_after("import etswarm.agents.process, etswarm.agents.plan, etswarm.agents.cli\n"
-                          "from etswarm.agents.process import load_any_plan")
-    assert "zenoh" in mods and "etswarm.protocol.observer" in mods
+def test_agent_entry_point_starts_light(tmp_path):
+    # what `python -m etswarm.agents plan.npz` imports up to its plan: no scipy, no pydantic
+    plan_from_scenario(example3(20)).save(tmp_path / "plan.npz")
+    mods = _modules_after("import etswarm.agents.process, etswarm.agents.cli\n"
+                          "from etswarm.agents.cli import load_any_plan\n"
+                          f"p = load_any_plan({str(tmp_path / 'plan.npz')!r})\n"
+                          "p.follower(1); p.leader(); p.digest")
+    assert "etswarm.protocol.observer" in mods and "etswarm.protocol.problem" in mods
     for heavy in ("scipy", "pydantic", "etswarm.protocol.spec", "etswarm.protocol.theory.bounds"):
         assert heavy not in mods, heavy

@@ -1,0 +1,122 @@
+"""A whole swarm in one process: the real runner and agent lifecycles over the in-memory network.
+
+:func:`run_in_process` runs exactly the code of a real run — :class:`~etswarm.agents.runner.Runner`
+and one :class:`~etswarm.agents.process.AgentProcess` per agent, with readiness, start, steps,
+abort and trace collection — but the agents are tasks on one event loop and the transport is a
+:class:`~etswarm.agents.memory.MemoryNetwork`. Under
+:class:`~etswarm.agents.clock.VirtualTimeLoop` (the default) time is virtual: a run of thousands
+of steps takes milliseconds and is exactly reproducible, and ``delay(key, payload)`` makes any
+publication late on purpose. Tests use it; so can a notebook.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from pathlib import Path
+
+from etswarm.protocol.problem import Problem
+
+from .clock import LoopClock, VirtualTimeLoop
+from .memory import MemoryNetwork
+from .process import AgentOptions, run_agent_over
+from .records import RunDirectory, make_run_id
+from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmRun
+
+__all__ = ["TaskLauncher", "run_in_process"]
+
+log = logging.getLogger("etswarm.agent")
+
+
+class TaskLauncher:
+    """Agents as tasks on the running loop, each with its own session of ``network``."""
+
+    def __init__(self, problem: Problem, network: MemoryNetwork, *, run_id: str,
+                 run_dir: RunDirectory, ready_timeout: float):
+        self.problem, self.network, self.run_id = problem, network, run_id
+        self.run_dir, self.ready_timeout = run_dir, ready_timeout
+        self.tasks: dict[int, asyncio.Task[int]] = {}
+
+    def launch(self, ids: list[int]) -> None:
+        for i in ids:
+            self.tasks[i] = asyncio.get_running_loop().create_task(self._agent(i))
+
+    async def _agent(self, i: int) -> int:
+        opts = AgentOptions(agent_id=i, run_id=self.run_id,
+                            ready_timeout=self.ready_timeout + AGENT_GRACE_S,
+                            trace_out=self.run_dir.trace(i))
+        transport = self.network.session(f"agent-{i}")
+        try:
+            return await run_agent_over(self.problem, opts, transport, LoopClock())
+        finally:
+            transport.close()
+
+    def kill(self, i: int) -> None:
+        """End agent ``i`` abruptly (its session closes: its liveliness vanishes)."""
+        self.tasks[i].cancel()
+
+    def exited(self) -> dict[int, int]:
+        out = {}
+        for i, t in self.tasks.items():
+            if t.done():
+                out[i] = -1 if t.cancelled() or t.exception() is not None else t.result()
+        return out
+
+    def exit_codes(self) -> dict[int, int | None]:
+        done = self.exited()
+        return {i: done.get(i) for i in self.tasks}
+
+    def last_log_line(self, agent_id: int) -> str:
+        t = self.tasks.get(agent_id)
+        if t is not None and t.done() and not t.cancelled() and t.exception() is not None:
+            return repr(t.exception())
+        return ""
+
+    async def wait_all(self, timeout: float) -> bool:
+        if not self.tasks:
+            return True
+        _, pending = await asyncio.wait(list(self.tasks.values()), timeout=timeout)
+        return not pending
+
+    def close(self) -> None:
+        for t in self.tasks.values():
+            t.cancel()
+
+
+async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
+                               delay: Callable[[str, bytes], float] | None = None,
+                               progress: Callable[[RunProgress], None] | None = None,
+                               on_launch: Callable[[TaskLauncher], None] | None = None
+                               ) -> SwarmRun:
+    """:func:`run_in_process` on the running loop (``on_launch`` sees the launcher, e.g. to
+    kill an agent later)."""
+    loop = asyncio.get_running_loop()
+    network = MemoryNetwork(loop, delay=delay)
+    run_id = cfg.run_id or make_run_id(problem.name)
+    run_dir = RunDirectory(out)
+    run_dir.create(problem, None)
+    launcher = TaskLauncher(problem, network, run_id=run_id, run_dir=run_dir,
+                            ready_timeout=cfg.ready_timeout)
+    if on_launch is not None:
+        on_launch(launcher)
+    transport = network.session("runner")
+    try:
+        runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
+                        launcher=launcher, launch=launcher.launch, clock=LoopClock(),
+                        progress=progress, endpoint="memory")
+        return await runner.run()
+    finally:
+        transport.close()
+        await launcher.wait_all(1.0)
+        launcher.close()
+
+
+def run_in_process(problem: Problem, cfg: RunConfig | None = None, *, out: str | Path,
+                   delay: Callable[[str, bytes], float] | None = None,
+                   virtual_time: bool = True) -> SwarmRun:
+    """Run ``problem`` as an in-process swarm (see the module docstring); files go to ``out``."""
+    factory = VirtualTimeLoop if virtual_time else None
+    with asyncio.Runner(loop_factory=factory) as r:
+        return r.run(run_in_process_async(problem, cfg or RunConfig(), out=Path(out),
+                                          delay=delay))

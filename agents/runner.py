@@ -1,0 +1,363 @@
+"""The swarm runner: rendezvous, start at a common epoch, watch, collect — over any transport.
+
+:class:`Runner` orchestrates one run over a :class:`~etswarm.agents.transport.Transport` and a
+:class:`~etswarm.agents.supervise.Launcher`, in order:
+
+1. declare the passive listeners (every event broadcast, telemetry, liveliness) and the
+   runner's own liveliness token; then let the launcher start the agents;
+2. wait until every agent's ``ready`` token is seen (timeout: an error naming the missing ones,
+   and what the half-ready ones wait for; or the exit code and last log line of an agent that
+   died), then check every agent's plan digest (``status`` queries);
+3. publish the :class:`~etswarm.protocol.messages.StartMessage` with an epoch ``lead`` seconds
+   ahead; watch progress (telemetry, liveliness) until every agent reports ``done``;
+4. query every agent's trace (chunked replies), write them to the run directory, publish stop,
+   wait for the agents to end.
+
+:func:`etswarm.agents.swarm.run_swarm` runs it for real (a Zenoh session, one OS process per
+agent); :func:`etswarm.agents.inprocess.run_in_process` runs the same :class:`Runner` over the
+in-memory network, agents as tasks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import sys
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from etswarm.protocol.keys import RUNNER, key, parse_key
+from etswarm.protocol.messages import (
+    ChunkHeader,
+    MessageError,
+    StartMessage,
+    StatusRecord,
+    StopMessage,
+    TelemetryMessage,
+    decode,
+    decode_send_time,
+    join_chunks,
+)
+from etswarm.protocol.problem import Problem
+
+from .bridge import LoopBridge, Presence
+from .clock import Clock
+from .records import RunDirectory
+from .supervise import Launcher
+from .trace import load_trace
+from .transport import Transport
+from .zenoh_config import LOOPBACK_ANY_PORT
+
+__all__ = ["RunConfig", "RunProgress", "SwarmRun", "SwarmError", "Runner", "AGENT_GRACE_S"]
+
+#: a row of ``wire.csv``: kind, sender, step, index, bytes, send_ns, recv_ns
+WireRow = tuple[str, int, int, int, int, int, int]
+#: agents wait this much longer than the runner for readiness: the runner, which sees the
+#: whole swarm, is the one that gives up first and names who is missing
+AGENT_GRACE_S = 5.0
+
+
+class SwarmError(RuntimeError):
+    """The swarm could not be run to the end; the message names the agents and the cause."""
+
+
+@dataclass
+class RunConfig:
+    """Options of ``etswarm run`` (see :mod:`etswarm.scenarios.cmd_run`)."""
+
+    time_scale: float = 1.0
+    window: float = 1.0
+    out: Path | None = None
+    run_id: str | None = None
+    listen: str | None = None            # rendezvous endpoint; default tcp/127.0.0.1:<free>
+    agent_listen: str = LOOPBACK_ANY_PORT
+    remote: tuple[int, ...] = ()
+    ready_timeout: float = 30.0
+    lead: float = 0.5                    # seconds from the start message to t_0
+    finish_timeout: float = 20.0         # after the last step's expected end
+    collect_timeout: float = 20.0
+    lowlatency: bool = False
+    multicast: bool = False
+    multicast_interface: str | None = None
+    rt_priority: int | None = None       # agents under SCHED_FIFO (root / CAP_SYS_NICE)
+    topology: str = "auto"               # mesh (peers), star (router + clients), auto
+    python: str = sys.executable
+
+
+@dataclass
+class RunProgress:
+    """A snapshot for a progress display: the slowest agent's step, broadcasts seen so far."""
+
+    phase: str
+    step: int
+    steps: int
+    h: float
+    broadcasts: int
+    ready: int
+    agents: int
+
+    @property
+    def model_time(self) -> float:
+        return self.step * self.h
+
+
+@dataclass
+class SwarmRun:
+    """What a run produced (the run directory holds the same on disk)."""
+
+    run_dir: Path
+    run_id: str
+    problem: Problem
+    start: StartMessage
+    time_scale: float
+    traces: dict[int, dict[str, Any]]
+    wire: list[WireRow]
+    timings: dict[str, float]
+    exit_codes: dict[int, int | None] = field(default_factory=dict)
+    endpoint: str = ""
+
+    @property
+    def steps(self) -> int:
+        return self.problem.steps
+
+
+class _Watch:
+    """The runner's view of the run, fed by transport sinks."""
+
+    def __init__(self, bridge: LoopBridge):
+        self.bridge = bridge
+        self.presence = Presence()
+        self.telemetry: dict[int, TelemetryMessage] = {}
+        self.wire: collections.deque[tuple[bytes, int, int]] = collections.deque()
+        self.eta_count = 0
+
+    @property
+    def changed(self) -> asyncio.Event:
+        return self.presence.changed
+
+    def on_telemetry(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
+        try:
+            msg = decode(payload)
+        except MessageError:
+            return
+        if isinstance(msg, TelemetryMessage):
+            self.telemetry[msg.sender] = msg
+            self.changed.set()
+
+    def on_wire(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
+        """An event broadcast (any thread: append only)."""
+        self.eta_count += 1
+        self.wire.append((payload, decode_send_time(attachment), recv_ns))
+
+    def wire_rows(self) -> list[WireRow]:
+        rows = []
+        for payload, tx, rx in self.wire:
+            with contextlib.suppress(MessageError):
+                m = decode(payload)
+                rows.append(("eta", int(m.sender), int(m.step), int(m.index),  # type: ignore
+                             len(payload), tx, rx))
+        return rows
+
+
+class Runner:
+    """One run over ``transport``; ``launch(ids)`` starts the agents, ``launcher`` watches
+    them. :meth:`run` returns the :class:`SwarmRun`."""
+
+    def __init__(self, problem: Problem, cfg: RunConfig, *, run_id: str, run_dir: RunDirectory,
+                 transport: Transport, launcher: Launcher,
+                 launch: Callable[[list[int]], None], clock: Clock,
+                 progress: Callable[[RunProgress], None] | None = None, endpoint: str = ""):
+        if not (cfg.time_scale > 0):
+            raise SwarmError(f"time scale must be > 0, got {cfg.time_scale}")
+        self.problem, self.cfg, self.run_id, self.dir = problem, cfg, run_id, run_dir
+        self.transport, self.launcher, self.launch, self.clock = transport, launcher, launch, clock
+        self.progress, self.endpoint = progress, endpoint
+        self.ids = list(range(problem.N + 1))
+        bad = [i for i in cfg.remote if i not in self.ids]
+        if bad:
+            raise SwarmError(f"--remote ids {bad} are not agents of this scenario "
+                             f"(0..{problem.N})")
+        self.timings: dict[str, float] = {}
+
+    def _k(self, kind: str, who: int | str | None = None) -> str:
+        return key(self.run_id, kind, who)
+
+    def _now(self) -> float:
+        return asyncio.get_running_loop().time()
+
+    def _emit(self, phase: str, watch: _Watch) -> None:
+        if self.progress is None:
+            return
+        steps = [t.step for t in watch.telemetry.values()]
+        step = min(steps) if len(steps) == len(self.ids) else 0
+        self.progress(RunProgress(phase, step, self.problem.steps, self.problem.h,
+                                  watch.eta_count, len(watch.presence.members["ready"]),
+                                  len(self.ids)))
+
+    async def _wait_ready(self, watch: _Watch) -> None:
+        deadline = self._now() + self.cfg.ready_timeout
+        want = set(self.ids)
+        pres = watch.presence
+        while not want <= pres.members["ready"]:
+            dead = self.launcher.exited()
+            if dead:
+                i, rc = sorted(dead.items())[0]
+                raise SwarmError(f"agent {i} exited with code {rc} before it was ready: "
+                                 f"{self.launcher.last_log_line(i)}")
+            now = self._now()
+            if now >= deadline:
+                missing = sorted(int(i) for i in pres.missing("ready", want))
+                never = [i for i in missing if not pres.has("alive", i)]
+                half = [i for i in missing if pres.has("alive", i)]
+                parts = []
+                if never:
+                    parts.append(f"never joined: {', '.join(map(str, never))}")
+                if half:
+                    waits = []
+                    for i in half:
+                        peers = sorted(pres.missing("alive", self.problem.out_neighbours(i)))
+                        waits.append(f"{i} (waits for {', '.join(map(str, peers))})" if peers
+                                     else str(i))
+                    parts.append(f"joined but not ready: {', '.join(waits)}")
+                raise SwarmError(f"agents not ready after {self.cfg.ready_timeout:g} s — "
+                                 f"missing {', '.join(map(str, missing))} ({'; '.join(parts)})")
+            watch.changed.clear()
+            self._emit("starting", watch)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(min(0.1, deadline - now)):
+                    await watch.changed.wait()
+
+    async def _query(self, kind: str, timeout: float, want: Iterable[int]) -> dict[int, bytes]:
+        """Replies of ``kind/*`` by agent id, chunked payloads joined (then ``kind/<i>`` for
+        each wanted agent that did not answer)."""
+        async def ask(selector: str) -> dict[int, bytes]:
+            parts: dict[int, dict[int, bytes]] = {}
+            counts: dict[int, int] = {}
+            for r in await self.transport.query(selector, timeout):
+                with contextlib.suppress(ValueError):
+                    who = parse_key(r.key).who
+                    if not isinstance(who, int):
+                        continue
+                    head = ChunkHeader.decode(r.attachment)
+                    parts.setdefault(who, {})[head.index] = r.payload
+                    counts[who] = head.count
+            out = {}
+            for who, p in parts.items():
+                data = join_chunks(p, counts[who])
+                if data is not None:
+                    out[who] = data
+            return out
+
+        got = await ask(self._k(kind, "*"))
+        for i in sorted(set(want) - set(got)):  # retry one by one
+            got.update(await ask(self._k(kind, i)))
+        return got
+
+    async def _check_digests(self) -> None:
+        got = await self._query("status", 5.0, self.ids)
+        mine = self.problem.digest
+        wrong = []
+        for i, raw in sorted(got.items()):
+            try:
+                st = StatusRecord.decode(raw)
+            except MessageError as exc:
+                wrong.append(f"{i} (unreadable status: {exc})")
+                continue
+            if st.digest != mine:
+                wrong.append(f"{i} ({st.host}: {st.digest:016x})")
+        if wrong:
+            raise SwarmError(f"agents run a different scenario than the runner (digest "
+                             f"{mine:016x}): {', '.join(wrong)}; start them with the same "
+                             "scenario or the run directory's plan.npz")
+        missing = sorted(set(self.ids) - set(got))
+        if missing:
+            raise SwarmError(f"no status from agents {', '.join(map(str, missing))}")
+
+    async def _watch_run(self, watch: _Watch, start: StartMessage) -> None:
+        steps = self.problem.steps
+        end_ns = start.epoch_ns + (steps + 1) * start.period_ns
+        limit = end_ns + self.cfg.finish_timeout * 1e9
+        while True:
+            done = {i for i, t in watch.telemetry.items() if t.done}
+            if done >= set(self.ids):
+                return
+            lost = {int(w) for w in watch.presence.left["alive"] if w in set(self.ids)}
+            if lost:
+                i = min(lost)
+                t = watch.telemetry.get(i)
+                raise SwarmError(f"agent {i} left the swarm at step {t.step if t else 0}"
+                                 f" of {steps}: {self.launcher.last_log_line(i)}")
+            dead = {i: rc for i, rc in self.launcher.exited().items() if i not in done}
+            if dead:
+                i, rc = sorted(dead.items())[0]
+                raise SwarmError(f"agent {i} exited with code {rc} during the run: "
+                                 f"{self.launcher.last_log_line(i)}")
+            now = self.clock.unix_now_ns()
+            if now > end_ns:  # telemetry is best effort: ask the agents themselves
+                for i, raw in (await self._query("status", 1.0, [])).items():
+                    with contextlib.suppress(MessageError):
+                        if StatusRecord.decode(raw).state == "done":
+                            t = watch.telemetry.get(i)
+                            watch.telemetry[i] = TelemetryMessage(
+                                i, steps, t.events if t else 0, t.late if t else 0, True)
+                if now > limit:
+                    slow = sorted(set(self.ids) - {i for i, t in watch.telemetry.items()
+                                                   if t.done})
+                    raise SwarmError(f"agents {', '.join(map(str, slow))} did not finish within "
+                                     f"{self.cfg.finish_timeout:g} s of the expected end")
+            self._emit("running", watch)
+            watch.changed.clear()
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(0.1):
+                    await watch.changed.wait()
+
+    async def run(self) -> SwarmRun:
+        t, cfg, problem = self.transport, self.cfg, self.problem
+        bridge = LoopBridge(asyncio.get_running_loop())
+        watch = _Watch(bridge)
+        stopped = False
+        try:
+            # the passive listener hears every event broadcast; not the leader's samples (one
+            # per step: they would cost the leader a third copy of each and tell nothing new)
+            t.subscribe(self._k("eta", "*"), watch.on_wire)
+            t.subscribe(self._k("telemetry", "*"), bridge.sink(watch.on_telemetry))
+            for kind in ("alive", "ready"):
+                t.watch_presence(self._k(kind, "*"), bridge.sink(watch.presence.on_change))
+            ctl = t.publisher(self._k("ctl"))
+            t.token(self._k("alive", RUNNER))
+            t_launch = self._now()
+            self.launch([i for i in self.ids if i not in cfg.remote])
+            self.timings["spawn_s"] = self._now() - t_launch
+            await self._wait_ready(watch)
+            self.timings["ready_s"] = self._now() - t_launch
+            await self._check_digests()
+            start = StartMessage(self.clock.unix_now_ns() + int(cfg.lead * 1e9), problem.steps,
+                                 problem.h * cfg.time_scale * 1e9, cfg.window, problem.digest)
+            ctl.put(start.encode())
+            self._emit("running", watch)
+            t_run = self._now()
+            await self._watch_run(watch, start)
+            self.timings["run_s"] = self._now() - t_run
+            self._emit("collecting", watch)
+            raw = await self._query("trace", cfg.collect_timeout, self.ids)
+            missing = sorted(set(self.ids) - set(raw))
+            if missing:
+                raise SwarmError(f"no trace from agents {', '.join(map(str, missing))}")
+            traces = {}
+            for i, data in sorted(raw.items()):
+                self.dir.write_trace(i, data)  # atomic: a local agent rewrites it on exit too
+                traces[i] = load_trace(data)
+            ctl.put(StopMessage(0).encode())
+            stopped = True
+            await self.launcher.wait_all(10.0)
+            self._emit("done", watch)
+            return SwarmRun(self.dir.path, self.run_id, problem, start, cfg.time_scale, traces,
+                            watch.wire_rows(), self.timings, self.launcher.exit_codes(),
+                            endpoint=self.endpoint)
+        finally:
+            if not stopped:
+                with contextlib.suppress(Exception):
+                    t.put(self._k("ctl"), StopMessage(1).encode())

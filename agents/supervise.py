@@ -1,0 +1,99 @@
+"""Process supervision: the runner's agent processes, spawned and signalled only by their PIDs.
+
+:class:`ChildSet` is the runner's :class:`Launcher` for real runs: each agent is ``python -m
+etswarm.agents ...`` in a new session (the terminal's Ctrl-C goes to the runner, which stops the
+agents), logging to its own file. Ending a run sends SIGTERM to the children that are still
+alive, SIGKILL after a grace period, and reaps them all; nothing else is ever signalled.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import IO, Protocol
+
+__all__ = ["Launcher", "ChildSet"]
+
+
+class Launcher(Protocol):
+    """What the runner needs from whatever starts its agents (processes, or tasks in tests)."""
+
+    def exited(self) -> dict[int, int]:
+        """Agents that have ended, with their exit codes."""
+        ...
+
+    def exit_codes(self) -> dict[int, int | None]:
+        """Every agent started, with its exit code (``None`` while it runs)."""
+        ...
+
+    def last_log_line(self, agent_id: int) -> str: ...
+
+    async def wait_all(self, timeout: float) -> bool: ...
+
+    def close(self) -> None: ...
+
+
+class ChildSet:
+    """The runner's agent processes, signalled only by their own PIDs."""
+
+    def __init__(self) -> None:
+        self.procs: dict[int, subprocess.Popen[bytes]] = {}
+        self._logs: dict[int, IO[bytes]] = {}
+        self.log_paths: dict[int, Path] = {}
+
+    def spawn(self, agent_id: int, argv: list[str], log_path: Path) -> None:
+        log = open(log_path, "wb")  # noqa: SIM115 - closed in close()
+        self._logs[agent_id] = log
+        self.log_paths[agent_id] = log_path
+        self.procs[agent_id] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
+                                                stderr=subprocess.STDOUT, env=dict(os.environ),
+                                                start_new_session=True, close_fds=True)
+
+    def exited(self) -> dict[int, int]:
+        return {i: rc for i, p in self.procs.items() if (rc := p.poll()) is not None}
+
+    def exit_codes(self) -> dict[int, int | None]:
+        return {i: p.poll() for i, p in self.procs.items()}
+
+    def last_log_line(self, agent_id: int) -> str:
+        try:
+            lines = self.log_paths[agent_id].read_text(errors="replace").strip().splitlines()
+        except (KeyError, OSError):
+            return ""
+        return lines[-1] if lines else ""
+
+    async def wait_all(self, timeout: float) -> bool:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while loop.time() < deadline:
+            if all(p.poll() is not None for p in self.procs.values()):
+                return True
+            await asyncio.sleep(0.02)
+        return all(p.poll() is not None for p in self.procs.values())
+
+    def terminate(self, grace: float = 3.0) -> None:
+        """SIGTERM every live child, SIGKILL what is left after ``grace`` s; reap all."""
+        live = [p for p in self.procs.values() if p.poll() is None]
+        for p in live:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + grace
+        for p in live:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        for p in live:
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+
+    def close(self) -> None:
+        self.terminate()
+        for f in self._logs.values():
+            f.close()
+        self._logs.clear()

@@ -1,0 +1,116 @@
+"""A real swarm run: one Zenoh session for the runner and one OS process per agent.
+
+:func:`run_swarm` writes the run directory, opens the runner's Zenoh session on the rendezvous
+endpoint (loopback, a free port, unless ``listen`` says otherwise; a router when the swarm runs
+as a star), spawns the leader and the followers as ``python -m etswarm.agents`` processes
+(:class:`~etswarm.agents.supervise.ChildSet`; ids in ``remote`` are left to be started by hand,
+e.g. on other hosts), and hands all of it to the :class:`~etswarm.agents.runner.Runner`. Every
+step is undone in ``finally``: children ended by PID, session closed. The agents also die with
+the runner (``PR_SET_PDEATHSIG``, and the runner's liveliness).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Callable
+
+from etswarm.protocol.problem import Problem
+
+from .clock import LoopClock
+from .lifecycle import run_until_signal
+from .records import RunDirectory, make_run_id
+from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmError, SwarmRun
+from .supervise import ChildSet
+from .transport import Transport
+from .zenoh_config import make_config
+
+__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port"]
+
+#: with topology "auto", swarms of more agents than this run as a star (router + clients):
+#: a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up with at n = 51
+STAR_ABOVE = 24
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free on ``host`` a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int, endpoint: str,
+                star: bool) -> list[str]:
+    argv = [cfg.python, "-m", "etswarm.agents", str(run_dir.plan), "--id", str(i),
+            "--connect", endpoint, "--listen", cfg.agent_listen, "--run-id", run_id,
+            "--parent-pid", str(os.getpid()),
+            "--ready-timeout", str(cfg.ready_timeout + AGENT_GRACE_S),
+            # the agent also writes its trace itself on exit: an interrupted run keeps it
+            "--trace-out", str(run_dir.trace(i)), "--start-timeout", str(cfg.ready_timeout + 30)]
+    if star:
+        argv += ["--mode", "client"]
+    if cfg.lowlatency:
+        argv.append("--lowlatency")
+    if cfg.multicast:
+        argv.append("--multicast")
+    if cfg.rt_priority:
+        argv += ["--rt-priority", str(cfg.rt_priority)]
+    return argv
+
+
+def _open_rendezvous(cfg: RunConfig, star: bool) -> tuple[Transport, str]:
+    import zenoh
+
+    from .zenoh_transport import ZenohTransport
+
+    tries = 1 if cfg.listen else 5
+    last: Exception | None = None
+    for _ in range(tries):
+        endpoint = cfg.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
+        conf = make_config(listen=[endpoint], mode="router" if star else "peer",
+                           multicast=cfg.multicast, multicast_interface=cfg.multicast_interface,
+                           lowlatency=cfg.lowlatency)
+        try:
+            return ZenohTransport.open(conf), endpoint
+        except zenoh.ZError as exc:  # port taken meanwhile: take another
+            last = exc
+    raise SwarmError(f"cannot listen on the rendezvous endpoint: {last}")
+
+
+async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
+                    progress: Callable[[RunProgress], None] | None) -> SwarmRun:
+    run_id = cfg.run_id or make_run_id(problem.name)
+    run_dir = RunDirectory(cfg.out or RunDirectory.default_path(run_id))
+    if cfg.topology not in ("auto", "mesh", "star"):
+        raise SwarmError(f"topology must be auto, mesh or star, got {cfg.topology!r}")
+    star = cfg.topology == "star" or (cfg.topology == "auto" and problem.N + 1 > STAR_ABOVE)
+    run_dir.create(problem, scenario_toml)
+    transport, endpoint = _open_rendezvous(cfg, star)
+    children = ChildSet()
+    clock = LoopClock(virtual=False)
+
+    def launch(ids: list[int]) -> None:
+        for i in ids:
+            children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, endpoint, star),
+                           run_dir.log(i))
+
+    try:
+        runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
+                        launcher=children, launch=launch, clock=clock, progress=progress,
+                        endpoint=endpoint)
+        return await runner.run()
+    finally:
+        children.close()
+        transport.close()
+
+
+def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: str | None = None,
+              progress: Callable[[RunProgress], None] | None = None) -> SwarmRun:
+    """Run ``problem`` as a swarm of processes over Zenoh; SIGINT/SIGTERM stop it and its
+    agents. ``scenario_toml`` is written to the run directory beside the plan."""
+    result, sig = run_until_signal(lambda: _run_real(problem, cfg or RunConfig(), scenario_toml,
+                                                     progress))
+    if sig is not None:
+        raise KeyboardInterrupt(f"stopped by signal {sig}")
+    assert result is not None
+    return result

@@ -1,0 +1,135 @@
+"""The :class:`~etswarm.agents.transport.Transport` over one Eclipse Zenoh session.
+
+Publishers, subscribers, queryables and liveliness tokens are declared once and kept referenced
+(Zenoh undeclares what is no longer referenced) until :meth:`ZenohTransport.close`, which
+undeclares them newest first and closes the session — always, since an unclosed session with
+Python callbacks hangs the interpreter at exit (``/work/shared/ZENOH_NOTES.md``). Zenoh calls
+the sinks on its own threads; a sink only copies the bytes out and hands them on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from .transport import PresenceSink, Query, Reply, Sink
+
+__all__ = ["ZenohTransport"]
+
+
+def _bytes(z: Any) -> bytes | None:
+    return None if z is None else z.to_bytes()
+
+
+class _Publisher:
+    """A declared Zenoh publisher with the :class:`~.transport.Publisher` signature."""
+
+    __slots__ = ("_pub",)
+
+    def __init__(self, pub: Any):
+        self._pub = pub
+
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        self._pub.put(payload, attachment=attachment)
+
+    def warm(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._pub.matching_status  # noqa: B018 - resolves the publisher's route
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class _Query:
+    """A Zenoh query with the :class:`~.transport.Query` signature."""
+
+    __slots__ = ("_q",)
+
+    def __init__(self, q: Any):
+        self._q = q
+
+    def reply(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
+        self._q.reply(key, payload, attachment=attachment)
+
+    def reply_err(self, message: str) -> None:
+        self._q.reply_err(message)
+
+    def drop(self) -> None:
+        self._q.drop()
+
+
+class ZenohTransport:
+    """A :class:`~etswarm.agents.transport.Transport` that owns ``session`` (closes it)."""
+
+    def __init__(self, session: zenoh.Session):
+        self.session = session
+        self._decls: list[Any] = []
+
+    @classmethod
+    def open(cls, conf: zenoh.Config) -> ZenohTransport:
+        return cls(zenoh.open(conf))
+
+    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
+                  ) -> _Publisher:
+        if realtime:
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.REAL_TIME, express=True,
+                reliability=zenoh.Reliability.RELIABLE)
+        elif reliable:
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
+        else:
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA_LOW)
+        out = _Publisher(pub)
+        self._decls.append(out)
+        return out
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload)
+
+    def subscribe(self, key_expr: str, sink: Sink) -> None:
+        def on_sample(s: zenoh.Sample) -> None:   # Zenoh's thread: copy out, hand on
+            sink(s.payload.to_bytes(), _bytes(s.attachment), time.time_ns())
+
+        self._decls.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def token(self, key: str) -> None:
+        self._decls.append(self.session.liveliness().declare_token(key))
+
+    def watch_presence(self, key_expr: str, sink: PresenceSink) -> None:
+        def on_change(s: zenoh.Sample) -> None:
+            sink(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
+
+        self._decls.append(self.session.liveliness().declare_subscriber(
+            key_expr, on_change, history=True))
+
+    def queryable(self, key: str, handler: Callable[[Query], None]) -> None:
+        self._decls.append(self.session.declare_queryable(key, lambda q: handler(_Query(q))))
+
+    def _get(self, selector: str, timeout: float) -> list[Reply]:
+        out = []
+        for reply in self.session.get(selector, timeout=timeout,
+                                      consolidation=zenoh.ConsolidationMode.NONE):
+            ok = reply.ok
+            if ok is not None:
+                out.append(Reply(str(ok.key_expr), ok.payload.to_bytes(),
+                                 _bytes(ok.attachment)))
+        return out
+
+    async def query(self, selector: str, timeout: float) -> list[Reply]:
+        return await asyncio.to_thread(self._get, selector, timeout)
+
+    def close(self) -> None:
+        for d in reversed(self._decls):
+            with contextlib.suppress(Exception):   # the session may already be closing
+                d.undeclare()
+        self._decls.clear()
+        self.session.close()

@@ -1,0 +1,288 @@
+r"""The numbers of one run, built once: :class:`Problem`.
+
+A scenario file says what to run; a :class:`Problem` is what every consumer computes with — the
+simulators, the per-agent reference, the bounds, the analysis, the agents' plan and the report.
+It holds the leader :math:`\dot v = Sv` (eq. (1)) and its exact zero-order-hold discretisation
+
+.. math:: E = e^{Sh}, \qquad \Phi = \int_0^h e^{S\tau}\,d\tau \qquad\text{(eq. (10))},
+
+computed once, the gain :math:`\mu`, the gains :math:`d_i` of the modified observer (eq. (25);
+:math:`d_i = 1` for the plain observer (2)), the digraph (:math:`A`, :math:`a_0`, hence
+:math:`H`), the triggering functions :math:`f_i` of eq. (4), :math:`v(0)`, :math:`\eta(0)` and
+the horizon. What derives from them is computed on first use and kept:
+:math:`H_d = DH`, the error dynamics of eq. (26)
+
+.. math:: F(\mu) = I_N\otimes E - \mu H_d\otimes\Phi, \qquad G(\mu) = \mu H_d\otimes\Phi ,
+
+the spectra of :math:`S` and :math:`H_d` (Theorem 1), the exponential envelope (30) of the
+triggers (Theorems 3-4) and a digest that names the model.
+
+Its serialisation is the plan file an agent loads (:meth:`Problem.to_npz_bytes`,
+:meth:`Problem.load`): plain numpy, no pickle, no scipy needed to read it, so an agent process
+starts light. The digest covers the model (not the horizon, which comes with the start).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import SpecError
+from .graph import Topology
+from .observer import FollowerObserver, LeaderGenerator
+from .triggers import TRIGGER_KINDS, ExponentialEnvelope, Trigger, exponential_envelope
+from .validate import as_matrix, as_vector
+
+if TYPE_CHECKING:
+    from .spectra import Spectra
+
+__all__ = ["Problem", "PLAN_FORMAT"]
+
+#: the ``format`` entry of a plan file
+PLAN_FORMAT = "etswarm-plan-2"
+_KIND_CODE = {kind: code for code, kind in enumerate(TRIGGER_KINDS)}
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """The numbers of one run (see the module docstring); build with :meth:`from_scenario`,
+    :meth:`from_arrays` or :meth:`load`. Arrays are read-only."""
+
+    name: str
+    S: np.ndarray                 # (n, n)
+    E: np.ndarray                 # e^{Sh}
+    Phi: np.ndarray               # int_0^h e^{S tau} d tau
+    h: float
+    mu: float
+    topology: Topology            # A (CSR), a0
+    d: np.ndarray                 # (N,) gains d_i of eq. (25)
+    triggers: tuple[Trigger, ...]
+    v0: np.ndarray                # (n,)
+    eta0: np.ndarray              # (N, n)
+    steps: int
+    bound_alpha: float | None = None   # rate of the envelope (30), if the scenario fixes one
+
+    # -- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_arrays(cls, S: object, topology: Any, *, h: float, mu: float, d: object = None,
+                    triggers: Trigger | Sequence[Trigger], v0: object, eta0: object,
+                    steps: int, name: str = "problem",
+                    bound_alpha: float | None = None) -> Problem:
+        """Validate the arguments and discretise once.
+
+        ``topology`` has ``A`` (N×N, dense or ``scipy.sparse``) and ``a0`` (N,), e.g. a
+        :class:`~etswarm.protocol.graph.Topology`; ``triggers`` is one
+        :class:`~etswarm.protocol.triggers.Trigger` or one per follower; ``eta0`` broadcasts to
+        (N, n); ``d`` defaults to ones. Raises :class:`SpecError` naming the argument.
+        """
+        from .discretize import zoh  # scipy: only where a problem is built, not loaded
+
+        E, Phi = zoh(S, h)
+        S = as_matrix(S, name="S", square=True)
+        n = E.shape[0]
+        if not isinstance(topology, Topology):
+            a0_in = as_vector(getattr(topology, "a0", None), name="topology.a0")
+            topology = Topology(getattr(topology, "A", None), a0_in)
+        N = topology.followers
+        if not (isinstance(mu, (int, float, np.number)) and np.isfinite(mu) and mu > 0):
+            raise SpecError(f"must be a finite number > 0, got {mu!r}", field="mu")
+        dv = np.ones(N) if d is None else as_vector(d, name="d", length=N)
+        if np.any(dv <= 0):
+            raise SpecError(f"gains d_i must be > 0, got {dv.tolist()}", field="d")
+        if isinstance(triggers, Trigger):
+            trs = (triggers,) * N
+        else:
+            trs = tuple(triggers)
+            if len(trs) != N or not all(isinstance(t, Trigger) for t in trs):
+                raise SpecError(f"expected one Trigger or {N} Triggers (one per follower)",
+                                field="triggers")
+        v = as_vector(v0, name="v0", length=n)
+        try:
+            X = np.array(np.broadcast_to(np.asarray(eta0, dtype=float), (N, n)))
+        except (TypeError, ValueError):
+            raise SpecError(f"must broadcast to shape ({N}, {n}), got shape "
+                            f"{np.shape(np.asarray(eta0, dtype=object))}", field="eta0") from None
+        if not np.all(np.isfinite(X)):
+            raise SpecError("contains NaN or infinite entries; every entry must be finite",
+                            field="eta0")
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+            raise SpecError(f"must be an integer >= 0, got {steps!r}", field="steps")
+        return cls(name=str(name), S=_frozen(S.copy()), E=_frozen(E), Phi=_frozen(Phi),
+                   h=float(h), mu=float(mu), topology=topology, d=_frozen(dv.copy()),
+                   triggers=trs, v0=_frozen(v.copy()), eta0=_frozen(X), steps=int(steps),
+                   bound_alpha=None if bound_alpha is None else float(bound_alpha))
+
+    @classmethod
+    def from_scenario(cls, scenario: Any, *, h: float | None = None, mu: float | None = None,
+                      steps: int | None = None) -> Problem:
+        """The problem of a validated :class:`~etswarm.protocol.spec.Scenario`, with the
+        overrides applied (and validated, errors naming the field) where given."""
+        if h is not None or mu is not None or steps is not None:
+            scenario = scenario.with_overrides(h=h, mu=mu, steps=steps)
+        return cls.from_arrays(scenario.S(), scenario.topology(), h=scenario.observer.h,
+                               mu=scenario.observer.mu, d=scenario.gains(),
+                               triggers=scenario.triggers(), v0=scenario.v0(),
+                               eta0=scenario.eta0(), steps=scenario.run.steps,
+                               name=scenario.name, bound_alpha=scenario.trigger.bound_alpha)
+
+    def with_steps(self, steps: int) -> Problem:
+        """The same model over another horizon (nothing is recomputed)."""
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+            raise SpecError(f"must be an integer >= 0, got {steps!r}", field="steps")
+        return dataclasses.replace(self, steps=int(steps))
+
+    # -- sizes and per-agent views --------------------------------------------------------------
+    @property
+    def N(self) -> int:
+        """Number of followers."""
+        return self.topology.followers
+
+    @property
+    def n(self) -> int:
+        """Dimension of the leader state."""
+        return int(self.S.shape[0])
+
+    @property
+    def followers(self) -> int:
+        return self.N
+
+    @property
+    def gains(self) -> np.ndarray:
+        r""":math:`\mu d_i`, shape (N,)."""
+        return self.mu * self.d
+
+    def in_neighbours(self, i: int) -> dict[int, float]:
+        """Follower ``i``'s in-neighbours ``{j: a_ij}`` (0 = the leader)."""
+        return self.topology.in_neighbours(i)
+
+    def out_neighbours(self, j: int) -> list[int]:
+        """Followers that listen to agent ``j`` (0 = the leader)."""
+        return self.topology.out_neighbours(j)
+
+    def follower(self, i: int) -> FollowerObserver:
+        """Follower ``i``'s observer state machine (the one per-agent update rule)."""
+        if not 1 <= i <= self.N:
+            raise ValueError(f"follower ids are 1..{self.N}, got {i}")
+        return FollowerObserver(i, self.in_neighbours(i), E=self.E, Phi=self.Phi,
+                                gain=float(self.gains[i - 1]), trigger=self.triggers[i - 1],
+                                h=self.h, eta0=self.eta0[i - 1])
+
+    def leader(self) -> LeaderGenerator:
+        return LeaderGenerator(self.E, self.v0)
+
+    # -- derived, computed once -----------------------------------------------------------------
+    @cached_property
+    def H(self) -> np.ndarray:
+        """The leader-following matrix :math:`H`, dense (N×N)."""
+        return _frozen(self.topology.H)
+
+    @cached_property
+    def H_sparse(self) -> Any:
+        """:math:`H` as a ``scipy.sparse.csr_array``."""
+        return self.topology.H_sparse()
+
+    @cached_property
+    def Hd(self) -> np.ndarray:
+        """:math:`DH` (eq. (26); :math:`H` itself when every :math:`d_i = 1`), dense."""
+        return _frozen(self.d[:, None] * self.H)
+
+    @cached_property
+    def F(self) -> np.ndarray:
+        r""":math:`F(\mu) = I_N\otimes E - \mu H_d\otimes\Phi` (eqs. (10), (26)), dense."""
+        return _frozen(np.kron(np.eye(self.N), self.E) - self.G)
+
+    @cached_property
+    def G(self) -> np.ndarray:
+        r""":math:`G(\mu) = \mu H_d\otimes\Phi` (eq. (10)), dense."""
+        return _frozen(self.mu * np.kron(self.Hd, self.Phi))
+
+    @cached_property
+    def spectra(self) -> Spectra:
+        """Eigenvalues of :math:`S` and :math:`H_d` for Theorem 1 / Corollary 3."""
+        from .spectra import Spectra
+
+        return Spectra.of(self.S, self.Hd)
+
+    @cached_property
+    def envelope(self) -> ExponentialEnvelope | None:
+        """The exponential bounds (30) of the triggers over this horizon (``None``: periodic)."""
+        return exponential_envelope(self.triggers, h=self.h, steps=self.steps,
+                                    alpha=self.bound_alpha)
+
+    @property
+    def eta_tilde0_norm(self) -> float:
+        r""":math:`\|\tilde\eta(t_0)\| = \|\eta(0) - \mathbf 1\otimes v(0)\|`."""
+        return float(np.linalg.norm(self.eta0 - self.v0[None, :]))
+
+    @cached_property
+    def digest(self) -> int:
+        """64-bit digest of the model (S, h, mu, graph, gains, triggers, v0, eta0); not steps."""
+        hsh = hashlib.sha256()
+        t = self.topology
+        for arr in (self.S, np.array([self.h, self.mu]), t.indptr, t.indices, t.weights, t.a0,
+                    self.d, self.v0, self.eta0):
+            a = np.ascontiguousarray(arr)
+            hsh.update(f"{a.dtype.str}{a.shape}".encode())
+            hsh.update(a.tobytes())
+        for tr in self.triggers:
+            hsh.update(f"{tr.kind}:{float(tr.sigma)!r}:{float(tr.alpha)!r};".encode())
+        return int.from_bytes(hsh.digest()[:8], "little")
+
+    # -- the plan file ----------------------------------------------------------------------------
+    def to_npz_bytes(self) -> bytes:
+        """This problem as ``.npz`` bytes (format :data:`PLAN_FORMAT`; no pickle)."""
+        t = self.topology
+        arrays = {
+            "format": np.array(PLAN_FORMAT), "name": np.array(self.name),
+            "S": self.S, "E": self.E, "Phi": self.Phi, "h": np.array(self.h),
+            "mu": np.array(self.mu), "indptr": t.indptr, "indices": t.indices,
+            "weights": t.weights, "a0": t.a0, "d": self.d,
+            "trigger_kind": np.array([_KIND_CODE[tr.kind] for tr in self.triggers], np.int64),
+            "trigger_sigma": np.array([tr.sigma for tr in self.triggers], dtype=float),
+            "trigger_alpha": np.array([tr.alpha for tr in self.triggers], dtype=float),
+            "v0": self.v0, "eta0": self.eta0, "steps": np.array(self.steps),
+            "bound_alpha": np.array(math.nan if self.bound_alpha is None else self.bound_alpha),
+        }
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)  # type: ignore[arg-type]
+        return buf.getvalue()
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_bytes(self.to_npz_bytes())
+
+    @classmethod
+    def load(cls, source: str | Path | bytes) -> Problem:
+        """Read a plan file (path or bytes) written by :meth:`save` / :meth:`to_npz_bytes`."""
+        f = io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source
+        with np.load(f, allow_pickle=False) as z:
+            fmt = str(z["format"]) if "format" in z.files else "?"
+            if fmt != PLAN_FORMAT:
+                where = "<bytes>" if isinstance(source, (bytes, bytearray)) else str(source)
+                raise SpecError(f"not an etswarm plan of format {PLAN_FORMAT} (format {fmt}); "
+                                "write it again with this version", source=where)
+            trig = tuple(Trigger(TRIGGER_KINDS[int(k)], float(s), float(a)) for k, s, a in
+                         zip(z["trigger_kind"], z["trigger_sigma"], z["trigger_alpha"],
+                             strict=True))
+            ba = float(z["bound_alpha"])
+            return cls(name=str(z["name"]), S=_frozen(z["S"]), E=_frozen(z["E"]),
+                       Phi=_frozen(z["Phi"]), h=float(z["h"]), mu=float(z["mu"]),
+                       topology=Topology.from_csr(z["indptr"], z["indices"], z["weights"],
+                                                  z["a0"]),
+                       d=_frozen(z["d"]), triggers=trig, v0=_frozen(z["v0"]),
+                       eta0=_frozen(z["eta0"]), steps=int(z["steps"]),
+                       bound_alpha=None if math.isnan(ba) else ba)

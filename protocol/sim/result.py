@@ -1,0 +1,78 @@
+r"""What a simulation returns, and the error it raises when the state overflows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SpecError
+
+__all__ = ["SimulationResult", "NonFiniteStateError"]
+
+
+class NonFiniteStateError(SpecError):
+    """The simulated state overflowed (unstable ``S`` over a long horizon, or ``F(mu)`` not Schur).
+
+    ``step`` is the first sampling step at which the leader or an estimation error is not finite;
+    ``detail`` is :attr:`ESTIMATE` or :attr:`LEADER`.
+    """
+
+    ESTIMATE = "an estimation error eta_i - v overflowed"
+    LEADER = "the leader state v overflowed (S is unstable)"
+
+    def __init__(self, step: int, h: float, detail: str):
+        self.step = step
+        super().__init__(
+            f"the simulated state is no longer finite at step {step} (t = {step * h:g}): "
+            f"{detail}; shorten the horizon, or choose a feasible mu "
+            "(Theorem 1: F(mu) Schur)",
+            field="steps")
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    r"""Outcome of a simulation over :math:`t_0..t_{\text{steps}}` (arrays are read-only).
+
+    ``event_steps[i-1]`` are follower ``i``'s event steps :math:`t^i_l/h` (sorted, starting with
+    0); ``error[k, i-1]`` is :math:`\|\eta_i(t_k) - v(t_k)\|` (``None`` if not recorded);
+    ``eta``, ``v`` and ``eta_hat`` (own predictors, after the decisions at the last step) are the
+    final states at :math:`t_{\text{steps}}`, ``eta`` and ``eta_hat`` of shape (N, n).
+    """
+
+    steps: int
+    h: float
+    followers: int
+    event_steps: tuple[np.ndarray, ...]
+    eta: np.ndarray
+    v: np.ndarray
+    error: np.ndarray | None
+    eta_hat: np.ndarray
+
+    def __post_init__(self) -> None:
+        for a in (*self.event_steps, self.eta, self.v, self.eta_hat, self.error):
+            if a is not None:
+                a.setflags(write=False)
+
+    @property
+    def events_per_follower(self) -> np.ndarray:
+        """Number of events of each follower after :math:`t_0`, shape (N,)."""
+        return np.array([len(s) - 1 for s in self.event_steps], dtype=np.int64)
+
+    @property
+    def total_events(self) -> int:
+        """All events after :math:`t_0`."""
+        return int(self.events_per_follower.sum())
+
+    def inter_event_steps(self, i: int) -> np.ndarray:
+        r"""Follower ``i``'s inter-event steps :math:`s^i_l` (eq. (4a)), ``i`` in 1..N."""
+        if not 1 <= i <= self.followers:
+            raise ValueError(f"follower ids are 1 .. {self.followers}, got {i}")
+        return np.diff(self.event_steps[i - 1])
+
+    @property
+    def final_error(self) -> float:
+        r""":math:`\max_i \|\eta_i(t_{\text{steps}}) - v(t_{\text{steps}})\|`."""
+        if self.error is not None:
+            return float(self.error[-1].max())
+        return float(np.linalg.norm(self.eta - self.v, axis=1).max())

@@ -1,0 +1,142 @@
+"""The Python API of etswarm, for notebooks and scripts (re-exported by ``import etswarm``).
+
+>>> import etswarm
+>>> p = etswarm.load("paper-example-3")            # a Problem: the numbers of one run
+>>> a = etswarm.analyze(p)                          # Theorem 1, gains, Theorems 3-4
+>>> a.feasible, [round(x, 4) for x in a.mu_interval], round(a.bound.s_star, 4)
+(True, [0.0, 666.6666], 4.5972)
+>>> r = etswarm.simulate(p)                         # exact, in process
+>>> r.total_events, r.event_steps[0][:3].tolist()
+(64, [0, 578, 1938])
+
+Every function returns typed results — :class:`~etswarm.protocol.problem.Problem`,
+:class:`Analysis`, :class:`~etswarm.protocol.sim.result.SimulationResult`,
+:class:`~etswarm.agents.runner.SwarmRun`, :class:`RunRecord` — with numpy arrays inside; the
+``--json`` dicts of the command line are one method away (``Analysis.to_dict``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from etswarm.agents.records import RunDirectory
+from etswarm.agents.runner import RunConfig, SwarmRun
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.result import SimulationResult
+from etswarm.protocol.sim.simulator import simulate as _simulate
+from etswarm.protocol.theory.bound_check import BoundCheck, check_inter_event_steps
+from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
+from etswarm.protocol.theory.sampling import SamplingReport, analyze_sampling
+
+from . import analysis
+from .library import open_problem
+
+__all__ = ["load", "analyze", "sweep", "simulate", "check_bound", "run", "open_run",
+           "Analysis", "RunRecord"]
+
+
+def load(scenario: str | Path, *, h: float | None = None, mu: float | None = None,
+         steps: int | None = None) -> Problem:
+    """The :class:`~etswarm.protocol.problem.Problem` of a scenario file or library name
+    (``"paper-example-1"`` ... ``"paper-example-3-alpha2"``), with overrides."""
+    return open_problem(str(scenario), h=h, mu=mu, steps=steps)[1]
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Theorem 1 (Corollary 3 with ``D``) at the problem's ``h``, the gains and Theorem 3."""
+
+    problem: Problem
+    sampling: SamplingReport          # conditions I-IV, reasons, per eigen-pair quantities
+    mu_optimal: float                 # argmin rho(F(mu)), exact
+    rho_optimal: float
+    optimum_kind: str                 # "vertex", "intersection" (Property 2) or "boundary"
+    rho_lower_bound: float            # Property 1
+    rho_at_mu: float                  # rho(F(mu)) at the problem's mu
+    bound: InterEventBound | None     # Theorems 3-4 (None: periodic trigger)
+
+    @property
+    def feasible(self) -> bool:
+        """Some mu > 0 makes F(mu) Schur (the problem's h is not pathological)."""
+        return self.sampling.feasible
+
+    @property
+    def mu_interval(self) -> tuple[float, float] | None:
+        return self.sampling.mu_interval
+
+    @property
+    def reasons(self) -> list[str]:
+        """Why h is pathological: which condition fails for which eigen-pair."""
+        return self.sampling.reasons
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``etswarm analyze --json`` object."""
+        return analysis.analyze(self.problem)
+
+
+def analyze(problem: Problem) -> Analysis:
+    """Analyse ``problem`` (see :class:`Analysis`)."""
+    import numpy as np
+
+    from etswarm.protocol.theory.gains import optimal_gain, property1_bound, rho_at
+    from etswarm.protocol.theory.sampling import pair_geometry
+
+    geo = pair_geometry(problem.spectra, np.array([problem.h]))
+    og = optimal_gain(geo)
+    return Analysis(problem, analyze_sampling(problem.spectra, problem.h), float(og.mu[0]),
+                    float(og.rho[0]), str(og.kind[0]), float(property1_bound(geo)[0]),
+                    float(rho_at(geo, problem.mu)[0]), theorem3_bound(problem))
+
+
+def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
+    """Theorem 1 over ``n`` values of ``h`` in ``[h0, h1]`` with the exact feasible set (the
+    ``etswarm analyze --sweep --json`` object)."""
+    return analysis.sweep(problem, h0, h1, n)
+
+
+def simulate(problem: Problem, *, record_errors: bool = True) -> SimulationResult:
+    """The exact simulation of the observer network (event steps, states, error norms)."""
+    return _simulate(problem, record_errors=record_errors)
+
+
+def check_bound(problem: Problem, result: SimulationResult) -> BoundCheck | None:
+    """Theorem 3's check of a result's inter-event steps (``None`` for a periodic trigger)."""
+    bound = theorem3_bound(problem)
+    return None if bound is None else check_inter_event_steps(result.event_steps, bound,
+                                                              horizon=result.steps)
+
+
+def run(problem: Problem, *, out: str | Path, in_process: bool = False, **config: Any
+        ) -> SwarmRun:
+    """Run ``problem`` as a swarm: real processes over Zenoh, or (``in_process=True``) the same
+    runtime in this process over the in-memory network in virtual time. ``config`` takes the
+    fields of :class:`~etswarm.agents.runner.RunConfig` (``time_scale``, ``window``...)."""
+    cfg = RunConfig(out=Path(out), **config)
+    if in_process:
+        from etswarm.agents.inprocess import run_in_process
+
+        return run_in_process(problem, cfg, out=out)
+    from etswarm.agents.swarm import run_swarm
+
+    return run_swarm(problem, cfg)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """A finished run directory: its problem, every agent's trace and its report."""
+
+    path: Path
+    problem: Problem
+    traces: dict[int, dict[str, Any]]
+    report: dict[str, Any] | None
+
+
+def open_run(path: str | Path) -> RunRecord:
+    """Read a run directory written by ``etswarm run`` (or :func:`run`)."""
+    d = RunDirectory(path)
+    report = json.loads((d.path / "report.json").read_text()) \
+        if (d.path / "report.json").is_file() else None
+    return RunRecord(d.path, d.load_problem(), d.load_traces(), report)

@@ -1,0 +1,146 @@
+"""The whole swarm runtime on the in-memory network, in virtual time: the real runner and agent
+lifecycles (ready, start, steps, events, abort, trace collection) with no Zenoh and no waiting.
+
+Every test here runs thousands of agent-steps in well under a second of wall time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+from swarmkit import example3_problem, reference
+
+from etswarm.agents.clock import LoopClock, VirtualTimeLoop
+from etswarm.agents.inprocess import TaskLauncher, run_in_process, run_in_process_async
+from etswarm.agents.memory import MemoryNetwork
+from etswarm.agents.process import EXIT_ABORTED, EXIT_OK, AgentOptions, run_agent_over
+from etswarm.agents.records import RunDirectory
+from etswarm.agents.runner import RunConfig, SwarmError
+from etswarm.protocol.keys import key
+from etswarm.protocol.messages import StartMessage, StopMessage
+from etswarm.scenarios.report import build_report
+
+STEPS = 1200  # Example 3: followers 1, 2 fire at 578, followers 3, 4 at 1155
+
+
+def _run(problem, tmp_path, **kw):
+    return run_in_process(problem, RunConfig(time_scale=1.0, ready_timeout=5.0),
+                          out=tmp_path / "run", **kw)
+
+
+def test_whole_lifecycle_matches_the_reference(tmp_path):
+    problem = example3_problem(STEPS)
+    run = _run(problem, tmp_path, delay=lambda k, p: 0.2e-3)
+    ref = reference(problem, STEPS)
+    assert sorted(run.traces) == [0, 1, 2, 3, 4]
+    assert all(t["meta"]["completed"] and t["meta"]["steps_done"] == STEPS
+               for t in run.traces.values())
+    for i, ev in enumerate(ref.event_steps, start=1):
+        assert run.traces[i]["tx_step"].tolist() == ev.tolist()
+        np.testing.assert_allclose(run.traces[i]["eta"][-1], ref.eta[i - 1], rtol=0, atol=1e-12)
+    assert run.exit_codes == {i: EXIT_OK for i in range(5)}
+    # the runner heard every event broadcast, the t0 ones included
+    assert sorted((r[1], r[2]) for r in run.wire) == sorted(
+        (i, int(k)) for i, ev in enumerate(ref.event_steps, start=1) for k in ev)
+    report, _ = build_report(run)
+    assert report["matches_reference"] is True and report["deadline_misses"] == 0
+    assert report["total_events"] == 4
+    # the run directory holds the plan and every trace, written by the agents and the runner
+    d = RunDirectory(run.run_dir)
+    assert d.load_problem().digest == problem.digest
+    assert sorted(d.load_traces()) == [0, 1, 2, 3, 4]
+
+
+def test_late_broadcasts_are_counted_as_misses(tmp_path):
+    def delay(k: str, payload: bytes) -> float:           # follower 1's broadcasts: 2.5 steps
+        return 2.5e-3 if k.endswith("/obs/1/eta") else 0.0
+
+    run = _run(example3_problem(700), tmp_path, delay=delay)
+    report, _ = build_report(run)
+    assert report["broadcasts"]["deadline_misses_events"] == 2       # t0 and step 578, at f2
+    assert report["matches_reference"] is False                      # a late event matters
+
+
+def test_a_dying_agent_is_noticed(tmp_path):
+    async def main():
+        def kill_later(launcher: TaskLauncher) -> None:
+            loop = asyncio.get_running_loop()
+            loop.call_later(1.0, launcher.kill, 3)   # virtual time: ~0.5 s into the run
+
+        return await run_in_process_async(example3_problem(5000),
+                                          RunConfig(ready_timeout=5.0), out=tmp_path / "run",
+                                          on_launch=kill_later)
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r, \
+            pytest.raises(SwarmError, match="agent 3 (left the swarm|exited with code)"):
+        r.run(main())
+
+
+def test_missing_agents_are_named(tmp_path):
+    cfg = RunConfig(ready_timeout=2.0, remote=(3, 4))
+    with pytest.raises(SwarmError, match=r"missing 2, 3, 4 \(never joined: 3, 4; joined but "
+                                         r"not ready: 2 \(waits for 3, 4\)\)"):
+        run_in_process(example3_problem(100), cfg, out=tmp_path / "run")
+
+
+def _lone_agent(problem, script, agent_id=1):
+    """Agent ``agent_id`` alone on a memory network with a scripted runner; its exit code and
+    what it published."""
+    async def main():
+        net = MemoryNetwork(asyncio.get_running_loop())
+        runner = net.session("runner")
+        runner.token(key("r", "alive", "runner"))
+        for j in problem.out_neighbours(agent_id):   # its listeners are "there"
+            runner.token(key("r", "alive", j))
+        agent = net.session("agent")
+        task = asyncio.ensure_future(run_agent_over(
+            problem, AgentOptions(agent_id=agent_id, run_id="r", ready_timeout=2.0),
+            agent, LoopClock()))
+        await script(net, runner)
+        code = await asyncio.wait_for(task, 60.0)
+        agent.close()
+        return code, net.sent
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
+        return r.run(main())
+
+
+def test_stop_before_start_aborts_the_agent():
+    async def script(net, runner):
+        await asyncio.sleep(1.0)
+        runner.put(key("r", "ctl"), StopMessage(1).encode())
+
+    code, sent = _lone_agent(example3_problem(100), script)
+    assert code == EXIT_ABORTED
+    assert not any("/obs/" in k for k, _ in sent)                # never started: never sent
+
+
+def test_runner_gone_mid_run_aborts_the_agent():
+    problem = example3_problem(10_000)
+
+    async def script(net, runner):
+        await asyncio.sleep(0.5)
+        now = round(asyncio.get_running_loop().time() * 1e9)
+        runner.put(key("r", "ctl"), StartMessage(now + 10**8, problem.steps, 1e6, 1.0,
+                                                  problem.digest).encode())
+        await asyncio.sleep(1.0)                                 # ~900 steps in
+        runner.close()                                           # its liveliness vanishes
+
+    code, sent = _lone_agent(problem, script)
+    assert code == EXIT_ABORTED
+    assert sum(1 for k, _ in sent if k.endswith("/obs/1/eta")) >= 1   # it ran, then stopped
+
+
+def test_wrong_digest_is_refused():
+    problem = example3_problem(100)
+
+    async def script(net, runner):
+        await asyncio.sleep(0.5)
+        now = round(asyncio.get_running_loop().time() * 1e9)
+        runner.put(key("r", "ctl"), StartMessage(now + 10**8, 100, 1e6, 1.0,
+                                                  problem.digest ^ 1).encode())
+
+    code, _ = _lone_agent(problem, script)
+    assert code == 1                                             # EXIT_FAILED: not my scenario
