@@ -1,10 +1,10 @@
 """The step loops of the leader and of a follower, over an injected clock and transport.
 
-These wrap :mod:`protocol.observer` — the one per-agent update rule — and add only time and
-messages. A follower's step :math:`k` (schedule :class:`~agents.clock.StepSchedule`):
+These wrap :mod:`etswarm.protocol.observer` — the one per-agent update rule — and add only time and
+messages. A follower's step :math:`k` (schedule :class:`~etswarm.agents.clock.StepSchedule`):
 
 Decisions are made at :math:`t_0..t_K` and updates up to :math:`t_K`, as in
-:func:`protocol.simulator.simulate`.
+:func:`etswarm.protocol.sim.simulator.simulate`.
 
 1. wake at ``tick(k)``; :meth:`FollowerObserver.decide` evaluates the trigger at :math:`t_k`
    and, on an event, the broadcast :math:`(i, k, l, \\eta_i(t_k))` is published — the only thing
@@ -117,7 +117,7 @@ class LeaderAgent(_Agent):
 
 
 class FollowerAgent(_Agent):
-    """Follower ``i``: the observer :class:`~protocol.observer.FollowerObserver` on a schedule."""
+    """Follower ``i``: the :class:`~etswarm.protocol.observer.FollowerObserver` on a schedule."""
 
     def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
                  clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None):

@@ -54,7 +54,7 @@ class Publisher(Protocol):
 
 
 class Transport(Protocol):
-    """Publish/subscribe, liveliness and queries on key expressions (``protocol.keys``)."""
+    """Publish/subscribe, liveliness and queries on key expressions (``etswarm.protocol.keys``)."""
 
     def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
                   ) -> Publisher:

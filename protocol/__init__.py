@@ -6,7 +6,7 @@ reference simulator, and the wire messages and key expressions. No sockets, no p
 printing, no asyncio, no Zenoh (``tests/test_cli.py`` checks).
 
 Names are imported lazily (PEP 562): an agent process that needs only
-``protocol.observer`` and ``protocol.messages`` does not pay for scipy and pydantic.
+``etswarm.protocol.observer`` and ``etswarm.protocol.messages`` does not pay for scipy and pydantic.
 """
 
 from __future__ import annotations

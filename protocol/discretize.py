@@ -1,6 +1,6 @@
 r"""Exact zero-order-hold discretisation of the leader and observer dynamics.
 
-Between sampling instants :math:`t_k = kh` the observer input is held, so (paper, eq. (solution1))
+Between sampling instants :math:`t_k = kh` the observer input is held, so (paper, eq. (10))
 
 .. math::
     \eta(t_{k+1}) = e^{Sh}\eta(t_k) + \Big(\int_0^h e^{S\tau}\,d\tau\Big) u(t_k).

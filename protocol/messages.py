@@ -100,7 +100,7 @@ class VectorMessage:
 
     @classmethod
     def from_broadcast(cls, b: Broadcast) -> VectorMessage:
-        """Wrap an observer :class:`~protocol.observer.Broadcast` (sender 0 -> a leader sample)."""
+        """Wrap a :class:`~etswarm.protocol.observer.Broadcast` (sender 0: a leader sample)."""
         kind = Kind.SAMPLE if b.sender == 0 else Kind.ETA
         values = tuple(float(x) for x in np.asarray(b.eta, dtype=float).ravel())
         return cls(kind, int(b.sender), int(b.step), int(b.index), values)

@@ -1,7 +1,7 @@
 r"""The per-agent update rule: one follower's observer, predictors and trigger, written once.
 
-Follower :math:`i` runs, at the sampling instants :math:`t_k = kh` (paper eqs. (compensator),
-(exosystem1), (setrigger)), exactly discretised with :math:`E = e^{Sh}`,
+Follower :math:`i` runs, at the sampling instants :math:`t_k = kh` (paper eqs. (2),
+(3), (4)), exactly discretised with :math:`E = e^{Sh}`,
 :math:`\Phi = \int_0^h e^{S\tau}d\tau`:
 
 .. math::
@@ -52,7 +52,7 @@ class Broadcast:
 
 
 class LeaderGenerator:
-    r"""The leader (leader): :math:`v(t_{k+1}) = e^{Sh} v(t_k)`, sampled every step."""
+    r"""The leader, eq. (1): :math:`v(t_{k+1}) = e^{Sh} v(t_k)`, sampled every step."""
 
     def __init__(self, E: np.ndarray, v0: np.ndarray):
         self.E = np.asarray(E, dtype=float)

@@ -1,20 +1,20 @@
 r"""Scenario files: the TOML model, its validation, and the loader.
 
 A scenario fixes everything one run of the distributed observer needs: the leader
-:math:`\dot v = S v` (eq. (leader)), the digraph and its leader-following matrix :math:`H`
-(Section 2.1, Assumption 1), the sampling period :math:`h` and gain :math:`\mu` of the
-time-triggered observer (compensator)
+:math:`\dot v = S v` (eq. (1)), the digraph and its leader-following matrix :math:`H`
+(Section II-A, Assumption 1), the sampling period :math:`h` and gain :math:`\mu` of the
+time-triggered observer (eq. (2))
 
 .. math:: \dot\eta_i = S\eta_i + \mu\, d_i \sum_{j\in\mathcal N_i} (\hat\eta_j - \hat\eta_i),
 
-with the optional gains :math:`d_i` of the modified observer (compensatorcancel, Corollary 3;
-:math:`d_i = 1` otherwise), the triggering functions :math:`f_i` of (setrigger), the initial
+with the optional gains :math:`d_i` of the modified observer (eq. (25), Corollary 3;
+:math:`d_i = 1` otherwise), the triggering functions :math:`f_i` of (4), the initial
 states and the horizon. The reference of every key is ``docs/scenario-format.md``.
 
 The models keep plain lists and floats (pydantic at the edge); numpy arrays come from methods
 such as :meth:`Scenario.S` and :meth:`Scenario.topology`. Every problem, from a TOML syntax error
-to a graph without a spanning tree, is raised as :class:`~protocol.errors.SpecError` whose text
-reads ``source: field: message`` with ``field`` a dotted path (``graph.edges[3]``,
+to a graph without a spanning tree, is raised as :class:`~etswarm.protocol.errors.SpecError`
+whose text reads ``source: field: message`` with ``field`` a dotted path (``graph.edges[3]``,
 ``trigger.agents[0].id``); only the first problem is reported.
 
 Example
@@ -190,13 +190,13 @@ class Scenario(BaseModel):
         return self.graph.topology()
 
     def gains(self) -> np.ndarray:
-        r"""The gains :math:`d_i` of (compensatorcancel), shape (N,); ones if ``D`` is absent."""
+        r"""The gains :math:`d_i` of (25), shape (N,); ones if ``D`` is absent."""
         if self.observer.D is None:
             return np.ones(self.followers)
         return np.array(self.observer.D, dtype=float)
 
     def triggers(self) -> list[Trigger]:
-        """One :class:`~protocol.triggers.Trigger` per follower ``1..N``, overrides applied."""
+        """One :class:`~etswarm.protocol.triggers.Trigger` per follower ``1..N``, overrides in."""
         base = self.trigger
         out = [Trigger(base.kind, base.sigma, base.alpha) for _ in range(self.followers)]
         for o in base.agents:
@@ -207,7 +207,7 @@ class Scenario(BaseModel):
         return out
 
     def envelope(self) -> ExponentialEnvelope | None:
-        """The exponential bounds (setriggerex) of :meth:`triggers` over this run's horizon.
+        """The exponential bounds (30) of :meth:`triggers` over this run's horizon.
 
         Uses ``trigger.bound_alpha`` as the rate when given; ``None`` for periodic triggering.
         """

@@ -53,7 +53,7 @@ def square_matrix(rows: list[list[float]], name: str) -> list[list[float]]:
 
 
 class SystemSpec(BaseModel):
-    r"""``[system]``: the leader :math:`\dot v = S v`, :math:`v\in\mathbb R^n` (eq. (leader))."""
+    r"""``[system]``: the leader :math:`\dot v = S v`, :math:`v\in\mathbb R^n` (eq. (1))."""
 
     model_config = CONFIG
 
@@ -127,7 +127,7 @@ class GraphSpec(BaseModel):
         return self.followers if self.followers is not None else len(self.H or ())
 
     def topology(self) -> Topology:
-        """The :class:`~protocol.graph.Topology` (``A``, ``a0``, ``H``) of this graph."""
+        """The :class:`~etswarm.protocol.graph.Topology` (``A``, ``a0``, ``H``) of this graph."""
         if self.edges is not None:
             if self.followers is None:
                 raise SpecError("required when the graph is given by 'edges'; add "
@@ -139,7 +139,7 @@ class GraphSpec(BaseModel):
 class ObserverSpec(BaseModel):
     r"""``[observer]``: sampling period :math:`h>0`, gain :math:`\mu>0`, optional gains :math:`d_i`.
 
-    ``D`` are the :math:`d_i > 0` of the modified observer (compensatorcancel), chosen so that
+    ``D`` are the :math:`d_i > 0` of the modified observer (25), chosen so that
     :math:`DH` has real, positive, distinct eigenvalues (Corollary 3); one per follower.
     """
 
@@ -181,12 +181,12 @@ class TriggerOverride(BaseModel):
 
 
 class TriggerSpec(BaseModel):
-    r"""``[trigger]``: the triggering function :math:`f_i(t_k)` of (setrigger) for every follower.
+    r"""``[trigger]``: the triggering function :math:`f_i(t_k)` of (4) for every follower.
 
     ``exponential`` :math:`\sigma e^{-\alpha t}`, ``reciprocal`` :math:`\sigma/(\alpha t+1)`,
     ``log`` :math:`\sigma\ln(1+e^{-\alpha t})`, ``periodic`` (fire at every step, the purely
     time-triggered observer). ``bound_alpha`` is the rate of the exponential envelope
-    (setriggerex) used by Theorems 3–4 (see :func:`protocol.triggers.exponential_envelope`).
+    (30) used by Theorems 3–4 (see :func:`etswarm.protocol.triggers.exponential_envelope`).
     """
 
     model_config = CONFIG

@@ -17,7 +17,7 @@ enough to invent a graph phase :math:`\theta_i \ne 0` and change the feasible sa
    number from left and right eigenvectors): such eigenvalues are indistinguishable in floating
    point, and the mean of the cluster is accurate to :math:`O(\varepsilon)` (it is a trace);
 3. sets real or imaginary parts below their error bound to exactly zero, so that the partition
-   :math:`\mathcal Q_1..\mathcal Q_4` of the paper (eq. (partitionof1ton)) is decided correctly.
+   :math:`\mathcal Q_1..\mathcal Q_4` of the paper (eq. (5)) is decided correctly.
 """
 
 from __future__ import annotations

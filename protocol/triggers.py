@@ -1,4 +1,4 @@
-r"""Triggering functions :math:`f_i(t_k)` of the event rule (setrigger).
+r"""Triggering functions :math:`f_i(t_k)` of the event rule (4).
 
 A follower fires at :math:`t_k` when :math:`\|\eta_i(t_k) - \hat\eta_i(t_k^-)\| > f_i(t_k)`
 (strict). The paper requires :math:`f_i > 0`, bounded, :math:`f_i \to 0`; its examples are
@@ -10,7 +10,7 @@ A follower fires at :math:`t_k` when :math:`\|\eta_i(t_k) - \hat\eta_i(t_k^-)\| 
 and ``periodic`` is the purely time-triggered limit (fire at every step, :math:`s^i_l \equiv 1`),
 represented by the threshold :math:`-\infty` so that one comparison serves every kind.
 
-Theorems 3–4 need exponential bounds (setriggerex)
+Theorems 3–4 need exponential bounds (30)
 :math:`\sigma_m e^{-\alpha t_k} \le f_i(t_k) \le \sigma_M e^{-\alpha t_k}`;
 :func:`exponential_envelope` returns such constants for a set of triggers.
 """
@@ -64,7 +64,7 @@ class Trigger:
 
 @dataclass(frozen=True)
 class ExponentialEnvelope:
-    r"""Constants of (setriggerex): :math:`\sigma_m e^{-\alpha t}\le f_i\le\sigma_M e^{-\alpha t}`.
+    r"""Constants of (30): :math:`\sigma_m e^{-\alpha t}\le f_i\le\sigma_M e^{-\alpha t}`.
 
     ``valid_until`` is ``inf`` when the bounds hold for all :math:`t \ge 0`, else the last time
     (the horizon) up to which they were verified on the sampling grid.
@@ -79,7 +79,7 @@ class ExponentialEnvelope:
 
 def exponential_envelope(triggers: Sequence[Trigger], *, h: float, steps: int,
                          alpha: float | None = None) -> ExponentialEnvelope | None:
-    r"""Exponential bounds (setriggerex) for all ``triggers`` at once, or ``None`` (periodic).
+    r"""Exponential bounds (30) for all ``triggers`` at once, or ``None`` (periodic).
 
     * all ``exponential`` with one :math:`\alpha`: :math:`\sigma_m = \min\sigma_i`,
       :math:`\sigma_M = \max\sigma_i`, valid for all :math:`t`;

@@ -62,7 +62,7 @@ def test_check_validation():
 # ---------------------------------------------------------------------------------------------
 
 def simulate_events(S, A, a0, d, mu, h, sigma, alpha, steps, eta0, v0) -> list[np.ndarray]:
-    """Plain loop over steps of the network (eqs. (compensator), (exosystem1), (setrigger)).
+    """Plain loop over steps of the network (eqs. (2), (3), (4)).
 
     eta_i(k+1) = E eta_i + Phi mu d_i [sum_j a_ij (hat_j - hat_i) + a_i0 (v - hat_i)],
     hat_p(k+1-) = E hat_p(k); follower i fires at k >= 1 iff

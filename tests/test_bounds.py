@@ -28,7 +28,7 @@ def tc3() -> TransientConstant:
 # ---------------------------------------------------------------------------------------------
 
 def lhs_rhs(b: InterEventBound, s: np.ndarray, chi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Both sides of (solutionS) in plain floating point, with chi in place of chi3."""
+    """Both sides of (34a) in plain floating point, with chi in place of chi3."""
     z = 0.0 if b.skew else b.norm_S * s * b.h
     with np.errstate(invalid="ignore", divide="ignore"):
         lhs = s * b.h * np.where(z > 0, np.expm1(z) / np.where(z > 0, z, 1.0), 1.0)
@@ -168,7 +168,7 @@ def test_s_residual_property(gamma, alpha, h, norm_S, skew, eta0, sigma_m, k):
     q = k if L == 0 else math.expm1(k * L) / math.expm1(L)
     chi = a * math.exp(k * L) + c * q
     assert s[0] > 0
-    # both sides of (solutionS) in log form, so that gamma^(-s) may exceed the float range
+    # both sides of (34a) in log form, so that gamma^(-s) may exceed the float range
     sv = float(s[0])
     z = 0.0 if b.skew else b.norm_S * sv * b.h
     log_growth = 0.0 if z == 0 else (z + math.log(-math.expm1(-z)) - math.log(z))

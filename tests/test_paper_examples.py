@@ -1,7 +1,8 @@
 """The paper's three examples (Section V), reproduced; disagreements are errata (docs/errata.md).
 
 Every expected number says where it comes from: "paper" (printed in the paper, to its digits),
-or "brute force" (protocol.brute_force: F(mu) built with expm, its spectral radius by eigvals).
+or "brute force" (etswarm.protocol.theory.brute_force: F(mu) built with expm, its spectral
+radius by eigvals).
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def test_example2_pathological_and_feasible(ex2) -> None:
     assert (round(lo, 4), round(hi, 4)) == (16.3937, 17.5988)
     bf = brute_force_gain_interval(S, H, 0.035, mu_max=20.0, grid=20000)
     assert bf == pytest.approx((lo, hi), rel=1e-9)
-    # Remark 2 (eq. (solutionmuspecial)): real spectra, theta = 0: lo = max |l_q|/|l_i|
+    # Remark 3 (eq. (20)): real spectra, theta = 0: lo = max |l_q|/|l_i|
     lam = robust_eigenvalues(H)
     assert lo == pytest.approx(lam.real.max() / lam.real.min(), rel=1e-12)
     assert spectral_radius(S, H, 0.035, 17.0) < 1 < spectral_radius(S, H, 0.04, 17.0)

@@ -1,7 +1,7 @@
 """Theorem 1, the gain interval and the optimal gain against brute force on random systems.
 
 Brute force = the spectral radius of F(mu) = I (x) e^{Sh} - mu H (x) int e^{S tau} built
-explicitly with scipy.linalg.expm (protocol.brute_force), no closed form involved.
+explicitly with scipy.linalg.expm (etswarm.protocol.theory.brute_force), no closed form involved.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def test_chain_graph_jordan_block_has_real_spectrum() -> None:
 
 
 def test_zero_eigenvalue_q4_closed_form() -> None:
-    """lambda_q = 0 (paper's Q4 limits, eq. (soultion00)): interval (0, 2 Re l_i / (|l_i|^2 h))."""
+    """lambda_q = 0 (paper's Q4 limits, eq. (18)): interval (0, 2 Re l_i / (|l_i|^2 h))."""
     S = np.array([[0.0, 1.0], [0.0, 0.0]])  # double integrator: ramp leader, Jordan block
     H = np.array([[1.0, 0.0], [-1.0, 1.0]])
     sp = Spectra.of(S, H)
@@ -181,3 +181,28 @@ def test_corollary1_small_h_limit() -> None:
     assert rep.feasible
     assert rep.mu_interval[0] == pytest.approx(max(lim, 0.0), rel=1e-5, abs=1e-6)
     assert rep.mu_interval[1] > 1e6
+
+
+def test_special_case1_magnitude_identity_eq19() -> None:
+    """Special Case 1 (theta_i = theta_q, Section III-C): psi = phi_q, and by eq. (19)
+    1 - e^{2 Re h} sin^2 psi = [e^{Re h} cos(Im h) - 1]^2 / (U^2 + V^2): the magnitude
+    condition (II) holds for every h but the isolated points e^{Re h} cos(Im h) = 1."""
+    x, y = 0.3, 2.0
+    S = np.array([[x, y], [-y, x]])                   # lambda_q = 0.3 +- 2j
+    H = 1.7 * np.array([[x, -y], [y, x]])             # lambda_i = 1.7 lambda_q: same phase
+    sp = Spectra.of(S, H)
+    hs = np.linspace(0.01, 6.0, 4001)
+    geo = pair_geometry(sp, hs)
+    p = int(np.flatnonzero((sp.pair_lam_S.imag > 0) & (sp.pair_lam_H.imag > 0))[0])
+    U = np.exp(x * hs) - np.cos(y * hs)               # eq. (6a)
+    V = np.sin(y * hs)                                # eq. (6b)
+    np.testing.assert_allclose(1.0 - geo.b[:, p],
+                               (np.exp(x * hs) * np.cos(y * hs) - 1) ** 2 / (U ** 2 + V ** 2),
+                               rtol=1e-9, atol=1e-12)
+    assert geo.magnitude_ok()[:, p].all()             # no grid point is an isolated root
+    # the isolated points: e^{x h} cos(y h) = 1 near h = 2 pi k / y (k = 1: h ~ 2.91)
+    from scipy.optimize import brentq
+
+    h_star = brentq(lambda h: np.exp(x * h) * np.cos(y * h) - 1.0, 2.5, 3.1)
+    b_star = float(pair_geometry(sp, np.array([h_star])).b[0, p])
+    assert b_star == pytest.approx(1.0, abs=1e-9)

@@ -123,7 +123,7 @@ def test_example1_periodic_matches_reference(method: str) -> None:
 # -- closed forms (independent of the reference) -----------------------------------------------
 @pytest.mark.parametrize("method", METHODS)
 def test_time_triggered_error_is_F_power(method: str) -> None:
-    r"""Periodic triggers: :math:`\tilde\eta(t_k) = F^k\tilde\eta(0)` (eq. (solutionsa1))."""
+    r"""Periodic triggers: :math:`\tilde\eta(t_k) = F^k\tilde\eta(0)` (eq. (11))."""
     top = topology_from_edges(4, EDGES_EX3)
     d = np.array([1.0, 0.5, 2.0, 1.5])
     h, mu, steps = 0.05, 0.8, 300

@@ -41,7 +41,7 @@ seed = 0
 
 EDGES = "edges = [[0,1],[0,2],[4,1],[1,2],[4,3],[3,4],[3,2],[2,3],[2,4]]"
 
-# H of the paper's Examples 1-3 (Section 6), as printed there.
+# H of the paper's Examples 1-3 (Section V), as printed there.
 PAPER_H = {
     "paper-example-1": [[2, -1, 0], [0, 1, -1], [-1, -1, 2]],
     "paper-example-2": [[2, -1, 0], [-1, 2, -1], [0, -1, 1]],
@@ -403,7 +403,7 @@ def test_library_has_the_paper_examples():
 def test_library_file_loads_and_round_trips(path):
     sc = load_scenario(path)
     assert sc.name == path.stem
-    assert path.read_text(encoding="utf-8").startswith("# Paper, Section 6")
+    assert path.read_text(encoding="utf-8").startswith("# Paper, Section V")
     assert parse_scenario(sc.to_toml()) == sc
 
 
@@ -411,7 +411,7 @@ def test_library_file_loads_and_round_trips(path):
     "paper-example-1", "paper-example-1-pathological", "paper-example-2",
     "paper-example-2-pathological", "paper-example-3", "paper-example-3-alpha2"])
 def test_library_H_matches_the_paper(name):
-    """H printed in the paper's Section 6 for Examples 1-3 (Example 2's H equals its S)."""
+    """H printed in the paper's Section V for Examples 1-3 (Example 2's H equals its S)."""
     sc = load_scenario(LIBRARY / f"{name}.toml")
     key = "-".join(name.split("-")[:3])
     np.testing.assert_array_equal(sc.topology().H, PAPER_H[key])

@@ -46,7 +46,7 @@ def brute_beta(F: np.ndarray, gamma: float, K: int) -> float:
 def test_example3_gamma_matches_paper_and_closed_form(tc3):
     # Paper: "gamma = 0.9994" (4 decimals).
     assert round(tc3.gamma, 4) == 0.9994
-    # Lemma (eiFmu): eigenvalues e^{lq h} - mu li int_0^h e^{lq t} dt; lq = +-i and the
+    # Lemma 3, eq. (12): eigenvalues e^{lq h} - mu li int_0^h e^{lq t} dt; lq = +-i and the
     # eigenvalue of H with the smallest real part, (3 - sqrt 5)/2, give the spectral radius.
     lam = (3 - math.sqrt(5)) / 2
     z = np.exp(1j * H3_STEP) - MU3 * lam * (np.exp(1j * H3_STEP) - 1) / 1j

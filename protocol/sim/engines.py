@@ -169,7 +169,7 @@ class _PatternStacks:
     With :math:`\Pi_T` zeroing :math:`\bar\eta_i, i \in T` (the event resets),
     :math:`Y_1 = M` and :math:`Y_{j+1} = M\,\Pi_{T_j} Y_j` (:math:`T_j` periodic); then
     :math:`Y_j z(t_l)` is the pre-event state at :math:`t_{l+j}` (``z`` = the (n, 2, N) state,
-    raveled). :math:`p = 1, T = ` all is the time-triggered map :math:`F^j` of (solutionsa1).
+    raveled). :math:`p = 1, T = ` all is the time-triggered map :math:`F^j` of (11).
     Stacks grow by doubling, :math:`Y_{L+r} = Y_r\,\Pi_{T_L} Y_L` for :math:`p \mid L`, and stop
     before their entries overflow or turn denormal.
     """

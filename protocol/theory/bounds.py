@@ -2,7 +2,7 @@ r"""Lower bounds on the inter-event steps and times (paper, Section "Inter-event
 
 With the exact discretisation :math:`E = e^{Sh}`, :math:`\Phi = \int_0^h e^{S\tau}d\tau` and the
 effective leader-following matrix :math:`H_d` (:math:`H`, or :math:`DH` for the modified
-observer (compensatorcancel) of Corollary 3), the error dynamics (solution1) are
+observer (25) of Corollary 3), the error dynamics (10) are
 :math:`\tilde\eta(t_{k+1}) = F\tilde\eta(t_k) + G\bar\eta(t_k)` with
 
 .. math::
@@ -10,7 +10,7 @@ observer (compensatorcancel) of Corollary 3), the error dynamics (solution1) are
 
 The section's constants are :math:`\gamma = \rho(F)`, :math:`\beta = \sup_{k\ge0}
 \|F^k\|_2/\gamma^k` (so :math:`\|F^k\|\le\beta\gamma^k`), and, for triggers inside the
-exponential envelope (setriggerex)
+exponential envelope (30)
 :math:`\sigma_m e^{-\alpha t}\le f_i(t)\le\sigma_M e^{-\alpha t}`,
 
 .. math::
@@ -19,7 +19,7 @@ exponential envelope (setriggerex)
     \chi_3(k,h) = \mu\|H_d\|\beta\|\tilde\eta(t_0)\|x^k + \chi_2(h)(1 - x^k),
     \qquad x = \gamma e^{\alpha h}.
 
-**Theorem 3** (label ``cor5``): every inter-event step :math:`s^i_l = k - k^i_l` of follower
+**Theorem 3**: every inter-event step :math:`s^i_l = k - k^i_l` of follower
 :math:`i`, where :math:`k` is the step of the event that *ends* the interval, satisfies
 :math:`s^i_l > s(k,h)`, the unique :math:`s\ge0` with
 
@@ -29,8 +29,8 @@ exponential envelope (setriggerex)
 
 and :math:`s(k,h)\to s^*(h)` (same equation with :math:`\chi_2` for :math:`\chi_3`) when
 :math:`x<1`, :math:`s(k,h)\to0` when :math:`x\ge1`.
-**Corollary 4** (``corsin7``): when :math:`\|e^{St}\| = 1` (:math:`S = 0` or :math:`S^T = -S`) the
-left side is :math:`sh`. **Theorem 4** (``corsin8``): :math:`\tau_d(k,h)` and :math:`\tau_d^*(h)`
+**Corollary 4**: when :math:`\|e^{St}\| = 1` (:math:`S = 0` or :math:`S^T = -S`) the
+left side is :math:`sh`. **Theorem 4**: :math:`\tau_d(k,h)` and :math:`\tau_d^*(h)`
 solve the same equations in :math:`\tau = sh`, hence :math:`\tau_d(k,h) = h\,s(k,h)` and
 :math:`\tau_d^*(h) = h\,s^*(h)` exactly.
 
@@ -268,7 +268,7 @@ class InterEventBound:
 
     @cached_property
     def s_star(self) -> float | None:
-        r""":math:`s^*(h)` of Theorem 3 (eq. (chiii)): :math:`\chi_3\to\chi_2`; ``None`` when
+        r""":math:`s^*(h)` of Theorem 3 (eq. (34b)): :math:`\chi_3\to\chi_2`; ``None`` when
         :math:`x\ge1` (then :math:`s(k,h)\to0`) or when the bound is not applicable."""
         if not self.applicable or self.log_x >= 0:
             return None

@@ -15,7 +15,7 @@ __all__ = ["build_F", "spectral_radius", "brute_force_gain_interval", "brute_for
 
 
 def build_F(S: np.ndarray, H: np.ndarray, h: float, mu: float) -> np.ndarray:
-    r"""Eq. (solution1): :math:`F(\mu) = I_N\otimes e^{Sh} - \mu H\otimes\int_0^h e^{S\tau}`."""
+    r"""Eq. (10): :math:`F(\mu) = I_N\otimes e^{Sh} - \mu H\otimes\int_0^h e^{S\tau}`."""
     E, Phi = zoh(S, h)
     N = H.shape[0]
     return np.kron(np.eye(N), E) - mu * np.kron(H, Phi)

@@ -1,7 +1,7 @@
 r"""The observer gain: spectral radius, the optimal gain, Properties 1 and 2.
 
 Every eigenvalue of :math:`F(\mu)` has :math:`|z_{i,q}(\mu)|^2 = y_{i,q}(\mu) + 1 =
-a(\mu - m)^2 + b` (see :mod:`protocol.sampling`), so
+a(\mu - m)^2 + b` (see :mod:`etswarm.protocol.theory.sampling`), so
 
 .. math:: \rho^2(F(\mu)) = \max_{i,q}\; a_{i,q}(\mu - m_{i,q})^2 + b_{i,q},
 

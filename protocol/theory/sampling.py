@@ -1,15 +1,15 @@
 r"""Non-pathological sampling: Theorem 1, Corollaries 1–3, vectorised over many ``h``.
 
 The eigenvalues of :math:`F(\mu) = I_N\otimes e^{Sh} - \mu H\otimes\int_0^h e^{S\tau}d\tau` are
-(Lemma, eq. (eiFmu))
+(Lemma 3, eq. (12))
 
 .. math:: z_{i,q}(\mu) = e^{\lambda_q h} - \mu\,\lambda_i c_q, \qquad
           c_q = \int_0^h e^{\lambda_q\tau}d\tau = h\,\varphi_1(\lambda_q h).
 
 With :math:`w = \lambda_i c_q` and :math:`\zeta = e^{\lambda_q h}/w`, :math:`z = w(\zeta - \mu)`:
 the eigenvalue is inside the unit circle iff :math:`\mu` lies in the open disc of centre
-:math:`\zeta` and radius :math:`1/|w|`. In the paper's notation (eqs. (UVPT), (albetaga),
-(alphaq3q2q4)) :math:`|w| = |\lambda_i|\sqrt{U_q^2+V_q^2}/|\lambda_q|`,
+:math:`\zeta` and radius :math:`1/|w|`. In the paper's notation (eqs. (6), (15),
+(16)) :math:`|w| = |\lambda_i|\sqrt{U_q^2+V_q^2}/|\lambda_q|`,
 :math:`\arg\zeta = -\psi_{i,q}(h)`, :math:`|\zeta| = e^{\mathrm{Re}(\lambda_q)h}/|w|`, so
 
 .. math:: |z_{i,q}(\mu)|^2 = a(\mu - m)^2 + b,\quad a = \alpha_{i,q} = |w|^2,\quad
@@ -17,7 +17,7 @@ the eigenvalue is inside the unit circle iff :math:`\mu` lies in the open disc o
           b = e^{2\mathrm{Re}(\lambda_q)h}\sin^2\psi_{i,q}(h),
 
 and the roots of :math:`|z|^2 = 1` are :math:`\underline\mu_{i,q}, \bar\mu_{i,q} = m \mp
-\sqrt{(1-b)/a}` — exactly (solutionmu). This form is what we compute: it has no
+\sqrt{(1-b)/a}` — exactly (13). This form is what we compute: it has no
 :math:`0\cdot\infty` at :math:`\lambda_q = 0` (:math:`\mathcal Q_4`, where the paper needs
 limits), the smaller root is taken from the product of the roots
 :math:`(e^{2\mathrm{Re}(\lambda_q)h}-1)/a` (exactly 0 on :math:`\mathcal Q_3\cup\mathcal Q_4`,
@@ -57,7 +57,7 @@ _EPS = np.finfo(float).eps
 
 
 def q_set(lam: complex) -> int:
-    """The paper's partition (partitionof1ton): 1 Re>0, 2 Re<0, 3 Re=0 & Im≠0, 4 λ=0."""
+    """The paper's partition (5): 1 Re>0, 2 Re<0, 3 Re=0 & Im≠0, 4 λ=0."""
     if lam.real > 0:
         return 1
     if lam.real < 0:
@@ -167,7 +167,7 @@ def feasible_mask(spectra: Spectra, h: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- single-h report
 @dataclass(frozen=True)
 class EigenPairReport:
-    """One eigen-pair at one ``h``, in the paper's quantities (eq. (UVPT))."""
+    """One eigen-pair at one ``h``, in the paper's quantities (eq. (6))."""
 
     i: int                 # index into Spectra.lam_H
     q: int                 # index into Spectra.lam_S
@@ -208,7 +208,7 @@ def _fmt(z: complex) -> str:
 
 
 def _paper_angles(lam_i: complex, lam_q: complex, h: float) -> tuple[float, float, float, float]:
-    """``U_q, V_q, phi_q, psi_{i,q}`` of (UVPT) with the paper's limits where ``U = V = 0``."""
+    """``U_q, V_q, phi_q, psi_{i,q}`` of (6) with the paper's limits where ``U = V = 0``."""
     x, y = lam_q.real, lam_q.imag
     U = math.expm1(x * h) + 2 * math.sin(0.5 * y * h) ** 2
     V = math.sin(y * h)
@@ -320,9 +320,9 @@ def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]
 def sinusoidal_feasible_periods(spectra: Spectra, h_max: float) -> list[tuple[float, float]]:
     r"""Corollary 2 (every eigenvalue of ``S`` imaginary, :math:`\mathcal Q = \mathcal Q_3`).
 
-    Condition (h4Q3), for each pair and some :math:`\kappa\in\mathbb Z^+`, reduces to
+    Condition (22), for each pair and some :math:`\kappa\in\mathbb Z^+`, reduces to
     :math:`|\mathrm{Im}\lambda_q| h \in (2(\kappa-1)\pi,\ (2\kappa-1)\pi - 2|\theta_i|)`
-    (the second and third lines of (h4Q3) are the two signs of :math:`\theta_i`, and the first
+    (the second and third lines of (22) are the two signs of :math:`\theta_i`, and the first
     line's lower end is the binding one since :math:`|\theta_i| < \pi/2`). Condition IV always
     holds here (all :math:`\underline\mu_{i,q} = 0`). Returns the feasible open intervals in
     :math:`(0, h_{max})`.

@@ -1,6 +1,6 @@
 r"""Diagonal gains :math:`d_i` that make the spectrum of :math:`DH` real (Corollary 3).
 
-Section "An approach to cancel the effect of imaginary parts" modifies the compensator to
+Section III-F ("An approach to cancel the effect of imaginary parts") modifies the compensator to
 
 .. math:: \dot\eta_i = S\eta_i + \mu d_i \sum_{j\in\mathcal N_i}(\hat\eta_j - \hat\eta_i),
 
@@ -130,8 +130,8 @@ class ScalingResult:
 def leading_pivots(H: object, *, field: str = "H") -> np.ndarray:
     r"""Pivots :math:`p_k = \det H_k / \det H_{k-1}` of the leading blocks (:math:`\det H_0=1`).
 
-    Raises :class:`~protocol.errors.AssumptionError` naming the first leading principal minor
-    that is :math:`\le 0` or numerically zero (:math:`p_k \le 10^{-12}\|H_k\|_\infty`). For a
+    Raises :class:`~etswarm.protocol.errors.AssumptionError` naming the first leading principal
+    minor that is :math:`\le 0` or numerically zero (:math:`p_k \le 10^{-12}\|H_k\|_\infty`). For a
     leader-following matrix under Assumption 1, :math:`H` is a nonsingular M-matrix and every
     principal minor is positive, so this never fires.
     """
@@ -273,7 +273,7 @@ def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
                           objective: Objective = "separation") -> ScalingResult:
     r"""Positive diagonal :math:`D` with :math:`DH` of real, positive, simple spectrum.
 
-    Implements the gains :math:`d_i` of Corollary 3 (eq. (compensatorcancel)).
+    Implements the gains :math:`d_i` of Corollary 3 (eq. (25)).
 
     **Theorem** (Fisher & Fuller, 1958). If every leading principal minor of a real matrix
     :math:`H` is positive, there is a positive diagonal :math:`D` such that all eigenvalues
