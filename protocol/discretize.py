@@ -23,7 +23,20 @@ __all__ = ["zoh", "phi1"]
 
 
 def zoh(S: object, h: float) -> tuple[np.ndarray, np.ndarray]:
-    r"""Return ``(E, Phi)`` with :math:`E = e^{Sh}` and :math:`\Phi = \int_0^h e^{S\tau}d\tau`."""
+    r"""Return ``(E, Phi)`` with :math:`E = e^{Sh}` and :math:`\Phi = \int_0^h e^{S\tau}d\tau`.
+
+    Parameters
+    ----------
+    S
+        The leader matrix, n×n.
+    h
+        The sampling period, finite and > 0.
+
+    Returns
+    -------
+    E, Phi : ndarray
+        The two n×n matrices of eq. (10), from one ``expm`` of the augmented matrix.
+    """
     S = as_matrix(S, name="S", square=True)
     if not np.isfinite(h) or h <= 0:
         raise SpecError(f"sampling period must be a finite number > 0, got {h!r}", field="h")

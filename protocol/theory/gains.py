@@ -135,7 +135,19 @@ def _minimise_one(a: np.ndarray, m: np.ndarray, b: np.ndarray) -> float:
 
 
 def optimal_gain(geo: PairGeometry) -> OptimalGain:
-    r""":math:`\mu^* = \arg\min_{\mu\ge0}\rho(F(\mu))` exactly (minimax of parabolas), per ``h``."""
+    r""":math:`\mu^* = \arg\min_{\mu\ge0}\rho(F(\mu))` exactly (minimax of parabolas), per ``h``.
+
+    Parameters
+    ----------
+    geo
+        :func:`~etswarm.protocol.theory.sampling.pair_geometry` at one or many ``h``.
+
+    Returns
+    -------
+    OptimalGain
+        ``mu`` (:math:`\mu^*`), ``rho`` (:math:`\rho(F(\mu^*))`) and ``kind`` (vertex,
+        intersection — Property 2's case — or boundary), each of ``geo.h``'s shape.
+    """
     a, m, b = parabolas(geo)
     shape = a.shape[:-1]
     P = a.shape[-1]

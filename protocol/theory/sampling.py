@@ -110,7 +110,21 @@ class PairGeometry:
 
 
 def pair_geometry(spectra: Spectra, h: np.ndarray | float) -> PairGeometry:
-    """Evaluate every eigen-pair at every sampling period ``h`` (any shape), vectorised."""
+    r"""Evaluate every eigen-pair at every sampling period ``h`` (any shape), vectorised.
+
+    Parameters
+    ----------
+    spectra
+        The eigenvalues of ``S`` and ``H`` (or ``DH``).
+    h
+        Sampling periods, finite and > 0, of any shape.
+
+    Returns
+    -------
+    PairGeometry
+        Arrays of shape ``h.shape + (P,)`` for the ``P`` eigen-pairs: the parabolas
+        :math:`|z|^2 = a(\mu - m)^2 + b` of eqs. (14)-(16), the roots (13), condition III.
+    """
     h = np.asarray(h, dtype=float)
     if np.any(~np.isfinite(h)) or np.any(h <= 0):
         raise SpecError("sampling periods must be finite and > 0", field="h")
@@ -222,7 +236,22 @@ def _paper_angles(lam_i: complex, lam_q: complex, h: float) -> tuple[float, floa
 
 
 def analyze_sampling(spectra: Spectra, h: float) -> SamplingReport:
-    """Theorem 1 at ``h`` with, for a pathological ``h``, which condition fails for which pair."""
+    r"""Theorem 1 at ``h`` with, for a pathological ``h``, which condition fails for which pair.
+
+    Parameters
+    ----------
+    spectra
+        The eigenvalues of ``S`` and ``H`` (or ``DH``, Corollary 3): ``Spectra.of(S, H)``.
+    h
+        The sampling period, > 0.
+
+    Returns
+    -------
+    SamplingReport
+        ``feasible`` (some :math:`\mu > 0` makes :math:`F(\mu)` Schur), the four
+        ``conditions`` I-IV, the gain interval (13), the quantities of eq. (6) per eigen-pair,
+        and ``reasons``: one sentence per failing condition naming the eigen-pair.
+    """
     geo = pair_geometry(spectra, np.array([h]))
     lo_all, hi_all, feas = gain_interval(geo)
     ph, mg, nz, ok = geo.phase_ok()[0], geo.magnitude_ok()[0], geo.nonzero_ok()[0], geo.pair_ok()[0]

@@ -110,7 +110,25 @@ def _explain(spectra: Spectra, h: float, delta: float) -> tuple[list[str], str]:
 
 def sweep_periods(spectra: Spectra, h0: float, h1: float, n: int, *, xtol: float = 1e-13
                   ) -> PeriodSweep:
-    """Feasibility (Theorem 1) at ``n`` points of ``[h0, h1]`` and the exact feasible set there."""
+    """Feasibility (Theorem 1) at ``n`` points of ``[h0, h1]`` and the exact feasible set there.
+
+    Parameters
+    ----------
+    spectra
+        The eigenvalues of ``S`` and ``H`` (or ``DH``).
+    h0, h1
+        The range, ``0 < h0 < h1``.
+    n
+        Points of the user's grid (>= 2); the internal grid is denser where ``S`` rotates fast.
+    xtol
+        Relative tolerance of the bisected boundaries.
+
+    Returns
+    -------
+    PeriodSweep
+        The grid and its verdicts, the feasible ``intervals``, every ``boundary`` with the
+        condition that changes there and why, and the ``isolated_infeasible`` points.
+    """
     if not (math.isfinite(h0) and math.isfinite(h1)) or h0 <= 0 or h1 <= h0:
         raise SpecError(f"need 0 < H0 < H1, got H0={h0!r}, H1={h1!r} (h = 0 is not a sampling "
                         "period); e.g. --sweep 1e-4:0.1:1000", field="--sweep")
