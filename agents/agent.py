@@ -28,6 +28,8 @@ import collections
 import logging
 from collections.abc import Callable
 
+import numpy as np
+
 from etswarm.protocol.messages import (
     Kind,
     MessageError,
@@ -72,6 +74,10 @@ class Inbox:
         return out
 
 
+#: the latency percentiles of telemetry are over the last this many received messages
+LATENCY_WINDOW = 512
+
+
 class _Agent:
     def __init__(self, agent_id: int, *, publish: Publish, clock: Clock, trace: TraceRecorder):
         self.id = agent_id
@@ -80,6 +86,8 @@ class _Agent:
         self.trace = trace
         self.step = 0          # steps completed
         self.done = False
+        self.min_inter = 0     # smallest inter-event step so far (0: none)
+        self.latencies: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
 
     def _tick(self, k: int, schedule: StepSchedule, woke: int) -> None:
         self.trace.tick_late_ns[k] = max(0, woke - schedule.tick(k))
@@ -87,11 +95,30 @@ class _Agent:
     def _send(self, msg: VectorMessage) -> None:
         t = self.clock.unix_now_ns()
         self._publish(msg.encode(), t)
+        tx = self.trace.tx
+        if tx and self.id > 0:
+            s = msg.step - tx[-1][0]
+            self.min_inter = s if not self.min_inter else min(self.min_inter, s)
         self.trace.record_tx(msg.step, msg.index, t)
 
+    def _state(self) -> np.ndarray:
+        return self.trace.states[self.step]
+
+    def finish(self, steps: int) -> None:
+        """The run is over for this agent (after the last window): telemetry says ``done``."""
+        self.done = True
+
     def telemetry(self) -> TelemetryMessage:
-        return TelemetryMessage(self.id, self.step, len(self.trace.tx), self.trace.late,
-                                self.done)
+        """What a live view shows of this agent (built off the step loop, a few times a
+        second): progress, broadcasts, misses, latency percentiles, the current state."""
+        tx = self.trace.tx
+        lat = np.asarray(self.latencies, dtype=float) / 1e3
+        lat = lat[lat >= 0]
+        p50, p99 = (float(v) for v in np.percentile(lat, [50, 99])) if lat.size else (-1.0, -1.0)
+        x = self._state()
+        return TelemetryMessage(self.id, self.step, len(tx), self.trace.late, self.done,
+                                tx[-1][0] if tx else 0, self.min_inter, p50, p99,
+                                tuple(float(v) for v in x) if np.all(np.isfinite(x)) else ())
 
 
 class LeaderAgent(_Agent):
@@ -113,7 +140,6 @@ class LeaderAgent(_Agent):
             self.step = k + 1
         self.trace.steps_done = self.step
         self.trace.completed = True
-        self.done = True
 
 
 class FollowerAgent(_Agent):
@@ -152,6 +178,8 @@ class FollowerAgent(_Agent):
         for msg, send_ns, recv_ns in now:
             self.obs.receive(msg.to_broadcast())
             self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k)
+            if send_ns:
+                self.latencies.append(recv_ns - send_ns)
 
     async def run(self, schedule: StepSchedule, steps: int) -> None:
         obs = self.obs
@@ -171,12 +199,12 @@ class FollowerAgent(_Agent):
             self.step = k + 1
         self.trace.steps_done = self.step
         self.trace.completed = True
-        self.done = True
 
     def finish(self, steps: int) -> None:
         """Record what was never applied (call after a grace period): a message of a step
         ``< steps`` arrived after the last update (a deadline miss); later ones (the decisions at
         :math:`t_K`) have no update to feed and are recorded as unused, not late."""
+        self.done = True
         self._collect()
         for msg, send_ns, recv_ns in self._pending:
             self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, -1,

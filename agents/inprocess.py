@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock, VirtualTimeLoop
 from .memory import MemoryNetwork
+from .monitor import SwarmMonitor
 from .process import AgentOptions, run_agent_over
 from .records import RunDirectory, make_run_id
 from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmRun
@@ -87,12 +88,14 @@ class TaskLauncher:
 async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
                                delay: Callable[[str, bytes], float] | None = None,
                                progress: Callable[[RunProgress], None] | None = None,
-                               on_launch: Callable[[TaskLauncher], None] | None = None
-                               ) -> SwarmRun:
+                               on_launch: Callable[[TaskLauncher], None] | None = None,
+                               view: Callable[[SwarmMonitor], Awaitable[None]] | None = None,
+                               network: MemoryNetwork | None = None) -> SwarmRun:
     """:func:`run_in_process` on the running loop (``on_launch`` sees the launcher, e.g. to
-    kill an agent later)."""
+    kill an agent later; ``view`` is a live view's task; ``network`` an existing network,
+    e.g. one a watcher is attached to)."""
     loop = asyncio.get_running_loop()
-    network = MemoryNetwork(loop, delay=delay)
+    network = network or MemoryNetwork(loop, delay=delay)
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(out)
     run_dir.create(problem, None)
@@ -104,7 +107,7 @@ async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=launcher, launch=launcher.launch, clock=LoopClock(),
-                        progress=progress, endpoint="memory")
+                        progress=progress, endpoint="memory", view=view)
         return await runner.run()
     finally:
         transport.close()

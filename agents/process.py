@@ -274,8 +274,7 @@ class AgentProcess:
             await self.agent.run(schedule, int(start.steps))
             # grace: one more window for the last broadcasts, then count the leftovers
             await self.clock.wait_until(schedule.deadline(int(start.steps)))
-            if isinstance(self.agent, FollowerAgent):
-                self.agent.finish(int(start.steps))
+            self.agent.finish(int(start.steps))
             tel.cancel()
             watch.cancel()
         self.state = "done"

@@ -21,40 +21,40 @@ in-memory network, agents as tasks.
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import sys
-from collections.abc import Callable, Iterable
+import time
+from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from etswarm.protocol.keys import RUNNER, key, parse_key
 from etswarm.protocol.messages import (
-    ChunkHeader,
     MessageError,
     StartMessage,
     StatusRecord,
     StopMessage,
     TelemetryMessage,
-    decode,
-    decode_send_time,
-    join_chunks,
+    split_chunks,
 )
 from etswarm.protocol.problem import Problem
 
-from .bridge import LoopBridge, Presence
+from .bridge import LoopBridge
 from .clock import Clock
+from .monitor import SwarmMonitor, gather_chunks
 from .records import RunDirectory
 from .supervise import Launcher
 from .trace import load_trace
-from .transport import Transport
+from .transport import Query, Transport
 from .zenoh_config import LOOPBACK_ANY_PORT
 
 __all__ = ["RunConfig", "RunProgress", "SwarmRun", "SwarmError", "Runner", "AGENT_GRACE_S"]
 
 #: a row of ``wire.csv``: kind, sender, step, index, bytes, send_ns, recv_ns
 WireRow = tuple[str, int, int, int, int, int, int]
+#: the plan is served in query replies of at most this many bytes
+PLAN_CHUNK = 32 * 1024
 #: agents wait this much longer than the runner for readiness: the runner, which sees the
 #: whole swarm, is the one that gives up first and names who is missing
 AGENT_GRACE_S = 5.0
@@ -118,48 +118,11 @@ class SwarmRun:
     timings: dict[str, float]
     exit_codes: dict[int, int | None] = field(default_factory=dict)
     endpoint: str = ""
+    telemetry: list[tuple[int, TelemetryMessage]] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
         return self.problem.steps
-
-
-class _Watch:
-    """The runner's view of the run, fed by transport sinks."""
-
-    def __init__(self, bridge: LoopBridge):
-        self.bridge = bridge
-        self.presence = Presence()
-        self.telemetry: dict[int, TelemetryMessage] = {}
-        self.wire: collections.deque[tuple[bytes, int, int]] = collections.deque()
-        self.eta_count = 0
-
-    @property
-    def changed(self) -> asyncio.Event:
-        return self.presence.changed
-
-    def on_telemetry(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        try:
-            msg = decode(payload)
-        except MessageError:
-            return
-        if isinstance(msg, TelemetryMessage):
-            self.telemetry[msg.sender] = msg
-            self.changed.set()
-
-    def on_wire(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        """An event broadcast (any thread: append only)."""
-        self.eta_count += 1
-        self.wire.append((payload, decode_send_time(attachment), recv_ns))
-
-    def wire_rows(self) -> list[WireRow]:
-        rows = []
-        for payload, tx, rx in self.wire:
-            with contextlib.suppress(MessageError):
-                m = decode(payload)
-                rows.append(("eta", int(m.sender), int(m.step), int(m.index),  # type: ignore
-                             len(payload), tx, rx))
-        return rows
 
 
 class Runner:
@@ -169,18 +132,22 @@ class Runner:
     def __init__(self, problem: Problem, cfg: RunConfig, *, run_id: str, run_dir: RunDirectory,
                  transport: Transport, launcher: Launcher,
                  launch: Callable[[list[int]], None], clock: Clock,
-                 progress: Callable[[RunProgress], None] | None = None, endpoint: str = ""):
+                 progress: Callable[[RunProgress], None] | None = None, endpoint: str = "",
+                 view: Callable[[SwarmMonitor], Awaitable[None]] | None = None):
         if not (cfg.time_scale > 0):
             raise SwarmError(f"time scale must be > 0, got {cfg.time_scale}")
         self.problem, self.cfg, self.run_id, self.dir = problem, cfg, run_id, run_dir
         self.transport, self.launcher, self.launch, self.clock = transport, launcher, launch, clock
-        self.progress, self.endpoint = progress, endpoint
+        self.progress, self.endpoint, self.view = progress, endpoint, view
         self.ids = list(range(problem.N + 1))
         bad = [i for i in cfg.remote if i not in self.ids]
         if bad:
             raise SwarmError(f"--remote ids {bad} are not agents of this scenario "
                              f"(0..{problem.N})")
         self.timings: dict[str, float] = {}
+        self.start: StartMessage | None = None
+        self.phase = "starting"
+        self._cpu0 = time.process_time()
 
     def _k(self, kind: str, who: int | str | None = None) -> str:
         return key(self.run_id, kind, who)
@@ -188,16 +155,17 @@ class Runner:
     def _now(self) -> float:
         return asyncio.get_running_loop().time()
 
-    def _emit(self, phase: str, watch: _Watch) -> None:
+    def _emit(self, phase: str, watch: SwarmMonitor) -> None:
+        self.phase = phase
         if self.progress is None:
             return
         steps = [t.step for t in watch.telemetry.values()]
         step = min(steps) if len(steps) == len(self.ids) else 0
         self.progress(RunProgress(phase, step, self.problem.steps, self.problem.h,
-                                  watch.eta_count, len(watch.presence.members["ready"]),
+                                  watch.heard, len(watch.presence.members["ready"]),
                                   len(self.ids)))
 
-    async def _wait_ready(self, watch: _Watch) -> None:
+    async def _wait_ready(self, watch: SwarmMonitor) -> None:
         deadline = self._now() + self.cfg.ready_timeout
         want = set(self.ids)
         pres = watch.presence
@@ -234,21 +202,12 @@ class Runner:
         """Replies of ``kind/*`` by agent id, chunked payloads joined (then ``kind/<i>`` for
         each wanted agent that did not answer)."""
         async def ask(selector: str) -> dict[int, bytes]:
-            parts: dict[int, dict[int, bytes]] = {}
-            counts: dict[int, int] = {}
-            for r in await self.transport.query(selector, timeout):
-                with contextlib.suppress(ValueError):
-                    who = parse_key(r.key).who
-                    if not isinstance(who, int):
-                        continue
-                    head = ChunkHeader.decode(r.attachment)
-                    parts.setdefault(who, {})[head.index] = r.payload
-                    counts[who] = head.count
             out = {}
-            for who, p in parts.items():
-                data = join_chunks(p, counts[who])
-                if data is not None:
-                    out[who] = data
+            for k, data in gather_chunks(await self.transport.query(selector, timeout)).items():
+                with contextlib.suppress(ValueError):
+                    who = parse_key(k).who
+                    if isinstance(who, int):
+                        out[who] = data
             return out
 
         got = await ask(self._k(kind, "*"))
@@ -276,7 +235,7 @@ class Runner:
         if missing:
             raise SwarmError(f"no status from agents {', '.join(map(str, missing))}")
 
-    async def _watch_run(self, watch: _Watch, start: StartMessage) -> None:
+    async def _watch_run(self, watch: SwarmMonitor, start: StartMessage) -> None:
         steps = self.problem.steps
         end_ns = start.epoch_ns + (steps + 1) * start.period_ns
         limit = end_ns + self.cfg.finish_timeout * 1e9
@@ -314,28 +273,49 @@ class Runner:
                 async with asyncio.timeout(0.1):
                     await watch.changed.wait()
 
+    def _answer_plan(self, query: Query) -> None:
+        try:
+            for head, part in split_chunks(self._plan_bytes, PLAN_CHUNK):
+                query.reply(self._k("plan"), part, head.encode())
+        finally:
+            query.drop()
+
+    def _answer_start(self, query: Query) -> None:
+        try:
+            if self.start is None:
+                query.reply_err("the run has not started")
+            else:
+                query.reply(self._k("start"), self.start.encode())
+        finally:
+            query.drop()
+
     async def run(self) -> SwarmRun:
         t, cfg, problem = self.transport, self.cfg, self.problem
         bridge = LoopBridge(asyncio.get_running_loop())
-        watch = _Watch(bridge)
+        watch = self.monitor = SwarmMonitor(self.run_id)
         stopped = False
+        view = None
         try:
             # the passive listener hears every event broadcast; not the leader's samples (one
             # per step: they would cost the leader a third copy of each and tell nothing new)
-            t.subscribe(self._k("eta", "*"), watch.on_wire)
-            t.subscribe(self._k("telemetry", "*"), bridge.sink(watch.on_telemetry))
-            for kind in ("alive", "ready"):
-                t.watch_presence(self._k(kind, "*"), bridge.sink(watch.presence.on_change))
+            watch.attach(t, bridge)
+            self._plan_bytes = problem.to_npz_bytes()
+            t.queryable(self._k("plan"), bridge.sink(self._answer_plan))
+            t.queryable(self._k("start"), bridge.sink(self._answer_start))
             ctl = t.publisher(self._k("ctl"))
             t.token(self._k("alive", RUNNER))
+            if self.view is not None:
+                view = asyncio.ensure_future(self.view(watch))
             t_launch = self._now()
             self.launch([i for i in self.ids if i not in cfg.remote])
             self.timings["spawn_s"] = self._now() - t_launch
             await self._wait_ready(watch)
             self.timings["ready_s"] = self._now() - t_launch
             await self._check_digests()
-            start = StartMessage(self.clock.unix_now_ns() + int(cfg.lead * 1e9), problem.steps,
-                                 problem.h * cfg.time_scale * 1e9, cfg.window, problem.digest)
+            start = self.start = StartMessage(
+                self.clock.unix_now_ns() + int(cfg.lead * 1e9), problem.steps,
+                problem.h * cfg.time_scale * 1e9, cfg.window, problem.digest)
+            watch.start = start
             ctl.put(start.encode())
             self._emit("running", watch)
             t_run = self._now()
@@ -354,10 +334,18 @@ class Runner:
             stopped = True
             await self.launcher.wait_all(10.0)
             self._emit("done", watch)
+            watch.poll()
+            wire: list[WireRow] = [("eta", e.sender, e.step, e.index, e.size, e.send_ns,
+                                    e.recv_ns) for e in watch.events]
+            self.timings["runner_cpu_s"] = time.process_time() - self._cpu0
             return SwarmRun(self.dir.path, self.run_id, problem, start, cfg.time_scale, traces,
-                            watch.wire_rows(), self.timings, self.launcher.exit_codes(),
-                            endpoint=self.endpoint)
+                            wire, self.timings, self.launcher.exit_codes(),
+                            endpoint=self.endpoint, telemetry=list(watch.telemetry_log))
         finally:
+            if view is not None:
+                view.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await view
             if not stopped:
                 with contextlib.suppress(Exception):
                     t.put(self._k("ctl"), StopMessage(1).encode())

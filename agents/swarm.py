@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import os
 import socket
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 
 from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock
 from .lifecycle import run_until_signal
+from .monitor import SwarmMonitor
 from .records import RunDirectory, make_run_id
 from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmError, SwarmRun
 from .supervise import ChildSet
@@ -78,7 +79,8 @@ def _open_rendezvous(cfg: RunConfig, star: bool) -> tuple[Transport, str]:
 
 
 async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
-                    progress: Callable[[RunProgress], None] | None) -> SwarmRun:
+                    progress: Callable[[RunProgress], None] | None,
+                    view: Callable[[SwarmMonitor], Awaitable[None]] | None) -> SwarmRun:
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(cfg.out or RunDirectory.default_path(run_id))
     if cfg.topology not in ("auto", "mesh", "star"):
@@ -97,6 +99,7 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=children, launch=launch, clock=clock, progress=progress,
+                        view=view,
                         endpoint=endpoint)
         return await runner.run()
     finally:
@@ -105,11 +108,13 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
 
 
 def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: str | None = None,
-              progress: Callable[[RunProgress], None] | None = None) -> SwarmRun:
+              progress: Callable[[RunProgress], None] | None = None,
+              view: Callable[[SwarmMonitor], Awaitable[None]] | None = None) -> SwarmRun:
     """Run ``problem`` as a swarm of processes over Zenoh; SIGINT/SIGTERM stop it and its
-    agents. ``scenario_toml`` is written to the run directory beside the plan."""
+    agents. ``scenario_toml`` is written to the run directory beside the plan; ``view(monitor)``
+    (e.g. the live dashboard) runs as a task on the runner's loop for the whole run."""
     result, sig = run_until_signal(lambda: _run_real(problem, cfg or RunConfig(), scenario_toml,
-                                                     progress))
+                                                     progress, view))
     if sig is not None:
         raise KeyboardInterrupt(f"stopped by signal {sig}")
     assert result is not None

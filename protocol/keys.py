@@ -10,6 +10,8 @@ A run owns the subtree ``etswarm/<run-id>/``::
     etswarm/<run>/telemetry/<i>    agent i's progress, a few times a second
     etswarm/<run>/trace/<i>        queryable: agent i's trace (an ``.npz``), also before the end
     etswarm/<run>/status/<i>       queryable: agent i's status (JSON: id, pid, host, plan digest)
+    etswarm/<run>/plan             queryable (the runner): the run's plan, the Problem's .npz
+    etswarm/<run>/start            queryable (the runner): the start message, once sent
 
 ``who`` may be ``"*"`` to build a subscription that matches every agent. :func:`parse_key` is
 the inverse for concrete keys, :func:`key_matches` decides whether a key expression with
@@ -37,6 +39,8 @@ _TEMPLATES = {
     "telemetry": "telemetry/{who}",
     "trace": "trace/{who}",
     "status": "status/{who}",
+    "plan": "plan",
+    "start": "start",
 }
 KINDS = tuple(_TEMPLATES)
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

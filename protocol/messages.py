@@ -1,17 +1,34 @@
-"""Wire messages of a swarm run: named, versioned types with pure ``encode``/``decode``.
+r"""Every byte that crosses the wire of a swarm run: named, versioned types, pure encode/decode.
 
-Every message starts with the same 3-byte prefix ``magic (0xE7) | version | kind`` and is packed
+Messages start with the same 3-byte prefix ``magic (0xE7) | version | kind`` and are packed
 little-endian with :mod:`struct` (binary floats, never JSON):
 
 ========================  ======================================================================
 ``VectorMessage``          ``<BBB H Q Q H`` + n × ``float64``: sender, step k, index l, n, values
-  kind 1 ``ETA``           a follower's event broadcast :math:`(i, k, l, \\eta_i(t_k))`, sender >= 1
+  kind 1 ``ETA``           a follower's event broadcast :math:`(i, k, l, \eta_i(t_k))`, sender >= 1
   kind 2 ``SAMPLE``        the leader's sample :math:`v(t_k)` (sender 0, index = step)
-``StartMessage`` kind 3    ``<BBB q Q d d d Q``: epoch (Unix ns), steps, h, time scale, receive
-                           window (fraction of a step), plan digest
+``StartMessage`` kind 3    ``<BBB q Q d d Q``: epoch (Unix ns), steps, wall-clock period of a
+                           step (ns), receive window (fraction of a step), plan digest
 ``StopMessage`` kind 4     ``<BBB B``: reason (0 done, 1 aborted)
-``TelemetryMessage`` 5     ``<BBB H Q Q Q B``: sender, step reached, events, late messages, done
+``TelemetryMessage`` 5     ``<BBB H Q Q Q B Q Q d d H`` + n × ``float64``: sender, step reached,
+                           broadcasts (t0's included), late messages, done, last event step,
+                           smallest inter-event step (0: none yet), delivery latency p50 and
+                           p99 (µs, -1: none yet), n, the agent's state at that step
+                           (:math:`\eta_i`, or :math:`v` for the leader)
 ========================  ======================================================================
+
+The model's numbers (``h`` among them) reach an agent once, in its plan (the
+:class:`~etswarm.protocol.problem.Problem`); the start message carries only the pacing and the
+plan's digest. Beside the messages, three small formats cross the wire, each encoded and decoded
+here and nowhere else:
+
+* the **send time** of a data publication, an 8-byte little-endian Unix time (ns) carried as the
+  Zenoh attachment (:func:`encode_send_time`, :func:`decode_send_time`), for the latency;
+* the **chunk header** ``<II`` (index, count) of each query reply that carries one part of a
+  large payload such as a trace or a plan (:class:`ChunkHeader`, :func:`split_chunks`,
+  :func:`join_chunks`);
+* the **status record** an agent answers on its ``status`` queryable, UTF-8 JSON
+  (:class:`StatusRecord`).
 
 :func:`decode` validates everything it reads: length (exact), magic, version, kind, that ``n``
 matches the length (and the expected dimension if given), finite values, and ids in range. Any
@@ -43,7 +60,7 @@ _PREFIX = struct.Struct("<BBB")
 _VEC = struct.Struct("<BBBHQQH")
 _START = struct.Struct("<BBBqQddQ")
 _STOP = struct.Struct("<BBBB")
-_TELE = struct.Struct("<BBBHQQQB")
+_TELE = struct.Struct("<BBBHQQQBQQddH")
 _U64 = (1 << 64) - 1
 
 
@@ -161,23 +178,46 @@ class StopMessage:
 
 @dataclass(frozen=True)
 class TelemetryMessage:
-    """An agent's progress: last step reached, events so far, late broadcasts, finished."""
+    r"""An agent's progress, a few times a second: what a live view renders from.
+
+    ``step`` steps completed; ``events`` broadcasts so far (t0's included); ``late`` deadline
+    misses; ``done``; ``last_event`` the step of its last broadcast; ``min_inter`` its smallest
+    inter-event step so far (0: none yet); ``lat_p50_us``, ``lat_p99_us`` the delivery latency
+    of what it received recently (-1: nothing yet); ``state`` its estimate
+    :math:`\eta_i(t_{\text{step}})` (the leader: :math:`v`), empty when unknown.
+    """
 
     sender: int
     step: int
     events: int
     late: int
     done: bool = False
+    last_event: int = 0
+    min_inter: int = 0
+    lat_p50_us: float = -1.0
+    lat_p99_us: float = -1.0
+    state: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not 0 <= self.sender <= MAX_FOLLOWERS:
             raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}")
-        for name in ("step", "events", "late"):
+        for name in ("step", "events", "late", "last_event", "min_inter"):
             _check_u64(name, getattr(self, name))
+        for name in ("lat_p50_us", "lat_p99_us"):
+            x = getattr(self, name)
+            if not (math.isfinite(x) and (x >= 0 or x == -1.0)):
+                raise MessageError(f"{name} must be >= 0 or -1 (none), got {x!r}")
+        if len(self.state) > 0xFFFF:
+            raise MessageError(f"state length must be <= 65535, got {len(self.state)}")
+        if not all(math.isfinite(x) for x in self.state):
+            raise MessageError("telemetry state values must be finite")
 
     def encode(self) -> bytes:
+        n = len(self.state)
         return _TELE.pack(MAGIC, VERSION, int(Kind.TELEMETRY), self.sender, self.step,
-                          self.events, self.late, 1 if self.done else 0)
+                          self.events, self.late, 1 if self.done else 0, self.last_event,
+                          self.min_inter, self.lat_p50_us, self.lat_p99_us, n) + \
+            struct.pack(f"<{n}d", *self.state)
 
 
 Message = VectorMessage | StartMessage | StopMessage | TelemetryMessage
@@ -226,18 +266,32 @@ def _decode_body(kind: Kind, buf: bytes, n: int | None) -> Message:
             raise MessageError(f"vector dimension {dim} does not match the system's n = {n}")
         values = struct.unpack_from(f"<{dim}d", buf, _VEC.size)
         return VectorMessage(kind, sender, step, index, values)
-    layout = {Kind.START: _START, Kind.STOP: _STOP, Kind.TELEMETRY: _TELE}[kind]
+    if kind == Kind.TELEMETRY:
+        return _decode_telemetry(buf, n)
+    layout = {Kind.START: _START, Kind.STOP: _STOP}[kind]
     if len(buf) != layout.size:
         raise MessageError(f"{kind.name} message must be {layout.size} bytes, got {len(buf)}")
     fields = layout.unpack(buf)[3:]
     if kind == Kind.START:
         return StartMessage(*fields)
-    if kind == Kind.STOP:
-        return StopMessage(*fields)
-    if fields[4] not in (0, 1):
-        raise MessageError(f"telemetry 'done' flag must be 0 or 1, got {fields[4]}")
-    sender, step, events, late, done = fields
-    return TelemetryMessage(sender, step, events, late, done=bool(done))
+    return StopMessage(*fields)
+
+
+def _decode_telemetry(buf: bytes, n: int | None) -> TelemetryMessage:
+    if len(buf) < _TELE.size:
+        raise MessageError(f"TELEMETRY message too short: {len(buf)} bytes")
+    (_, _, _, sender, step, events, late, done, last, min_inter, p50, p99,
+     dim) = _TELE.unpack_from(buf)
+    if len(buf) != _TELE.size + 8 * dim:
+        raise MessageError(f"TELEMETRY message says n = {dim} ({_TELE.size + 8 * dim} bytes) "
+                           f"but has {len(buf)} bytes")
+    if n is not None and dim not in (0, n):
+        raise MessageError(f"telemetry state dimension {dim} does not match the system's n = {n}")
+    if done not in (0, 1):
+        raise MessageError(f"telemetry 'done' flag must be 0 or 1, got {done}")
+    state = struct.unpack_from(f"<{dim}d", buf, _TELE.size)
+    return TelemetryMessage(sender, step, events, late, bool(done), last, min_inter, p50, p99,
+                            state)
 
 
 # -- the send-time attachment of a data publication ------------------------------------------

@@ -68,10 +68,17 @@ class LeaderGenerator:
 
 
 class FollowerObserver:
-    """Follower ``agent_id``'s mixed time- and event-triggered observer (one state machine)."""
+    r"""Follower ``agent_id``'s mixed time- and event-triggered observer (one state machine).
+
+    ``initial`` optionally gives the values of the in-neighbours' t0 broadcasts
+    (:math:`\eta_j(0)`, and :math:`v(0)` for the leader, ``j = 0``) in advance: they are
+    then in the predictors before any message arrives, and the t0 broadcasts, which carry the
+    same values, change nothing — however late they are.
+    """
 
     def __init__(self, agent_id: int, in_neighbours: Mapping[int, float], *, E: np.ndarray,
-                 Phi: np.ndarray, gain: float, trigger: Trigger, h: float, eta0: np.ndarray):
+                 Phi: np.ndarray, gain: float, trigger: Trigger, h: float, eta0: np.ndarray,
+                 initial: Mapping[int, np.ndarray] | None = None):
         if agent_id < 1:
             raise ValueError(f"follower ids start at 1, got {agent_id}")
         self.id = agent_id
@@ -88,6 +95,12 @@ class FollowerObserver:
         # predictors hat-eta_p(t_k): row 0 own, then one per in-neighbour (0 = leader)
         self.pred = np.zeros((1 + len(self.neighbours), n))
         self.pred_step = np.full(1 + len(self.neighbours), -1, dtype=np.int64)
+        # the t0 broadcasts are known in advance when the initial states are (a shared plan):
+        # then a late t0 broadcast changes nothing (it carries exactly these values)
+        for j, x in (initial or {}).items():
+            row = self._row[j]
+            self.pred[row] = np.asarray(x, dtype=float).reshape(n)
+            self.pred_step[row] = 0
         self.k = 0
         self.events = 0  # index of the next event l
         self.late = 0    # broadcasts applied after their step (rolled forward)

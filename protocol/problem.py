@@ -175,12 +175,16 @@ class Problem:
         return self.topology.out_neighbours(j)
 
     def follower(self, i: int) -> FollowerObserver:
-        """Follower ``i``'s observer state machine (the one per-agent update rule)."""
+        """Follower ``i``'s observer state machine (the one per-agent update rule), its
+        predictors holding the t0 values of its in-neighbours, which the plan fixes (so the
+        burst of t0 broadcasts, every follower at once, cannot make a step-0 update wrong)."""
         if not 1 <= i <= self.N:
             raise ValueError(f"follower ids are 1..{self.N}, got {i}")
-        return FollowerObserver(i, self.in_neighbours(i), E=self.E, Phi=self.Phi,
+        nbrs = self.in_neighbours(i)
+        initial = {j: self.v0 if j == 0 else self.eta0[j - 1] for j in nbrs}
+        return FollowerObserver(i, nbrs, E=self.E, Phi=self.Phi,
                                 gain=float(self.gains[i - 1]), trigger=self.triggers[i - 1],
-                                h=self.h, eta0=self.eta0[i - 1])
+                                h=self.h, eta0=self.eta0[i - 1], initial=initial)
 
     def leader(self) -> LeaderGenerator:
         return LeaderGenerator(self.E, self.v0)

@@ -2,24 +2,24 @@
 
 Runs the scenario as a real swarm — the leader and N followers as separate processes over
 Zenoh — checks it against the exact simulator, writes the run directory and prints the report
-(``--json``: one JSON object). A live progress display shows while it runs when stdout is a
-terminal (not with ``--json`` or ``--no-dashboard``). LAN options: ``--listen`` (rendezvous
-endpoint), ``--agent-listen`` (where local agents listen), ``--remote`` (agent ids you start
-yourself with ``etswarm agent``, e.g. on other hosts); see ``docs/swarm.md``.
+(``--json``: one JSON object). A full-screen live dashboard shows while it runs when stdout is
+a terminal (not with ``--json`` or ``--no-dashboard``; see :mod:`.dashboard`). LAN options:
+``--listen`` (rendezvous endpoint), ``--agent-listen`` (where local agents listen), ``--remote``
+(agent ids you start yourself with ``etswarm agent``, e.g. on other hosts); see
+``docs/swarm.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from etswarm.agents.runner import RunConfig, RunProgress, SwarmError
+from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.agents.swarm import run_swarm
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.theory.bounds import theorem3_bound
 
 from .argtypes import positive_float, positive_int
 from .jsonout import dumps
@@ -59,6 +59,7 @@ class RunOptions:
     steps: int | None
     json: bool
     dashboard: bool
+    ascii: bool
     config: RunConfig
 
     @classmethod
@@ -71,7 +72,7 @@ class RunOptions:
                         multicast=a.multicast, rt_priority=a.rt_priority,
                         topology=a.topology)
         return cls(a.scenario, a.steps, a.json,
-                   not a.json and not a.no_dashboard and sys.stdout.isatty(), cfg)
+                   not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -88,7 +89,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=positive_int, default=None, metavar="K",
                    help="override run.steps")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    p.add_argument("--no-dashboard", action="store_true", help="no live progress display")
+    p.add_argument("--no-dashboard", action="store_true",
+                   help="no live dashboard (it is off anyway with --json or when stdout is not a "
+                        "terminal)")
+    p.add_argument("--ascii", action="store_true",
+                   help="draw the dashboard with ASCII only (NO_COLOR turns colours off)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="run directory (default runs/<run-id>-<time>)")
     p.add_argument("--window", type=float, default=1.0, metavar="W",
@@ -116,41 +121,28 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _progress_display(enabled: bool) -> tuple[Any, Any]:
-    """``(callback, context manager)`` of a rich progress bar, or no-ops."""
-    if not enabled:
-        return None, contextlib.nullcontext()
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    prog = Progress(TextColumn("[bold]{task.fields[phase]:<10}"), BarColumn(),
-                    TextColumn("step {task.completed:.0f}/{task.total:.0f}"),
-                    TextColumn("t = {task.fields[t]:.3f}"),
-                    TextColumn("broadcasts {task.fields[bc]}"),
-                    TextColumn("ready {task.fields[ready]}"), TimeElapsedColumn(),
-                    transient=True)
-    task = prog.add_task("swarm", total=1, phase="starting", t=0.0, bc=0, ready="")
-
-    def cb(s: RunProgress) -> None:
-        prog.update(task, total=s.steps, completed=s.step, phase=s.phase, t=s.model_time,
-                    bc=s.broadcasts, ready=f"{s.ready}/{s.agents}")
-
-    return cb, prog
-
-
 def run(args: argparse.Namespace) -> int:
     opts = RunOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, steps=opts.steps)
-    cb, display = _progress_display(opts.dashboard)
+    # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
+    # and its beta scan never competes with the swarm for the CPU
+    bound = theorem3_bound(problem)
+    view = None
+    if opts.dashboard:
+        from .dashboard_live import LiveDashboard
+
+        out = opts.config.out or Path("runs")
+        view = LiveDashboard(problem, bound=bound, time_scale=opts.config.time_scale,
+                             ascii=opts.ascii, save_dir=out).run
     if opts.config.remote:
         print(f"etswarm: waiting for agents {', '.join(map(str, opts.config.remote))} to join "
               "(start them with 'etswarm agent')", file=sys.stderr)
     try:
-        with display:
-            result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(), progress=cb)
+        result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(), view=view)
     except SwarmError as exc:
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 1
-    report, bound = build_report(result)
+    report, bound = build_report(result, bound=bound)
     write_run_files(result, report, bound)
     if opts.json:
         print(dumps(report))

@@ -111,17 +111,20 @@ def reference_check(run: SwarmRun, ref: SimulationResult
     return first is None, first, d_eta
 
 
-def build_report(run: SwarmRun, *, reference: SimulationResult | None = None
+def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
+                 bound: InterEventBound | None | str = "compute"
                  ) -> tuple[dict[str, Any], InterEventBound | None]:
     """All measures of one run as a JSON-ready dict (see the module docstring for the keys),
     and Theorem 3's bound (reused by :func:`write_run_files`: beta takes a while for large N).
 
-    ``reference`` is the exact simulation of ``run.problem`` (default: simulated here).
+    ``reference`` is the exact simulation of ``run.problem`` (default: simulated here);
+    ``bound`` Theorem 3's bound of ``run.problem`` if already computed.
     """
     p = run.problem
     N, K = p.N, run.steps
     res = swarm_result(run)
-    checked = check_against_bound(p, res, wall_time_s=float(run.timings.get("run_s", 0.0)))
+    checked = check_against_bound(p, res, wall_time_s=float(run.timings.get("run_s", 0.0)),
+                                  bound=bound)
     bound = checked.bound
     report = simulation_report(checked)
     ref = reference if reference is not None else simulate(p)

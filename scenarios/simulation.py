@@ -36,10 +36,13 @@ class SimulationRun:
 
 
 def check_against_bound(problem: Problem, result: SimulationResult, *,
-                        beta_max_steps: int | None = None, wall_time_s: float = 0.0
-                        ) -> SimulationRun:
-    """Theorem 3's bound for ``problem`` and the check of ``result``'s inter-event steps."""
-    bound = theorem3_bound(problem, beta_max_steps=beta_max_steps)
+                        beta_max_steps: int | None = None, wall_time_s: float = 0.0,
+                        bound: InterEventBound | None | str = "compute") -> SimulationRun:
+    """Theorem 3's bound for ``problem`` (unless given) and the check of ``result``'s
+    inter-event steps."""
+    if bound == "compute":
+        bound = theorem3_bound(problem, beta_max_steps=beta_max_steps)
+    assert bound is None or isinstance(bound, InterEventBound)
     check = None
     if bound is not None:
         check = check_inter_event_steps(result.event_steps, bound, horizon=result.steps)

@@ -66,6 +66,7 @@ def virtual_swarm(plan: Problem, steps: int, *, period_s: float = 1e-3, window: 
         await clock.wait_until(sched.deadline(steps))
         for f in fs:
             f.finish(steps)
+        leader.finish(steps)
         return leader, fs
 
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:

@@ -23,7 +23,7 @@ def test_key_layout(kind, who, expected):
 
 @pytest.mark.parametrize("kind", [k for k in KINDS])
 def test_parse_is_inverse_of_key(kind):
-    who = None if kind in ("v", "ctl") else 5
+    who = None if kind in ("v", "ctl", "plan", "start") else 5
     k = key("run-A_1", kind, who)
     pk = parse_key(k)
     assert (pk.run_id, pk.kind, pk.who) == ("run-A_1", kind, who)

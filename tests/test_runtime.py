@@ -19,7 +19,7 @@ from etswarm.agents.process import EXIT_ABORTED, EXIT_OK, AgentOptions, run_agen
 from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.protocol.keys import key
-from etswarm.protocol.messages import StartMessage, StopMessage
+from etswarm.protocol.messages import StartMessage, StopMessage, decode
 from etswarm.scenarios.report import build_report
 
 STEPS = 1200  # Example 3: followers 1, 2 fire at 578, followers 3, 4 at 1155
@@ -61,6 +61,20 @@ def test_late_broadcasts_are_counted_as_misses(tmp_path):
     report, _ = build_report(run)
     assert report["broadcasts"]["deadline_misses_events"] == 2       # t0 and step 578, at f2
     assert report["matches_reference"] is False                      # a late event matters
+
+
+def test_late_t0_broadcasts_change_nothing(tmp_path):
+    # the t0 burst: every follower broadcasts at once, and here every t0 message (and leader
+    # sample) arrives 2.5 steps late. The predictors hold the plan's t0 values already, so the
+    # run still matches the simulator event for event; the misses are counted.
+    def delay(k: str, payload: bytes) -> float:
+        data = "/obs/" in k and decode(payload)
+        return 2.5e-3 if data and data.step == 0 else 0.0        # type: ignore[union-attr]
+
+    run = _run(example3_problem(STEPS), tmp_path, delay=delay)
+    report, _ = build_report(run)
+    assert report["broadcasts"]["deadline_misses_events"] > 0
+    assert report["matches_reference"] is True, report["first_difference"]
 
 
 def test_a_dying_agent_is_noticed(tmp_path):

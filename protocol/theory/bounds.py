@@ -1,4 +1,4 @@
-r"""Lower bounds on the inter-event steps and times (paper, Section "Inter-event analysis").
+r"""Lower bounds on the inter-event steps and times (paper, Section IV: Theorems 3-4, Corollary 4).
 
 With the exact discretisation :math:`E = e^{Sh}`, :math:`\Phi = \int_0^h e^{S\tau}d\tau` and the
 effective leader-following matrix :math:`H_d` (:math:`H`, or :math:`DH` for the modified
