@@ -53,8 +53,9 @@ class EventRecord:
 class SwarmMonitor:
     """The state of one run as seen from its telemetry, broadcasts and liveliness."""
 
-    def __init__(self, run_id: str):
+    def __init__(self, run_id: str, endpoint: str = ""):
         self.run_id = run_id
+        self.endpoint = endpoint      # where the run can be joined (the runner's rendezvous)
         self.presence = Presence()
         self.telemetry: dict[int, TelemetryMessage] = {}
         self.telemetry_log: list[tuple[int, TelemetryMessage]] = []

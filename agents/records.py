@@ -7,6 +7,7 @@
     RUN/agents/agent-<i>.npz   agent i's trace (written by the agent on exit, and by the runner
                                from what it collected)
     RUN/agents/agent-<i>.log   agent i's log (stdout and stderr)
+    RUN/telemetry.csv          every telemetry message the runner received, with its time
     RUN/report.json ...        the report and its tables (written by the scenarios layer)
 
 A file is written to a temporary name in the same directory and renamed into place, so a
@@ -15,6 +16,8 @@ reader (or a crash) never sees half a file.
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import re
 import secrets
@@ -22,11 +25,15 @@ import time
 from pathlib import Path
 from typing import Any
 
+from etswarm.protocol.messages import TelemetryMessage
 from etswarm.protocol.problem import Problem
 
 from .trace import load_trace
 
 __all__ = ["RunDirectory", "atomic_write", "make_run_id"]
+
+_TELEMETRY_COLUMNS = ("recv_ns", "sender", "step", "events", "late", "done", "last_event",
+                      "min_inter", "lat_p50_us", "lat_p99_us")
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> Path:
@@ -92,7 +99,37 @@ class RunDirectory:
     def write_trace(self, agent: int, data: bytes) -> Path:
         return atomic_write(self.trace(agent), data)
 
+    def write_telemetry(self, rows: list[tuple[int, TelemetryMessage]]) -> Path:
+        """``telemetry.csv``: one row per message, its receive time first (for a replay)."""
+        n = max((len(m.state) for _, m in rows), default=0)
+        out = io.StringIO()
+        w = csv.writer(out)
+        w.writerow([*_TELEMETRY_COLUMNS, *(f"x{q}" for q in range(n))])
+        for recv_ns, m in rows:
+            w.writerow([recv_ns, m.sender, m.step, m.events, m.late, int(m.done), m.last_event,
+                        m.min_inter, repr(m.lat_p50_us), repr(m.lat_p99_us),
+                        *(repr(x) for x in m.state)])
+        return atomic_write(self.path / "telemetry.csv", out.getvalue())
+
     # -- reading ------------------------------------------------------------------------------
+    def load_telemetry(self) -> list[tuple[int, TelemetryMessage]]:
+        """The rows of ``telemetry.csv`` (empty if there is none)."""
+        p = self.path / "telemetry.csv"
+        if not p.is_file():
+            return []
+        out = []
+        with open(p, newline="") as f:
+            r = csv.reader(f)
+            header = next(r, None)
+            if header is None or tuple(header[:len(_TELEMETRY_COLUMNS)]) != _TELEMETRY_COLUMNS:
+                raise ValueError(f"{p}: not an etswarm telemetry file")
+            for row in r:
+                ints = [int(x) for x in row[:8]]
+                out.append((ints[0], TelemetryMessage(
+                    ints[1], ints[2], ints[3], ints[4], bool(ints[5]), ints[6], ints[7],
+                    float(row[8]), float(row[9]), tuple(float(x) for x in row[10:]))))
+        return out
+
     def load_problem(self) -> Problem:
         return Problem.load(self.plan)
 

@@ -292,7 +292,7 @@ class Runner:
     async def run(self) -> SwarmRun:
         t, cfg, problem = self.transport, self.cfg, self.problem
         bridge = LoopBridge(asyncio.get_running_loop())
-        watch = self.monitor = SwarmMonitor(self.run_id)
+        watch = self.monitor = SwarmMonitor(self.run_id, self.endpoint)
         stopped = False
         view = None
         try:
@@ -330,6 +330,7 @@ class Runner:
             for i, data in sorted(raw.items()):
                 self.dir.write_trace(i, data)  # atomic: a local agent rewrites it on exit too
                 traces[i] = load_trace(data)
+            self.dir.write_telemetry(watch.telemetry_log)
             ctl.put(StopMessage(0).encode())
             stopped = True
             await self.launcher.wait_all(10.0)

@@ -20,6 +20,8 @@ COMMAND_MODULES = [
     "etswarm.scenarios.cmd_analyze",
     "etswarm.scenarios.cmd_simulate",
     "etswarm.scenarios.cmd_run",
+    "etswarm.scenarios.cmd_watch",
+    "etswarm.scenarios.cmd_report",
     "etswarm.scenarios.cmd_agent",
 ]
 

@@ -12,10 +12,13 @@ a terminal (not with ``--json`` or ``--no-dashboard``; see :mod:`.dashboard`). L
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+from etswarm.agents.monitor import SwarmMonitor
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.agents.swarm import run_swarm
 from etswarm.protocol.errors import SpecError
@@ -121,27 +124,53 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = False,
+                    stdout: Any = None) -> subprocess.Popen[bytes]:
+    """``etswarm watch`` of this run as a background child on this terminal (or ``stdout``):
+    it joins as a passive watcher, shows the dashboard, and exits when the run ends."""
+    argv = [sys.executable, "-m", "etswarm", "watch", "--run-id", run_id, "--connect", endpoint,
+            "--listen", listen, "--until-done", "--background"]
+    if ascii:
+        argv.append("--ascii")
+    return subprocess.Popen(argv, stdout=stdout, stderr=subprocess.DEVNULL if stdout else None)
+
+
+def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
+    """Let the dashboard show the end and give the terminal back (or end it after ``timeout``)."""
+    while children:
+        p = children.pop()
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            p.wait(timeout=5)
+
+
 def run(args: argparse.Namespace) -> int:
     opts = RunOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, steps=opts.steps)
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
     bound = theorem3_bound(problem)
-    view = None
-    if opts.dashboard:
-        from .dashboard_live import LiveDashboard
+    dashboards: list[subprocess.Popen[bytes]] = []
 
-        out = opts.config.out or Path("runs")
-        view = LiveDashboard(problem, bound=bound, time_scale=opts.config.time_scale,
-                             ascii=opts.ascii, save_dir=out).run
+    async def view(monitor: SwarmMonitor) -> None:
+        # the dashboard is a watcher process at the lowest CPU priority, on this terminal
+        dashboards.append(spawn_dashboard(monitor.run_id, monitor.endpoint,
+                                          listen=opts.config.agent_listen, ascii=opts.ascii))
+
     if opts.config.remote:
         print(f"etswarm: waiting for agents {', '.join(map(str, opts.config.remote))} to join "
               "(start them with 'etswarm agent')", file=sys.stderr)
     try:
-        result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(), view=view)
+        result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(),
+                           view=view if opts.dashboard else None)
     except SwarmError as exc:
+        _end(dashboards)
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 1
+    finally:
+        _end(dashboards)
     report, bound = build_report(result, bound=bound)
     write_run_files(result, report, bound)
     if opts.json:

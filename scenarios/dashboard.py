@@ -114,55 +114,98 @@ def _needs_attention(r: FollowerRow) -> bool:
     return bool(r.violations or r.misses or r.state == "dead")
 
 
+def _bytes(n: int) -> str:
+    for unit, f in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= f:
+            return f"{n / f:.3g} {unit}"
+    return f"{n} B"
+
+
+def _line(*parts: str | tuple[str, str]) -> Text:
+    t = Text.assemble(*parts)
+    t.no_wrap, t.overflow = True, "ellipsis"
+    return t
+
+
 def _header(s: Snapshot, v: ViewOptions, width: int) -> list[RenderableType]:
     frac = s.step / s.steps if s.steps else 0.0
-    bar_w = max(8, min(30, width - 90))
+    bar_w = max(10, min(40, width - 80))
     full = int(frac * bar_w)
     bar = ("#" if v.ascii else "█") * full + ("." if v.ascii else "░") * (bar_w - full)
     state = "PAUSED" if v.paused else s.phase
-    title = Text.assemble(("etswarm ", "bold"), (s.scenario, "bold cyan"),
-                          f"  run {s.run_id}  ", (f"[{s.source}]", "magenta"), "  ",
-                          (state, "bold yellow" if v.paused else "bold"))
-    period = f"{s.h * (s.time_scale or 0) * 1e3:.3g} ms/step" if s.time_scale else "—"
-    line1 = Text(f"t_k = {s.step * s.h:.4g} s   step {s.step} / {s.steps}  [{bar}] "
-                 f"{100 * frac:4.1f} %   elapsed {_clock(s.elapsed_s)}  ETA "
-                 f"{_clock(s.eta_s)}   h = {s.h:g} s × {_fmt(s.time_scale)} ({period})")
+    title = _line(("etswarm ", "bold"), (s.scenario, "bold cyan"), f"  run {s.run_id}  ",
+                  (f"[{s.source}]", "magenta"), "  ",
+                  (state, "bold yellow" if v.paused else "bold"),
+                  f"   joined at step {s.joined_at}" if s.joined_at else "")
+    line1 = _line(f"t_k = {s.step * s.h:.4g} s   step {s.step} / {s.steps}  [{bar}] "
+                  f"{100 * frac:4.1f} %   elapsed {_clock(s.elapsed_s)}   ETA {_clock(s.eta_s)}")
+    period = f" ({s.h * s.time_scale * 1e3:.3g} ms per step)" if s.time_scale else ""
     saving = s.saving
-    line2 = Text(f"agents {s.ready}/{s.agents} ready, {s.alive} alive   broadcasts "
-                 f"{s.broadcasts} vs {s.periodic} periodic: "
-                 f"{_fmt(100 * saving if saving is not None else None, '.2f')} % saved "
-                 f"({s.broadcasts * s.message_bytes} B vs {s.periodic * s.message_bytes} B)"
-                 + (f"   joined at step {s.joined_at}" if s.joined_at else ""))
+    line2 = _line(f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}{period}   agents "
+                  f"{s.ready}/{s.agents} ready, {s.alive} alive")
+    line2b = _line(f"broadcasts {s.broadcasts} vs {s.periodic} periodic: "
+                   f"{_fmt(100 * saving if saving is not None else None, '.2f')} % saved "
+                   f"({_bytes(s.broadcasts * s.message_bytes)} vs "
+                   f"{_bytes(s.periodic * s.message_bytes)})")
     lvl = "critical" if s.violations or s.dead else "warning" if s.misses else "ok"
-    line3 = Text.assemble(s.bound_note, "   ",
-                          (f"violations {s.violations}", LEVELS["critical" if s.violations
-                                                                else "ok"]), "   ",
-                          (f"misses {s.misses}", LEVELS["warning" if s.misses else "ok"]),
-                          "   ", (f"dead {s.dead}", LEVELS["critical" if s.dead else "ok"]),
-                          "   ", (f"max |eta - v| {_fmt(s.max_error, '.3e')}", LEVELS[lvl]))
-    return [title, line1, line2, line3]
+    line3 = _line(s.bound_note)
+    line4 = _line((f"bound violations {s.violations}",
+                   LEVELS["critical" if s.violations else "ok"]), "   ",
+                  (f"deadline misses {s.misses}", LEVELS["warning" if s.misses else "ok"]),
+                  "   ", (f"dead agents {s.dead}", LEVELS["critical" if s.dead else "ok"]),
+                  "   ", (f"max |eta - v| {_fmt(s.max_error, '.3e')}", LEVELS[lvl]))
+    return [title, line1, line2, line2b, line3, line4]
 
 
-def _table(s: Snapshot, rows: list[FollowerRow], hidden: int, v: ViewOptions) -> Table:
+_COLUMNS = ("id", "state", "events", "ev/s", "last s", "min s", "s(k,h)", "margin",
+            "|eta-v|", "f_i(t_k)", "misses", "p50 µs", "p99 µs")
+#: the columns left out on narrower terminals, least important first
+_DROP = ("p50 µs", "ev/s", "f_i(t_k)", "last s")
+_STATE = {"running": "run", "waiting": "wait"}
+
+
+def _columns(width: int) -> tuple[str, ...]:
+    cols = list(_COLUMNS)
+    need = 118
+    for c in _DROP:
+        if width >= need:
+            break
+        cols.remove(c)
+        need -= 11
+    return tuple(cols)
+
+
+def _cells(r: FollowerRow, none: str) -> dict[str, str]:
+    def f(x: float | None, spec: str) -> str:
+        return _fmt(x, spec, none)
+
+    return {"id": str(r.id), "state": _STATE.get(r.state, r.state), "events": str(r.events),
+            "ev/s": f(r.rate, ".3g"), "last s": f(r.last_step, "d"),
+            "min s": f(r.min_step, "d"), "s(k,h)": f(r.bound, ".4g"),
+            "margin": f(r.margin, ".4g"), "|eta-v|": f(r.error, ".2e"),
+            "f_i(t_k)": f(r.threshold, ".2e"), "misses": str(r.misses),
+            "p50 µs": f(r.lat_p50_us, ".0f"), "p99 µs": f(r.lat_p99_us, ".0f")}
+
+
+def _table(s: Snapshot, rows: list[FollowerRow], hidden: list[FollowerRow], v: ViewOptions,
+           width: int) -> Table:
     period_us = s.h * s.time_scale * 1e6 if s.time_scale else None
     t = Table(box=box.ASCII if v.ascii else box.SIMPLE_HEAD, expand=True, pad_edge=False,
+              show_edge=False,
               title=f"followers — sorted by {v.sort}{' (reversed)' if v.reverse else ''}"
                     f"{', needing attention only' if v.problems_only else ''}",
               title_justify="left", title_style="bold")
-    for col in ("id", "state", "events", "ev/s", "last s", "min s", "s(k,h)", "margin",
-                "|eta-v|", "f_i(t_k)", "misses", "p50 µs", "p99 µs"):
-        t.add_column(col, justify="left" if col == "state" else "right", no_wrap=True)
+    cols = _columns(width)
+    for col in cols:
+        name = col.replace("µ", "u") if v.ascii else col
+        t.add_column(name, justify="left" if col == "state" else "right", no_wrap=True)
     for r in rows:
-        style = LEVELS[row_level(r, period_us)]
-        t.add_row(str(r.id), r.state, str(r.events), _fmt(r.rate, ".3g"),
-                  _fmt(r.last_step, "d"), _fmt(r.min_step, "d"), _fmt(r.bound, ".4g"),
-                  _fmt(r.margin, ".4g"), _fmt(r.error, ".2e"), _fmt(r.threshold, ".2e"),
-                  str(r.misses), _fmt(r.lat_p50_us, ".0f"), _fmt(r.lat_p99_us, ".0f"),
-                  style=style)
+        cells = _cells(r, "-" if v.ascii else "—")
+        t.add_row(*(cells[c] for c in cols), style=LEVELS[row_level(r, period_us)])
     if hidden:
-        t.caption = f"… and {hidden} more followers not shown (no problem among them)" \
-            if not any(_needs_attention(r) for r in rows[-1:]) or v.problems_only \
-            else f"… and {hidden} more followers not shown"
+        bad = sum(1 for r in hidden if _needs_attention(r))
+        t.caption = f"… and {len(hidden)} more followers not shown" + (
+            f" ({bad} need attention: press f)" if bad else " (no problem among them)")
     return t
 
 
@@ -182,15 +225,36 @@ def _strip(s: Snapshot, rows: list[FollowerRow], width: int, v: ViewOptions) -> 
             c = int((k - lo) / per)
             if 0 <= c < cols:
                 line[c] = mark
-        out.append(Text(f"{r.id:>5} |", style="dim") + Text("".join(line),
-                                                             style=LEVELS["ok"]))
+        out.append(_line((f"{r.id:>5} |", "dim"), ("".join(line), LEVELS["ok"])))
     return out
+
+
+_ASCII = str.maketrans({"×": "x", "—": "-", "…": "...", "→": "->", "µ": "u", "−": "-"})
+
+
+def _ascii(parts: list[RenderableType]) -> list[RenderableType]:
+    for p in parts:
+        if isinstance(p, Text):
+            p.plain = p.plain.translate(_ASCII)
+        elif isinstance(p, Table):
+            if isinstance(p.title, str):
+                p.title = p.title.translate(_ASCII)
+            if isinstance(p.caption, str):
+                p.caption = p.caption.translate(_ASCII)
+    return parts
 
 
 def render(s: Snapshot, *, width: int = 120, height: int = 40,
            view: ViewOptions | None = None) -> RenderableType:
-    """One frame of the dashboard for a ``width`` × ``height`` terminal."""
+    """One frame of the dashboard for a ``width`` × ``height`` terminal (``view.ascii``: ASCII
+    characters only)."""
     v = view or ViewOptions()
+    if v.ascii:
+        return Group(*_ascii(list(_render(s, width, height, v).renderables)))
+    return _render(s, width, height, v)
+
+
+def _render(s: Snapshot, width: int, height: int, v: ViewOptions) -> Group:
     if v.help:
         return Group(*_header(s, v, width), Text(""), Text(HELP))
     rows = list(s.rows)
@@ -199,29 +263,28 @@ def render(s: Snapshot, *, width: int = 120, height: int = 40,
     rows.sort(key=_SORT.get(v.sort, _attention), reverse=v.reverse)
     strip_rows = max(0, min(6, (height - 24) // 3))
     alerts = list(s.alerts[:3 if height >= 30 else 1])
-    fixed = 4 + 5 + 2 + (strip_rows + 1 if strip_rows else 0) + len(alerts) + 2
+    fixed = 6 + 3 + 2 + (strip_rows + 1 if strip_rows else 0) + len(alerts) + 2
     fit = max(1, height - fixed)
-    shown, hidden = rows[:fit], max(0, len(rows) - fit)
-    parts: list[RenderableType] = [*_header(s, v, width), _table(s, shown, hidden, v)]
+    shown, hidden = rows[:fit], rows[fit:]
+    parts: list[RenderableType] = [*_header(s, v, width), _table(s, shown, hidden, v, width)]
     spark_w = max(10, width - 40)
     err = s.error_trend
     e_txt = f"  {_fmt(err[0] if err else None, '.2e')} → {_fmt(err[-1] if err else None, '.2e')}" \
             f" (min {_fmt(min(err) if err else None, '.2e')}, max " \
             f"{_fmt(max(err) if err else None, '.2e')})"
-    parts.append(Text.assemble(("max |eta-v| ", "bold"),
-                               (sparkline(err, spark_w, log=True, ascii=v.ascii), "cyan"),
-                               e_txt))
+    parts.append(_line(("max |eta-v| ", "bold"),
+                       (sparkline(err, spark_w, log=True, ascii=v.ascii), "cyan"), e_txt))
     bc = s.broadcast_trend
-    parts.append(Text.assemble(("broadcasts  ", "bold"),
-                               (sparkline(list(map(float, bc)), spark_w, ascii=v.ascii),
-                                "cyan"), f"  {bc[-1] if bc else 0} so far"))
+    parts.append(_line(("broadcasts  ", "bold"),
+                       (sparkline(list(map(float, bc)), spark_w, ascii=v.ascii), "cyan"),
+                       f"  {bc[-1] if bc else 0} so far"))
     if strip_rows:
         parts += _strip(s, shown[:strip_rows], width, v)
     now = s.wall
     for a in alerts:
         ago = max(0.0, now - a.wall)
-        parts.append(Text(f"{time.strftime('%H:%M:%S', time.localtime(a.wall))} "
-                          f"({ago:.0f} s ago) {a.text}", style=LEVELS[a.level]))
+        parts.append(_line((f"{time.strftime('%H:%M:%S', time.localtime(a.wall))} "
+                            f"({ago:.0f} s ago) {a.text}", LEVELS[a.level])))
     keys = "q quit  p pause  s save  , . sort  r reverse  f problems  x clear  h help"
     parts.append(Text(v.message or keys, style="dim"))
     return Group(*parts)

@@ -215,9 +215,8 @@ class DashboardModel:
                 self._known_dead.add(i)
                 self._alert("critical", f"follower {i} left the swarm at step {k}")
             misses = t.late if t is not None else 0
-            if misses > self._misses_seen[i]:
-                self._alert("warning", f"follower {i}: {misses - self._misses_seen[i]} late "
-                                       f"message(s), {misses} in all")
+            if misses and misses >= 2 * self._misses_seen[i]:    # the first, then doublings
+                self._alert("warning", f"follower {i}: {misses} late message(s) so far")
                 self._misses_seen[i] = misses
             time_s = k * p.h
             rows.append(FollowerRow(

@@ -276,9 +276,9 @@ def render_report(report: dict[str, Any]) -> Any:
                     f(fo.get("min_margin"), ".3f"), f(fo.get("violations"), "d"),
                     f(fo.get("late_min_step"), "d"), f(r["s_star"], ".3f"))
 
-    err = Table(title="estimation error max_i |eta_i(t) - v(t)|", title_justify="left")
+    err = Table(title="error over time", title_justify="left")
     err.add_column("t", justify="right")
-    err.add_column("error", justify="right")
+    err.add_column("max_i |eta_i - v|", justify="right")
     for t, e in zip(r["error"]["t"], r["error"]["max"], strict=True):
         err.add_row(f"{t:.4g}", f"{e:.3e}")
     return Group(head, per, err)
