@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import io
 
 import numpy as np
 import pytest
@@ -88,7 +89,7 @@ def test_replay_ends_where_the_run_ended(live):
 
 
 def _text(s: Snapshot, w: int, h: int, view: ViewOptions | None = None) -> str:
-    c = Console(width=w, height=h, record=True, color_system=None, file=open("/dev/null", "w"))
+    c = Console(width=w, height=h, record=True, color_system=None, file=io.StringIO())
     c.print(render(s, width=w, height=h, view=view))
     return c.export_text()
 
