@@ -64,6 +64,9 @@ class SwarmMonitor:
         self.heard = 0            # event broadcasts received (any thread increments)
         self.invalid = 0
         self.start: StartMessage | None = None
+        #: set by a live view once it is up: the runner waits for it (a while) before it
+        #: launches the agents, so the view sees the run from t0
+        self.viewer_ready = asyncio.Event()
 
     @property
     def changed(self) -> asyncio.Event:

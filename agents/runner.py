@@ -42,6 +42,7 @@ from etswarm.protocol.problem import Problem
 
 from .bridge import LoopBridge
 from .clock import Clock
+from .lifecycle import wait_first
 from .monitor import SwarmMonitor, gather_chunks
 from .records import RunDirectory
 from .supervise import Launcher
@@ -53,6 +54,8 @@ __all__ = ["RunConfig", "RunProgress", "SwarmRun", "SwarmError", "Runner", "AGEN
 
 #: a row of ``wire.csv``: kind, sender, step, index, bytes, send_ns, recv_ns
 WireRow = tuple[str, int, int, int, int, int, int]
+#: a live view has this long to be up before the agents are launched anyway
+VIEW_WAIT_S = 10.0
 #: the plan is served in query replies of at most this many bytes
 PLAN_CHUNK = 32 * 1024
 #: agents wait this much longer than the runner for readiness: the runner, which sees the
@@ -306,6 +309,7 @@ class Runner:
             t.token(self._k("alive", RUNNER))
             if self.view is not None:
                 view = asyncio.ensure_future(self.view(watch))
+                await wait_first(watch.viewer_ready, view, timeout=VIEW_WAIT_S)
             t_launch = self._now()
             self.launch([i for i in self.ids if i not in cfg.remote])
             self.timings["spawn_s"] = self._now() - t_launch

@@ -12,8 +12,12 @@ a terminal (not with ``--json`` or ``--no-dashboard``; see :mod:`.dashboard`). L
 from __future__ import annotations
 
 import argparse
+import asyncio
+import json
+import os
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +26,8 @@ from etswarm.agents.monitor import SwarmMonitor
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.agents.swarm import run_swarm
 from etswarm.protocol.errors import SpecError
-from etswarm.protocol.theory.bounds import theorem3_bound
+from etswarm.protocol.theory.bound_io import bound_to_dict
+from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 
 from .argtypes import positive_float, positive_int
 from .jsonout import dumps
@@ -124,15 +129,35 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+async def wait_readable(fd: int) -> None:
+    """Until ``fd`` (a pipe) has a byte or is closed."""
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+    loop.add_reader(fd, lambda: done.done() or done.set_result(None))
+    try:
+        await done
+    finally:
+        loop.remove_reader(fd)
+
+
 def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = False,
-                    stdout: Any = None) -> subprocess.Popen[bytes]:
+                    stdout: Any = None, bound: InterEventBound | None = None,
+                    ready_fd: int | None = None) -> subprocess.Popen[bytes]:
     """``etswarm watch`` of this run as a background child on this terminal (or ``stdout``):
-    it joins as a passive watcher, shows the dashboard, and exits when the run ends."""
+    it joins as a passive watcher, shows the dashboard, and exits when the run ends. ``bound``
+    (already computed here) is handed over in a file, so it is not computed twice."""
     argv = [sys.executable, "-m", "etswarm", "watch", "--run-id", run_id, "--connect", endpoint,
             "--listen", listen, "--until-done", "--background"]
     if ascii:
         argv.append("--ascii")
-    return subprocess.Popen(argv, stdout=stdout, stderr=subprocess.DEVNULL if stdout else None)
+    if bound is not None:
+        with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+            json.dump(bound_to_dict(bound), f)
+        argv += ["--bound-file", f.name]
+    if ready_fd is not None:
+        argv += ["--ready-fd", str(ready_fd)]
+    return subprocess.Popen(argv, stdout=stdout, stderr=subprocess.DEVNULL if stdout else None,
+                            pass_fds=() if ready_fd is None else (ready_fd,))
 
 
 def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
@@ -155,9 +180,16 @@ def run(args: argparse.Namespace) -> int:
     dashboards: list[subprocess.Popen[bytes]] = []
 
     async def view(monitor: SwarmMonitor) -> None:
-        # the dashboard is a watcher process at the lowest CPU priority, on this terminal
+        # the dashboard is a watcher process at the lowest CPU priority, on this terminal;
+        # it says (on a pipe) when it has joined, and the agents are launched then
+        r, w = os.pipe()
         dashboards.append(spawn_dashboard(monitor.run_id, monitor.endpoint,
-                                          listen=opts.config.agent_listen, ascii=opts.ascii))
+                                          listen=opts.config.agent_listen, ascii=opts.ascii,
+                                          bound=bound, ready_fd=w))
+        os.close(w)
+        await wait_readable(r)
+        os.close(r)
+        monitor.viewer_ready.set()
 
     if opts.config.remote:
         print(f"etswarm: waiting for agents {', '.join(map(str, opts.config.remote))} to join "

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import os
 import sys
 import time
@@ -28,6 +29,7 @@ from etswarm.agents.monitor import SwarmMonitor, fetch_start, join_run
 from etswarm.agents.zenoh_config import LOOPBACK_ANY_PORT, make_config
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.keys import RUNNER, valid_run_id
+from etswarm.protocol.theory.bound_io import bound_from_dict
 
 from .argtypes import positive_float
 from .dashboard_state import Snapshot
@@ -50,6 +52,8 @@ class WatchOptions:
     ascii: bool
     until_done: bool = False
     background: bool = False
+    bound_file: Path | None = None
+    ready_fd: int | None = None
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> WatchOptions:
@@ -63,7 +67,8 @@ class WatchOptions:
         return cls(Path(a.run_dir) if a.run_dir else None, a.run_id, list(a.connect or []),
                    list(a.listen or [LOOPBACK_ANY_PORT]), a.mode, a.speed, a.timeout,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.json, a.ascii,
-                   a.until_done, a.background)
+                   a.until_done, a.background, Path(a.bound_file) if a.bound_file else None,
+                   a.ready_fd)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -91,6 +96,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     # set by 'etswarm run' when it shows its dashboard through a watcher process
     p.add_argument("--until-done", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--background", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--bound-file", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--ready-fd", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
@@ -117,6 +124,10 @@ async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
         assert opts.run_id is not None
         monitor, problem, _ = await join_run(transport, opts.run_id, timeout=opts.timeout)
         ended = monitor.presence.gone("alive", RUNNER)
+        if opts.ready_fd is not None:          # 'etswarm run' waits for its dashboard
+            with contextlib.suppress(OSError):
+                os.write(opts.ready_fd, b"1")
+                os.close(opts.ready_fd)
 
         async def learn_start() -> None:
             while monitor.start is None and not ended.is_set():
@@ -129,7 +140,7 @@ async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
                 from .dashboard_live import LiveDashboard
 
                 dash = LiveDashboard(problem, source="live" if opts.until_done else "watch",
-                                     ascii=opts.ascii)
+                                     ascii=opts.ascii, bound=_read_bound(opts.bound_file))
                 view = asyncio.ensure_future(dash.run(monitor))
                 stop = (dash.quit, view, ended) if opts.until_done else (dash.quit, view)
                 await wait_first(*stop)  # type: ignore[arg-type]
@@ -179,6 +190,18 @@ async def _replay(opts: WatchOptions) -> None:
         return frame
 
     await dash.run(rep.monitor, model=rep.model, snap=snap)
+
+
+def _read_bound(path: Path | None) -> Any:
+    """The bound handed over by 'etswarm run' (the file is removed), or "compute"."""
+    if path is None:
+        return "compute"
+    try:
+        data = json.loads(path.read_text())
+        path.unlink()
+        return bound_from_dict(data)
+    except (OSError, ValueError, TypeError):
+        return "compute"
 
 
 def _background() -> None:

@@ -180,6 +180,7 @@ class LiveDashboard:
         elif model is None:
             self.model.set_bound(self.bound, bound_note(self.bound))  # type: ignore[arg-type]
         take = snap or (lambda: self.model.snapshot(self.clock()))  # type: ignore[union-attr]
+        monitor.viewer_ready.set()
         keys = KeyReader(self.on_key) if self.keys else contextlib.nullcontext()
         try:
             with keys, Live(console=self.console, screen=self.console.is_terminal,
