@@ -1,4 +1,9 @@
-"""Figures (matplotlib, Agg backend): the (h, mu) feasibility map and simulation plots."""
+"""The figures of ``analyze --plot``, ``simulate --plot`` and a swarm's ``report.png``.
+
+``etswarm plot`` (:mod:`etswarm.scenarios.cmd_plot`) makes the paper's figures with
+:mod:`~etswarm.scenarios.plots_theory`, :mod:`~etswarm.scenarios.plots_sim` and
+:mod:`~etswarm.scenarios.plots_swarm`; :func:`feasibility_map` is its map as one file.
+"""
 
 from __future__ import annotations
 
@@ -11,8 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from etswarm.protocol.spectra import Spectra  # noqa: E402
-from etswarm.protocol.theory.gains import optimal_gain, rho_at  # noqa: E402
-from etswarm.protocol.theory.sampling import gain_interval, pair_geometry  # noqa: E402
+
+from .figstyle import PNG_DPI, SINGLE, paper_style  # noqa: E402
+from .plots_theory import draw_map, map_data  # noqa: E402
 
 __all__ = ["feasibility_map", "simulation_figure"]
 
@@ -20,36 +26,19 @@ __all__ = ["feasibility_map", "simulation_figure"]
 def feasibility_map(spectra: Spectra, h0: float, h1: float, path: str | Path, *,
                     mark: tuple[float, float] | None = None, title: str = "",
                     n_h: int = 600, n_mu: int = 400, mu_max: float | None = None) -> Path:
-    r"""Colour :math:`\rho(F(\mu))` over the :math:`(h, \mu)` plane where it is < 1 (Theorem 1),
-    with the interval ends :math:`\underline\mu(h), \bar\mu(h)` and :math:`\mu^*(h)`."""
-    hs = np.linspace(h0, h1, n_h)
-    geo = pair_geometry(spectra, hs)
-    lo, hi, feas = gain_interval(geo)
-    og = optimal_gain(geo)
-    finite_hi = hi[feas & np.isfinite(hi)]
-    top = mu_max or (float(np.percentile(finite_hi, 95)) * 2 if finite_hi.size else 10.0)
-    if mark is not None:
-        top = max(top, 2 * mark[1])
-    bottom = top * 1e-4
-    mus = np.geomspace(bottom, top, n_mu)  # log scale: the interval ends vary over decades
-    rho = rho_at(geo, mus[:, None])  # (n_mu, n_h)
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
-    img = np.where(rho < 1, rho, np.nan)
-    vmin = float(np.nanmin(img)) if np.isfinite(img).any() else 0.0
-    mesh = ax.pcolormesh(hs, mus, img, shading="auto", cmap="viridis", vmin=vmin, vmax=1)
-    fig.colorbar(mesh, ax=ax, label=r"$\rho(F(\mu))$ where $< 1$")
-    ax.plot(hs, np.where(feas, lo, np.nan), "w-", lw=1, label=r"$\underline{\mu}(h)$")
-    ax.plot(hs, np.where(feas, hi, np.nan), "w--", lw=1, label=r"$\bar{\mu}(h)$")
-    ax.plot(hs, np.where(feas, og.mu, np.nan), "r-", lw=1, label=r"$\mu^*(h)$")
-    if mark is not None:
-        ax.plot([mark[0]], [mark[1]], "k*", ms=12, mec="w", label="scenario (h, mu)")
-    ax.set_xlabel("sampling period h")
-    ax.set_ylabel(r"gain $\mu$")
-    ax.set_yscale("log")
-    ax.set_ylim(bottom, top)
-    ax.set_title(title or "Feasibility map (Theorem 1)")
-    ax.legend(loc="upper right", fontsize=8)
-    return _save(fig, path)
+    r"""The :math:`(h, \mu)` map of ``etswarm plot map`` (paper Figs. 3, 6) as one file at
+    ``path`` (its suffix picks the format): :math:`\rho(F(\mu)) < 1` coloured (Theorem 1),
+    the pathological ``h`` hatched, :math:`\underline\mu(h), \bar\mu(h)` and
+    :math:`\mu^*(h)` drawn over it."""
+    data = map_data(spectra, h0, h1, name=title or "feasibility map", mark=mark, n_h=n_h,
+                    n_mu=n_mu, mu_max=mu_max)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with paper_style():
+        fig = draw_map(data, width=SINGLE)
+        fig.savefig(path, dpi=PNG_DPI)
+        plt.close(fig)
+    return path
 
 
 def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.ndarray],
@@ -68,8 +57,8 @@ def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.nda
         k = np.arange(len(t))
         a2.plot(k * h, bound, "k-", lw=1, label="s(k,h) (Theorem 3)")
     a2.set_yscale("log")
-    a2.set_xlabel("t")
-    a2.set_ylabel("inter-event steps")
+    a2.set_xlabel("t (s)")
+    a2.set_ylabel("inter-event steps (steps of h)")
     a2.legend(fontsize=7, ncol=4)
     fig.suptitle(title)
     return _save(fig, path)
