@@ -19,6 +19,7 @@ __all__ = ["main", "entry", "COMMAND_MODULES"]
 COMMAND_MODULES = [
     "etswarm.scenarios.cmd_analyze",
     "etswarm.scenarios.cmd_simulate",
+    "etswarm.scenarios.cmd_plot",
     "etswarm.scenarios.cmd_run",
     "etswarm.scenarios.cmd_agent",
 ]
