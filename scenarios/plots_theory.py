@@ -154,8 +154,10 @@ def draw_map(d: MapData, *, width: float = SINGLE) -> Figure:
         Line2D([], [], color=LO_COLOR, lw=lw, ls=(0, (4, 1.5)),
                label=r"$\underline{\mu}(h)$, lower end (13)" if lo_visible else
                r"$\underline{\mu}(h) = 0$ (not on a log axis)"),
-        Line2D([], [], color=OPT_COLOR, lw=1.0, ls=(0, (1, 1)), label=r"$\mu^*(h)$, optimal gain"),
-        Patch(facecolor="0.82", edgecolor="0.55", hatch="////", lw=0, label="pathological $h$")]
+        Line2D([], [], color=OPT_COLOR, lw=1.0, ls=(0, (1, 1)), label=r"$\mu^*(h)$, optimal gain")]
+    if d.bands or d.isolated:
+        handles.append(Patch(facecolor="0.82", edgecolor="0.55", hatch="////", lw=0,
+                             label="pathological $h$"))
     if d.mark is not None:
         ax.plot([d.mark[0]], [d.mark[1]], marker="*", ms=9, color="white", mec="black",
                 mew=0.8, ls="none", zorder=5)
