@@ -158,6 +158,22 @@ def errors_table(panels: Sequence[ErrorPanel]) -> Table:
     return Table(tuple(head), tuple(cols))
 
 
+def _legend_corner(p: ErrorPanel) -> str:
+    """Where the curves are not: a growing error leaves the upper left free, a decaying one the
+    upper right (an overflow note takes the upper left, so its legend goes lower right)."""
+    if p.note:
+        return "lower right"
+    e = p.error[np.isfinite(p.error).all(axis=1)]
+    if e.shape[0] < 2:
+        return "best"
+    first, last = float(e[0].max()), float(e[-1].max())
+    if last > 10 * first:
+        return "upper left"
+    if last < first / 10:
+        return "upper right"
+    return "best"
+
+
 def draw_errors(panels: Sequence[ErrorPanel], *, width: float | None = None) -> Figure:
     r"""One log-scale panel of :math:`\|\eta_i(t_k) - v(t_k)\|` per scenario."""
     fig, axes = _grid(len(panels), width)
@@ -177,8 +193,7 @@ def draw_errors(panels: Sequence[ErrorPanel], *, width: float | None = None) -> 
         ax.set_ylabel(r"$\|\eta_i(t_k) - v(t_k)\|$")
         ax.set_title(f"{p.name}\nh = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)}\n{p.verdict}",
                      fontsize=7)
-        ax.legend(ncol=1 if p.note or p.error.shape[1] < 3 else 2,
-                  loc="lower right" if p.note else "best")
+        ax.legend(ncol=1 if p.note or p.error.shape[1] < 3 else 2, loc=_legend_corner(p))
         if p.note:  # only a divergent run overflows: its upper left corner is empty
             ax.text(0.03, 0.97, p.note, transform=ax.transAxes, fontsize=6.5, va="top",
                     color="#a00000",
