@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -273,3 +274,19 @@ def test_bad_input_exits_2_with_one_line(capsys: pytest.CaptureFixture[str],
         assert "Traceback" not in cap.err
     assert not list(tmp_path.glob("*.png"))
     shutil.rmtree(tmp_path / "half-run")
+
+
+def test_docs_figures_exist_and_their_commands_name_real_files() -> None:
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    text = (docs / "figures.md").read_text()
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(images) >= 12
+    for rel in images:
+        png = docs / rel
+        assert png.is_file(), png
+        assert png.with_suffix(".svg").is_file(), png
+        assert png.read_bytes()[:8] == PNG_SIGNATURE
+    for line in text.splitlines():
+        if line.startswith("$E plot") and "--out docs/figures/" in line:
+            stem = line.split("--out ")[1].split()[0]
+            assert (docs.parent / f"{stem}.png").is_file(), stem
