@@ -292,7 +292,7 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
             sub = (f"α = {fmt_num(p.alpha or 0.0)}, $\\gamma e^{{\\alpha h}}$ = {p.x:.6f} "
                    f"${rel}$ 1" + ("" if p.s_star is not None else ": $s(k,h) \\to 0$"))
         else:
-            sub = p.reason
+            sub = "Theorem 3 does not apply (f_i has no envelope (30))"
         ax.set_title(f"{p.name} (h = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)})\n{sub}",
                      fontsize=7.5)
         if p.note:
