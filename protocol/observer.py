@@ -17,7 +17,10 @@ Conventions (see ``docs/conventions.md``):
 * at :math:`t_k`, :math:`k \ge 1`, follower :math:`i` fires iff
   :math:`\|\eta_i(t_k) - \hat\eta_i(t_k^-)\| > f_i(t_k)` (strict); then
   :math:`\hat\eta_i(t_k) = \eta_i(t_k)` and it broadcasts :math:`(i, k, l, \eta_i(t_k))`;
-* followers adjacent to the leader receive :math:`v(t_k)` at every step.
+* followers adjacent to the leader receive :math:`v(t_k)` at every step;
+* with a keepalive of ``M`` steps (``docs/faults.md``; not in the paper), a follower that has
+  not broadcast for ``M`` steps broadcasts anyway (a *forced* event: same reset, same message),
+  so a lost broadcast misleads its neighbours for at most ``M`` steps. ``M = 0``: off.
 
 A step is three calls, in order: :meth:`FollowerObserver.decide` (trigger, maybe a broadcast),
 :meth:`FollowerObserver.receive` for each neighbour broadcast of this step (and the leader's
@@ -42,13 +45,16 @@ __all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator"]
 class Broadcast:
     """An event of follower ``sender`` at step ``step``: its ``index``-th event, value ``eta``.
 
-    ``sender = 0`` is a leader sample :math:`v(t_k)` (``index`` = ``step``).
+    ``sender = 0`` is a leader sample :math:`v(t_k)` (``index`` = ``step``). ``forced``: not
+    the trigger (4) but a keepalive or a rejoin made it (it never crosses the wire: a receiver
+    treats every broadcast alike).
     """
 
     sender: int
     step: int
     index: int
     eta: np.ndarray
+    forced: bool = False
 
 
 class LeaderGenerator:
@@ -78,7 +84,7 @@ class FollowerObserver:
 
     def __init__(self, agent_id: int, in_neighbours: Mapping[int, float], *, E: np.ndarray,
                  Phi: np.ndarray, gain: float, trigger: Trigger, h: float, eta0: np.ndarray,
-                 initial: Mapping[int, np.ndarray] | None = None):
+                 initial: Mapping[int, np.ndarray] | None = None, keepalive: int = 0):
         if agent_id < 1:
             raise ValueError(f"follower ids start at 1, got {agent_id}")
         self.id = agent_id
@@ -87,6 +93,7 @@ class FollowerObserver:
         self.gain = float(gain)  # mu * d_i
         self.trigger = trigger
         self.h = float(h)
+        self.keepalive = int(keepalive)
         self.neighbours = tuple(sorted(in_neighbours))
         self.weights = np.array([in_neighbours[j] for j in self.neighbours], dtype=float)
         self._row = {j: r + 1 for r, j in enumerate(self.neighbours)}  # row 0 is own predictor
@@ -104,22 +111,33 @@ class FollowerObserver:
         self.k = 0
         self.events = 0  # index of the next event l
         self.late = 0    # broadcasts applied after their step (rolled forward)
+        self.forced = 0  # broadcasts made by the keepalive (or a rejoin), not the trigger
+        self.force_next = False  # the next decision broadcasts whatever the trigger says
         self._decided = False
 
     # -- the three calls of one step ---------------------------------------------------------
     def decide(self) -> Broadcast | None:
-        """Evaluate the trigger at :math:`t_k`; on an event reset the own predictor, return it."""
+        """Evaluate the trigger at :math:`t_k`; on an event reset the own predictor, return it.
+
+        Also broadcasts (``forced``) when the keepalive is due (``M`` steps since the last own
+        broadcast) or after :meth:`resume`."""
         if self._decided:
             raise RuntimeError(f"follower {self.id}: decide() called twice at step {self.k}")
         self._decided = True
-        if self.k > 0:
+        forced = False
+        if self.k > 0 and not self.force_next:
             gap = float(np.linalg.norm(self.eta - self.pred[0]))
             if not gap > float(self.trigger.threshold(self.k * self.h)):
-                return None
+                if not (self.keepalive and self.k - self.pred_step[0] >= self.keepalive):
+                    return None
+                forced = True
+        elif self.force_next:
+            forced, self.force_next = True, False
         self.pred[0] = self.eta
         self.pred_step[0] = self.k
-        b = Broadcast(self.id, self.k, self.events, self.eta.copy())
+        b = Broadcast(self.id, self.k, self.events, self.eta.copy(), forced)
         self.events += 1
+        self.forced += forced
         return b
 
     def receive(self, b: Broadcast) -> bool:
@@ -151,6 +169,51 @@ class FollowerObserver:
         self.eta = self.E @ self.eta + self.Phi @ (self.gain * rel)
         self.pred = self.pred @ self.E.T
         self.k += 1
+        self._decided = False
+
+    # -- a rejoin after a death (docs/faults.md) ---------------------------------------------
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The whole state at :math:`t_k` (before the decision), as arrays (a checkpoint)."""
+        return {"k": np.array(self.k), "eta": self.eta.copy(), "pred": self.pred.copy(),
+                "pred_step": self.pred_step.copy(), "events": np.array(self.events)}
+
+    def restore(self, snap: Mapping[str, np.ndarray]) -> None:
+        """Back to a :meth:`snapshot` (taken by this follower, maybe in another process)."""
+        if np.shape(snap["pred"]) != self.pred.shape:
+            raise ValueError(f"follower {self.id}: the checkpoint has predictors of shape "
+                             f"{np.shape(snap['pred'])}, expected {self.pred.shape}")
+        self.k = int(snap["k"])
+        self.eta = np.array(snap["eta"], dtype=float)
+        self.pred = np.array(snap["pred"], dtype=float)
+        self.pred_step = np.array(snap["pred_step"], dtype=np.int64)
+        self.events = int(snap["events"])
+        self._decided = False
+
+    def resume(self, k: int, predictions: Mapping[int, tuple[np.ndarray, int]]) -> None:
+        r"""Rejoin at step ``k >= self.k`` after being dead since ``self.k``.
+
+        The own estimate and every predictor run open loop over the gap,
+        :math:`\eta_i(t_k) = E^{k-k_d}\eta_i(t_{k_d})`; ``predictions[j] = (x, l)`` then sets
+        in-neighbour ``j``'s predictor to :math:`\hat\eta_j(t_k) = x`, the value ``j`` itself
+        holds, whose last broadcast was at step ``l`` (later broadcasts of ``j`` still apply).
+        The next decision broadcasts (forced), and the event index jumps to ``k`` (indices stay
+        increasing, ``l <= k``, across the gap).
+        """
+        if k < self.k:
+            raise ValueError(f"follower {self.id}: cannot resume at step {k} < {self.k}")
+        if k > self.k:
+            Em = np.linalg.matrix_power(self.E, k - self.k)
+            self.eta = Em @ self.eta
+            self.pred = self.pred @ Em.T
+        for j, (x, last) in predictions.items():
+            row = self._row.get(j)
+            if row is None:
+                raise ValueError(f"follower {self.id}: {j} is not an in-neighbour")
+            self.pred[row] = np.asarray(x, dtype=float)
+            self.pred_step[row] = last
+        self.k = k
+        self.events = max(self.events, k)
+        self.force_next = True
         self._decided = False
 
     # -- views ---------------------------------------------------------------------------------

@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import SpecError
+from .faults import FaultPlan
 from .graph import Topology
 from .observer import FollowerObserver, LeaderGenerator
 from .triggers import TRIGGER_KINDS, ExponentialEnvelope, Trigger, exponential_envelope
@@ -76,19 +77,24 @@ class Problem:
     eta0: np.ndarray              # (N, n)
     steps: int
     bound_alpha: float | None = None   # rate of the envelope (30), if the scenario fixes one
+    keepalive: int = 0            # broadcast at least every M steps (0: off; docs/faults.md)
+    faults: FaultPlan = FaultPlan()   # injected faults of a run (docs/faults.md)
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
     def from_arrays(cls, S: object, topology: Any, *, h: float, mu: float, d: object = None,
                     triggers: Trigger | Sequence[Trigger], v0: object, eta0: object,
                     steps: int, name: str = "problem",
-                    bound_alpha: float | None = None) -> Problem:
+                    bound_alpha: float | None = None, keepalive: int = 0,
+                    faults: FaultPlan | None = None) -> Problem:
         """Validate the arguments and discretise once.
 
         ``topology`` has ``A`` (N×N, dense or ``scipy.sparse``) and ``a0`` (N,), e.g. a
         :class:`~etswarm.protocol.graph.Topology`; ``triggers`` is one
         :class:`~etswarm.protocol.triggers.Trigger` or one per follower; ``eta0`` broadcasts to
-        (N, n); ``d`` defaults to ones. Raises :class:`SpecError` naming the argument.
+        (N, n); ``d`` defaults to ones; ``keepalive`` (steps, 0: off) and ``faults`` are the
+        run's keepalive and injected faults (``docs/faults.md``). Raises :class:`SpecError`
+        naming the argument.
         """
         from .discretize import zoh  # scipy: only where a problem is built, not loaded
 
@@ -122,10 +128,17 @@ class Problem:
                             field="eta0")
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
             raise SpecError(f"must be an integer >= 0, got {steps!r}", field="steps")
+        if isinstance(keepalive, bool) or not isinstance(keepalive, (int, np.integer)) \
+                or keepalive < 0:
+            raise SpecError(f"must be an integer number of steps >= 0 (0: off), got "
+                            f"{keepalive!r}", field="keepalive")
+        faults = faults or FaultPlan()
+        faults.validate(N, int(steps))
         return cls(name=str(name), S=_frozen(S.copy()), E=_frozen(E), Phi=_frozen(Phi),
                    h=float(h), mu=float(mu), topology=topology, d=_frozen(dv.copy()),
                    triggers=trs, v0=_frozen(v.copy()), eta0=_frozen(X), steps=int(steps),
-                   bound_alpha=None if bound_alpha is None else float(bound_alpha))
+                   bound_alpha=None if bound_alpha is None else float(bound_alpha),
+                   keepalive=int(keepalive), faults=faults)
 
     @classmethod
     def from_scenario(cls, scenario: Any, *, h: float | None = None, mu: float | None = None,
@@ -138,7 +151,9 @@ class Problem:
                                mu=scenario.observer.mu, d=scenario.gains(),
                                triggers=scenario.triggers(), v0=scenario.v0(),
                                eta0=scenario.eta0(), steps=scenario.run.steps,
-                               name=scenario.name, bound_alpha=scenario.trigger.bound_alpha)
+                               name=scenario.name, bound_alpha=scenario.trigger.bound_alpha,
+                               keepalive=scenario.trigger.keepalive or 0,
+                               faults=scenario.fault_plan())
 
     def with_steps(self, steps: int) -> Problem:
         """The same model over another horizon (nothing is recomputed)."""
@@ -184,7 +199,8 @@ class Problem:
         initial = {j: self.v0 if j == 0 else self.eta0[j - 1] for j in nbrs}
         return FollowerObserver(i, nbrs, E=self.E, Phi=self.Phi,
                                 gain=float(self.gains[i - 1]), trigger=self.triggers[i - 1],
-                                h=self.h, eta0=self.eta0[i - 1], initial=initial)
+                                h=self.h, eta0=self.eta0[i - 1], initial=initial,
+                                keepalive=self.keepalive)
 
     def leader(self) -> LeaderGenerator:
         return LeaderGenerator(self.E, self.v0)
@@ -235,7 +251,8 @@ class Problem:
 
     @cached_property
     def digest(self) -> int:
-        """64-bit digest of the model (S, h, mu, graph, gains, triggers, v0, eta0); not steps."""
+        """64-bit digest of the model (S, h, mu, graph, gains, triggers, v0, eta0, keepalive,
+        faults); not steps."""
         hsh = hashlib.sha256()
         t = self.topology
         for arr in (self.S, np.array([self.h, self.mu]), t.indptr, t.indices, t.weights, t.a0,
@@ -245,6 +262,8 @@ class Problem:
             hsh.update(a.tobytes())
         for tr in self.triggers:
             hsh.update(f"{tr.kind}:{float(tr.sigma)!r}:{float(tr.alpha)!r};".encode())
+        if self.keepalive or self.faults:   # (absent: the digest of a plain run is unchanged)
+            hsh.update(f"keepalive:{self.keepalive};faults:{self.faults.to_json()}".encode())
         return int.from_bytes(hsh.digest()[:8], "little")
 
     # -- the plan file ----------------------------------------------------------------------------
@@ -261,6 +280,8 @@ class Problem:
             "trigger_alpha": np.array([tr.alpha for tr in self.triggers], dtype=float),
             "v0": self.v0, "eta0": self.eta0, "steps": np.array(self.steps),
             "bound_alpha": np.array(math.nan if self.bound_alpha is None else self.bound_alpha),
+            "keepalive": np.array(self.keepalive),
+            "faults": np.array(self.faults.to_json() if self.faults else ""),
         }
         buf = io.BytesIO()
         np.savez(buf, **arrays)  # type: ignore[arg-type]
@@ -289,4 +310,7 @@ class Problem:
                                                   z["a0"]),
                        d=_frozen(z["d"]), triggers=trig, v0=_frozen(z["v0"]),
                        eta0=_frozen(z["eta0"]), steps=int(z["steps"]),
-                       bound_alpha=None if math.isnan(ba) else ba)
+                       bound_alpha=None if math.isnan(ba) else ba,
+                       keepalive=int(z["keepalive"]) if "keepalive" in z.files else 0,
+                       faults=FaultPlan.from_json(str(z["faults"])) if "faults" in z.files
+                       else FaultPlan())

@@ -60,8 +60,10 @@ from pydantic import (
 )
 
 from .errors import SpecError
+from .faults import FaultPlan
 from .graph import Topology
 from .spec_errors import describe, from_pydantic, with_source
+from .spec_faults import FaultsSpec
 from .spec_sections import (
     CONFIG,
     ETA_KEYWORDS,
@@ -112,6 +114,7 @@ class Scenario(BaseModel):
     trigger: TriggerSpec
     initial: InitialSpec
     run: RunSpec
+    faults: FaultsSpec | None = None
 
     _source: str = PrivateAttr(default="<string>")
 
@@ -155,6 +158,7 @@ class Scenario(BaseModel):
                     raise SpecError(f"has length {len(row)} but system.S is {n}×{n}; give "
                                     f"{count(n, 'entry')}", field=f"initial.eta[{i}]")
         self.triggers()
+        self.fault_plan().validate(N, self.run.steps)
         return self
 
     def __eq__(self, other: object) -> bool:
@@ -214,6 +218,11 @@ class Scenario(BaseModel):
         return exponential_envelope(self.triggers(), h=self.observer.h, steps=self.run.steps,
                                     alpha=self.trigger.bound_alpha)
 
+    def fault_plan(self) -> FaultPlan:
+        """The ``[faults]`` section as a :class:`~etswarm.protocol.faults.FaultPlan` (empty if
+        there is none)."""
+        return FaultPlan() if self.faults is None else self.faults.plan()
+
     def v0(self) -> np.ndarray:
         """Initial leader state :math:`v(0)`, shape (n,)."""
         return np.array(self.initial.v, dtype=float)
@@ -235,16 +244,28 @@ class Scenario(BaseModel):
     # -- copies and serialisation -------------------------------------------------------------
 
     def with_overrides(self, *, h: float | None = None, mu: float | None = None,
-                       steps: int | None = None, seed: int | None = None) -> Scenario:
-        """A validated copy with ``observer.h``, ``observer.mu``, ``run.steps``, ``run.seed``
-        replaced where given; invalid values raise :class:`SpecError` naming the field."""
-        if h is None and mu is None and steps is None and seed is None:
+                       steps: int | None = None, seed: int | None = None,
+                       keepalive: int | None = None,
+                       faults: dict[str, object] | None = None) -> Scenario:
+        """A validated copy with ``observer.h``, ``observer.mu``, ``run.steps``, ``run.seed``,
+        ``trigger.keepalive`` replaced where given, and ``faults`` (a ``[faults]`` table: its
+        ``links`` and ``kills`` are appended, its ``seed`` replaces) merged in; invalid values
+        raise :class:`SpecError` naming the field."""
+        if h is None and mu is None and steps is None and seed is None and keepalive is None \
+                and not faults:
             return self
-        data = self.model_dump()
+        data = self.model_dump(by_alias=True, exclude_none=True)
         for section, key, value in (("observer", "h", h), ("observer", "mu", mu),
-                                    ("run", "steps", steps), ("run", "seed", seed)):
+                                    ("run", "steps", steps), ("run", "seed", seed),
+                                    ("trigger", "keepalive", keepalive)):
             if value is not None:
                 data[section][key] = value
+        if faults:
+            mine = data.setdefault("faults", {})
+            for part in ("links", "kills"):
+                mine[part] = [*mine.get(part, []), *faults.get(part, [])]  # type: ignore[misc]
+            if "seed" in faults:
+                mine["seed"] = faults["seed"]
         return _validate(data, self.source)
 
     def to_toml(self) -> str:

@@ -103,7 +103,7 @@ def from_pydantic(err: dict[str, Any], source: str, root: type[BaseModel]) -> Sp
     if kind == "extra_forbidden":
         parent, key = loc[:-1], loc[-1]
         cls = _model_at(root, parent)
-        names = list(cls.model_fields) if cls is not None else []
+        names = [f.alias or k for k, f in cls.model_fields.items()] if cls is not None else []
         close = difflib.get_close_matches(str(key), names, n=1)
         guess = f"did you mean '{close[0]}'? " if close else ""
         return SpecError(f"unknown key '{key}' {_where(parent)}; {guess}allowed keys are "

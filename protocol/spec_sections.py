@@ -187,6 +187,8 @@ class TriggerSpec(BaseModel):
     ``log`` :math:`\sigma\ln(1+e^{-\alpha t})`, ``periodic`` (fire at every step, the purely
     time-triggered observer). ``bound_alpha`` is the rate of the exponential envelope
     (30) used by Theorems 3–4 (see :func:`etswarm.protocol.triggers.exponential_envelope`).
+    ``keepalive = M``: broadcast at least every ``M`` steps, event or not (``docs/faults.md``;
+    not in the paper).
     """
 
     model_config = CONFIG
@@ -195,6 +197,7 @@ class TriggerSpec(BaseModel):
     sigma: Positive = 1.0
     alpha: Annotated[float, Field(ge=0)] = 0.0
     bound_alpha: Annotated[float, Field(ge=0)] | None = Field(default=None, examples=[0.1])
+    keepalive: Annotated[int, Field(ge=1)] | None = Field(default=None, examples=[200])
     agents: list[TriggerOverride] = Field(default_factory=list)
 
     @field_validator("kind")

@@ -70,7 +70,7 @@ def _emit(model: BaseModel, path: str, lines: list[str]) -> None:
         elif isinstance(value, list) and value and isinstance(value[0], BaseModel):
             arrays.append((key, value))
         else:
-            line = f"{key} = {toml_value(value)}"
+            line = f"{info.alias or key} = {toml_value(value)}"
             if len(line) > 100 and isinstance(value, list):
                 line = f"{key} = [\n" + "".join(f"    {toml_value(x)},\n" for x in value) + "]"
             lines.append(line)

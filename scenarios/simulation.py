@@ -45,7 +45,8 @@ def check_against_bound(problem: Problem, result: SimulationResult, *,
     assert bound is None or isinstance(bound, InterEventBound)
     check = None
     if bound is not None:
-        check = check_inter_event_steps(result.event_steps, bound, horizon=result.steps)
+        check = check_inter_event_steps(result.event_steps, bound, horizon=result.steps,
+                                        forced=result.forced_steps)
     return SimulationRun(problem, result, bound, check, wall_time_s)
 
 
@@ -99,7 +100,13 @@ def simulation_report(run: SimulationRun) -> dict[str, Any]:
         "final_error": float(res.final_error),
         "per_follower": check.per_follower if check else _per_follower_plain(res),
         "wall_time_s": run.wall_time_s,
+        "keepalive": p.keepalive,
+        "forced_broadcasts": (int(sum(len(f) for f in res.forced_steps))
+                              if res.forced_steps is not None else 0),
+        "bound_skipped_forced": check.forced if check else 0,
     }
+    if p.faults:
+        out["faults"] = [{"fault": d} for d in p.faults.describe()]
     if bound is not None:
         out["bound"] = {
             "chi1": bound.chi1, "chi2": bound.chi2, "sigma_m": bound.sigma_m,

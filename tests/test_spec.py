@@ -328,7 +328,7 @@ INVALID = {
     "unknown top-level key": (after('name = "paper-example-3"', "seeds = 3"),
                               r"^seeds: unknown key 'seeds' at the top level; allowed keys are "
                               r"name, description, system, graph, observer, trigger, initial, "
-                              r"run$"),
+                              r"run, faults$"),
     "unknown section": (BASE + "[plot]\nx = 1\n",
                         r"^plot: unknown key 'plot' at the top level"),
     "misplaced key": (after("[run]", "mu = 1.5"),

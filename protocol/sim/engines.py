@@ -57,28 +57,48 @@ class Thresholds:
 
 
 class Recorder:
-    """Collects events, as (step, follower) index arrays per block, and optionally error norms."""
+    """Collects events, as (step, follower) index arrays per block, and optionally error norms;
+    ``forced`` marks the keepalive broadcasts apart."""
 
     def __init__(self, N: int, steps: int, record_errors: bool):
         self.N = N
         self.error = np.empty((steps + 1, N)) if record_errors else None
         self.steps: list[np.ndarray] = [np.zeros(N, dtype=np.int64)]
         self.who: list[np.ndarray] = [np.arange(N)]
+        self.forced_steps: list[np.ndarray] = []
+        self.forced_who: list[np.ndarray] = []
 
-    def block(self, k: int, j: int, fire: np.ndarray, nrm: np.ndarray) -> None:
-        """Steps ``k+1 .. k+j`` of a block: firing decisions ``fire[:j]``, norms ``nrm[:j]``."""
+    def block(self, k: int, j: int, fire: np.ndarray, nrm: np.ndarray,
+              forced: np.ndarray | None = None) -> None:
+        """Steps ``k+1 .. k+j`` of a block: firing decisions ``fire[:j]``, norms ``nrm[:j]``,
+        the keepalive-only ones ``forced[:j]``."""
         rows, who = np.nonzero(fire[:j])
         if who.size:
             self.steps.append(rows + (k + 1))
             self.who.append(who)
+        if forced is not None:
+            rows, who = np.nonzero(forced[:j])
+            if who.size:
+                self.forced_steps.append(rows + (k + 1))
+                self.forced_who.append(who)
         if self.error is not None:
             self.error[k + 1:k + j + 1] = nrm[:j, 0]
 
-    def event_steps(self) -> tuple[np.ndarray, ...]:
-        steps, who = np.concatenate(self.steps), np.concatenate(self.who)
+    @staticmethod
+    def _split(parts: list[np.ndarray], whos: list[np.ndarray], N: int
+               ) -> tuple[np.ndarray, ...]:
+        steps = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        who = np.concatenate(whos) if whos else np.zeros(0, dtype=np.int64)
         order = np.lexsort((steps, who))
-        counts = np.bincount(who, minlength=self.N)
+        counts = np.bincount(who, minlength=N)
         return tuple(np.split(steps[order].astype(np.int64), np.cumsum(counts)[:-1]))
+
+    def event_steps(self) -> tuple[np.ndarray, ...]:
+        return self._split(self.steps, self.who, self.N)
+
+    def forced(self) -> tuple[np.ndarray, ...]:
+        """Each follower's keepalive broadcast steps (a subset of its event steps)."""
+        return self._split(self.forced_steps, self.forced_who, self.N)
 
 
 def _norms(R: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -292,9 +312,14 @@ def run_quiet(p: Problem, thr: Thresholds, rec: Recorder) -> np.ndarray:
     r"""Engine ``"quiet"``; returns the final state, layout (n, 2, N).
 
     Block length ``B`` adapts: it doubles while nobody fires and drops to the distance of the
-    last event; ``B = 1`` is the lean vectorised step :math:`X \leftarrow EX + \Phi c`.
+    last event; ``B = 1`` is the lean vectorised step :math:`X \leftarrow EX + \Phi c`. With a
+    keepalive of ``M`` steps (:attr:`Problem.keepalive`), follower ``i`` also fires at the
+    first step ``k >= last_i + M`` (nobody fires inside a quiet block, so ``last`` is fixed
+    over it).
     """
     N, n, steps = p.N, p.n, p.steps
+    M = p.keepalive
+    last = np.zeros(N, dtype=np.int64)          # last event step of each follower
     X = _initial(p)
     E, Phi, H, ng = p.E, p.Phi, p.H_sparse, -p.gains
     stacks = _QuietStacks(E, Phi, int(np.clip(_STACK_BYTES // (16 * N * n), 2, 4096)))
@@ -309,18 +334,24 @@ def run_quiet(p: Problem, thr: Thresholds, rec: Recorder) -> np.ndarray:
             B = min(B, steps - k, stacks.grow(B))
             R = _quiet_block(stacks.P[:B], stacks.Q[:B], X, c)
         nrm, finite = _norms(R)                             # (B, 2, N): errors, gaps
-        fire = nrm[:, 1] > thr.rows(k + 1, k + B + 1)
+        fire = nrm[:, 1] > thr.rows(k + 1, k + R.shape[0] + 1)
+        forced = None
+        if M:
+            due = (np.arange(k + 1, k + R.shape[0] + 1)[:, None] - last[None, :]) >= M
+            forced = due & ~fire
+            fire |= due
         anyf = fire.any(axis=1)
         if anyf.any():
             j = int(np.argmax(anyf)) + 1
             B = j
         else:
-            j, B = B, 2 * B
+            j, B = R.shape[0], 2 * R.shape[0]
         if not finite:
             _check_finite(nrm[:j], k, p.h)
-        rec.block(k, j, fire, nrm)
+        rec.block(k, j, fire, nrm, forced)
         fj = fire[j - 1]
         X = R[j - 1]
         X[:, 1, fj] = 0.0
+        last[fj] = k + j
         k += j
     return X

@@ -4,19 +4,31 @@ Each follower is a :class:`~etswarm.protocol.observer.FollowerObserver` (the one
 of the update rule, paper eqs. (25), (3), (4)) and the leader a
 :class:`~etswarm.protocol.observer.LeaderGenerator`. At every sampling instant :math:`t_k`:
 
-1. every follower calls ``decide()`` (at :math:`t_0` everybody broadcasts);
-2. the leader's sample :math:`v(t_k)` and every broadcast of this step are delivered, via
-   ``receive()``, to the sender's out-neighbours;
-3. every follower calls ``update()`` and the leader advances (not after the last step).
+0. an agent killed at :math:`k` stops; one restarted at :math:`k` resumes
+   (:meth:`~etswarm.protocol.observer.FollowerObserver.resume`: its own state run open loop
+   over the gap, each live in-neighbour's predictor taken from that neighbour; a forced
+   broadcast follows) — only with injected faults (:attr:`Problem.faults`);
+1. every live follower calls ``decide()`` (at :math:`t_0` everybody broadcasts);
+2. the messages due at :math:`k` are delivered, via ``receive()``, to the live out-neighbours of
+   their sender, oldest step first, then by sender (as an agent applies them): the leader's
+   sample :math:`v(t_k)` and this step's broadcasts, and those held back by a link delay; a link
+   fault may drop a message or hold it ``d`` steps (:meth:`FaultPlan.fate`, the same rule the
+   agents apply);
+3. every live follower calls ``update()`` and the leader advances (not after the last step).
 
-This is slow and obviously faithful; :func:`etswarm.protocol.sim.simulator.simulate` is checked
-against it.
+This is slow and obviously faithful: the swarm's agents run exactly these calls, so a run
+matches it to rounding (``docs/swarm.md``); :func:`etswarm.protocol.sim.simulator.simulate` is
+checked against it.
 """
 
 from __future__ import annotations
 
+from collections import defaultdict
+
 import numpy as np
 
+from ..faults import DROPPED
+from ..observer import Broadcast
 from ..problem import Problem
 from .result import NonFiniteStateError, SimulationResult
 
@@ -36,39 +48,65 @@ def simulate_agents(problem: Problem) -> SimulationResult:
     r"""Step N :class:`FollowerObserver` s and a :class:`LeaderGenerator` for ``problem.steps``.
 
     Same conventions and result as :func:`etswarm.protocol.sim.simulator.simulate` (errors are
-    always recorded): follower ``i`` is ``problem.follower(i)`` (gain :math:`\mu d_i`, its
-    in-neighbours). Raises :class:`NonFiniteStateError` at the first step where :math:`v(t_k)`
-    or some :math:`\eta_i(t_k) - v(t_k)` is not finite.
+    always recorded), plus the keepalive (:attr:`Problem.keepalive`) and the injected faults
+    (:attr:`Problem.faults`; a dead follower's ``error`` is NaN and ``alive`` says when):
+    follower ``i`` is ``problem.follower(i)`` (gain :math:`\mu d_i`, its in-neighbours). Raises
+    :class:`NonFiniteStateError` at the first step where :math:`v(t_k)` or some live
+    :math:`\eta_i(t_k) - v(t_k)` is not finite.
     """
     p = problem
-    N = p.N
+    N, faults = p.N, p.faults
     agents = [p.follower(i) for i in range(1, N + 1)]
     listeners = [p.out_neighbours(j) for j in range(N + 1)]
     leader = p.leader()
+    kills = {k.agent: k for k in faults.kills}
+    lossy = faults.has_link_faults
+    held: defaultdict[int, list[tuple[int, Broadcast]]] = defaultdict(list)
     error = np.empty((p.steps + 1, N))
+    alive = np.ones((p.steps + 1, N + 1), dtype=bool)
     events: list[list[int]] = [[] for _ in range(N)]
+    forced: list[list[int]] = [[] for _ in range(N)]
     with np.errstate(all="ignore"):        # overflow is detected and reported below
         for k in range(p.steps + 1):
+            for a, kill in kills.items():
+                alive[k, a] = not kill.dead_at(k)
+                if kill.restart == k and a > 0:
+                    agents[a - 1].resume(k, {
+                        j: ((leader.v.copy(), k) if j == 0 else
+                            (agents[j - 1].pred[0].copy(), int(agents[j - 1].pred_step[0])))
+                        for j in agents[a - 1].neighbours if alive[k, j]})
+            live = alive[k]
             for i, a in enumerate(agents):
-                error[k, i] = _norm(a.eta - leader.v)
-            if not (np.all(np.isfinite(leader.v)) and np.all(np.isfinite(error[k]))):
+                error[k, i] = _norm(a.eta - leader.v) if live[i + 1] else np.nan
+            if not (np.all(np.isfinite(leader.v)) and np.all(np.isfinite(error[k][live[1:]]))):
                 raise NonFiniteStateError(
                     k, p.h, NonFiniteStateError.ESTIMATE if np.all(np.isfinite(leader.v))
                     else NonFiniteStateError.LEADER)
-            sent = [b for a in agents if (b := a.decide()) is not None]
-            sample = leader.sample()
-            for i in listeners[0]:
-                agents[i - 1].receive(sample)
+            sent = [b for i, a in enumerate(agents) if live[i + 1] and (b := a.decide())]
             for b in sent:
                 events[b.sender - 1].append(k)
+                if b.forced:
+                    forced[b.sender - 1].append(k)
+            now = held.pop(k, [])
+            for b in ([leader.sample()] if live[0] else []) + sent:
                 for i in listeners[b.sender]:
+                    d = faults.fate(b.sender, i, k) if lossy else 0
+                    if d != DROPPED:
+                        (now if d == 0 else held[k + d]).append((i, b))
+            now.sort(key=lambda m: (m[1].step, m[1].sender))
+            for i, b in now:
+                if live[i]:
                     agents[i - 1].receive(b)
             if k < p.steps:
-                for a in agents:
-                    a.update()
+                for i, a in enumerate(agents):
+                    if live[i + 1]:
+                        a.update()
                 leader.advance()
     return SimulationResult(
         steps=p.steps, h=p.h, followers=N,
         event_steps=tuple(np.array(e, dtype=np.int64) for e in events),
         eta=np.array([a.eta for a in agents]), v=leader.v.copy(), error=error,
-        eta_hat=np.array([a.own_prediction for a in agents]))
+        eta_hat=np.array([a.own_prediction for a in agents]),
+        forced_steps=tuple(np.array(f, dtype=np.int64) for f in forced)
+        if p.keepalive or faults.kills else None,
+        alive=alive[:, 1:].copy() if kills else None)

@@ -38,6 +38,9 @@ class SimulationResult:
     0); ``error[k, i-1]`` is :math:`\|\eta_i(t_k) - v(t_k)\|` (``None`` if not recorded);
     ``eta``, ``v`` and ``eta_hat`` (own predictors, after the decisions at the last step) are the
     final states at :math:`t_{\text{steps}}`, ``eta`` and ``eta_hat`` of shape (N, n).
+    ``forced_steps[i-1]`` (``None``: no keepalive and no rejoin) are the events of follower
+    ``i`` not made by its trigger (keepalive, rejoin; ``docs/faults.md``); ``alive`` (``None``:
+    always) is (steps+1, N), ``False`` where a follower was dead (its ``error`` row is NaN).
     """
 
     steps: int
@@ -48,9 +51,12 @@ class SimulationResult:
     v: np.ndarray
     error: np.ndarray | None
     eta_hat: np.ndarray
+    forced_steps: tuple[np.ndarray, ...] | None = None
+    alive: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for a in (*self.event_steps, self.eta, self.v, self.eta_hat, self.error):
+        for a in (*self.event_steps, *(self.forced_steps or ()), self.eta, self.v, self.eta_hat,
+                  self.error, self.alive):
             if a is not None:
                 a.setflags(write=False)
 
@@ -74,5 +80,6 @@ class SimulationResult:
     def final_error(self) -> float:
         r""":math:`\max_i \|\eta_i(t_{\text{steps}}) - v(t_{\text{steps}})\|`."""
         if self.error is not None:
-            return float(self.error[-1].max())
+            last = self.error[-1]
+            return float(np.nanmax(last)) if np.isfinite(last).any() else float(last.max())
         return float(np.linalg.norm(self.eta - self.v, axis=1).max())

@@ -44,6 +44,12 @@ vectorised step with a sparse ``H``.
 
 Conventions (as :mod:`etswarm.protocol.observer`): :math:`t_0` is every follower's 0-th event
 (:math:`\hat\eta_i(0) = \eta_i(0)`); decisions are made at every :math:`t_k`, ``k = 0..steps``.
+
+A keepalive (:attr:`Problem.keepalive`) runs on engine ``"quiet"``. Injected faults
+(:attr:`Problem.faults`: lost or delayed messages, dead agents) give each receiver its own view
+of a sender's predictor, which breaks the one-predictor-per-follower state above: such problems
+are simulated by the per-agent reference
+(:func:`etswarm.protocol.sim.reference.simulate_agents`), which applies the same faults.
 """
 
 from __future__ import annotations
@@ -114,8 +120,16 @@ def simulate(problem: Problem, *, record_errors: bool = True, method: Method = "
     if method not in ("auto", "pattern", "quiet"):
         raise SpecError(f"unknown method {method!r}; expected 'auto', 'pattern' or 'quiet'",
                         field="method")
+    if p.faults:
+        from .reference import simulate_agents
+
+        return simulate_agents(p)
+    if p.keepalive and method == "pattern":
+        raise SpecError("the pattern engine has no keepalive; use method='quiet' or 'auto'",
+                        field="method")
     if method == "auto":
-        method = "pattern" if 2 * p.N * p.n <= _PATTERN_MAX_DIM else "quiet"
+        method = "pattern" if 2 * p.N * p.n <= _PATTERN_MAX_DIM and not p.keepalive \
+            else "quiet"
     elif method == "pattern" and 2 * p.N * p.n > _PATTERN_HARD_MAX:
         raise SpecError(f"the pattern engine works with dense 2Nn x 2Nn matrices and 2Nn = "
                         f"{2 * p.N * p.n} > {_PATTERN_HARD_MAX}; use method='quiet' or 'auto'",
@@ -136,4 +150,5 @@ def simulate(problem: Problem, *, record_errors: bool = True, method: Method = "
         raise NonFiniteStateError(v_bad, p.h, NonFiniteStateError.LEADER)
     eta = X[:, 0].T + v
     return SimulationResult(steps=p.steps, h=p.h, followers=p.N, event_steps=rec.event_steps(),
-                            eta=eta, v=v, error=rec.error, eta_hat=eta - X[:, 1].T)
+                            eta=eta, v=v, error=rec.error, eta_hat=eta - X[:, 1].T,
+                            forced_steps=rec.forced() if p.keepalive else None)

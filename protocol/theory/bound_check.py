@@ -27,7 +27,8 @@ class BoundCheck:
 
     ``violations`` counts intervals with NOT :math:`s^i_l > s(k_{l+1},h)` among ``checked``;
     ``min_margin`` is :math:`\min(s^i_l - s(k_{l+1},h))` (``inf`` if nothing was checked);
-    ``skipped`` counts intervals ending after the envelope's ``valid_until``;
+    ``skipped`` counts intervals ending after the envelope's ``valid_until``; ``forced`` those
+    ending at a forced broadcast (keepalive, rejoin), which Theorem 3 says nothing about;
     ``first_violation`` is the earliest (by ``k``) violating interval as a dict
     ``{follower, l, k, s, bound}`` or ``None``.
     """
@@ -39,11 +40,13 @@ class BoundCheck:
     first_violation: dict[str, Any] | None
     skipped: int = 0
     applicable: bool = True
+    forced: int = 0
 
 
 def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEventBound, *,
                             late_fraction: float = 0.9,
-                            horizon: int | None = None) -> BoundCheck:
+                            horizon: int | None = None,
+                            forced: Sequence[np.ndarray] | None = None) -> BoundCheck:
     r"""Compare measured inter-event steps with Theorem 3's bound :math:`s(k,h)`.
 
     ``event_steps[i]`` is the strictly increasing integer array of the steps at which follower
@@ -51,6 +54,10 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
     :math:`(k_l, k_{l+1})` gives :math:`s^i_l = k_{l+1} - k_l`, compared with
     :math:`s(k_{l+1}, h)` (``k`` is the step of the event that ends the interval); a violation is
     NOT :math:`s^i_l > s(k_{l+1},h)`. All intervals are evaluated in one vectorised call.
+    ``forced[i]`` (optional) are the steps of follower ``i + 1``'s forced broadcasts (keepalive,
+    rejoin, ``docs/faults.md``): an interval ending at one is not the trigger's, so it is not
+    checked (but still counted in the step statistics). The bound holds for the intervals that
+    follow one, since every broadcast resets the predictor error to zero.
 
     ``per_follower[i]`` has ``follower``, ``events``, ``intervals``, ``min_step``,
     ``mean_step``, ``max_step``, ``violations``, ``min_margin``, and, for the intervals ending at
@@ -82,6 +89,12 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
     who = np.concatenate([np.full(a.size - 1, i + 1) for i, a in enumerate(arrs)])
     ell = np.concatenate([np.arange(a.size - 1) for a in arrs])
     valid = ends * bound.h <= bound.valid_until
+    n_forced = 0
+    if forced is not None:
+        trig = np.concatenate([~np.isin(a[1:], np.asarray(f)) for a, f in
+                               zip(arrs, forced, strict=True)])
+        n_forced = int((valid & ~trig).sum())
+        valid &= trig
     sb = np.zeros(ends.shape)
     if valid.any():
         sb[valid] = bound.s(ends[valid])
@@ -125,6 +138,7 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
         min_margin=float(margin[valid].min()) if valid.any() else math.inf,
         per_follower=per,
         first_violation=first,
-        skipped=int((~valid).sum()),
+        skipped=int((~valid).sum()) - n_forced,
         applicable=bound.applicable,
+        forced=n_forced,
     )
