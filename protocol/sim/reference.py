@@ -68,13 +68,14 @@ def simulate_agents(problem: Problem) -> SimulationResult:
     forced: list[list[int]] = [[] for _ in range(N)]
     with np.errstate(all="ignore"):        # overflow is detected and reported below
         for k in range(p.steps + 1):
-            for a, kill in kills.items():
-                alive[k, a] = not kill.dead_at(k)
-                if kill.restart == k and a > 0:
-                    agents[a - 1].resume(k, {
+            for who, kill in kills.items():
+                alive[k, who] = not kill.dead_at(k)
+            for who, kill in kills.items():
+                if kill.restart == k and who > 0:
+                    agents[who - 1].resume(k, {
                         j: ((leader.v.copy(), k) if j == 0 else
                             (agents[j - 1].pred[0].copy(), int(agents[j - 1].pred_step[0])))
-                        for j in agents[a - 1].neighbours if alive[k, j]})
+                        for j in agents[who - 1].neighbours if alive[k, j]})
             live = alive[k]
             for i, a in enumerate(agents):
                 error[k, i] = _norm(a.eta - leader.v) if live[i + 1] else np.nan
