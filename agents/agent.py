@@ -16,6 +16,12 @@ Decisions are made at :math:`t_0..t_K` and updates up to :math:`t_K`, as in
    keeping those of later steps for later;
 3. :meth:`FollowerObserver.update` to :math:`t_{k+1}`.
 
+Injected link faults (:attr:`Problem.faults`, ``docs/faults.md``) act in step 2: a message is
+dropped, or held until the update of step :math:`k + d`, by the same pure rule as the per-agent
+reference simulator (:meth:`FaultPlan.fate`). An agent whose kill is planned at step :math:`k`
+raises :class:`AgentKilledError` at the start of that step; a restarted one runs from its rejoin
+step.
+
 The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
 :meth:`Inbox.put` (an append to a deque: no wake-up of the loop per message); the loop drains it
 once per step. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts the
@@ -30,6 +36,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from etswarm.protocol.faults import DROPPED, AgentKill, FaultPlan
 from etswarm.protocol.messages import (
     Kind,
     MessageError,
@@ -43,7 +50,7 @@ from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 from .clock import Clock, StepSchedule
 from .trace import TraceRecorder
 
-__all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish"]
+__all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED"]
 
 log = logging.getLogger(__name__)
 
@@ -76,11 +83,23 @@ class Inbox:
 
 #: the latency percentiles of telemetry are over the last this many received messages
 LATENCY_WINDOW = 512
+#: ``rx_applied_step`` of a message an injected link fault dropped
+RX_DROPPED = -2
+
+
+class AgentKilledError(Exception):
+    """An injected kill (:class:`~etswarm.protocol.faults.AgentKill`) is due at ``step``."""
+
+    def __init__(self, step: int):
+        super().__init__(f"killed by an injected fault at step {step}")
+        self.step = step
 
 
 class _Agent:
-    def __init__(self, agent_id: int, *, publish: Publish, clock: Clock, trace: TraceRecorder):
+    def __init__(self, agent_id: int, *, publish: Publish, clock: Clock, trace: TraceRecorder,
+                 kill: AgentKill | None = None):
         self.id = agent_id
+        self.kill = kill
         self._publish = publish
         self.clock = clock
         self.trace = trace
@@ -92,14 +111,18 @@ class _Agent:
     def _tick(self, k: int, schedule: StepSchedule, woke: int) -> None:
         self.trace.tick_late_ns[k] = max(0, woke - schedule.tick(k))
 
-    def _send(self, msg: VectorMessage) -> None:
+    def _check_kill(self, k: int) -> None:
+        if self.kill is not None and k == self.kill.step:
+            raise AgentKilledError(k)
+
+    def _send(self, msg: VectorMessage, forced: bool = False) -> None:
         t = self.clock.unix_now_ns()
         self._publish(msg.encode(), t)
         tx = self.trace.tx
         if tx and self.id > 0:
             s = msg.step - tx[-1][0]
             self.min_inter = s if not self.min_inter else min(self.min_inter, s)
-        self.trace.record_tx(msg.step, msg.index, t)
+        self.trace.record_tx(msg.step, msg.index, t, forced=forced)
 
     def _state(self) -> np.ndarray:
         return self.trace.states[self.step]
@@ -125,19 +148,21 @@ class LeaderAgent(_Agent):
     """Agent 0: :math:`v(t_k) = e^{Sh} v(t_{k-1})`, published at every tick."""
 
     def __init__(self, generator: LeaderGenerator, *, publish: Publish, clock: Clock,
-                 trace: TraceRecorder):
-        super().__init__(0, publish=publish, clock=clock, trace=trace)
+                 trace: TraceRecorder, kill: AgentKill | None = None):
+        super().__init__(0, publish=publish, clock=clock, trace=trace, kill=kill)
         self.gen = generator
-        trace.states[0] = generator.v
+        self.step = generator.k
+        trace.states[generator.k] = generator.v
 
     async def run(self, schedule: StepSchedule, steps: int) -> None:
-        for k in range(steps):
+        for k in range(self.gen.k, steps):
             woke = await self.clock.wait_until(schedule.tick(k))
+            self._check_kill(k)
             self._tick(k, schedule, woke)
             self._send(VectorMessage.from_broadcast(self.gen.sample()))
             self.gen.advance()
             self.trace.states[k + 1] = self.gen.v
-            self.step = k + 1
+            self.step = self.trace.steps_done = k + 1
         self.trace.steps_done = self.step
         self.trace.completed = True
 
@@ -146,14 +171,18 @@ class FollowerAgent(_Agent):
     """Follower ``i``: the :class:`~etswarm.protocol.observer.FollowerObserver` on a schedule."""
 
     def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
-                 clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None):
-        super().__init__(observer.id, publish=publish, clock=clock, trace=trace)
+                 clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None,
+                 faults: FaultPlan | None = None, kill: AgentKill | None = None):
+        super().__init__(observer.id, publish=publish, clock=clock, trace=trace, kill=kill)
         self.obs = observer
         self.n = observer.E.shape[0]
         self.max_sender = max_sender
         self.inbox = inbox if inbox is not None else Inbox()
-        self._pending: list[tuple[VectorMessage, int, int]] = []  # decoded, step > current k
-        trace.states[0] = observer.eta
+        self.faults = faults if faults is not None and faults.has_link_faults else None
+        # decoded, not yet applied: (message, step of the update that applies it, send, recv)
+        self._pending: list[tuple[VectorMessage, int, int, int]] = []
+        self.step = observer.k
+        trace.states[observer.k] = observer.eta
 
     def _collect(self) -> None:
         for payload, send_ns, recv_ns in self.inbox.drain():
@@ -164,31 +193,43 @@ class FollowerAgent(_Agent):
                 self.trace.invalid += 1
                 log.warning("follower %d: dropped an invalid message: %s", self.id, exc)
                 continue
-            self._pending.append((msg, send_ns, recv_ns))  # type: ignore[arg-type]
+            assert isinstance(msg, VectorMessage)
+            due = msg.step
+            if self.faults is not None:
+                d = self.faults.fate(msg.sender, self.id, msg.step)
+                if d == DROPPED:
+                    self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns,
+                                         RX_DROPPED, late=False)
+                    continue
+                due += d
+            self._pending.append((msg, due, send_ns, recv_ns))
 
     def _apply(self, k: int) -> None:
-        """Apply every collected message of a step ``<= k`` (oldest first), keep the rest."""
+        """Apply every collected message due by step ``k`` (oldest step first, then by sender),
+        keep the rest; one applied after the step it was due at is late (a deadline miss)."""
         self._collect()
-        now: list[tuple[VectorMessage, int, int]] = []
-        later: list[tuple[VectorMessage, int, int]] = []
+        now: list[tuple[VectorMessage, int, int, int]] = []
+        later: list[tuple[VectorMessage, int, int, int]] = []
         for item in self._pending:
-            (now if item[0].step <= k else later).append(item)
+            (now if item[1] <= k else later).append(item)
         self._pending = later
         now.sort(key=lambda it: (it[0].step, it[0].sender))
-        for msg, send_ns, recv_ns in now:
+        for msg, due, send_ns, recv_ns in now:
             self.obs.receive(msg.to_broadcast())
-            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k)
+            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k,
+                                 late=k > due)
             if send_ns:
                 self.latencies.append(recv_ns - send_ns)
 
     async def run(self, schedule: StepSchedule, steps: int) -> None:
         obs = self.obs
-        for k in range(steps + 1):
+        for k in range(obs.k, steps + 1):
             woke = await self.clock.wait_until(schedule.tick(k))
+            self._check_kill(k)
             self._tick(k, schedule, woke)
             b = obs.decide()
             if b is not None:
-                self._send(VectorMessage.from_broadcast(b))
+                self._send(VectorMessage.from_broadcast(b), forced=b.forced)
             if k == steps:  # decisions at t_0..t_K, updates up to t_K (as protocol.simulator)
                 self.trace.extra["eta_hat"] = obs.own_prediction
                 break
@@ -196,7 +237,7 @@ class FollowerAgent(_Agent):
             self._apply(k)
             obs.update()
             self.trace.states[k + 1] = obs.eta
-            self.step = k + 1
+            self.step = self.trace.steps_done = k + 1
         self.trace.steps_done = self.step
         self.trace.completed = True
 
@@ -206,7 +247,7 @@ class FollowerAgent(_Agent):
         :math:`t_K`) have no update to feed and are recorded as unused, not late."""
         self.done = True
         self._collect()
-        for msg, send_ns, recv_ns in self._pending:
+        for msg, due, send_ns, recv_ns in self._pending:
             self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, -1,
-                                 late=msg.step < steps)
+                                 late=due < steps)
         self._pending = []

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -22,8 +23,9 @@ from etswarm.protocol.problem import Problem
 
 from .clock import real_clock
 from .lifecycle import run_until_signal
+from .options import AgentOptions
 from .oshooks import set_parent_death_signal, set_realtime_priority
-from .process import AgentOptions, run_agent_over
+from .process import run_agent_over
 from .zenoh_config import LOOPBACK_ANY_PORT, make_config
 
 __all__ = ["add_arguments", "options_from_args", "load_any_plan", "run_agent", "agent_main",
@@ -60,6 +62,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
                    help="run under SCHED_FIFO at priority P (1-99; needs root or "
                         "CAP_SYS_NICE): real-time pacing on a busy machine")
+    p.add_argument("--rejoin", action="store_true",
+                   help="a restarted agent: resume from the checkpoint in --trace-out at the "
+                        "scenario's restart step (the runner starts these itself)")
+    p.add_argument("--checkpoint-period", type=float, default=2.0, metavar="S",
+                   help="seconds between checkpoints of the trace to --trace-out (0: none)")
     p.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
 
 
@@ -70,7 +77,15 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
                         multicast=args.multicast, multicast_interface=args.multicast_interface,
                         lowlatency=args.lowlatency, parent_pid=args.parent_pid,
                         trace_out=args.trace_out, ready_timeout=args.ready_timeout,
-                        start_timeout=args.start_timeout, rt_priority=args.rt_priority)
+                        start_timeout=args.start_timeout, rt_priority=args.rt_priority,
+                        rejoin=args.rejoin, checkpoint_period=args.checkpoint_period,
+                        on_kill=_die_now)
+
+
+def _die_now() -> None:
+    """How an injected kill ends a real agent: SIGKILL to itself, as a crash would (no
+    clean-up, its links drop at once)."""
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def load_any_plan(path: str | Path) -> Problem:

@@ -21,6 +21,7 @@ import asyncio
 import contextlib
 import ctypes
 import ctypes.util
+import math
 import os
 import selectors
 import sys
@@ -64,6 +65,10 @@ class StepSchedule:
 
     def deadline(self, k: int) -> int:
         return self.start_ns + round((k + self.window) * self.period_ns)
+
+    def step_at(self, t_ns: int) -> int:
+        """The step under way at clock time ``t_ns`` (negative before step 0)."""
+        return math.floor((t_ns - self.start_ns) / self.period_ns)
 
 
 # -- timerfd through libc ------------------------------------------------------------------------

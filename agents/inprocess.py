@@ -21,7 +21,8 @@ from etswarm.protocol.problem import Problem
 from .clock import LoopClock, VirtualTimeLoop
 from .memory import MemoryNetwork
 from .monitor import SwarmMonitor
-from .process import AgentOptions, run_agent_over
+from .options import AgentOptions
+from .process import run_agent_over
 from .records import RunDirectory, make_run_id
 from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmRun
 
@@ -43,10 +44,15 @@ class TaskLauncher:
         for i in ids:
             self.tasks[i] = asyncio.get_running_loop().create_task(self._agent(i))
 
-    async def _agent(self, i: int) -> int:
+    def relaunch(self, i: int) -> None:
+        """A replacement of agent ``i`` that rejoins (``--rejoin``)."""
+        self.tasks[i] = asyncio.get_running_loop().create_task(self._agent(i, rejoin=True))
+
+    async def _agent(self, i: int, rejoin: bool = False) -> int:
         opts = AgentOptions(agent_id=i, run_id=self.run_id,
                             ready_timeout=self.ready_timeout + AGENT_GRACE_S,
-                            trace_out=self.run_dir.trace(i))
+                            trace_out=self.run_dir.trace(i), rejoin=rejoin,
+                            checkpoint_period=0.0)  # no worker threads under virtual time
         transport = self.network.session(f"agent-{i}")
         try:
             return await run_agent_over(self.problem, opts, transport, LoopClock())
@@ -61,7 +67,9 @@ class TaskLauncher:
         out = {}
         for i, t in self.tasks.items():
             if t.done():
-                out[i] = -1 if t.cancelled() or t.exception() is not None else t.result()
+                # cancelled: killed (like SIGKILL, -9); an exception: a crash (1)
+                out[i] = -9 if t.cancelled() else 1 if t.exception() is not None \
+                    else t.result()
         return out
 
     def exit_codes(self) -> dict[int, int | None]:
@@ -98,7 +106,7 @@ async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
     network = network or MemoryNetwork(loop, delay=delay)
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(out)
-    run_dir.create(problem, None)
+    run_dir.create(problem, None, overwrite=cfg.overwrite)
     launcher = TaskLauncher(problem, network, run_id=run_id, run_dir=run_dir,
                             ready_timeout=cfg.ready_timeout)
     if on_launch is not None:
@@ -107,7 +115,8 @@ async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=launcher, launch=launcher.launch, clock=LoopClock(),
-                        progress=progress, endpoint="memory", view=view)
+                        progress=progress, endpoint="memory", view=view,
+                        relaunch=launcher.relaunch)
         return await runner.run()
     finally:
         transport.close()

@@ -20,7 +20,8 @@ T = TypeVar("T")
 
 def run_until_signal(main: Callable[[], Awaitable[T]]) -> tuple[T | None, int | None]:
     """Run ``main()`` in a new event loop; ``(result, None)``, or ``(None, signum)`` when a
-    SIGINT/SIGTERM cancelled it."""
+    SIGINT/SIGTERM cancelled it — or ``(result, signum)`` when ``main`` caught that cancellation
+    and still returned (the runner does: it returns a partial run)."""
     received: list[int] = []
 
     async def guarded() -> T:
@@ -37,7 +38,8 @@ def run_until_signal(main: Callable[[], Awaitable[T]]) -> tuple[T | None, int | 
         return await main()
 
     try:
-        return asyncio.run(guarded()), None
+        result = asyncio.run(guarded())
+        return result, (received[0] if received else None)
     except asyncio.CancelledError:
         return None, (received[0] if received else int(signal.SIGTERM))
 

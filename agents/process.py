@@ -7,9 +7,16 @@ Stages (each set-up undone in reverse order by :meth:`AgentProcess.close`)::
     wait until alive/runner and alive/<j> of every agent j that listens to me are seen
     -> token ready/<id>                        (whoever I publish to knows my route)
     wait for the runner's StartMessage (checks the plan digest)
-    TaskGroup: step loop | telemetry | abort watch (stop, runner gone)
+    TaskGroup: step loop | telemetry (+ a checkpoint every few s) | abort watch (stop, runner
+    gone)
     grace period, final telemetry, linger until the runner's stop (trace queryable stays up)
     close: write --trace-out, undeclare (the transport)
+
+An injected kill (``docs/faults.md``) ends the step loop at its step: the agent writes its trace
+with its whole state (:func:`~etswarm.agents.rejoin.checkpoint`) and dies (a real process
+SIGKILLs itself, so its links drop as in a crash). A restarted agent (``--rejoin``) skips the
+start handshake: it declares, takes the start from the runner's queryable, resumes from that
+checkpoint (:func:`~etswarm.agents.rejoin.rejoin_plan`) and runs to the end like the others.
 
 The transport is a :class:`~etswarm.agents.transport.Transport`: a Zenoh session in a real run
 (:func:`run_agent`), a :class:`~etswarm.agents.memory.MemoryTransport` in tests and in-process
@@ -25,7 +32,6 @@ import logging
 import os
 import socket
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from etswarm.protocol.keys import RUNNER, key
@@ -33,7 +39,6 @@ from etswarm.protocol.messages import (
     Kind,
     MessageError,
     StartMessage,
-    StatusRecord,
     StopMessage,
     VectorMessage,
     decode,
@@ -41,22 +46,22 @@ from etswarm.protocol.messages import (
     split_chunks,
 )
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.status import StatusRecord
 
-from .agent import FollowerAgent, Inbox, LeaderAgent
+from .agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
 from .bridge import LoopBridge, Presence
 from .clock import Clock, StepSchedule
 from .lifecycle import wait_first
-from .oshooks import EXIT_ABORTED
+from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
 from .records import atomic_write
+from .rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader, write_checkpoint
 from .trace import TraceRecorder
 from .transport import Query, Transport
 
-__all__ = ["AgentOptions", "AgentError", "AgentProcess", "EXIT_OK", "EXIT_FAILED",
-           "EXIT_ABORTED", "PRE_ROLL", "TRACE_CHUNK"]
+__all__ = ["AgentProcess", "run_agent_over", "PRE_ROLL", "TRACE_CHUNK"]
 
 log = logging.getLogger("etswarm.agent")
 
-EXIT_OK, EXIT_FAILED = 0, 1
 #: ticks before t0 at which an agent wakes (and computes on a throw-away copy) without sending:
 #: at t0 every agent broadcasts at once, and a process woken from a long idle is slow
 PRE_ROLL = 5
@@ -64,33 +69,8 @@ PRE_ROLL = 5
 TRACE_CHUNK = 32 * 1024
 
 
-class AgentError(RuntimeError):
-    """The agent cannot take part (timeout, wrong scenario); the message says why."""
-
-
 class AbortedError(Exception):
     """The runner stopped the run (or vanished) before this agent finished."""
-
-
-@dataclass
-class AgentOptions:
-    """Options of one agent (``etswarm agent``; see :mod:`etswarm.agents.cli`)."""
-
-    agent_id: int
-    run_id: str = "default"
-    mode: str = "peer"               # "peer" (mesh) or "client" (star around a router runner)
-    connect: list[str] = field(default_factory=list)
-    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
-    multicast: bool = False
-    multicast_interface: str | None = None
-    lowlatency: bool = False
-    parent_pid: int | None = None
-    trace_out: Path | None = None
-    ready_timeout: float = 30.0
-    start_timeout: float = 120.0
-    linger_timeout: float = 30.0
-    telemetry_period: float = 0.25
-    rt_priority: int | None = None   # SCHED_FIFO priority (needs root or CAP_SYS_NICE)
 
 
 class _Control:
@@ -133,6 +113,7 @@ class AgentProcess:
         self.agent: FollowerAgent | LeaderAgent | None = None
         self.trace: TraceRecorder | None = None
         self.state = "joining"
+        self.rejoined: RejoinPlan | None = None
 
     # -- declarations ---------------------------------------------------------------------------
     def _k(self, kind: str, who: int | str | None = None) -> str:
@@ -157,9 +138,16 @@ class AgentProcess:
 
     # -- queryables (answered on the loop) --------------------------------------------------------
     def status(self) -> StatusRecord:
+        a = self.agent
+        pred = None
+        if a is not None and self.state == "running":
+            if isinstance(a, FollowerAgent):
+                pred = (a.obs.k, int(a.obs.pred_step[0]), tuple(float(x) for x in a.obs.pred[0]))
+            else:
+                pred = (a.gen.k, a.gen.k, tuple(float(x) for x in a.gen.v))
         return StatusRecord(self.id, "leader" if self.id == 0 else "follower", os.getpid(),
                             socket.gethostname(), self.run_id, self.problem.digest, self.state,
-                            self.agent.step if self.agent else 0)
+                            a.step if a else 0, pred)
 
     def _answer_status(self, query: Query) -> None:
         try:
@@ -227,20 +215,31 @@ class AgentProcess:
                              "start every agent with the same scenario")
         return start
 
-    def build(self, start: StartMessage) -> StepSchedule:
+    def build(self, start: StartMessage, rejoin: RejoinPlan | None = None) -> StepSchedule:
         p, steps = self.problem, int(start.steps)
         meta = {"run_id": self.run_id, "pid": os.getpid(), "host": socket.gethostname(),
                 "digest": f"{p.digest:016x}", "steps": steps, "h": p.h,
                 "time_scale": start.period_ns / (p.h * 1e9), "period_ns": start.period_ns,
                 "window": start.window, "epoch_ns": start.epoch_ns, "scenario": p.name}
-        self.trace = TraceRecorder(self.id, steps=steps, n=p.n, meta=meta)
-        if self.id == 0:
-            self.agent = LeaderAgent(p.leader(), publish=self.publish, clock=self.clock,
-                                     trace=self.trace)
+        kill = None if rejoin else p.faults.kill_of(self.id)
+        if rejoin is None:
+            self.trace = TraceRecorder(self.id, steps=steps, n=p.n, meta=meta)
         else:
-            self.agent = FollowerAgent(p.follower(self.id), max_sender=p.N,
-                                       publish=self.publish, clock=self.clock, trace=self.trace,
-                                       inbox=self.inbox)
+            self.trace = rejoin.trace
+        if self.id == 0:
+            gen = p.leader()
+            if rejoin is not None:
+                restore_leader(gen, rejoin.snapshot, rejoin.step)
+            self.agent = LeaderAgent(gen, publish=self.publish, clock=self.clock,
+                                     trace=self.trace, kill=kill)
+        else:
+            obs = p.follower(self.id)
+            if rejoin is not None:
+                obs.restore(rejoin.snapshot)
+                obs.resume(rejoin.step, rejoin.predictions)
+            self.agent = FollowerAgent(obs, max_sender=p.N, publish=self.publish,
+                                       clock=self.clock, trace=self.trace, inbox=self.inbox,
+                                       faults=p.faults, kill=kill)
         return StepSchedule(self.clock.from_unix(start.epoch_ns), start.period_ns, start.window)
 
     def send_telemetry(self) -> None:
@@ -251,9 +250,23 @@ class AgentProcess:
                 log.debug("telemetry: %s", exc)
 
     async def _telemetry_loop(self) -> None:
+        period, path = self.opts.checkpoint_period, self.opts.trace_out
+        last = self.clock.now_ns()
         while True:
             self.send_telemetry()
             await asyncio.sleep(self.opts.telemetry_period)
+            if path is not None and period > 0 and self.clock.now_ns() - last > period * 1e9:
+                last = self.clock.now_ns()
+                await self._checkpoint(path)
+
+    async def _checkpoint(self, path: Path) -> None:
+        """The trace so far (built here, between steps), written by a worker thread."""
+        assert self.trace is not None
+        try:
+            data = self.trace.to_npz_bytes()
+            await asyncio.to_thread(write_checkpoint, path, data)
+        except OSError as exc:
+            log.warning("checkpoint to %s failed: %s", path, exc)
 
     async def _abort_watch(self) -> None:
         which = await wait_first(self._runner_gone(), self.ctl.stop)
@@ -268,8 +281,9 @@ class AgentProcess:
         async with asyncio.TaskGroup() as tg:
             tel = tg.create_task(self._telemetry_loop())
             watch = tg.create_task(self._abort_watch())
+            first = self.agent.step
             for j in range(PRE_ROLL, 0, -1):  # wake on the schedule before t0, send nothing
-                await self.clock.wait_until(schedule.tick(-j))
+                await self.clock.wait_until(schedule.tick(first - j))
                 self._warm_up()
             await self.agent.run(schedule, int(start.steps))
             # grace: one more window for the last broadcasts, then count the leftovers
@@ -285,17 +299,53 @@ class AgentProcess:
         """Keep the trace queryable up until the runner says stop (or leaves)."""
         await wait_first(self._runner_gone(), self.ctl.stop, timeout=self.opts.linger_timeout)
 
+    async def _rejoin(self) -> tuple[StartMessage, StepSchedule]:
+        self.state = "rejoining"
+        try:
+            start, _, plan = await rejoin_plan(self.problem, self.transport, run_id=self.run_id,
+                                               agent_id=self.id, trace_path=self.opts.trace_out,
+                                               clock=self.clock)
+        except RuntimeError as exc:
+            raise AgentError(str(exc)) from None
+        self.rejoined = plan
+        log.info("agent %d rejoins at step %d (planned %d), %d predictors from neighbours",
+                 self.id, plan.step, plan.planned, len(plan.predictions))
+        return start, self.build(start, plan)
+
+    def _die(self, exc: AgentKilledError) -> int:
+        """An injected kill: the whole state to the trace file, then the process dies."""
+        assert self.trace is not None and self.agent is not None
+        self.state = "killed"
+        self.trace.meta.update({"killed_at_step": exc.step, "died_unix_ns":
+                                self.clock.unix_now_ns()})
+        lives = self.trace.meta.setdefault("incarnations", [{"from": 0, "to": None}])
+        lives[-1]["to"] = exc.step
+        state = self.agent.obs if isinstance(self.agent, FollowerAgent) else self.agent.gen
+        data = checkpoint(self.trace, state)
+        if self.opts.trace_out is not None:
+            atomic_write(self.opts.trace_out, data)
+        log.warning("agent %d: %s", self.id, exc)
+        if self.opts.on_kill is not None:
+            self.opts.on_kill()
+        return EXIT_KILLED
+
     async def run(self) -> int:
-        """The whole lifecycle; the exit code (:data:`EXIT_OK`, :data:`EXIT_ABORTED`)."""
+        """The whole lifecycle; the exit code (:data:`EXIT_OK`, :data:`EXIT_ABORTED`,
+        :data:`EXIT_KILLED`)."""
         self.declare()
         await self.wait_ready()
         log.info("agent %d ready", self.id)
         try:
-            start = await self.wait_start()
-            schedule = self.build(start)
+            if self.opts.rejoin:
+                start, schedule = await self._rejoin()
+            else:
+                start = await self.wait_start()
+                schedule = self.build(start)
             await self.run_steps(start, schedule)
-        except (AbortedError, ExceptionGroup) as exc:
+        except (AbortedError, AgentKilledError, ExceptionGroup) as exc:
             why = _only_aborted(exc)
+            if isinstance(why, AgentKilledError):
+                return self._die(why)
             log.warning("agent %d: %s", self.id, why)
             self.state = "aborted"
             return EXIT_ABORTED
@@ -315,12 +365,13 @@ class AgentProcess:
                 log.error("cannot write the trace to %s: %s", self.opts.trace_out, exc)
 
 
-def _only_aborted(exc: BaseException) -> AbortedError:
-    """The :class:`AbortedError` inside ``exc`` (a TaskGroup's group); re-raise anything else."""
-    if isinstance(exc, AbortedError):
+def _only_aborted(exc: BaseException) -> AbortedError | AgentKilledError:
+    """The :class:`AbortedError` (or injected kill) inside ``exc`` (a TaskGroup's group);
+    re-raise anything else."""
+    if isinstance(exc, AbortedError | AgentKilledError):
         return exc
     assert isinstance(exc, BaseExceptionGroup)
-    match, rest = exc.split(AbortedError)
+    match, rest = exc.split((AbortedError, AgentKilledError))
     if rest is not None or match is None:
         raise exc
     return _only_aborted(match.exceptions[0])

@@ -11,7 +11,10 @@
     RUN/report.json ...        the report and its tables (written by the scenarios layer)
 
 A file is written to a temporary name in the same directory and renamed into place, so a
-reader (or a crash) never sees half a file.
+reader (or a crash) never sees half a file. A run never writes into an existing run directory
+unless asked (:meth:`RunDirectory.create` with ``overwrite``, ``etswarm run --overwrite``); then
+the old run's files go first, so old and new records never sit side by side. A directory that
+holds other files than a run's is never touched.
 """
 
 from __future__ import annotations
@@ -30,7 +33,16 @@ from etswarm.protocol.problem import Problem
 
 from .trace import load_trace
 
-__all__ = ["RunDirectory", "atomic_write", "make_run_id"]
+__all__ = ["RunDirectory", "RunDirectoryError", "atomic_write", "make_run_id", "RUN_FILES"]
+
+#: the files of a run directory (besides agents/agent-<i>.npz and .log)
+RUN_FILES = ("scenario.toml", "plan.npz", "report.json", "report.png", "events.csv", "error.csv",
+             "wire.csv", "telemetry.csv", "faults.csv")
+_AGENT_FILE = re.compile(r"(\.)?agent-\d+\.(npz|log)(\.\d+\.(tmp|ckpt))?")
+
+
+class RunDirectoryError(ValueError):
+    """The run directory cannot be used (it holds another run, or other files)."""
 
 _TELEMETRY_COLUMNS = ("recv_ns", "sender", "step", "events", "late", "done", "last_event",
                       "min_inter", "lat_p50_us", "lat_p99_us")
@@ -85,8 +97,47 @@ class RunDirectory:
         return self.agents / f"agent-{agent}.log"
 
     # -- writing ------------------------------------------------------------------------------
-    def create(self, problem: Problem, scenario_toml: str | None) -> None:
-        """Make the directory and write the plan (and the scenario text, when there is one)."""
+    def check_free(self, overwrite: bool = False) -> None:
+        """Raise :class:`RunDirectoryError` unless this path is new or empty, or (``overwrite``)
+        holds nothing but an earlier run's files."""
+        p = self.path
+        if not p.exists():
+            return
+        if not p.is_dir():
+            raise RunDirectoryError(f"{p} exists and is not a directory; choose another --out")
+        entries = [e for e in p.iterdir() if not e.name.startswith(".") and
+                   not (e.is_dir() and not any(e.iterdir()))]   # empty sub-directories: free
+        if not entries:
+            return
+        if not overwrite:
+            raise RunDirectoryError(f"{p} already holds a run (or other files); choose another "
+                                    "--out, or pass --overwrite to replace that run")
+        foreign = [e.name for e in entries if e.name not in RUN_FILES and e.name != "agents"]
+        if self.agents.is_dir():
+            foreign += [f"agents/{e.name}" for e in self.agents.iterdir()
+                        if not _AGENT_FILE.fullmatch(e.name)]
+        if foreign:
+            shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            raise RunDirectoryError(f"{p} holds files that are not a run's ({shown}); "
+                                    "--overwrite only "
+                                    "replaces a run directory; choose another --out")
+
+    def clear(self) -> None:
+        """Remove an earlier run's files (after :meth:`check_free` with ``overwrite``)."""
+        for name in RUN_FILES:
+            (self.path / name).unlink(missing_ok=True)
+        if self.agents.is_dir():
+            for e in self.agents.iterdir():
+                if _AGENT_FILE.fullmatch(e.name):
+                    e.unlink(missing_ok=True)
+
+    def create(self, problem: Problem, scenario_toml: str | None, *,
+               overwrite: bool = False) -> None:
+        """Make the directory and write the plan (and the scenario text, when there is one);
+        an existing run directory only with ``overwrite`` (its old files removed first)."""
+        self.check_free(overwrite)
+        if overwrite:
+            self.clear()
         self.agents.mkdir(parents=True, exist_ok=True)
         if scenario_toml is not None:
             atomic_write(self.scenario, scenario_toml)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import sys
 import time
 from collections.abc import Awaitable, Callable, Iterable
@@ -33,22 +34,25 @@ from etswarm.protocol.keys import RUNNER, key, parse_key
 from etswarm.protocol.messages import (
     MessageError,
     StartMessage,
-    StatusRecord,
     StopMessage,
     TelemetryMessage,
     split_chunks,
 )
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.status import StatusRecord
 
 from .bridge import LoopBridge
+from .casualties import Casualties
 from .clock import Clock
+from .collect import assemble_traces
 from .lifecycle import wait_first
 from .monitor import SwarmMonitor, gather_chunks
 from .records import RunDirectory
 from .supervise import Launcher
-from .trace import load_trace
 from .transport import Query, Transport
 from .zenoh_config import LOOPBACK_ANY_PORT
+
+log = logging.getLogger("etswarm.runner")
 
 __all__ = ["RunConfig", "RunProgress", "SwarmRun", "SwarmError", "Runner", "AGENT_GRACE_S"]
 
@@ -87,6 +91,7 @@ class RunConfig:
     multicast_interface: str | None = None
     rt_priority: int | None = None       # agents under SCHED_FIFO (root / CAP_SYS_NICE)
     topology: str = "auto"               # mesh (peers), star (router + clients), auto
+    overwrite: bool = False              # replace an earlier run in ``out``
     python: str = sys.executable
 
 
@@ -122,6 +127,12 @@ class SwarmRun:
     exit_codes: dict[int, int | None] = field(default_factory=dict)
     endpoint: str = ""
     telemetry: list[tuple[int, TelemetryMessage]] = field(default_factory=list)
+    #: deaths during the run (:class:`~etswarm.agents.casualties.Incident` as dicts)
+    incidents: list[dict[str, Any]] = field(default_factory=list)
+    #: where each agent's trace came from: "reply", "file" or "wire" (agents.collect)
+    trace_sources: dict[int, str] = field(default_factory=dict)
+    #: ``None`` for a run that ended; else why it is partial ("interrupted", ...)
+    partial: str | None = None
 
     @property
     def steps(self) -> int:
@@ -136,12 +147,14 @@ class Runner:
                  transport: Transport, launcher: Launcher,
                  launch: Callable[[list[int]], None], clock: Clock,
                  progress: Callable[[RunProgress], None] | None = None, endpoint: str = "",
-                 view: Callable[[SwarmMonitor], Awaitable[None]] | None = None):
+                 view: Callable[[SwarmMonitor], Awaitable[None]] | None = None,
+                 relaunch: Callable[[int], None] | None = None):
         if not (cfg.time_scale > 0):
             raise SwarmError(f"time scale must be > 0, got {cfg.time_scale}")
         self.problem, self.cfg, self.run_id, self.dir = problem, cfg, run_id, run_dir
         self.transport, self.launcher, self.launch, self.clock = transport, launcher, launch, clock
         self.progress, self.endpoint, self.view = progress, endpoint, view
+        self.relaunch = relaunch        # start a replacement of agent i (--rejoin)
         self.ids = list(range(problem.N + 1))
         bad = [i for i in cfg.remote if i not in self.ids]
         if bad:
@@ -239,24 +252,17 @@ class Runner:
             raise SwarmError(f"no status from agents {', '.join(map(str, missing))}")
 
     async def _watch_run(self, watch: SwarmMonitor, start: StartMessage) -> None:
+        """Until every agent still alive is done: deaths are recorded (and planned restarts
+        launched) by :class:`~etswarm.agents.casualties.Casualties`, the rest carries on."""
         steps = self.problem.steps
         end_ns = start.epoch_ns + (steps + 1) * start.period_ns
         limit = end_ns + self.cfg.finish_timeout * 1e9
+        cas = self.casualties
         while True:
-            done = {i for i, t in watch.telemetry.items() if t.done}
-            if done >= set(self.ids):
+            for inc in cas.poll(watch):
+                log.warning("%s", inc.describe())
+            if not cas.waiting_for(watch):
                 return
-            lost = {int(w) for w in watch.presence.left["alive"] if w in set(self.ids)}
-            if lost:
-                i = min(lost)
-                t = watch.telemetry.get(i)
-                raise SwarmError(f"agent {i} left the swarm at step {t.step if t else 0}"
-                                 f" of {steps}: {self.launcher.last_log_line(i)}")
-            dead = {i: rc for i, rc in self.launcher.exited().items() if i not in done}
-            if dead:
-                i, rc = sorted(dead.items())[0]
-                raise SwarmError(f"agent {i} exited with code {rc} during the run: "
-                                 f"{self.launcher.last_log_line(i)}")
             now = self.clock.unix_now_ns()
             if now > end_ns:  # telemetry is best effort: ask the agents themselves
                 for i, raw in (await self._query("status", 1.0, [])).items():
@@ -266,8 +272,7 @@ class Runner:
                             watch.telemetry[i] = TelemetryMessage(
                                 i, steps, t.events if t else 0, t.late if t else 0, True)
                 if now > limit:
-                    slow = sorted(set(self.ids) - {i for i, t in watch.telemetry.items()
-                                                   if t.done})
+                    slow = sorted(cas.waiting_for(watch))
                     raise SwarmError(f"agents {', '.join(map(str, slow))} did not finish within "
                                      f"{self.cfg.finish_timeout:g} s of the expected end")
             self._emit("running", watch)
@@ -293,11 +298,16 @@ class Runner:
             query.drop()
 
     async def run(self) -> SwarmRun:
+        """The whole run; on cancellation (SIGINT/SIGTERM of the runner) after the start, the
+        agents are stopped and what they recorded is returned, marked ``partial``."""
         t, cfg, problem = self.transport, self.cfg, self.problem
         bridge = LoopBridge(asyncio.get_running_loop())
         watch = self.monitor = SwarmMonitor(self.run_id, self.endpoint)
+        self.casualties = Casualties(problem, self.ids, launcher=self.launcher,
+                                     relaunch=self.relaunch, remote=cfg.remote,
+                                     now_ns=self.clock.unix_now_ns)
         stopped = False
-        view = None
+        view: asyncio.Future[None] | None = None
         try:
             # the passive listener hears every event broadcast; not the leader's samples (one
             # per step: they would cost the leader a third copy of each and tell nothing new)
@@ -305,11 +315,12 @@ class Runner:
             self._plan_bytes = problem.to_npz_bytes()
             t.queryable(self._k("plan"), bridge.sink(self._answer_plan))
             t.queryable(self._k("start"), bridge.sink(self._answer_start))
-            ctl = t.publisher(self._k("ctl"))
+            ctl = self._ctl = t.publisher(self._k("ctl"))
             t.token(self._k("alive", RUNNER))
             if self.view is not None:
                 view = asyncio.ensure_future(self.view(watch))
-                await wait_first(watch.viewer_ready, view, timeout=VIEW_WAIT_S)
+                await wait_first(watch.viewer_ready, view,  # type: ignore[arg-type]
+                                 timeout=VIEW_WAIT_S)
             t_launch = self._now()
             self.launch([i for i in self.ids if i not in cfg.remote])
             self.timings["spawn_s"] = self._now() - t_launch
@@ -323,29 +334,23 @@ class Runner:
             ctl.put(start.encode())
             self._emit("running", watch)
             t_run = self._now()
-            await self._watch_run(watch, start)
+            try:
+                await self._watch_run(watch, start)
+            except asyncio.CancelledError:
+                self.timings["run_s"] = self._now() - t_run
+                stopped = True
+                return await self._collect_partial(watch, start)
             self.timings["run_s"] = self._now() - t_run
             self._emit("collecting", watch)
-            raw = await self._query("trace", cfg.collect_timeout, self.ids)
-            missing = sorted(set(self.ids) - set(raw))
-            if missing:
-                raise SwarmError(f"no trace from agents {', '.join(map(str, missing))}")
-            traces = {}
-            for i, data in sorted(raw.items()):
-                self.dir.write_trace(i, data)  # atomic: a local agent rewrites it on exit too
-                traces[i] = load_trace(data)
-            self.dir.write_telemetry(watch.telemetry_log)
+            alive = [i for i in self.ids if i not in self.casualties.dead]
+            raw = await self._query("trace", cfg.collect_timeout, alive)
+            result = self._result(watch, start, raw)
             ctl.put(StopMessage(0).encode())
             stopped = True
             await self.launcher.wait_all(10.0)
+            result.exit_codes = self.launcher.exit_codes()
             self._emit("done", watch)
-            watch.poll()
-            wire: list[WireRow] = [("eta", e.sender, e.step, e.index, e.size, e.send_ns,
-                                    e.recv_ns) for e in watch.events]
-            self.timings["runner_cpu_s"] = time.process_time() - self._cpu0
-            return SwarmRun(self.dir.path, self.run_id, problem, start, cfg.time_scale, traces,
-                            wire, self.timings, self.launcher.exit_codes(),
-                            endpoint=self.endpoint, telemetry=list(watch.telemetry_log))
+            return result
         finally:
             if view is not None:
                 view.cancel()
@@ -354,3 +359,41 @@ class Runner:
             if not stopped:
                 with contextlib.suppress(Exception):
                     t.put(self._k("ctl"), StopMessage(1).encode())
+
+    def _result(self, watch: SwarmMonitor, start: StartMessage, replies: dict[int, bytes],
+                partial: str | None = None) -> SwarmRun:
+        """The :class:`SwarmRun` from the agents' replies, their files and the wire."""
+        watch.poll()
+        meta = {"run_id": self.run_id, "steps": self.problem.steps, "h": self.problem.h,
+                "epoch_ns": start.epoch_ns, "period_ns": start.period_ns,
+                "window": start.window, "digest": f"{self.problem.digest:016x}",
+                "time_scale": self.cfg.time_scale, "scenario": self.problem.name}
+        traces, sources = assemble_traces(
+            self.problem, self.problem.steps, replies,
+            {i: self.dir.trace(i) for i in self.ids}, watch.events, meta)
+        for i, data in sorted(replies.items()):
+            if sources.get(i) == "reply":
+                self.dir.write_trace(i, data)  # atomic: a local agent rewrites it on exit too
+        self.dir.write_telemetry(watch.telemetry_log)
+        wire: list[WireRow] = [("eta", e.sender, e.step, e.index, e.size, e.send_ns,
+                                e.recv_ns) for e in watch.events]
+        incidents = self.casualties.incidents
+        for inc in incidents:          # detection latency: recorded death to the runner's notice
+            died = traces[inc.agent]["meta"].get("died_unix_ns")
+            if died is not None and inc.planned:
+                inc.detection_ms = (inc.detected_unix_ns - int(died)) / 1e6
+        self.timings["runner_cpu_s"] = time.process_time() - self._cpu0
+        return SwarmRun(self.dir.path, self.run_id, self.problem, start, self.cfg.time_scale,
+                        traces, wire, self.timings, self.launcher.exit_codes(),
+                        endpoint=self.endpoint, telemetry=list(watch.telemetry_log),
+                        incidents=[inc.to_dict() for inc in incidents],
+                        trace_sources=sources, partial=partial)
+
+    async def _collect_partial(self, watch: SwarmMonitor, start: StartMessage) -> SwarmRun:
+        """The runner was interrupted: stop the agents (each writes its trace as it ends), take
+        what they recorded, and return it marked partial. A second interrupt ends this too."""
+        self._emit("stopping", watch)
+        with contextlib.suppress(Exception):
+            self._ctl.put(StopMessage(1).encode())
+        await self.launcher.wait_all(AGENT_GRACE_S)
+        return self._result(watch, start, {}, partial="interrupted")

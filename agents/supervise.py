@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import IO, Protocol
 
-__all__ = ["Launcher", "ChildSet"]
+__all__ = ["Launcher", "ChildSet", "last_error_line"]
 
 
 class Launcher(Protocol):
@@ -38,6 +38,22 @@ class Launcher(Protocol):
     def close(self) -> None: ...
 
 
+_LEVELS = (" ERROR ", " CRITICAL ", " WARNING ")
+
+
+def last_error_line(lines: list[str]) -> str:
+    """The line that says what went wrong, from the end of a log: an exception's message
+    (``Name: text`` after a ``Traceback``) or a record at WARNING or above; ``""`` if none."""
+    tb = max((j for j, line in enumerate(lines) if "Traceback (most recent call last)" in line),
+             default=len(lines))
+    for j in range(len(lines) - 1, -1, -1):
+        line = lines[j].strip()
+        if any(lv in f" {line} " for lv in _LEVELS) or (
+                j > tb and line and not line.startswith(("File ", "^", "~")) and ":" in line):
+            return line
+    return ""
+
+
 class ChildSet:
     """The runner's agent processes, signalled only by their own PIDs."""
 
@@ -45,9 +61,16 @@ class ChildSet:
         self.procs: dict[int, subprocess.Popen[bytes]] = {}
         self._logs: dict[int, IO[bytes]] = {}
         self.log_paths: dict[int, Path] = {}
+        self.history: dict[int, list[int | None]] = {}   # exit codes of earlier incarnations
 
     def spawn(self, agent_id: int, argv: list[str], log_path: Path) -> None:
-        log = open(log_path, "wb")  # noqa: SIM115 - closed in close()
+        """Start agent ``agent_id`` (again: a restart appends to its log and keeps the exit code
+        of the one before in ``history``)."""
+        old = self.procs.get(agent_id)
+        if old is not None:
+            self.history.setdefault(agent_id, []).append(old.poll())
+            self._logs.pop(agent_id).close()
+        log = open(log_path, "ab")  # noqa: SIM115 - closed in close()
         self._logs[agent_id] = log
         self.log_paths[agent_id] = log_path
         self.procs[agent_id] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
@@ -61,11 +84,13 @@ class ChildSet:
         return {i: p.poll() for i, p in self.procs.items()}
 
     def last_log_line(self, agent_id: int) -> str:
+        """The last error line of the agent's log (a traceback's last line, or a line logged
+        at WARNING or above), or ``""``: never an unrelated progress line."""
         try:
             lines = self.log_paths[agent_id].read_text(errors="replace").strip().splitlines()
         except (KeyError, OSError):
             return ""
-        return lines[-1] if lines else ""
+        return last_error_line(lines)
 
     async def wait_all(self, timeout: float) -> bool:
         loop = asyncio.get_running_loop()

@@ -12,6 +12,7 @@ the runner (``PR_SET_PDEATHSIG``, and the runner's liveliness).
 from __future__ import annotations
 
 import os
+import signal
 import socket
 from collections.abc import Awaitable, Callable
 
@@ -41,13 +42,15 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int, endpoint: str,
-                star: bool) -> list[str]:
+                star: bool, rejoin: bool = False) -> list[str]:
     argv = [cfg.python, "-m", "etswarm.agents", str(run_dir.plan), "--id", str(i),
             "--connect", endpoint, "--listen", cfg.agent_listen, "--run-id", run_id,
             "--parent-pid", str(os.getpid()),
             "--ready-timeout", str(cfg.ready_timeout + AGENT_GRACE_S),
             # the agent also writes its trace itself on exit: an interrupted run keeps it
             "--trace-out", str(run_dir.trace(i)), "--start-timeout", str(cfg.ready_timeout + 30)]
+    if rejoin:
+        argv.append("--rejoin")
     if star:
         argv += ["--mode", "client"]
     if cfg.lowlatency:
@@ -86,7 +89,7 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
     if cfg.topology not in ("auto", "mesh", "star"):
         raise SwarmError(f"topology must be auto, mesh or star, got {cfg.topology!r}")
     star = cfg.topology == "star" or (cfg.topology == "auto" and problem.N + 1 > STAR_ABOVE)
-    run_dir.create(problem, scenario_toml)
+    run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
     transport, endpoint = _open_rendezvous(cfg, star)
     children = ChildSet()
     clock = LoopClock(virtual=False)
@@ -96,11 +99,14 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
             children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, endpoint, star),
                            run_dir.log(i))
 
+    def relaunch(i: int) -> None:
+        children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, endpoint, star, rejoin=True),
+                       run_dir.log(i))
+
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=children, launch=launch, clock=clock, progress=progress,
-                        view=view,
-                        endpoint=endpoint)
+                        view=view, endpoint=endpoint, relaunch=relaunch)
         return await runner.run()
     finally:
         children.close()
@@ -112,10 +118,13 @@ def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: 
               view: Callable[[SwarmMonitor], Awaitable[None]] | None = None) -> SwarmRun:
     """Run ``problem`` as a swarm of processes over Zenoh; SIGINT/SIGTERM stop it and its
     agents. ``scenario_toml`` is written to the run directory beside the plan; ``view(monitor)``
-    (e.g. the live dashboard) runs as a task on the runner's loop for the whole run."""
+    (e.g. the live dashboard) runs as a task on the runner's loop for the whole run. A signal
+    after the start returns the run so far, ``partial`` saying so; before it,
+    ``KeyboardInterrupt``."""
     result, sig = run_until_signal(lambda: _run_real(problem, cfg or RunConfig(), scenario_toml,
                                                      progress, view))
-    if sig is not None:
+    if result is None:
         raise KeyboardInterrupt(f"stopped by signal {sig}")
-    assert result is not None
+    if sig is not None:
+        result.partial = f"interrupted by {signal.Signals(sig).name}"
     return result

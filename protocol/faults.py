@@ -109,14 +109,25 @@ class FaultPlan:
         ``step``, as received by follower ``dst``."""
         delay = 0
         for r, f in enumerate(self.links):
-            if not f.matches(src, dst):
-                continue
-            if f.drop > 0 and _uniform(self.seed, r, src, dst, step, 1) < f.drop:
-                return DROPPED
-            lo, hi = f.delay
-            if hi > 0:
-                delay += lo + int(_uniform(self.seed, r, src, dst, step, 2) * (hi - lo + 1))
+            if f.matches(src, dst):
+                d = self.rule_fate(r, src, dst, step)
+                if d == DROPPED:
+                    return DROPPED
+                delay += d
         return delay
+
+    def rule_fate(self, rule: int, src: int, dst: int, step: int) -> int:
+        """What rule ``rule`` alone (if it matches) does to that message: :data:`DROPPED` or
+        its delay in steps."""
+        f = self.links[rule]
+        if not f.matches(src, dst):
+            return 0
+        if f.drop > 0 and _uniform(self.seed, rule, src, dst, step, 1) < f.drop:
+            return DROPPED
+        lo, hi = f.delay
+        if hi > 0:
+            return lo + int(_uniform(self.seed, rule, src, dst, step, 2) * (hi - lo + 1))
+        return 0
 
     def kill_of(self, agent: int) -> AgentKill | None:
         for k in self.kills:

@@ -28,7 +28,7 @@ here and nowhere else:
   large payload such as a trace or a plan (:class:`ChunkHeader`, :func:`split_chunks`,
   :func:`join_chunks`);
 * the **status record** an agent answers on its ``status`` queryable, UTF-8 JSON
-  (:class:`StatusRecord`).
+  (:class:`~etswarm.protocol.status.StatusRecord`, in :mod:`etswarm.protocol.status`).
 
 :func:`decode` validates everything it reads: length (exact), magic, version, kind, that ``n``
 matches the length (and the expected dimension if given), finite values, and ids in range. Any
@@ -38,7 +38,6 @@ messages are 23 + 8n bytes (39 B for Example 3's n = 2).
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 from dataclasses import dataclass
@@ -51,7 +50,7 @@ from .observer import Broadcast
 __all__ = ["MAGIC", "VERSION", "Kind", "MessageError", "VectorMessage", "StartMessage",
            "StopMessage", "TelemetryMessage", "Message", "decode", "vector_size",
            "MAX_FOLLOWERS", "encode_send_time", "decode_send_time", "ChunkHeader",
-           "split_chunks", "join_chunks", "StatusRecord", "AGENT_STATES"]
+           "split_chunks", "join_chunks", "check_u64"]
 
 MAGIC = 0xE7
 VERSION = 2
@@ -81,7 +80,7 @@ def vector_size(n: int) -> int:
     return _VEC.size + 8 * n
 
 
-def _check_u64(name: str, x: int) -> None:
+def check_u64(name: str, x: int) -> None:
     if not isinstance(x, (int, np.integer)) or not 0 <= int(x) <= _U64:
         raise MessageError(f"{name} must be an integer in [0, 2^64), got {x!r}")
 
@@ -105,8 +104,8 @@ class VectorMessage:
             raise MessageError(f"a leader sample comes from sender 0, got {self.sender}")
         if self.kind == Kind.ETA and self.sender == 0:
             raise MessageError("an event broadcast comes from a follower (sender >= 1), got 0")
-        _check_u64("step", self.step)
-        _check_u64("index", self.index)
+        check_u64("step", self.step)
+        check_u64("index", self.index)
         if self.kind == Kind.SAMPLE and self.index != self.step:
             raise MessageError(f"a leader sample has index == step, got {self.index} != "
                                f"{self.step}")
@@ -148,8 +147,8 @@ class StartMessage:
     def __post_init__(self) -> None:
         if not isinstance(self.epoch_ns, (int, np.integer)) or not 0 < self.epoch_ns < 1 << 63:
             raise MessageError(f"epoch must be a positive Unix time in ns, got {self.epoch_ns!r}")
-        _check_u64("steps", self.steps)
-        _check_u64("digest", self.digest)
+        check_u64("steps", self.steps)
+        check_u64("digest", self.digest)
         if not (math.isfinite(self.period_ns) and self.period_ns > 0):
             raise MessageError(f"period must be a finite number of ns > 0, got "
                                f"{self.period_ns!r}")
@@ -202,7 +201,7 @@ class TelemetryMessage:
         if not 0 <= self.sender <= MAX_FOLLOWERS:
             raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}")
         for name in ("step", "events", "late", "last_event", "min_inter"):
-            _check_u64(name, getattr(self, name))
+            check_u64(name, getattr(self, name))
         for name in ("lat_p50_us", "lat_p99_us"):
             x = getattr(self, name)
             if not (math.isfinite(x) and (x >= 0 or x == -1.0)):
@@ -353,53 +352,3 @@ def join_chunks(parts: dict[int, bytes], count: int) -> bytes | None:
     if len(parts) != count or any(i not in parts for i in range(count)):
         return None
     return b"".join(parts[i] for i in range(count))
-
-
-# -- the status record -----------------------------------------------------------------------
-#: the states an agent reports, in the order it goes through them
-AGENT_STATES = ("joining", "ready", "running", "done", "aborted")
-
-
-@dataclass(frozen=True)
-class StatusRecord:
-    """What an agent answers on ``status/<id>``: who and where it is, which plan, how far."""
-
-    id: int
-    role: str
-    pid: int
-    host: str
-    run_id: str
-    digest: int
-    state: str
-    step: int
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.id, int) and 0 <= self.id <= MAX_FOLLOWERS):
-            raise MessageError(f"status id must be an agent id, got {self.id!r}")
-        if self.role not in ("leader", "follower"):
-            raise MessageError(f"status role must be leader or follower, got {self.role!r}")
-        if self.state not in AGENT_STATES:
-            raise MessageError(f"status state must be one of {', '.join(AGENT_STATES)}, got "
-                               f"{self.state!r}")
-        for name in ("pid", "step", "digest"):
-            _check_u64(name, getattr(self, name))
-        for name in ("host", "run_id"):
-            if not isinstance(getattr(self, name), str):
-                raise MessageError(f"status {name} must be a string")
-
-    def encode(self) -> bytes:
-        return json.dumps({"id": self.id, "role": self.role, "pid": self.pid,
-                           "host": self.host, "run_id": self.run_id,
-                           "digest": f"{self.digest:016x}", "state": self.state,
-                           "step": self.step}).encode()
-
-    @classmethod
-    def decode(cls, data: bytes | bytearray | memoryview) -> StatusRecord:
-        try:
-            raw = json.loads(bytes(data).decode())
-            fields = {k: raw[k] for k in ("id", "role", "pid", "host", "run_id", "state",
-                                          "step")}
-            digest = int(raw["digest"], 16)
-        except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
-            raise MessageError(f"not a status record: {exc}") from None
-        return cls(digest=digest, **fields)

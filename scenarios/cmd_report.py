@@ -18,6 +18,7 @@ from typing import Any
 from rich.console import Console, Group, RenderableType
 from rich.table import Table
 
+from etswarm.agents.collect import assemble_traces
 from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import SwarmRun
 from etswarm.protocol.errors import SpecError
@@ -65,19 +66,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def swarm_run_from_dir(path: Path) -> SwarmRun:
-    """A :class:`~etswarm.agents.runner.SwarmRun` rebuilt from a run directory's files."""
+    """A :class:`~etswarm.agents.runner.SwarmRun` rebuilt from a run directory's files (after
+    a runner that was killed: the agents' own traces, and the plan; ``partial`` says which
+    agents did not complete)."""
     d = RunDirectory(path)
     problem = d.load_problem()
-    traces = d.load_traces()
-    missing = [i for i in range(problem.N + 1) if i not in traces]
-    if missing:
-        raise SpecError(f"no trace of agents {', '.join(map(str, missing))}: the report cannot be "
-                        "rebuilt", source=str(path))
-    meta = traces[0]["meta"]
-    start = StartMessage(int(meta["epoch_ns"]), int(meta["steps"]), float(meta["period_ns"]),
+    found = d.load_traces()
+    if not found:
+        raise SpecError("no agent trace in agents/: the run never started, nothing to report",
+                        source=str(path))
+    meta = next(t["meta"] for _, t in sorted(found.items()))
+    steps = int(meta["steps"])
+    start = StartMessage(int(meta["epoch_ns"]), steps, float(meta["period_ns"]),
                          float(meta["window"]), int(meta["digest"], 16))
-    return SwarmRun(d.path, str(meta["run_id"]), problem.with_steps(int(meta["steps"])), start,
-                    float(meta["time_scale"]), traces, [], {}, telemetry=d.load_telemetry())
+    traces, sources = assemble_traces(problem, steps, {},
+                                      {i: d.trace(i) for i in range(problem.N + 1)}, [], meta)
+    unfinished = sorted(i for i, t in traces.items() if not t["meta"].get("completed"))
+    partial = (f"rebuilt from the traces; agents {', '.join(map(str, unfinished))} did not "
+               "complete" if unfinished else None)
+    return SwarmRun(d.path, str(meta["run_id"]), problem.with_steps(steps), start,
+                    float(meta["time_scale"]), traces, [], {}, telemetry=d.load_telemetry(),
+                    trace_sources=sources, partial=partial)
 
 
 def load_report(path: Path) -> dict[str, Any]:
@@ -93,7 +102,11 @@ def load_report(path: Path) -> dict[str, Any]:
             raise SpecError(f"report.json is unreadable ({exc})", source=str(path)) from None
     if not (path / "plan.npz").is_file():
         raise SpecError("not a run directory (no report.json, no plan.npz)", source=str(path))
-    return build_report(swarm_run_from_dir(path))[0]
+    report = build_report(swarm_run_from_dir(path))[0]
+    RunDirectory(path).write("report.json", dumps(report, indent=2) + "\n")
+    print(f"etswarm: no report.json in {path}: rebuilt from the agents' traces and saved"
+          + (" (partial)" if report.get("partial") else ""), file=sys.stderr)
+    return report
 
 
 def _get(report: dict[str, Any], keys: tuple[str, ...]) -> Any:

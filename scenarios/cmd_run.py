@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from etswarm.agents.monitor import SwarmMonitor
+from etswarm.agents.records import RunDirectory, RunDirectoryError
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.agents.swarm import run_swarm
 from etswarm.protocol.errors import SpecError
@@ -30,6 +31,7 @@ from etswarm.protocol.theory.bound_io import bound_to_dict
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 
 from .argtypes import positive_float, positive_int
+from .fault_options import add_fault_arguments, fault_overrides
 from .jsonout import dumps
 from .library import open_problem
 from .report import build_report, render_report, write_run_files
@@ -43,7 +45,8 @@ EXIT_CODES = {
     1: "the run failed (an agent died, timed out or ran another scenario), or it differs from "
        "the simulator without a deadline miss",
     2: "bad input: the scenario or an option (one line names the file, the field and the fix)",
-    130: "interrupted (Ctrl-C or SIGTERM); the agents were stopped",
+    130: "interrupted (Ctrl-C or SIGTERM): the agents were stopped, and the report of the steps "
+         "they made is written, marked partial",
 }
 
 
@@ -69,6 +72,8 @@ class RunOptions:
     dashboard: bool
     ascii: bool
     config: RunConfig
+    keepalive: int | None = None
+    faults: dict[str, Any] | None = None
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> RunOptions:
@@ -78,9 +83,11 @@ class RunOptions:
                         listen=a.listen, agent_listen=a.agent_listen, remote=tuple(a.remote),
                         ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,
                         multicast=a.multicast, rt_priority=a.rt_priority,
-                        topology=a.topology)
+                        topology=a.topology, overwrite=a.overwrite)
+        keepalive, faults = fault_overrides(a)
         return cls(a.scenario, a.steps, a.json,
-                   not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg)
+                   not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg,
+                   keepalive, faults)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -103,7 +110,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ascii", action="store_true",
                    help="draw the dashboard with ASCII only (NO_COLOR turns colours off)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
-                   help="run directory (default runs/<run-id>-<time>)")
+                   help="run directory (default runs/<run-id>-<time>); never an existing run's "
+                        "unless --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run in --out (its old files are removed first)")
     p.add_argument("--window", type=float, default=1.0, metavar="W",
                    help="receive window as a fraction of a step (default 1: until the next "
                         "tick)")
@@ -126,6 +136,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "Zenoh router and the agents its clients; auto: mesh up to 24 agents")
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
                    help="run the agents under SCHED_FIFO priority P (root or CAP_SYS_NICE)")
+    add_fault_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -173,7 +184,13 @@ def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
 
 def run(args: argparse.Namespace) -> int:
     opts = RunOptions.from_args(args)
-    sc, problem = open_problem(opts.scenario, steps=opts.steps)
+    sc, problem = open_problem(opts.scenario, steps=opts.steps, keepalive=opts.keepalive,
+                               faults=opts.faults)
+    if opts.config.out is not None:
+        try:
+            RunDirectory(opts.config.out).check_free(opts.config.overwrite)
+        except RunDirectoryError as exc:
+            raise SpecError(str(exc), field="--out") from None
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
     bound = theorem3_bound(problem)
@@ -213,4 +230,8 @@ def run(args: argparse.Namespace) -> int:
         console = Console() if sys.stdout.isatty() else Console(width=110)
         console.print(render_report(report))
         print(f"run directory: {result.run_dir}")
+    if result.partial is not None:
+        print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
+              "steps every agent made (partial)", file=sys.stderr)
+        return 130
     return 0 if report["matches_reference"] or report["deadline_misses"] else 1

@@ -35,7 +35,10 @@ def open_scenario(arg: str) -> Scenario:
 
 
 def open_problem(arg: str, *, h: float | None = None, mu: float | None = None,
-                 steps: int | None = None) -> tuple[Scenario, Problem]:
-    """The scenario (overrides applied) and its :class:`~etswarm.protocol.problem.Problem`."""
-    sc = open_scenario(arg).with_overrides(h=h, mu=mu, steps=steps)
+                 steps: int | None = None, keepalive: int | None = None,
+                 faults: dict[str, object] | None = None) -> tuple[Scenario, Problem]:
+    """The scenario (overrides applied; ``faults`` merged into its ``[faults]``) and its
+    :class:`~etswarm.protocol.problem.Problem`."""
+    sc = open_scenario(arg).with_overrides(h=h, mu=mu, steps=steps, keepalive=keepalive,
+                                           faults=faults)
     return sc, Problem.from_scenario(sc)

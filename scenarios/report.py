@@ -16,12 +16,23 @@ named measures, :func:`write_run_files` writes the run directory's tables, and
   :func:`etswarm.protocol.sim.simulator.simulate` first differ);
 * ``followers`` (per follower: events, inter-event steps min/mean/max, smallest margin over the
   bound :math:`s(k,h)`, violations, late-time minimum step vs :math:`s^*(h)`), ``bound``,
-  ``broadcasts`` (sent vs periodic, count and bytes, saving), ``error`` (over time), ``run``.
+  ``broadcasts`` (sent vs periodic, count and bytes, saving), ``error`` (over time), ``run``;
+* ``partial`` (``null``, or why the run is incomplete: then the comparison covers the
+  ``compared_steps`` every live agent reached), ``steps_done`` (per agent), ``incidents`` (the
+  deaths the runner saw), ``dead_agents``, ``faults`` (each injected fault next to its effect,
+  :mod:`.report_faults`), ``trace_sources`` (reply, file or wire per agent).
+
+The reference is the per-agent simulator (:func:`~etswarm.protocol.sim.reference.
+simulate_agents`: the same calls as the agents, so a correct run matches it to rounding) with
+the faults as they happened; the vectorised simulator for swarms too large for it
+(:data:`PER_AGENT_BUDGET`), which rounds differently: over long runs the event-triggered
+dynamics amplify rounding between events (docs/swarm.md).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 from typing import Any
@@ -30,19 +41,33 @@ import numpy as np
 
 from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import SwarmRun
+from etswarm.protocol.faults import FaultPlan
 from etswarm.protocol.messages import vector_size
+from etswarm.protocol.sim.reference import simulate_agents
 from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bounds import InterEventBound
 
 from .jsonout import dumps, json_safe
+from .report_faults import compared_steps, fault_effects, reference_problem
 from .simulation import check_against_bound, simulation_report
 
 __all__ = ["build_report", "write_run_files", "render_report", "reference_check",
-           "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE"]
+           "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE", "reference_for",
+           "PER_AGENT_BUDGET"]
 
 #: estimates must agree with the reference simulator to this (absolute, scaled by max(1, |v|))
 TOLERANCE = 1e-9
+#: the per-agent reference is used up to this many follower-steps (N * K), ~10 s of Python
+PER_AGENT_BUDGET = 2_000_000
+
+
+def reference_for(run: SwarmRun) -> tuple[SimulationResult, str]:
+    """The reference simulation of ``run`` and which simulator made it (module docstring)."""
+    p = reference_problem(run)
+    if p.faults or p.N * p.steps <= PER_AGENT_BUDGET:
+        return simulate_agents(p), "per-agent"
+    return simulate(p), "vectorised"
 
 
 def swarm_events(run: SwarmRun) -> list[np.ndarray]:
@@ -64,24 +89,41 @@ def _pct(x: np.ndarray, q: float) -> float | None:
 
 def swarm_result(run: SwarmRun) -> SimulationResult:
     """The swarm's outcome as a :class:`~etswarm.protocol.sim.result.SimulationResult` (from
-    its traces)."""
+    its traces; a follower's forced broadcasts from ``tx_forced``, its dead steps where its
+    estimate is NaN)."""
     N = run.problem.N
     f = [run.traces[i] for i in range(1, N + 1)]
     eta = np.stack([t["eta"][-1] for t in f])
     eta_hat = np.stack([t["eta_hat"] if "eta_hat" in t else t["eta"][-1] for t in f])
+    forced = tuple(np.asarray(t["tx_step"])[np.asarray(t.get("tx_forced", np.zeros(0)),
+                                                        dtype=bool)]
+                   if len(t.get("tx_forced", ())) == len(t["tx_step"]) else
+                   np.zeros(0, dtype=np.int64) for t in f)
+    err = swarm_errors(run)
+    alive = np.isfinite(err)
+    # t0 is every follower's 0-th event (the plan holds its value); one that never got there
+    # (a run stopped before t0) has just that
+    events = tuple(ev if ev.size and ev[0] == 0 else np.concatenate([[0], ev]).astype(np.int64)
+                   for ev in swarm_events(run))
     return SimulationResult(steps=run.steps, h=run.problem.h, followers=N,
-                            event_steps=tuple(swarm_events(run)), eta=eta,
-                            v=np.array(run.traces[0]["v"][-1]), error=swarm_errors(run),
-                            eta_hat=eta_hat)
+                            event_steps=events, eta=eta,
+                            v=np.array(run.traces[0]["v"][-1]), error=err,
+                            eta_hat=eta_hat,
+                            forced_steps=forced if any(len(x) for x in forced) else None,
+                            alive=None if alive.all() else alive)
 
 
-def reference_check(run: SwarmRun, ref: SimulationResult
+def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = None
                     ) -> tuple[bool, dict[str, Any] | None, float]:
-    """Compare the swarm with the reference: ``(matches, first_difference, max_eta_diff)``."""
+    """Compare the swarm with the reference: ``(matches, first_difference, max_eta_diff)``,
+    over steps ``<= upto`` (default: all) and where both have an estimate (a dead agent has
+    none)."""
     first: dict[str, Any] | None = None
+    K = run.steps if upto is None else upto
     for i, (mine, theirs) in enumerate(zip(swarm_events(run), ref.event_steps, strict=True),
                                        start=1):
         mine, theirs = np.asarray(mine), np.asarray(theirs)
+        mine, theirs = mine[mine <= K], theirs[theirs <= K]
         if mine.shape == theirs.shape and np.array_equal(mine, theirs):
             continue
         m = min(mine.size, theirs.size)
@@ -96,14 +138,18 @@ def reference_check(run: SwarmRun, ref: SimulationResult
             first = cand
     eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.problem.N + 1)])
     scale = max(1.0, float(np.abs(ref.v).max()))
-    d_eta = float(np.abs(eta - ref.eta).max()) if np.all(np.isfinite(eta)) else math.inf
+    both = np.isfinite(eta).all(axis=1) & np.isfinite(ref.eta).all(axis=1)
+    d_eta = float(np.abs(eta[both] - ref.eta[both]).max()) if both.any() else 0.0
+    if run.steps > K:
+        d_eta = 0.0                       # a partial run has no final estimates to compare
     if first is None and ref.error is not None:
-        err = swarm_errors(run)
-        dev = np.abs(err - ref.error) > TOLERANCE * scale
+        err = swarm_errors(run)[:K + 1]
+        rerr = ref.error[:K + 1]
+        dev = np.isfinite(err) & np.isfinite(rerr) & ~(np.abs(err - rerr) <= TOLERANCE * scale)
         if dev.any():
             k, i = (int(a[0]) for a in np.nonzero(dev))
             first = {"what": "estimate", "follower": i + 1, "step": k,
-                     "swarm_error": float(err[k, i]), "reference_error": float(ref.error[k, i])}
+                     "swarm_error": float(err[k, i]), "reference_error": float(rerr[k, i])}
     if first is None and not d_eta <= TOLERANCE * scale:
         i = int(np.argmax(np.abs(eta - ref.eta).max(axis=1)))
         first = {"what": "final estimate", "follower": i + 1, "step": run.steps,
@@ -117,7 +163,7 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     """All measures of one run as a JSON-ready dict (see the module docstring for the keys),
     and Theorem 3's bound (reused by :func:`write_run_files`: beta takes a while for large N).
 
-    ``reference`` is the exact simulation of ``run.problem`` (default: simulated here);
+    ``reference`` is the exact simulation of ``run.problem`` (default: :func:`reference_for`);
     ``bound`` Theorem 3's bound of ``run.problem`` if already computed.
     """
     p = run.problem
@@ -127,8 +173,12 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
                                   bound=bound)
     bound = checked.bound
     report = simulation_report(checked)
-    ref = reference if reference is not None else simulate(p)
-    matches, first, d_eta = reference_check(run, ref)
+    kind = "given"
+    if reference is None:
+        reference, kind = reference_for(run)
+    ref = reference
+    upto = compared_steps(run)
+    matches, first, d_eta = reference_check(run, ref, upto)
 
     for row, ev in zip(report["per_follower"], res.event_steps, strict=True):
         if bound is not None and ev.size > 1:
@@ -166,10 +216,23 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
             "received": int(lat.size),
         },
         "error": {"step": idx.tolist(), "t": (idx * p.h).tolist(),
-                  "max": err[idx].max(axis=1).tolist()},
+                  "max": [float(np.nanmax(r)) if np.isfinite(r).any() else None
+                          for r in err[idx]]},
         "reference": {"max_final_eta_difference": d_eta, "tolerance": TOLERANCE,
                       "events": {str(i + 1): int(len(e) - 1)
-                                 for i, e in enumerate(ref.event_steps)}},
+                                 for i, e in enumerate(ref.event_steps)},
+                      "simulator": kind, "compared_steps": upto},
+        "partial": run.partial,
+        "compared_steps": upto,
+        "steps_done": {str(i): int(t["meta"].get("steps_done", 0))
+                       for i, t in sorted(run.traces.items())},
+        "incidents": run.incidents,
+        "dead_agents": sorted({int(x["agent"]) for x in run.incidents} -
+                              {int(i) for i, t in run.traces.items()
+                               if t["meta"].get("completed")}),
+        "faults": fault_effects(run, simulate(dataclasses.replace(p, faults=FaultPlan()))
+                                if p.faults else None),
+        "trace_sources": {str(i): s for i, s in sorted(run.trace_sources.items())},
         "run": {"run_id": run.run_id, "run_dir": str(run.run_dir),
                 "time_scale": run.time_scale, "window": run.start.window,
                 "period_ms": run.start.period_ns / 1e6,
@@ -264,6 +327,20 @@ def render_report(report: dict[str, Any]) -> Any:
     head.add_row("tick jitter p50 / p99 / max", f"{f(tj['p50'], '.1f')} / {f(tj['p99'], '.1f')} "
                  f"/ {f(tj['max'], '.1f')} µs")
     head.add_row("final error max_i |eta_i - v|", f(r["final_error"], ".3e"))
+    if r.get("partial"):
+        head.add_row("[yellow]partial run[/]", f"{r['partial']}: compared over the "
+                     f"{r['compared_steps']} steps every agent made")
+    for inc in r.get("incidents") or ():
+        noticed = inc.get("detection_ms")
+        head.add_row("[yellow]incident[/]", f"agent {inc['agent']} "
+                     f"{'killed as planned' if inc['planned'] else 'died'} near step "
+                     f"{inc['step']}: {inc['cause']}"
+                     + (f", noticed after {noticed:.0f} ms" if noticed is not None else "")
+                     + (" (restarted)" if inc.get("restarted") else ""))
+    for fx in r.get("faults") or ():
+        eff = ", ".join(f"{k} {f(v) if isinstance(v, float) else v}"
+                        for k, v in fx["effect"].items())
+        head.add_row("fault", f"{fx['fault']}: {eff}")
 
     per = Table(title="followers: inter-event steps vs Theorem 3", title_justify="left")
     for c in ("id", "events", "s min", "s mean", "s max", "s(k,h) last", "margin min",
@@ -280,5 +357,5 @@ def render_report(report: dict[str, Any]) -> Any:
     err.add_column("t", justify="right")
     err.add_column("max_i |eta_i - v|", justify="right")
     for t, e in zip(r["error"]["t"], r["error"]["max"], strict=True):
-        err.add_row(f"{t:.4g}", f"{e:.3e}")
+        err.add_row(f"{t:.4g}", f(e, ".3e"))
     return Group(head, per, err)

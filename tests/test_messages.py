@@ -10,14 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from etswarm.protocol.messages import (
-    AGENT_STATES,
     MAGIC,
     VERSION,
     ChunkHeader,
     Kind,
     MessageError,
     StartMessage,
-    StatusRecord,
     StopMessage,
     TelemetryMessage,
     VectorMessage,
@@ -29,6 +27,7 @@ from etswarm.protocol.messages import (
     vector_size,
 )
 from etswarm.protocol.observer import Broadcast
+from etswarm.protocol.status import AGENT_STATES, StatusRecord
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 u64 = st.integers(0, 2**64 - 1)

@@ -15,7 +15,8 @@ from swarmkit import example3_problem, reference
 from etswarm.agents.clock import LoopClock, VirtualTimeLoop
 from etswarm.agents.inprocess import TaskLauncher, run_in_process, run_in_process_async
 from etswarm.agents.memory import MemoryNetwork
-from etswarm.agents.process import EXIT_ABORTED, EXIT_OK, AgentOptions, run_agent_over
+from etswarm.agents.options import EXIT_ABORTED, EXIT_OK, AgentOptions
+from etswarm.agents.process import run_agent_over
 from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.protocol.keys import key
@@ -77,7 +78,7 @@ def test_late_t0_broadcasts_change_nothing(tmp_path):
     assert report["matches_reference"] is True, report["first_difference"]
 
 
-def test_a_dying_agent_is_noticed(tmp_path):
+def test_a_dying_agent_is_noticed_and_the_rest_carries_on(tmp_path):
     async def main():
         def kill_later(launcher: TaskLauncher) -> None:
             loop = asyncio.get_running_loop()
@@ -87,9 +88,17 @@ def test_a_dying_agent_is_noticed(tmp_path):
                                           RunConfig(ready_timeout=5.0), out=tmp_path / "run",
                                           on_launch=kill_later)
 
-    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r, \
-            pytest.raises(SwarmError, match="agent 3 (left the swarm|exited with code)"):
-        r.run(main())
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
+        run = r.run(main())
+    assert [(x["agent"], x["planned"]) for x in run.incidents] == [(3, False)]
+    died = run.traces[3]["meta"]["steps_done"]
+    assert 0 < died < 5000 and not run.traces[3]["meta"]["completed"]
+    for i in (0, 1, 2, 4):                          # everybody else ran to the end
+        assert run.traces[i]["meta"]["completed"] and run.traces[i]["meta"]["steps_done"] == 5000
+    report, _ = build_report(run)
+    assert report["dead_agents"] == [3] and report["partial"] is None
+    # the reference has follower 3 die where it was last known to be: the rest matches
+    assert report["matches_reference"] is True, report["first_difference"]
 
 
 def test_missing_agents_are_named(tmp_path):

@@ -1,10 +1,14 @@
-"""No process is left behind: killing the runner mid-run takes every agent with it."""
+"""No process is left behind: killing the runner mid-run takes every agent with it, and the run
+directory stays readable: every agent's trace says how far it got, and the report (written by
+the runner on SIGINT/SIGTERM, rebuilt by ``etswarm report`` after SIGKILL) is marked partial."""
 
+import json
 import signal
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from swarmkit import ROOT, alive, children_of
 
@@ -30,6 +34,15 @@ def _wait_running(runner, out, n_agents=5, timeout=60.0):
             return children_of(runner.pid)
         time.sleep(0.05)
     raise AssertionError("agents did not start running in time")
+
+
+def _wait_checkpoints(out, n_agents=5, timeout=30.0):
+    """Bounded wait until every agent has written a checkpoint of its trace."""
+    deadline = time.monotonic() + timeout
+    paths = [out / "agents" / f"agent-{i}.npz" for i in range(n_agents)]
+    while time.monotonic() < deadline and not all(p.is_file() for p in paths):
+        time.sleep(0.05)
+    assert all(p.is_file() for p in paths), "no checkpoint within 30 s"
 
 
 def _wait_gone(pids, timeout=15.0):
@@ -60,6 +73,7 @@ def test_killing_the_runner_leaves_no_agent(tmp_path, sig):
     try:
         pids = _wait_running(runner, out)
         assert len(pids) == 5
+        _wait_checkpoints(out)      # the agents' periodic checkpoints: some steps were made
         runner.send_signal(sig)
         rc = runner.wait(timeout=20)
         assert _wait_gone(pids) == [], "agents survived the runner"
@@ -69,8 +83,24 @@ def test_killing_the_runner_leaves_no_agent(tmp_path, sig):
             for i in range(5):
                 text = (out / "agents" / f"agent-{i}.log").read_text()
                 assert "Traceback" not in text, text[-2000:]
+        done = []
         for i in range(5):  # also after kill -9 of the runner: SIGTERM by PR_SET_PDEATHSIG
             tr = load_trace(out / "agents" / f"agent-{i}.npz")
             assert not tr["meta"]["completed"] and tr["meta"]["steps"] == 100000
+            done.append(tr["meta"]["steps_done"])
+            states = tr["v"] if i == 0 else tr["eta"]
+            assert np.all(np.isfinite(states[:done[-1] + 1]))     # steps_done is where it got
+            assert np.all(np.isnan(states[done[-1] + 1:]))
+        if sig == signal.SIGKILL:   # no report: `etswarm report` rebuilds it from the traces
+            assert not (out / "report.json").exists()
+            rebuilt = subprocess.run([sys.executable, "-c", CLI, "report", str(out), "--json"],
+                                     capture_output=True, text=True, cwd=ROOT, timeout=120)
+            assert rebuilt.returncode == 0, rebuilt.stderr[-2000:]
+            assert "rebuilt from the agents' traces" in rebuilt.stderr
+            report = json.loads(rebuilt.stdout)
+        else:                       # the runner wrote the report of what was done
+            report = json.loads((out / "report.json").read_text())
+        assert report["partial"] and report["compared_steps"] == min(done)
+        assert json.loads((out / "report.json").read_text())["partial"] == report["partial"]
     finally:
         _cleanup(runner, pids)

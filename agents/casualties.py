@@ -1,0 +1,128 @@
+"""The runner's view of agents that die during a run: :class:`Casualties`.
+
+A run goes on when an agent dies (``docs/faults.md``): the runner notices it — its liveliness
+token vanishes (at once for a dead process: its links close; after the lease, under a second,
+for a frozen one), or its process exits — records an :class:`Incident`, launches a replacement
+when the scenario's kill has a ``restart`` (``etswarm agent --rejoin``), and waits for everybody
+else to finish. :meth:`Casualties.waiting_for` is who the run still waits for.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from etswarm.protocol.problem import Problem
+
+from .monitor import SwarmMonitor
+from .supervise import Launcher
+
+__all__ = ["Incident", "Casualties", "describe_exit"]
+
+
+def describe_exit(rc: int | None) -> str:
+    """``"exited with code 3"``, ``"killed by SIGKILL"`` (``None``: still running or unknown)."""
+    if rc is None:
+        return "process state unknown"
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exited with code {rc}"
+
+
+@dataclass
+class Incident:
+    """One agent's death as the runner saw it."""
+
+    agent: int
+    planned: bool                 # an injected kill of the scenario
+    step: int                     # the last step it was heard of (telemetry)
+    detected_unix_ns: int
+    cause: str                    # how it was noticed, and how the process ended
+    log_line: str = ""            # the last error line of its log, if any
+    restart_planned: int | None = None
+    restarted: bool = False       # a replacement was launched
+    detection_ms: float | None = None   # from its recorded death to the runner noticing it
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def describe(self) -> str:
+        what = "killed as planned" if self.planned else "died"
+        back = " (restart launched)" if self.restarted else ""
+        line = f": {self.log_line}" if self.log_line else ""
+        return f"agent {self.agent} {what} near step {self.step}, {self.cause}{back}{line}"
+
+
+class Casualties:
+    """Deaths and restarts of one run's agents (``ids``; ``remote`` ones are never
+    relaunched: they run elsewhere)."""
+
+    def __init__(self, problem: Problem, ids: list[int], *, launcher: Launcher,
+                 relaunch: Callable[[int], None] | None, remote: tuple[int, ...] = (),
+                 now_ns: Callable[[], int] = time.time_ns):
+        self.problem, self.ids, self.launcher = problem, ids, launcher
+        self.now_ns = now_ns           # the runner's clock (Unix ns), as the agents' traces
+        self.relaunch, self.remote = relaunch, set(remote)
+        self.incidents: list[Incident] = []
+        self.dead: set[int] = set()          # dead for good
+        self.returning: set[int] = set()     # dead, a replacement launched and not yet seen
+        self._exits_seen: dict[int, int] = {}
+
+    def waiting_for(self, watch: SwarmMonitor) -> set[int]:
+        """Agents the run still waits for: alive (or coming back) and not done."""
+        done = {i for i, t in watch.telemetry.items() if t.done}
+        return set(self.ids) - self.dead - done
+
+    def poll(self, watch: SwarmMonitor) -> list[Incident]:
+        """New incidents since the last call (and the replacements launched for them)."""
+        pres = watch.presence
+        done = {i for i, t in watch.telemetry.items() if t.done}
+        new: list[Incident] = []
+        exited = self.launcher.exited()
+        for i in list(self.returning):
+            if exited.get(i) is not None:      # the replacement ended before it finished
+                self.returning.discard(i)
+                self.dead.add(i)
+                inc = Incident(agent=i, planned=False, step=0, detected_unix_ns=self.now_ns(),
+                               cause=f"its replacement {describe_exit(exited[i])}",
+                               log_line=self.launcher.last_log_line(i))
+                self.incidents.append(inc)
+                new.append(inc)
+            elif pres.has("alive", i):
+                self.returning.discard(i)
+        for i in self.ids:
+            if i in self.dead or i in self.returning or i in done:
+                continue
+            gone = i in pres.left["alive"] and not pres.has("alive", i)
+            rc = exited.get(i)
+            if not gone and rc is None:
+                continue
+            new.append(self._record(i, watch, gone, rc))
+        return new
+
+    def _record(self, i: int, watch: SwarmMonitor, gone: bool, rc: int | None) -> Incident:
+        kill = self.problem.faults.kill_of(i)
+        tel = watch.telemetry.get(i)
+        how = "its liveliness vanished" if gone else "its process ended"
+        rc_text = describe_exit(rc) if rc is not None else ""
+        inc = Incident(agent=i, planned=kill is not None, step=tel.step if tel else 0,
+                       detected_unix_ns=self.now_ns(),
+                       cause=how + (f", {rc_text}" if rc_text else ""),
+                       log_line=self.launcher.last_log_line(i) if rc is not None else "",
+                       restart_planned=kill.restart if kill is not None else None)
+        if kill is not None and kill.restart is not None and i not in self.remote \
+                and self.relaunch is not None:
+            self.relaunch(i)
+            inc.restarted = True
+            self.returning.add(i)
+            watch.presence.left["alive"].discard(i)
+        else:
+            self.dead.add(i)
+        self.incidents.append(inc)
+        return inc
