@@ -182,6 +182,7 @@ class FollowerAgent(_Agent):
         # decoded, not yet applied: (message, step of the update that applies it, send, recv)
         self._pending: list[tuple[VectorMessage, int, int, int]] = []
         self.step = observer.k
+        self.first_step = observer.k   # > 0 for a restarted follower (its rejoin step)
         trace.states[observer.k] = observer.eta
 
     def _collect(self) -> None:
@@ -216,8 +217,9 @@ class FollowerAgent(_Agent):
         now.sort(key=lambda it: (it[0].step, it[0].sender))
         for msg, due, send_ns, recv_ns in now:
             self.obs.receive(msg.to_broadcast())
+            # what a restarted follower catches up on at its rejoin step is not late
             self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k,
-                                 late=k > due)
+                                 late=k > max(due, self.first_step))
             if send_ns:
                 self.latencies.append(recv_ns - send_ns)
 

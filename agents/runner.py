@@ -260,7 +260,7 @@ class Runner:
         cas = self.casualties
         while True:
             for inc in cas.poll(watch):
-                log.warning("%s", inc.describe())
+                log.info("%s", inc.describe())
             if not cas.waiting_for(watch):
                 return
             now = self.clock.unix_now_ns()

@@ -42,8 +42,9 @@ __all__ = ["add_parser", "run", "parse_ids", "RunOptions", "EXIT_CODES"]
 EXIT_CODES = {
     0: "the run ended and matches the exact simulator (or had deadline misses, after which a "
        "difference is expected)",
-    1: "the run failed (an agent died, timed out or ran another scenario), or it differs from "
-       "the simulator without a deadline miss",
+    1: "the run failed (an agent died that the scenario did not kill, timed out or ran another "
+       "scenario), or it differs from the simulator without a deadline miss; the report "
+       "covers the survivors to the end",
     2: "bad input: the scenario or an option (one line names the file, the field and the fix)",
     130: "interrupted (Ctrl-C or SIGTERM): the agents were stopped, and the report of the steps "
          "they made is written, marked partial",
@@ -234,4 +235,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
               "steps every agent made (partial)", file=sys.stderr)
         return 130
+    if any(not x["planned"] for x in report["incidents"]):
+        return 1                # an agent died that the scenario did not kill
     return 0 if report["matches_reference"] or report["deadline_misses"] else 1

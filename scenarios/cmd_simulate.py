@@ -17,6 +17,7 @@ from etswarm.agents.records import atomic_write
 from etswarm.protocol.spec import Scenario
 
 from .argtypes import positive_float, positive_int
+from .fault_options import add_fault_arguments, fault_overrides
 from .jsonout import dumps
 from .library import open_problem
 from .simulation import SimulationRun, run_simulation, simulation_report
@@ -34,11 +35,15 @@ class SimulateOptions:
     out: Path | None = None
     plot: Path | None = None
     json: bool = False
+    keepalive: int | None = None
+    faults: dict[str, Any] | None = None
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> SimulateOptions:
+        keepalive, faults = fault_overrides(a)
         return cls(a.scenario, a.steps, a.h, a.mu, a.beta_steps,
-                   Path(a.out) if a.out else None, Path(a.plot) if a.plot else None, a.json)
+                   Path(a.out) if a.out else None, Path(a.plot) if a.plot else None, a.json,
+                   keepalive, faults)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +63,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="write result.npz, report.json and a figure")
     p.add_argument("--plot", metavar="FILE.png", help="write the error / inter-event figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_fault_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -82,7 +88,8 @@ def write_simulation(out: Path, sim: SimulationRun, report: dict[str, Any], scen
 
 def run(args: argparse.Namespace) -> int:
     opts = SimulateOptions.from_args(args)
-    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps)
+    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps,
+                               keepalive=opts.keepalive, faults=opts.faults)
     sim = run_simulation(problem, beta_max_steps=opts.beta_steps)
     out = simulation_report(sim)
     plot = opts.plot

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from etswarm.protocol.errors import SpecError
@@ -39,6 +40,24 @@ def open_problem(arg: str, *, h: float | None = None, mu: float | None = None,
                  faults: dict[str, object] | None = None) -> tuple[Scenario, Problem]:
     """The scenario (overrides applied; ``faults`` merged into its ``[faults]``) and its
     :class:`~etswarm.protocol.problem.Problem`."""
-    sc = open_scenario(arg).with_overrides(h=h, mu=mu, steps=steps, keepalive=keepalive,
-                                           faults=faults)
+    base = open_scenario(arg)
+    try:
+        sc = base.with_overrides(h=h, mu=mu, steps=steps, keepalive=keepalive, faults=faults)
+    except SpecError as exc:
+        raise _option_error(exc, base, faults) from None
     return sc, Problem.from_scenario(sc)
+
+
+def _option_error(exc: SpecError, base: Scenario, faults: dict[str, object] | None
+                  ) -> SpecError:
+    """An error in a fault given on the command line names its option, not the merged
+    ``[faults]`` entry (``faults.kills[2]`` -> ``--kill``)."""
+    m = re.match(r"faults\.(links|kills)\[(\d+)\]", exc.field or "")
+    if not faults or m is None:
+        return exc
+    own = base.faults
+    n_own = len(getattr(own, m.group(1))) if own is not None else 0
+    if int(m.group(2)) < n_own:
+        return exc
+    option = "--kill" if m.group(1) == "kills" else "--drop/--delay"
+    return SpecError(exc.message, field=option)
