@@ -24,7 +24,7 @@ import numpy as np
 from etswarm.protocol.problem import Problem
 
 from .monitor import EventRecord
-from .trace import TraceRecorder, load_trace
+from .trace import Rows, TraceRecorder, load_trace
 
 __all__ = ["assemble_traces", "wire_trace", "steps_reached"]
 
@@ -59,8 +59,9 @@ def _add_wire_tx(tr: dict[str, Any], agent: int, events: list[EventRecord]) -> d
     rec = TraceRecorder.from_trace(tr)
     for e in extra:
         rec.record_tx(e.step, e.index, e.send_ns)
-    pairs = sorted(zip(rec.tx, rec.tx_forced, strict=True))
-    rec.tx, rec.tx_forced = [t for t, _ in pairs], [f for _, f in pairs]
+    rows = rec.tx.array()
+    rows = rows[np.argsort(rows[:, 0], kind="stable")]
+    rec.tx = Rows.of([rows[:, j] for j in range(rows.shape[1])])
     rec.meta["tx_from_wire"] = len(extra)
     return load_trace(rec.to_npz_bytes())
 

@@ -55,7 +55,7 @@ from .lifecycle import wait_first
 from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
 from .records import atomic_write
 from .rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader, write_checkpoint
-from .trace import TraceRecorder
+from .trace import TraceRecorder, npz_bytes
 from .transport import Query, Transport
 
 __all__ = ["AgentProcess", "run_agent_over", "PRE_ROLL", "TRACE_CHUNK"]
@@ -263,8 +263,8 @@ class AgentProcess:
         """The trace so far (built here, between steps), written by a worker thread."""
         assert self.trace is not None
         try:
-            data = self.trace.to_npz_bytes()
-            await asyncio.to_thread(write_checkpoint, path, data)
+            arrays = self.trace.arrays()               # copies, on the loop: quick
+            await asyncio.to_thread(lambda: write_checkpoint(path, npz_bytes(arrays)))
         except OSError as exc:
             log.warning("checkpoint to %s failed: %s", path, exc)
 

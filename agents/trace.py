@@ -37,18 +37,63 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["TRACE_FORMAT", "TraceRecorder", "load_trace"]
+__all__ = ["TRACE_FORMAT", "TraceRecorder", "Rows", "load_trace", "npz_bytes"]
 
 TRACE_FORMAT = "etswarm-trace-1"
 
 
+class Rows:
+    """A growing table of int64 rows (amortised O(1) appends; :meth:`array` is one copy), read
+    back as tuples; a trace's broadcasts and receptions, so that a checkpoint copies arrays
+    instead of converting Python lists."""
+
+    def __init__(self, cols: int, cap: int = 64):
+        self._a = np.empty((cap, cols), dtype=np.int64)
+        self._n = 0
+
+    def append(self, row: tuple[int, ...]) -> None:
+        if self._n == self._a.shape[0]:
+            self._a = np.concatenate([self._a, np.empty_like(self._a)])
+        self._a[self._n] = row
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> tuple[int, ...]:
+        if i < 0:
+            i += self._n
+        if not 0 <= i < self._n:
+            raise IndexError(i)
+        return tuple(int(x) for x in self._a[i])
+
+    def __iter__(self) -> Iterator[tuple[int, ...]]:
+        return (tuple(r) for r in self._a[:self._n].tolist())
+
+    def array(self) -> np.ndarray:
+        """The rows so far, (len, cols), a copy."""
+        return self._a[:self._n].copy()
+
+    @classmethod
+    def of(cls, columns: list[np.ndarray]) -> Rows:
+        rows = cls(len(columns), max(64, len(columns[0]) if columns else 0))
+        n = len(columns[0]) if columns else 0
+        for j, c in enumerate(columns):
+            rows._a[:n, j] = c
+        rows._n = n
+        return rows
+
+
 class TraceRecorder:
-    """Collects one agent's trace in preallocated arrays and lists; :meth:`to_npz_bytes`."""
+    """Collects one agent's trace in preallocated arrays and growing tables; :meth:`to_npz_bytes`
+    (or, for a checkpoint, :meth:`arrays` on the agent's loop and :func:`npz_bytes` in a worker
+    thread: the copy is quick, the zip writing releases the GIL for the most part)."""
 
     def __init__(self, agent: int, *, steps: int, n: int, meta: dict[str, Any] | None = None):
         self.agent = int(agent)
@@ -57,58 +102,51 @@ class TraceRecorder:
         self.meta: dict[str, Any] = dict(meta or {})
         self.tick_late_ns = np.full(self.steps + 1, -1, dtype=np.int64)
         self.states = np.full((self.steps + 1, n), np.nan)  # eta (follower) or v (leader)
-        self.tx: list[tuple[int, int, int]] = []
-        self.tx_forced: list[bool] = []
-        self.rx: list[tuple[int, int, int, int, int, int, bool]] = []
+        self.tx = Rows(4)      # step, index, send_ns, forced (0/1)
+        self.rx = Rows(7)      # sender, step, index, send_ns, recv_ns, applied_step, late
+        self.late = 0          # receptions marked late so far
         self.steps_done = 0
         self.completed = False
         self.invalid = 0
         self.extra: dict[str, np.ndarray] = {}  # e.g. a follower's final own prediction
 
     def record_tx(self, step: int, index: int, send_ns: int, *, forced: bool = False) -> None:
-        self.tx.append((step, index, send_ns))
-        self.tx_forced.append(forced)
+        self.tx.append((step, index, send_ns, int(forced)))
 
     def record_rx(self, sender: int, step: int, index: int, send_ns: int, recv_ns: int,
                   applied_step: int, *, late: bool | None = None) -> None:
         """``late`` defaults to "applied after its own step, or never"."""
         if late is None:
             late = applied_step < 0 or applied_step > step
-        self.rx.append((sender, step, index, send_ns, recv_ns, applied_step, late))
-
-    @property
-    def late(self) -> int:
-        return sum(1 for r in self.rx if r[6])
+        self.rx.append((sender, step, index, send_ns, recv_ns, applied_step, int(late)))
+        self.late += bool(late)
 
     def arrays(self) -> dict[str, np.ndarray]:
+        """Everything as arrays (copies: a worker thread may write them while the agent runs)."""
         meta = {**self.meta, "completed": self.completed, "steps_done": self.steps_done,
                 "invalid": self.invalid}
-        tx = np.array(self.tx, dtype=np.int64).reshape(-1, 3)
+        tx = self.tx.array()
         out: dict[str, np.ndarray] = {
             "format": np.array(TRACE_FORMAT), "agent": np.array(self.agent),
             "role": np.array(self.role), "meta": np.array(json.dumps(meta)),
-            "tick_late_ns": self.tick_late_ns,
+            "tick_late_ns": self.tick_late_ns.copy(),
             "tx_step": tx[:, 0], "tx_index": tx[:, 1], "tx_send_ns": tx[:, 2],
-            "tx_forced": np.array(self.tx_forced, dtype=bool),
+            "tx_forced": tx[:, 3].astype(bool),
         }
-        out.update(self.extra)
+        out.update({k: np.array(v) for k, v in self.extra.items()})
         if self.role == "leader":
-            out["v"] = self.states
+            out["v"] = self.states.copy()
             return out
-        rx = np.array([r[:6] for r in self.rx], dtype=np.int64).reshape(-1, 6)
+        rx = self.rx.array()
         out.update({
-            "eta": self.states, "rx_sender": rx[:, 0], "rx_step": rx[:, 1],
+            "eta": self.states.copy(), "rx_sender": rx[:, 0], "rx_step": rx[:, 1],
             "rx_index": rx[:, 2], "rx_send_ns": rx[:, 3], "rx_recv_ns": rx[:, 4],
-            "rx_applied_step": rx[:, 5],
-            "rx_late": np.array([r[6] for r in self.rx], dtype=bool),
+            "rx_applied_step": rx[:, 5], "rx_late": rx[:, 6].astype(bool),
         })
         return out
 
     def to_npz_bytes(self) -> bytes:
-        buf = io.BytesIO()
-        np.savez(buf, **self.arrays())  # type: ignore[arg-type]
-        return buf.getvalue()
-
+        return npz_bytes(self.arrays())
 
     @classmethod
     def from_trace(cls, tr: dict[str, Any]) -> TraceRecorder:
@@ -119,17 +157,24 @@ class TraceRecorder:
         rec.tick_late_ns[:] = tr["tick_late_ns"]
         rec.states[:] = states
         forced = tr.get("tx_forced", np.zeros(len(tr["tx_step"]), dtype=bool))
-        rec.tx = list(zip(tr["tx_step"].tolist(), tr["tx_index"].tolist(),
-                          tr["tx_send_ns"].tolist(), strict=True))
-        rec.tx_forced = [bool(f) for f in forced]
+        rec.tx = Rows.of([tr["tx_step"], tr["tx_index"], tr["tx_send_ns"],
+                          np.asarray(forced, dtype=np.int64)])
         if rec.role == "follower":
-            cols = [tr[f"rx_{c}"].tolist() for c in ("sender", "step", "index", "send_ns",
-                                                     "recv_ns", "applied_step", "late")]
-            rec.rx = [(*r[:6], bool(r[6])) for r in zip(*cols, strict=True)]
+            rec.rx = Rows.of([np.asarray(tr[f"rx_{c}"], dtype=np.int64) for c in
+                              ("sender", "step", "index", "send_ns", "recv_ns",
+                               "applied_step", "late")])
+            rec.late = int(np.sum(tr["rx_late"]))
         rec.steps_done = int(tr["meta"].get("steps_done", 0))
         rec.invalid = int(tr["meta"].get("invalid", 0))
         rec.extra = {k: v for k, v in tr.items() if k.startswith("ckpt_")}
         return rec
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """``arrays`` as ``.npz`` bytes (no pickle)."""
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)  # type: ignore[arg-type]
+    return buf.getvalue()
 
 
 def load_trace(source: str | Path | bytes) -> dict[str, Any]:

@@ -23,8 +23,8 @@ def test_swarm_matches_reference_event_for_event(plan):
     leader, fs = virtual_swarm(plan, STEPS, delay=lambda k, p: 0.3e-3)
     ref = reference(plan, STEPS)
     for f, ev in zip(fs, ref.event_steps, strict=True):
-        assert [s for s, _, _ in f.trace.tx] == ev.tolist()
-        assert [l for _, l, _ in f.trace.tx] == list(range(len(ev)))
+        assert [s for s, *_ in f.trace.tx] == ev.tolist()
+        assert [l for _, l, *_ in f.trace.tx] == list(range(len(ev)))
         assert f.trace.late == 0
         np.testing.assert_allclose(f.obs.eta, ref.eta[f.id - 1], rtol=0, atol=1e-12)
         np.testing.assert_allclose(f.trace.states[-1], ref.eta[f.id - 1], rtol=0, atol=1e-12)
@@ -44,7 +44,7 @@ def test_short_window_still_exact(plan):
     leader, fs = virtual_swarm(plan, STEPS, window=0.5, delay=lambda k, p: 0.2e-3)
     ref = reference(plan, STEPS)
     for f, ev in zip(fs, ref.event_steps, strict=True):
-        assert [s for s, _, _ in f.trace.tx] == ev.tolist()
+        assert [s for s, *_ in f.trace.tx] == ev.tolist()
         assert f.trace.late == 0
 
 
