@@ -23,9 +23,12 @@ raises :class:`AgentKilledError` at the start of that step; a restarted one runs
 step.
 
 The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
-:meth:`Inbox.put` (an append to a deque: no wake-up of the loop per message); the loop drains it
-once per step. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts the
-send time in the publication's attachment).
+the sink :meth:`Inbox.sink_for` bound to the neighbour whose key they came on (an append to a
+deque: no wake-up of the loop per message); the loop drains it once per step and passes every
+payload through the :class:`~etswarm.protocol.inbound.InboundFilter` — what it refuses is
+counted by reason (the trace's ``rejects``) and never reaches the observer, so no input can make
+an agent raise. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts
+the send time in the publication's attachment).
 """
 
 from __future__ import annotations
@@ -37,48 +40,66 @@ from collections.abc import Callable
 import numpy as np
 
 from etswarm.protocol.faults import DROPPED, AgentKill, FaultPlan
-from etswarm.protocol.messages import (
-    Kind,
-    MessageError,
-    TelemetryMessage,
-    VectorMessage,
-    decode,
-    decode_send_time,
-)
+from etswarm.protocol.inbound import InboundFilter
+from etswarm.protocol.messages import TelemetryMessage, VectorMessage, decode_send_time
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
+from etswarm.protocol.rejects import RejectCounts
 
 from .clock import Clock, StepSchedule
 from .trace import TraceRecorder
 
-__all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED"]
+__all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED",
+           "log_reject"]
 
 log = logging.getLogger(__name__)
 
 #: ``publish(payload, send_unix_ns)``
 Publish = Callable[[bytes, int], None]
+#: ``(sender the key says, payload, attachment, recv_ns)``; sender ``None``: key unknown
+Received = tuple[int | None, bytes, bytes | None, int]
 
 
 class Inbox:
-    """Publications handed over from transport threads; a transport sink (:meth:`put`).
+    """Publications handed over from transport threads; the sinks are :meth:`sink_for` (bound
+    to the agent whose key a subscription is on) and :meth:`put` (key unknown).
 
-    :meth:`put` only appends (``deque.append`` is thread-safe and wakes nobody); the loop
-    drains once per step, decoding each send-time attachment there, off the receive path.
+    A sink only appends (``deque.append`` is thread-safe and wakes nobody); the loop drains
+    once per step (:meth:`drain_raw`), and decodes and filters there, off the receive path.
     """
 
     def __init__(self) -> None:
-        self._q: collections.deque[tuple[bytes, bytes | None, int]] = collections.deque()
+        self._q: collections.deque[Received] = collections.deque()
+
+    def sink_for(self, sender: int) -> Callable[[bytes, bytes | None, int], None]:
+        """The sink of the subscription to agent ``sender``'s key."""
+        append = self._q.append
+        return lambda payload, attachment, recv_ns: append((sender, payload, attachment,
+                                                            recv_ns))
 
     def put(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        self._q.append((payload, attachment, recv_ns))
+        self._q.append((None, payload, attachment, recv_ns))
 
-    def drain(self) -> list[tuple[bytes, int, int]]:
-        """Everything received so far as ``(payload, send_ns, recv_ns)``, oldest first."""
+    def drain_raw(self) -> list[Received]:
+        """Everything received so far, oldest first."""
         out = []
         q = self._q
         while q:
-            payload, att, recv_ns = q.popleft()
-            out.append((payload, decode_send_time(att), recv_ns))
+            out.append(q.popleft())
         return out
+
+    def drain(self) -> list[tuple[bytes, int, int]]:
+        """Everything received so far as ``(payload, send_ns, recv_ns)``, oldest first."""
+        return [(p, decode_send_time(a), r) for _, p, a, r in self.drain_raw()]
+
+
+def log_reject(who: str, counts: RejectCounts, inbound: InboundFilter) -> None:
+    """Log a reject: the first of each reason, and the 10th, 100th, ... at warning level."""
+    exc = inbound.last_error
+    if exc is None:
+        return
+    c = counts[str(exc.reason)]
+    level = logging.WARNING if c > 0 and 10 ** int(len(str(c)) - 1) == c else logging.DEBUG
+    log.log(level, "%s: refused a message (%s, %d so far): %s", who, exc.reason, c, exc)
 
 
 #: the latency percentiles of telemetry are over the last this many received messages
@@ -141,7 +162,8 @@ class _Agent:
         x = self._state()
         return TelemetryMessage(self.id, self.step, len(tx), self.trace.late, self.done,
                                 tx[-1][0] if tx else 0, self.min_inter, p50, p99,
-                                tuple(float(v) for v in x) if np.all(np.isfinite(x)) else ())
+                                tuple(float(v) for v in x) if np.all(np.isfinite(x)) else (),
+                                self.trace.rejects.total())
 
 
 class LeaderAgent(_Agent):
@@ -172,29 +194,30 @@ class FollowerAgent(_Agent):
 
     def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
                  clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None,
-                 faults: FaultPlan | None = None, kill: AgentKill | None = None):
+                 faults: FaultPlan | None = None, kill: AgentKill | None = None,
+                 inbound: InboundFilter | None = None):
         super().__init__(observer.id, publish=publish, clock=clock, trace=trace, kill=kill)
         self.obs = observer
         self.n = observer.E.shape[0]
         self.max_sender = max_sender
         self.inbox = inbox if inbox is not None else Inbox()
+        self.inbound = inbound if inbound is not None else InboundFilter(
+            n=self.n, max_sender=max_sender, counts=trace.rejects)
         self.faults = faults if faults is not None and faults.has_link_faults else None
-        # decoded, not yet applied: (message, step of the update that applies it, send, recv)
+        # accepted, not yet applied: (message, step of the update that applies it, send, recv)
         self._pending: list[tuple[VectorMessage, int, int, int]] = []
         self.step = observer.k
         self.first_step = observer.k   # > 0 for a restarted follower (its rejoin step)
         trace.states[observer.k] = observer.eta
 
     def _collect(self) -> None:
-        for payload, send_ns, recv_ns in self.inbox.drain():
-            try:
-                msg = decode(payload, n=self.n, max_sender=self.max_sender,
-                             kinds=(Kind.ETA, Kind.SAMPLE))
-            except MessageError as exc:
-                self.trace.invalid += 1
-                log.warning("follower %d: dropped an invalid message: %s", self.id, exc)
+        inbound = self.inbound
+        for sender, payload, att, recv_ns in self.inbox.drain_raw():
+            msg = inbound.data(payload, att, sender)
+            if msg is None:
+                log_reject(f"follower {self.id}", inbound.counts, inbound)
                 continue
-            assert isinstance(msg, VectorMessage)
+            send_ns = decode_send_time(att)
             due = msg.step
             if self.faults is not None:
                 d = self.faults.fate(msg.sender, self.id, msg.step)
@@ -225,6 +248,7 @@ class FollowerAgent(_Agent):
 
     async def run(self, schedule: StepSchedule, steps: int) -> None:
         obs = self.obs
+        self.inbound.steps = steps   # from now on a step beyond K is refused
         for k in range(obs.k, steps + 1):
             woke = await self.clock.wait_until(schedule.tick(k))
             self._check_kill(k)

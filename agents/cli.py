@@ -4,7 +4,9 @@
 agent: ``I = 0`` is the leader, ``1..N`` the followers. ``SCENARIO`` is a scenario TOML or a run
 directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>`` and
 ``--listen tcp/<this host's address>:0`` (an address the other hosts can reach);
-``--multicast`` turns on Zenoh multicast scouting (off by default).
+``--multicast`` turns on Zenoh multicast scouting (off by default). ``--control-key-file PATH``
+is the run's control key (``RUN/control.key``); without it the agent asks the runner (see
+:mod:`.control`).
 
 ``python -m etswarm.agents`` starts light: a ``plan.npz`` needs numpy and Zenoh only (no scipy,
 no pydantic), which matters when a runner starts dozens of agents on two cores.
@@ -22,6 +24,7 @@ from pathlib import Path
 from etswarm.protocol.problem import Problem
 
 from .clock import real_clock
+from .control import CONTROL_KEY_FILE, ControlKeyError, read_control_key_file
 from .lifecycle import run_until_signal
 from .options import AgentOptions
 from .oshooks import set_parent_death_signal, set_realtime_priority
@@ -67,6 +70,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "scenario's restart step (the runner starts these itself)")
     p.add_argument("--checkpoint-period", type=float, default=2.0, metavar="S",
                    help="seconds between checkpoints of the trace to --trace-out (0: none)")
+    p.add_argument("--control-key-file", type=Path, default=None, metavar="PATH",
+                   help="the run's control key (RUN/control.key of the runner's run directory): "
+                        "start and stop are accepted only with its signature; without it the "
+                        "key is asked from the runner that serves the plan (trust on first use)")
     p.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
 
 
@@ -79,7 +86,7 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
                         trace_out=args.trace_out, ready_timeout=args.ready_timeout,
                         start_timeout=args.start_timeout, rt_priority=args.rt_priority,
                         rejoin=args.rejoin, checkpoint_period=args.checkpoint_period,
-                        on_kill=_die_now)
+                        on_kill=_die_now, control_key_file=args.control_key_file)
 
 
 def _die_now() -> None:
@@ -122,6 +129,14 @@ def agent_main(plan_path: str | Path, opts: AgentOptions) -> int:
     if opts.parent_pid is not None:
         set_parent_death_signal(opts.parent_pid)
     problem = load_any_plan(plan_path)
+    if opts.control_key_file is not None:
+        try:
+            opts.control_key = read_control_key_file(opts.control_key_file, opts.run_id,
+                                                     problem.digest)
+        except ControlKeyError as exc:
+            print(f"etswarm: error: --control-key-file {opts.control_key_file}: {exc}; pass the "
+                  f"run directory's {CONTROL_KEY_FILE} of this run", file=sys.stderr)
+            return 2
     if opts.rt_priority:
         set_realtime_priority(opts.rt_priority)
     code, sig = run_until_signal(lambda: run_agent(problem, opts))

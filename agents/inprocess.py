@@ -16,6 +16,7 @@ import logging
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
+from etswarm.protocol.control import new_control_key
 from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock, VirtualTimeLoop
@@ -35,9 +36,10 @@ class TaskLauncher:
     """Agents as tasks on the running loop, each with its own session of ``network``."""
 
     def __init__(self, problem: Problem, network: MemoryNetwork, *, run_id: str,
-                 run_dir: RunDirectory, ready_timeout: float):
+                 run_dir: RunDirectory, ready_timeout: float, control_key: bytes | None = None):
         self.problem, self.network, self.run_id = problem, network, run_id
         self.run_dir, self.ready_timeout = run_dir, ready_timeout
+        self.control_key = control_key if control_key is not None else new_control_key()
         self.tasks: dict[int, asyncio.Task[int]] = {}
 
     def launch(self, ids: list[int]) -> None:
@@ -52,7 +54,8 @@ class TaskLauncher:
         opts = AgentOptions(agent_id=i, run_id=self.run_id,
                             ready_timeout=self.ready_timeout + AGENT_GRACE_S,
                             trace_out=self.run_dir.trace(i), rejoin=rejoin,
-                            checkpoint_period=0.0)  # no worker threads under virtual time
+                            checkpoint_period=0.0,  # no worker threads under virtual time
+                            control_key=self.control_key)
         transport = self.network.session(f"agent-{i}")
         try:
             return await run_agent_over(self.problem, opts, transport, LoopClock())
@@ -116,7 +119,7 @@ async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=launcher, launch=launcher.launch, clock=LoopClock(),
                         progress=progress, endpoint="memory", view=view,
-                        relaunch=launcher.relaunch)
+                        relaunch=launcher.relaunch, control_key=launcher.control_key)
         return await runner.run()
     finally:
         transport.close()

@@ -9,7 +9,13 @@ and publishes nothing). What it holds:
 * ``presence`` — the ``alive`` / ``ready`` tokens (who joined, who is ready, who left);
 * ``telemetry`` — the latest :class:`~etswarm.protocol.messages.TelemetryMessage` of each agent,
   and ``telemetry_log``, every one with its receive time (``telemetry.csv`` of a run);
-* ``events`` — every event broadcast heard, decoded: ``(sender, step, index, send_ns, recv_ns)``.
+* ``events`` — every event broadcast heard, decoded: ``(sender, step, index, send_ns, recv_ns)``;
+* ``rejects`` — what it refused, by reason: telemetry and broadcasts pass an
+  :class:`~etswarm.protocol.inbound.InboundFilter` (with the run's size known, one subscription
+  per agent's key, so a sender that is not the key's agent is refused too).
+
+:func:`gather_payloads`, :func:`status_of` and :func:`trace_of` read query replies without
+trusting them: every candidate payload separately, each checked to be what it claims.
 """
 
 from __future__ import annotations
@@ -17,10 +23,14 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
+from etswarm.protocol.inbound import InboundFilter
 from etswarm.protocol.keys import key, parse_key
 from etswarm.protocol.messages import (
+    MAX_FOLLOWERS,
     ChunkHeader,
     Kind,
     MessageError,
@@ -31,11 +41,15 @@ from etswarm.protocol.messages import (
     join_chunks,
 )
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.rejects import RejectCounts
+from etswarm.protocol.status import StatusRecord
 
 from .bridge import LoopBridge, Presence
+from .trace import load_trace
 from .transport import Reply, Transport
 
-__all__ = ["EventRecord", "SwarmMonitor", "join_run", "gather_chunks"]
+__all__ = ["EventRecord", "SwarmMonitor", "join_run", "gather_chunks", "gather_payloads",
+           "status_of", "trace_of"]
 
 
 @dataclass(frozen=True)
@@ -51,18 +65,27 @@ class EventRecord:
 
 
 class SwarmMonitor:
-    """The state of one run as seen from its telemetry, broadcasts and liveliness."""
+    """The state of one run as seen from its telemetry, broadcasts and liveliness.
 
-    def __init__(self, run_id: str, endpoint: str = ""):
+    ``agents`` (N) and ``n``: the run's size, when known (then :meth:`attach` subscribes per
+    agent and the filter checks senders and dimensions); ``counts``: where rejects are counted.
+    """
+
+    def __init__(self, run_id: str, endpoint: str = "", *, agents: int | None = None,
+                 n: int | None = None, counts: RejectCounts | None = None):
         self.run_id = run_id
         self.endpoint = endpoint      # where the run can be joined (the runner's rendezvous)
+        self.agents = agents
         self.presence = Presence()
         self.telemetry: dict[int, TelemetryMessage] = {}
         self.telemetry_log: list[tuple[int, TelemetryMessage]] = []
         self.events: list[EventRecord] = []
-        self._raw: collections.deque[tuple[bytes, int, int]] = collections.deque()
+        self._raw: collections.deque[tuple[int | None, bytes, bytes | None, int]] = \
+            collections.deque()
         self.heard = 0            # event broadcasts received (any thread increments)
-        self.invalid = 0
+        self.rejects = counts if counts is not None else RejectCounts()
+        self.inbound = InboundFilter(n=n, max_sender=MAX_FOLLOWERS if agents is None
+                                     else agents, counts=self.rejects)
         self.start: StartMessage | None = None
         #: set by a live view once it is up: the runner waits for it (a while) before it
         #: launches the agents, so the view sees the run from t0
@@ -72,47 +95,73 @@ class SwarmMonitor:
     def changed(self) -> asyncio.Event:
         return self.presence.changed
 
-    # -- sinks ----------------------------------------------------------------------------------
-    def on_event(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        """An event broadcast (any thread: append only)."""
-        self.heard += 1
-        self._raw.append((payload, decode_send_time(attachment), recv_ns))
+    @property
+    def invalid(self) -> int:
+        """Messages refused, all reasons together."""
+        return self.rejects.total()
 
-    def on_telemetry(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        """A telemetry message (on the loop)."""
-        try:
-            msg = decode(payload, kinds=(Kind.TELEMETRY,))
-        except MessageError:
-            self.invalid += 1
+    # -- sinks ----------------------------------------------------------------------------------
+    def on_event(self, payload: bytes, attachment: bytes | None, recv_ns: int,
+                 sender: int | None = None) -> None:
+        """An event broadcast (any thread: append only); ``sender``: the key's agent."""
+        self.heard += 1
+        self._raw.append((sender, payload, attachment, recv_ns))
+
+    def on_telemetry(self, payload: bytes, attachment: bytes | None, recv_ns: int,
+                     sender: int | None = None) -> None:
+        """A telemetry message (on the loop); ``sender``: the key's agent."""
+        msg = self.inbound.telemetry(payload, sender)
+        if msg is None:
             return
-        assert isinstance(msg, TelemetryMessage)
         self.telemetry[msg.sender] = msg
         self.telemetry_log.append((recv_ns, msg))
         self.changed.set()
 
     def poll(self) -> list[EventRecord]:
-        """Decode the broadcasts heard since the last call (on the loop); the new ones."""
+        """Filter the broadcasts heard since the last call (on the loop); the new ones."""
         new = []
         q = self._raw
+        inbound = self.inbound
+        if self.start is not None:
+            inbound.steps = int(self.start.steps)
         while q:
-            payload, tx, rx = q.popleft()
-            try:
-                m = decode(payload, kinds=(Kind.ETA,))
-            except MessageError:
-                self.invalid += 1
+            sender, payload, att, rx = q.popleft()
+            m = inbound.data(payload, att, sender)
+            if m is None or m.kind != Kind.ETA:
                 continue
-            new.append(EventRecord(int(m.sender), int(m.step), int(m.index), tx, rx,  # type: ignore[union-attr]
-                                   len(payload)))
+            new.append(EventRecord(int(m.sender), int(m.step), int(m.index),
+                                   decode_send_time(att), rx, len(payload)))
         self.events += new
         return new
 
     def attach(self, transport: Transport, bridge: LoopBridge) -> None:
         """Subscribe passively to the run's broadcasts, telemetry and liveliness."""
-        k = self.run_id
-        transport.subscribe(key(k, "eta", "*"), self.on_event)
-        transport.subscribe(key(k, "telemetry", "*"), bridge.sink(self.on_telemetry))
+        self.attach_presence(transport, bridge)
+        self.attach_data(transport, bridge)
+
+    def attach_presence(self, transport: Transport, bridge: LoopBridge) -> None:
         for kind in ("alive", "ready"):
-            transport.watch_presence(key(k, kind, "*"), bridge.sink(self.presence.on_change))
+            transport.watch_presence(key(self.run_id, kind, "*"),
+                                     bridge.sink(self.presence.on_change))
+
+    def attach_data(self, transport: Transport, bridge: LoopBridge) -> None:
+        """Broadcasts and telemetry: one subscription per agent when N is known (each sink
+        knows whose key it is on), else one wildcard subscription each."""
+        k = self.run_id
+        if self.agents is None:
+            transport.subscribe(key(k, "eta", "*"), self.on_event)
+            transport.subscribe(key(k, "telemetry", "*"), bridge.sink(self.on_telemetry))
+            return
+        for i in range(self.agents + 1):
+            if i > 0:
+                transport.subscribe(key(k, "eta", i), self._event_sink(i))
+            transport.subscribe(key(k, "telemetry", i), bridge.sink(self._telemetry_sink(i)))
+
+    def _event_sink(self, i: int) -> Callable[[bytes, bytes | None, int], None]:
+        return lambda p, a, r: self.on_event(p, a, r, i)
+
+    def _telemetry_sink(self, i: int) -> Callable[[bytes, bytes | None, int], None]:
+        return lambda p, a, r: self.on_telemetry(p, a, r, i)
 
 
 def gather_chunks(replies: list[Reply]) -> dict[str, bytes]:
@@ -132,24 +181,74 @@ def gather_chunks(replies: list[Reply]) -> dict[str, bytes]:
     return out
 
 
+def gather_payloads(replies: list[Reply]) -> dict[str, list[bytes]]:
+    """Like :func:`gather_chunks`, but every complete payload by replying key, in arrival
+    order: replies from two sessions on one key are not merged into one (a part goes to the
+    first payload of its key and count that lacks it). Replies whose attachment is not a chunk
+    header are left out."""
+    open_: dict[str, list[tuple[int, dict[int, bytes]]]] = {}
+    out: dict[str, list[bytes]] = {}
+    for r in replies:
+        try:
+            head = ChunkHeader.decode(r.attachment)
+        except MessageError:
+            continue
+        slots = open_.setdefault(r.key, [])
+        slot = next((p for c, p in slots if c == head.count and head.index not in p), None)
+        if slot is None:
+            slot = {}
+            slots.append((head.count, slot))
+        slot[head.index] = r.payload
+        data = join_chunks(slot, head.count)
+        if data is not None:
+            slots.remove((head.count, slot))
+            out.setdefault(r.key, []).append(data)
+    return out
+
+
+def status_of(agent: int, raw: bytes) -> StatusRecord | None:
+    """``raw`` as agent ``agent``'s status record, or ``None`` if it is not one."""
+    try:
+        st = StatusRecord.decode(raw)
+    except (MessageError, RecursionError):       # RecursionError: JSON nested beyond reason
+        return None
+    return st if st.id == agent else None
+
+
+def trace_of(agent: int, raw: bytes) -> dict[str, Any] | None:
+    """``raw`` as agent ``agent``'s trace (:func:`~.trace.load_trace`), or ``None``."""
+    try:
+        tr = load_trace(raw)
+    except Exception:  # noqa: BLE001 - whatever a reply holds, it is not a trace of this agent
+        return None
+    return tr if tr.get("agent") == agent else None
+
+
 async def join_run(transport: Transport, run_id: str, *, timeout: float = 30.0,
                    poll: float = 0.5) -> tuple[SwarmMonitor, Problem, StartMessage | None]:
     """Attach a monitor to a run started elsewhere; ask its runner for the plan (and the start,
-    if the run has started). Raises ``TimeoutError`` when no runner answers in ``timeout``."""
+    if the run has started), then subscribe to the broadcasts and telemetry of each of its
+    agents. Raises ``TimeoutError`` when no runner answers in ``timeout``."""
     loop = asyncio.get_running_loop()
-    monitor = SwarmMonitor(run_id)
-    monitor.attach(transport, LoopBridge(loop))
+    bridge = LoopBridge(loop)
+    presence = Presence()
+    for kind in ("alive", "ready"):
+        transport.watch_presence(key(run_id, kind, "*"), bridge.sink(presence.on_change))
     deadline = loop.time() + timeout
     problem = None
     while problem is None:
         got = gather_chunks(await transport.query(key(run_id, "plan"), 2.0))
         for k, data in got.items():
             if parse_key(k).kind == "plan":
-                problem = Problem.load(data)
+                with contextlib.suppress(Exception):
+                    problem = Problem.load(data)
         if problem is None:
             if loop.time() >= deadline:
                 raise TimeoutError(f"no runner of run {run_id!r} answered within {timeout:g} s")
             await asyncio.sleep(poll)
+    monitor = SwarmMonitor(run_id, agents=problem.N, n=problem.n)
+    monitor.presence = presence
+    monitor.attach_data(transport, bridge)
     monitor.start = await fetch_start(transport, run_id)
     return monitor, problem, monitor.start
 

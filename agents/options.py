@@ -43,3 +43,7 @@ class AgentOptions:
     rejoin: bool = False             # a restarted agent: resume from trace_out's checkpoint
     checkpoint_period: float = 2.0   # seconds between checkpoints to trace_out (0: none)
     on_kill: Callable[[], None] | None = None   # how an injected kill ends the process
+    #: the run's control secret; ``None``: read ``control_key_file``, or ask the runner (trust
+    #: on first use, see :mod:`etswarm.agents.control`)
+    control_key: bytes | None = None
+    control_key_file: Path | None = None   # ``--control-key-file``

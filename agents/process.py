@@ -5,8 +5,9 @@ Stages (each set-up undone in reverse order by :meth:`AgentProcess.close`)::
     declare: ctl subscriber, data subscribers, publishers, queryables, presence watch
     -> token alive/<id>                        (joined: my subscriptions are declared)
     wait until alive/runner and alive/<j> of every agent j that listens to me are seen
+    (no control key in the options: fetch it from the runner's plan queryable)
     -> token ready/<id>                        (whoever I publish to knows my route)
-    wait for the runner's StartMessage (checks the plan digest)
+    wait for the runner's StartMessage (tag verified, then the plan digest checked)
     TaskGroup: step loop | telemetry (+ a checkpoint every few s) | abort watch (stop, runner
     gone)
     grace period, final telemetry, linger until the runner's stop (trace queryable stays up)
@@ -21,8 +22,11 @@ checkpoint (:func:`~etswarm.agents.rejoin.rejoin_plan`) and runs to the end like
 The transport is a :class:`~etswarm.agents.transport.Transport`: a Zenoh session in a real run
 (:func:`run_agent`), a :class:`~etswarm.agents.memory.MemoryTransport` in tests and in-process
 swarms. Transport sinks never block: data publications are appended to the follower's
-:class:`~etswarm.agents.agent.Inbox`; control, presence and queries go to the loop through
-:class:`~etswarm.agents.bridge.LoopBridge`.
+:class:`~etswarm.agents.agent.Inbox` by a sink bound to the neighbour whose key they came on;
+control, presence and queries go to the loop through :class:`~etswarm.agents.bridge.LoopBridge`.
+Everything received passes the agent's one :class:`~etswarm.protocol.inbound.InboundFilter`
+(control: the HMAC tag of :mod:`etswarm.protocol.control` first, see :mod:`.control`); its
+reject counts by reason go into the trace's meta and, as a total, into the telemetry.
 """
 
 from __future__ import annotations
@@ -34,23 +38,22 @@ import socket
 import time
 from pathlib import Path
 
+from etswarm.protocol.inbound import InboundFilter
 from etswarm.protocol.keys import RUNNER, key
 from etswarm.protocol.messages import (
-    Kind,
-    MessageError,
     StartMessage,
-    StopMessage,
     VectorMessage,
-    decode,
     encode_send_time,
     split_chunks,
 )
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.rejects import RejectCounts
 from etswarm.protocol.status import StatusRecord
 
 from .agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
 from .bridge import LoopBridge, Presence
 from .clock import Clock, StepSchedule
+from .control import ControlChannel, ControlKeyError, fetch_control_key
 from .lifecycle import wait_first
 from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
 from .records import atomic_write
@@ -73,24 +76,6 @@ class AbortedError(Exception):
     """The runner stopped the run (or vanished) before this agent finished."""
 
 
-class _Control:
-    """Loop-side control state: the runner's start (a future) and stop (an event)."""
-
-    def __init__(self, loop: asyncio.AbstractEventLoop):
-        self.start: asyncio.Future[StartMessage] = loop.create_future()
-        self.stop = asyncio.Event()
-
-    def on_ctl(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        try:
-            msg = decode(payload, kinds=(Kind.START, Kind.STOP))
-        except MessageError as exc:
-            log.warning("ignored an invalid control message: %s", exc)
-            return
-        if isinstance(msg, StartMessage):
-            if not self.start.done():
-                self.start.set_result(msg)
-        elif isinstance(msg, StopMessage):
-            self.stop.set()
 
 
 class AgentProcess:
@@ -107,7 +92,12 @@ class AgentProcess:
         self.id = opts.agent_id
         self.run_id = opts.run_id
         self.bridge = LoopBridge(asyncio.get_running_loop())
-        self.ctl = _Control(self.bridge.loop)
+        self.rejects = RejectCounts()
+        self.inbound = InboundFilter(n=problem.n, max_sender=N, run_id=opts.run_id,
+                                     counts=self.rejects)
+        self.ctl = ControlChannel(self.bridge.loop, self.inbound, f"agent {self.id}")
+        if opts.control_key is not None:
+            self.ctl.set_key(opts.control_key)
         self.presence = Presence()
         self.inbox = Inbox()
         self.agent: FollowerAgent | LeaderAgent | None = None
@@ -123,8 +113,9 @@ class AgentProcess:
         t, b = self.transport, self.bridge
         t.subscribe(self._k("ctl"), b.sink(self.ctl.on_ctl))
         if self.id > 0:
-            for j in self.problem.in_neighbours(self.id):
-                t.subscribe(self._k("v") if j == 0 else self._k("eta", j), self.inbox.put)
+            for j in self.problem.in_neighbours(self.id):   # one sink per neighbour's key
+                t.subscribe(self._k("v") if j == 0 else self._k("eta", j),
+                            self.inbox.sink_for(j))
         own = self._k("v") if self.id == 0 else self._k("eta", self.id)
         self.data_pub = t.publisher(own, realtime=True)
         self.tele_pub = t.publisher(self._k("telemetry", self.id), reliable=False)
@@ -181,6 +172,16 @@ class AgentProcess:
             missing = sorted(map(str, self.presence.missing("alive", needed)))
             raise AgentError(f"agent {self.id}: after {self.opts.ready_timeout:g} s still no "
                              f"liveliness from {', '.join(missing)}") from None
+        if self.inbound.control_key is None:
+            try:
+                secret = await fetch_control_key(self.transport, self.run_id,
+                                                 self.problem.digest, inbound=self.inbound,
+                                                 timeout=self.opts.ready_timeout)
+            except ControlKeyError as exc:
+                raise AgentError(f"agent {self.id}: {exc}") from None
+            log.info("agent %d: control key from the runner's plan queryable (trust on "
+                     "first use)", self.id)
+            self.ctl.set_key(secret)
         self._warm_up()
         self.transport.token(self._k("ready", self.id))
         self.state = "ready"
@@ -226,6 +227,9 @@ class AgentProcess:
             self.trace = TraceRecorder(self.id, steps=steps, n=p.n, meta=meta)
         else:
             self.trace = rejoin.trace
+            self.rejects.update(rejoin.trace.rejects)    # what it refused in its earlier lives
+        self.trace.rejects = self.rejects          # what the filter refused, before and after
+        self.inbound.steps = steps
         if self.id == 0:
             gen = p.leader()
             if rejoin is not None:
@@ -239,7 +243,7 @@ class AgentProcess:
                 obs.resume(rejoin.step, rejoin.predictions)
             self.agent = FollowerAgent(obs, max_sender=p.N, publish=self.publish,
                                        clock=self.clock, trace=self.trace, inbox=self.inbox,
-                                       faults=p.faults, kill=kill)
+                                       faults=p.faults, kill=kill, inbound=self.inbound)
         return StepSchedule(self.clock.from_unix(start.epoch_ns), start.period_ns, start.window)
 
     def send_telemetry(self) -> None:

@@ -13,6 +13,13 @@
 4. query every agent's trace (chunked replies), write them to the run directory, publish stop,
    wait for the agents to end.
 
+Start and stop carry the HMAC tag of the run's control secret (:mod:`etswarm.protocol.control`;
+``control_key``, drawn here unless given); the plan queryable also serves the secret, trust on
+first use, when the run expects ``--remote`` agents (:mod:`.control`). What the runner receives
+passes an :class:`~etswarm.protocol.inbound.InboundFilter` too: telemetry and broadcasts (in its
+monitor), status and trace replies (here); the rejects by reason are ``SwarmRun.rejects``, and a
+reply that does not parse is never a reason to fail the run while a valid one comes.
+
 :func:`etswarm.agents.swarm.run_swarm` runs it for real (a Zenoh session, one OS process per
 agent); :func:`etswarm.agents.inprocess.run_in_process` runs the same :class:`Runner` over the
 in-memory network, agents as tasks.
@@ -30,23 +37,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from etswarm.protocol.control import (
+    CONTROL_KEY_MARK,
+    ControlKeyRecord,
+    control_tag,
+    new_control_key,
+)
 from etswarm.protocol.keys import RUNNER, key, parse_key
 from etswarm.protocol.messages import (
-    MessageError,
     StartMessage,
     StopMessage,
     TelemetryMessage,
     split_chunks,
 )
 from etswarm.protocol.problem import Problem
-from etswarm.protocol.status import StatusRecord
+from etswarm.protocol.rejects import Reason, RejectCounts
 
 from .bridge import LoopBridge
 from .casualties import Casualties
 from .clock import Clock
 from .collect import assemble_traces
 from .lifecycle import wait_first
-from .monitor import SwarmMonitor, gather_chunks
+from .monitor import SwarmMonitor, gather_payloads, status_of, trace_of
 from .records import RunDirectory
 from .supervise import Launcher
 from .transport import Query, Transport
@@ -133,6 +145,8 @@ class SwarmRun:
     trace_sources: dict[int, str] = field(default_factory=dict)
     #: ``None`` for a run that ended; else why it is partial ("interrupted", ...)
     partial: str | None = None
+    #: what the runner itself refused (telemetry, broadcasts, replies), by reason
+    rejects: dict[str, int] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -148,7 +162,8 @@ class Runner:
                  launch: Callable[[list[int]], None], clock: Clock,
                  progress: Callable[[RunProgress], None] | None = None, endpoint: str = "",
                  view: Callable[[SwarmMonitor], Awaitable[None]] | None = None,
-                 relaunch: Callable[[int], None] | None = None):
+                 relaunch: Callable[[int], None] | None = None,
+                 control_key: bytes | None = None):
         if not (cfg.time_scale > 0):
             raise SwarmError(f"time scale must be > 0, got {cfg.time_scale}")
         self.problem, self.cfg, self.run_id, self.dir = problem, cfg, run_id, run_dir
@@ -161,6 +176,8 @@ class Runner:
             raise SwarmError(f"--remote ids {bad} are not agents of this scenario "
                              f"(0..{problem.N})")
         self.timings: dict[str, float] = {}
+        self.control_key = control_key if control_key is not None else new_control_key()
+        self.rejects = RejectCounts()
         self.start: StartMessage | None = None
         self.phase = "starting"
         self._cpu0 = time.process_time()
@@ -214,16 +231,25 @@ class Runner:
                 async with asyncio.timeout(min(0.1, deadline - now)):
                     await watch.changed.wait()
 
-    async def _query(self, kind: str, timeout: float, want: Iterable[int]) -> dict[int, bytes]:
+    async def _query(self, kind: str, timeout: float, want: Iterable[int],
+                     valid: Callable[[int, bytes], bool] = lambda i, data: True
+                     ) -> dict[int, list[bytes]]:
         """Replies of ``kind/*`` by agent id, chunked payloads joined (then ``kind/<i>`` for
-        each wanted agent that did not answer)."""
-        async def ask(selector: str) -> dict[int, bytes]:
-            out = {}
-            for k, data in gather_chunks(await self.transport.query(selector, timeout)).items():
-                with contextlib.suppress(ValueError):
+        each wanted agent that did not answer): every candidate ``valid(i, payload)`` accepts;
+        the others are counted as rejects (``reply``)."""
+        async def ask(selector: str) -> dict[int, list[bytes]]:
+            out: dict[int, list[bytes]] = {}
+            replies = await self.transport.query(selector, timeout)
+            for k, payloads in gather_payloads(replies).items():
+                try:
                     who = parse_key(k).who
-                    if isinstance(who, int):
-                        out[who] = data
+                except ValueError:
+                    who = None
+                for data in payloads:
+                    if isinstance(who, int) and valid(who, data):
+                        out.setdefault(who, []).append(data)
+                    else:
+                        self.rejects.add(Reason.REPLY)
             return out
 
         got = await ask(self._k(kind, "*"))
@@ -232,17 +258,14 @@ class Runner:
         return got
 
     async def _check_digests(self) -> None:
-        got = await self._query("status", 5.0, self.ids)
+        got = await self._query("status", 5.0, self.ids,
+                                lambda i, raw: status_of(i, raw) is not None)
         mine = self.problem.digest
         wrong = []
-        for i, raw in sorted(got.items()):
-            try:
-                st = StatusRecord.decode(raw)
-            except MessageError as exc:
-                wrong.append(f"{i} (unreadable status: {exc})")
-                continue
-            if st.digest != mine:
-                wrong.append(f"{i} ({st.host}: {st.digest:016x})")
+        for i, raws in sorted(got.items()):
+            sts = [st for st in (status_of(i, raw) for raw in raws) if st is not None]
+            if not any(st.digest == mine for st in sts):
+                wrong.append(f"{i} ({sts[0].host}: {sts[0].digest:016x})")
         if wrong:
             raise SwarmError(f"agents run a different scenario than the runner (digest "
                              f"{mine:016x}): {', '.join(wrong)}; start them with the same "
@@ -258,16 +281,21 @@ class Runner:
         end_ns = start.epoch_ns + (steps + 1) * start.period_ns
         limit = end_ns + self.cfg.finish_timeout * 1e9
         cas = self.casualties
+        # no agent is done before its last window closes: a "done" heard earlier is forged
+        first_done_ns = start.epoch_ns + (steps + start.window) * start.period_ns
         while True:
             for inc in cas.poll(watch):
                 log.info("%s", inc.describe())
-            if not cas.waiting_for(watch):
+            if not cas.waiting_for(watch) and (self.clock.unix_now_ns() >= first_done_ns
+                                               or not set(self.ids) - cas.dead):
                 return
             now = self.clock.unix_now_ns()
             if now > end_ns:  # telemetry is best effort: ask the agents themselves
-                for i, raw in (await self._query("status", 1.0, [])).items():
-                    with contextlib.suppress(MessageError):
-                        if StatusRecord.decode(raw).state == "done":
+                got = await self._query("status", 1.0, [],
+                                        lambda i, raw: status_of(i, raw) is not None)
+                for i, raws in got.items():
+                    if any(st is not None and st.state == "done"
+                           for st in (status_of(i, raw) for raw in raws)):
                             t = watch.telemetry.get(i)
                             watch.telemetry[i] = TelemetryMessage(
                                 i, steps, t.events if t else 0, t.late if t else 0, True)
@@ -282,11 +310,20 @@ class Runner:
                     await watch.changed.wait()
 
     def _answer_plan(self, query: Query) -> None:
+        """The plan in chunks; with ``--remote`` agents also the control key record (trust on
+        first use, see :mod:`.control`), marked by its attachment."""
         try:
             for head, part in split_chunks(self._plan_bytes, PLAN_CHUNK):
                 query.reply(self._k("plan"), part, head.encode())
+            if self.cfg.remote:
+                rec = ControlKeyRecord(self.run_id, self.control_key, self.problem.digest)
+                query.reply(self._k("plan"), rec.encode().encode(), CONTROL_KEY_MARK)
         finally:
             query.drop()
+
+    def _signed(self, msg: StartMessage | StopMessage) -> tuple[bytes, bytes]:
+        payload = msg.encode()
+        return payload, control_tag(self.control_key, self.run_id, payload)
 
     def _answer_start(self, query: Query) -> None:
         try:
@@ -302,12 +339,14 @@ class Runner:
         agents are stopped and what they recorded is returned, marked ``partial``."""
         t, cfg, problem = self.transport, self.cfg, self.problem
         bridge = LoopBridge(asyncio.get_running_loop())
-        watch = self.monitor = SwarmMonitor(self.run_id, self.endpoint)
+        watch = self.monitor = SwarmMonitor(self.run_id, self.endpoint, agents=problem.N,
+                                            n=problem.n, counts=self.rejects)
         self.casualties = Casualties(problem, self.ids, launcher=self.launcher,
                                      relaunch=self.relaunch, remote=cfg.remote,
                                      now_ns=self.clock.unix_now_ns)
         stopped = False
         view: asyncio.Future[None] | None = None
+        ctl = None
         try:
             # the passive listener hears every event broadcast; not the leader's samples (one
             # per step: they would cost the leader a third copy of each and tell nothing new)
@@ -331,7 +370,7 @@ class Runner:
                 self.clock.unix_now_ns() + int(cfg.lead * 1e9), problem.steps,
                 problem.h * cfg.time_scale * 1e9, cfg.window, problem.digest)
             watch.start = start
-            ctl.put(start.encode())
+            ctl.put(*self._signed(start))
             self._emit("running", watch)
             t_run = self._now()
             try:
@@ -343,9 +382,10 @@ class Runner:
             self.timings["run_s"] = self._now() - t_run
             self._emit("collecting", watch)
             alive = [i for i in self.ids if i not in self.casualties.dead]
-            raw = await self._query("trace", cfg.collect_timeout, alive)
-            result = self._result(watch, start, raw)
-            ctl.put(StopMessage(0).encode())
+            raw = await self._query("trace", cfg.collect_timeout, alive,
+                                    lambda i, data: trace_of(i, data) is not None)
+            result = self._result(watch, start, {i: datas[0] for i, datas in raw.items()})
+            ctl.put(*self._signed(StopMessage(0)))
             stopped = True
             await self.launcher.wait_all(10.0)
             result.exit_codes = self.launcher.exit_codes()
@@ -356,9 +396,9 @@ class Runner:
                 view.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await view
-            if not stopped:
+            if not stopped and ctl is not None:
                 with contextlib.suppress(Exception):
-                    t.put(self._k("ctl"), StopMessage(1).encode())
+                    ctl.put(*self._signed(StopMessage(1)))
 
     def _result(self, watch: SwarmMonitor, start: StartMessage, replies: dict[int, bytes],
                 partial: str | None = None) -> SwarmRun:
@@ -387,13 +427,14 @@ class Runner:
                         traces, wire, self.timings, self.launcher.exit_codes(),
                         endpoint=self.endpoint, telemetry=list(watch.telemetry_log),
                         incidents=[inc.to_dict() for inc in incidents],
-                        trace_sources=sources, partial=partial)
+                        trace_sources=sources, partial=partial,
+                        rejects=self.rejects.as_dict())
 
     async def _collect_partial(self, watch: SwarmMonitor, start: StartMessage) -> SwarmRun:
         """The runner was interrupted: stop the agents (each writes its trace as it ends), take
         what they recorded, and return it marked partial. A second interrupt ends this too."""
         self._emit("stopping", watch)
         with contextlib.suppress(Exception):
-            self._ctl.put(StopMessage(1).encode())
+            self._ctl.put(*self._signed(StopMessage(1)))
         await self.launcher.wait_all(AGENT_GRACE_S)
         return self._result(watch, start, {}, partial="interrupted")

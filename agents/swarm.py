@@ -4,7 +4,9 @@
 endpoint (loopback, a free port, unless ``listen`` says otherwise; a router when the swarm runs
 as a star), spawns the leader and the followers as ``python -m etswarm.agents`` processes
 (:class:`~etswarm.agents.supervise.ChildSet`; ids in ``remote`` are left to be started by hand,
-e.g. on other hosts), and hands all of it to the :class:`~etswarm.agents.runner.Runner`. Every
+e.g. on other hosts), and hands all of it to the :class:`~etswarm.agents.runner.Runner`. The
+run's control secret is written to ``RUN/control.key`` (0600) and passed to the spawned agents
+by path (``--control-key-file``). Every
 step is undone in ``finally``: children ended by PID, session closed. The agents also die with
 the runner (``PR_SET_PDEATHSIG``, and the runner's liveliness).
 """
@@ -16,9 +18,11 @@ import signal
 import socket
 from collections.abc import Awaitable, Callable
 
+from etswarm.protocol.control import ControlKeyRecord, new_control_key
 from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock
+from .control import CONTROL_KEY_FILE, write_control_key_file
 from .lifecycle import run_until_signal
 from .monitor import SwarmMonitor
 from .records import RunDirectory, make_run_id
@@ -44,6 +48,7 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int, endpoint: str,
                 star: bool, rejoin: bool = False) -> list[str]:
     argv = [cfg.python, "-m", "etswarm.agents", str(run_dir.plan), "--id", str(i),
+            "--control-key-file", str(run_dir.path / CONTROL_KEY_FILE),
             "--connect", endpoint, "--listen", cfg.agent_listen, "--run-id", run_id,
             "--parent-pid", str(os.getpid()),
             "--ready-timeout", str(cfg.ready_timeout + AGENT_GRACE_S),
@@ -90,6 +95,9 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
         raise SwarmError(f"topology must be auto, mesh or star, got {cfg.topology!r}")
     star = cfg.topology == "star" or (cfg.topology == "auto" and problem.N + 1 > STAR_ABOVE)
     run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
+    secret = new_control_key()      # start/stop are signed with it; the agents get it by file
+    write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
+                           ControlKeyRecord(run_id, secret, problem.digest))
     transport, endpoint = _open_rendezvous(cfg, star)
     children = ChildSet()
     clock = LoopClock(virtual=False)
@@ -106,7 +114,7 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=children, launch=launch, clock=clock, progress=progress,
-                        view=view, endpoint=endpoint, relaunch=relaunch)
+                        view=view, endpoint=endpoint, relaunch=relaunch, control_key=secret)
         return await runner.run()
     finally:
         children.close()

@@ -9,7 +9,9 @@ key                 dtype/shape   meaning
 ``agent``           int           agent id (0 leader, 1..N followers)
 ``role``            str           ``"leader"`` or ``"follower"``
 ``meta``            str (JSON)    run id, pid, host, digest, steps, h, time scale, window, epoch,
-                                  ``completed``, ``steps_done``, ``invalid`` messages, ``overruns``
+                                  ``completed``, ``steps_done``, ``invalid`` messages (all
+                                  rejects), ``rejects`` (by reason: ``{"order": 3, ...}``, only
+                                  the non-zero ones), ``overruns``
 ``tick_late_ns``    int64 (K+1,)  wake-up lateness of step k's tick (ns); -1 if not reached
 ``tx_step``         int64 (m,)    steps at which the agent published (events; every step: leader)
 ``tx_index``        int64 (m,)    event index l of each publication
@@ -42,6 +44,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from etswarm.protocol.rejects import RejectCounts
 
 __all__ = ["TRACE_FORMAT", "TraceRecorder", "Rows", "load_trace", "npz_bytes"]
 
@@ -107,7 +111,8 @@ class TraceRecorder:
         self.late = 0          # receptions marked late so far
         self.steps_done = 0
         self.completed = False
-        self.invalid = 0
+        #: messages refused by the inbound filter, by reason (the filter counts into it)
+        self.rejects = RejectCounts()
         self.extra: dict[str, np.ndarray] = {}  # e.g. a follower's final own prediction
 
     def record_tx(self, step: int, index: int, send_ns: int, *, forced: bool = False) -> None:
@@ -121,10 +126,15 @@ class TraceRecorder:
         self.rx.append((sender, step, index, send_ns, recv_ns, applied_step, int(late)))
         self.late += bool(late)
 
+    @property
+    def invalid(self) -> int:
+        """Messages refused, all reasons together (the meta's ``invalid``)."""
+        return self.rejects.total()
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything as arrays (copies: a worker thread may write them while the agent runs)."""
         meta = {**self.meta, "completed": self.completed, "steps_done": self.steps_done,
-                "invalid": self.invalid}
+                "invalid": self.invalid, "rejects": self.rejects.as_dict()}
         tx = self.tx.array()
         out: dict[str, np.ndarray] = {
             "format": np.array(TRACE_FORMAT), "agent": np.array(self.agent),
@@ -165,7 +175,11 @@ class TraceRecorder:
                                "applied_step", "late")])
             rec.late = int(np.sum(tr["rx_late"]))
         rec.steps_done = int(tr["meta"].get("steps_done", 0))
-        rec.invalid = int(tr["meta"].get("invalid", 0))
+        meta = tr["meta"]
+        by = {str(k): int(v) for k, v in (meta.get("rejects") or {}).items()}
+        if not by and meta.get("invalid"):
+            by = {"unclassified": int(meta["invalid"])}     # written before reasons were kept
+        rec.rejects.update(by)
         rec.extra = {k: v for k, v in tr.items() if k.startswith("ckpt_")}
         return rec
 

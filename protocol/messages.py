@@ -1,4 +1,4 @@
-r"""Every byte that crosses the wire of a swarm run: named, versioned types, pure encode/decode.
+r"""Every message that crosses the wire of a swarm run: named, versioned types, pure encode/decode.
 
 Messages start with the same 3-byte prefix ``magic (0xE7) | version | kind`` and are packed
 little-endian with :mod:`struct` (binary floats, never JSON):
@@ -10,30 +10,32 @@ little-endian with :mod:`struct` (binary floats, never JSON):
 ``StartMessage`` kind 3    ``<BBB q Q d d Q``: epoch (Unix ns), steps, wall-clock period of a
                            step (ns), receive window (fraction of a step), plan digest
 ``StopMessage`` kind 4     ``<BBB B``: reason (0 done, 1 aborted)
-``TelemetryMessage`` 5     ``<BBB H Q Q Q B Q Q d d H`` + n × ``float64``: sender, step reached,
-                           broadcasts (t0's included), late messages, done, last event step,
-                           smallest inter-event step (0: none yet), delivery latency p50 and
-                           p99 (µs, -1: none yet), n, the agent's state at that step
-                           (:math:`\eta_i`, or :math:`v` for the leader)
+``TelemetryMessage`` 5     ``<BBB H Q Q Q B Q Q d d Q H`` + n × ``float64``: sender, step
+                           reached, broadcasts (t0's included), late messages, done, last event
+                           step, smallest inter-event step (0: none yet), delivery latency p50
+                           and p99 (µs, -1: none yet), messages rejected so far, n, the agent's
+                           state at that step (:math:`\eta_i`, or :math:`v` for the leader)
 ========================  ======================================================================
 
-The model's numbers (``h`` among them) reach an agent once, in its plan (the
-:class:`~etswarm.protocol.problem.Problem`); the start message carries only the pacing and the
-plan's digest. Beside the messages, three small formats cross the wire, each encoded and decoded
-here and nowhere else:
+Version 3 (this one) added ``rejects`` to telemetry; control messages (start, stop) travel
+with an HMAC tag as their attachment (:mod:`.control`). The model's numbers (``h`` among them)
+reach an agent once, in its plan (the :class:`~etswarm.protocol.problem.Problem`); the start
+message carries only the pacing and the plan's digest. Beside the messages, small formats cross
+the wire, each encoded and decoded in one place: the **send time** of a data publication, an
+8-byte little-endian Unix time (ns) carried as its attachment (:func:`encode_send_time`,
+:func:`decode_send_time`); the **chunk header** ``<II`` (index, count) of each query reply
+that carries one part of a large payload such as a trace or a plan (:class:`ChunkHeader`,
+:func:`split_chunks`, :func:`join_chunks`), here; the status record of the ``status``
+queryable (:mod:`.status`); the control tag and key record (:mod:`.control`).
 
-* the **send time** of a data publication, an 8-byte little-endian Unix time (ns) carried as the
-  Zenoh attachment (:func:`encode_send_time`, :func:`decode_send_time`), for the latency;
-* the **chunk header** ``<II`` (index, count) of each query reply that carries one part of a
-  large payload such as a trace or a plan (:class:`ChunkHeader`, :func:`split_chunks`,
-  :func:`join_chunks`);
-* the **status record** an agent answers on its ``status`` queryable, UTF-8 JSON
-  (:class:`~etswarm.protocol.status.StatusRecord`, in :mod:`etswarm.protocol.status`).
-
-:func:`decode` validates everything it reads: length (exact), magic, version, kind, that ``n``
-matches the length (and the expected dimension if given), finite values, and ids in range. Any
-failure raises :class:`MessageError` (a ``ValueError``) naming what was wrong. The vector
-messages are 23 + 8n bytes (39 B for Example 3's n = 2).
+:func:`decode` validates everything it reads and raises
+:class:`~etswarm.protocol.rejects.MessageError` with a :class:`~etswarm.protocol.rejects.Reason`,
+checking in this order: ``length`` (shorter than the prefix), ``magic``, ``version``, ``kind``,
+``length`` (the layout's size, ``n`` against the byte count), ``dimension``, ``sender_range``,
+``order`` (a sample's index is its step), ``field``, ``non_finite``, ``magnitude`` (vectors:
+:data:`~etswarm.protocol.rejects.MAX_MAGNITUDE`). What needs context — the key it came on, the
+run's last step, the sender's previous index — is :mod:`.inbound`'s. The vector messages are
+23 + 8n bytes (39 B for Example 3's n = 2).
 """
 
 from __future__ import annotations
@@ -46,21 +48,22 @@ from enum import IntEnum
 import numpy as np
 
 from .observer import Broadcast
+from .rejects import MAX_FOLLOWERS, MAX_MAGNITUDE, MessageError, Reason, check_u64
 
-__all__ = ["MAGIC", "VERSION", "Kind", "MessageError", "VectorMessage", "StartMessage",
-           "StopMessage", "TelemetryMessage", "Message", "decode", "vector_size",
-           "MAX_FOLLOWERS", "encode_send_time", "decode_send_time", "ChunkHeader",
-           "split_chunks", "join_chunks", "check_u64"]
+__all__ = ["MAGIC", "VERSION", "Kind", "MessageError", "Reason", "VectorMessage",
+           "StartMessage", "StopMessage", "TelemetryMessage", "Message", "decode",
+           "vector_size", "MAX_FOLLOWERS", "MAX_MAGNITUDE", "encode_send_time",
+           "decode_send_time", "SEND_TIME_SIZE", "ChunkHeader", "split_chunks", "join_chunks",
+           "check_u64"]
+_check_u64 = check_u64
 
 MAGIC = 0xE7
-VERSION = 2
-MAX_FOLLOWERS = 0xFFFF  # sender is a u16
+VERSION = 3
 _PREFIX = struct.Struct("<BBB")
 _VEC = struct.Struct("<BBBHQQH")
 _START = struct.Struct("<BBBqQddQ")
 _STOP = struct.Struct("<BBBB")
-_TELE = struct.Struct("<BBBHQQQBQQddH")
-_U64 = (1 << 64) - 1
+_TELE = struct.Struct("<BBBHQQQBQQddQH")
 
 
 class Kind(IntEnum):
@@ -71,18 +74,9 @@ class Kind(IntEnum):
     TELEMETRY = 5
 
 
-class MessageError(ValueError):
-    """A byte string is not a valid message of this protocol version."""
-
-
 def vector_size(n: int) -> int:
     """Bytes on the wire of a vector message of dimension ``n``."""
     return _VEC.size + 8 * n
-
-
-def check_u64(name: str, x: int) -> None:
-    if not isinstance(x, (int, np.integer)) or not 0 <= int(x) <= _U64:
-        raise MessageError(f"{name} must be an integer in [0, 2^64), got {x!r}")
 
 
 @dataclass(frozen=True)
@@ -97,22 +91,27 @@ class VectorMessage:
 
     def __post_init__(self) -> None:
         if self.kind not in (Kind.ETA, Kind.SAMPLE):
-            raise MessageError(f"a vector message is ETA or SAMPLE, not {self.kind!r}")
+            raise MessageError(f"a vector message is ETA or SAMPLE, not {self.kind!r}",
+                               Reason.KIND)
         if not 0 <= self.sender <= MAX_FOLLOWERS:
-            raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}")
+            raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}",
+                               Reason.SENDER_RANGE)
         if self.kind == Kind.SAMPLE and self.sender != 0:
-            raise MessageError(f"a leader sample comes from sender 0, got {self.sender}")
+            raise MessageError(f"a leader sample comes from sender 0, got {self.sender}",
+                               Reason.SENDER_RANGE)
         if self.kind == Kind.ETA and self.sender == 0:
-            raise MessageError("an event broadcast comes from a follower (sender >= 1), got 0")
-        check_u64("step", self.step)
-        check_u64("index", self.index)
+            raise MessageError("an event broadcast comes from a follower (sender >= 1), got 0",
+                               Reason.SENDER_RANGE)
+        _check_u64("step", self.step)
+        _check_u64("index", self.index)
+        if not 1 <= len(self.values) <= 0xFFFF:
+            raise MessageError(f"vector length must be in [1, 65535], got {len(self.values)}",
+                               Reason.DIMENSION)
         if self.kind == Kind.SAMPLE and self.index != self.step:
             raise MessageError(f"a leader sample has index == step, got {self.index} != "
-                               f"{self.step}")
-        if not 1 <= len(self.values) <= 0xFFFF:
-            raise MessageError(f"vector length must be in [1, 65535], got {len(self.values)}")
+                               f"{self.step}", Reason.ORDER)
         if not all(math.isfinite(x) for x in self.values):
-            raise MessageError("vector values must be finite")
+            raise MessageError("vector values must be finite", Reason.NON_FINITE)
 
     @classmethod
     def from_broadcast(cls, b: Broadcast) -> VectorMessage:
@@ -147,8 +146,8 @@ class StartMessage:
     def __post_init__(self) -> None:
         if not isinstance(self.epoch_ns, (int, np.integer)) or not 0 < self.epoch_ns < 1 << 63:
             raise MessageError(f"epoch must be a positive Unix time in ns, got {self.epoch_ns!r}")
-        check_u64("steps", self.steps)
-        check_u64("digest", self.digest)
+        _check_u64("steps", self.steps)
+        _check_u64("digest", self.digest)
         if not (math.isfinite(self.period_ns) and self.period_ns > 0):
             raise MessageError(f"period must be a finite number of ns > 0, got "
                                f"{self.period_ns!r}")
@@ -183,7 +182,8 @@ class TelemetryMessage:
     misses; ``done``; ``last_event`` the step of its last broadcast; ``min_inter`` its smallest
     inter-event step so far (0: none yet); ``lat_p50_us``, ``lat_p99_us`` the delivery latency
     of what it received recently (-1: nothing yet); ``state`` its estimate
-    :math:`\eta_i(t_{\text{step}})` (the leader: :math:`v`), empty when unknown.
+    :math:`\eta_i(t_{\text{step}})` (the leader: :math:`v`), empty when unknown; ``rejects``
+    the messages it refused so far (:mod:`.inbound`), all reasons together.
     """
 
     sender: int
@@ -196,26 +196,29 @@ class TelemetryMessage:
     lat_p50_us: float = -1.0
     lat_p99_us: float = -1.0
     state: tuple[float, ...] = ()
+    rejects: int = 0
 
     def __post_init__(self) -> None:
         if not 0 <= self.sender <= MAX_FOLLOWERS:
-            raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}")
-        for name in ("step", "events", "late", "last_event", "min_inter"):
-            check_u64(name, getattr(self, name))
+            raise MessageError(f"sender must be in [0, {MAX_FOLLOWERS}], got {self.sender}",
+                               Reason.SENDER_RANGE)
+        for name in ("step", "events", "late", "last_event", "min_inter", "rejects"):
+            _check_u64(name, getattr(self, name))
         for name in ("lat_p50_us", "lat_p99_us"):
             x = getattr(self, name)
             if not (math.isfinite(x) and (x >= 0 or x == -1.0)):
                 raise MessageError(f"{name} must be >= 0 or -1 (none), got {x!r}")
         if len(self.state) > 0xFFFF:
-            raise MessageError(f"state length must be <= 65535, got {len(self.state)}")
+            raise MessageError(f"state length must be <= 65535, got {len(self.state)}",
+                               Reason.DIMENSION)
         if not all(math.isfinite(x) for x in self.state):
-            raise MessageError("telemetry state values must be finite")
+            raise MessageError("telemetry state values must be finite", Reason.NON_FINITE)
 
     def encode(self) -> bytes:
         n = len(self.state)
         return _TELE.pack(MAGIC, VERSION, int(Kind.TELEMETRY), self.sender, self.step,
                           self.events, self.late, 1 if self.done else 0, self.last_event,
-                          self.min_inter, self.lat_p50_us, self.lat_p99_us, n) + \
+                          self.min_inter, self.lat_p50_us, self.lat_p99_us, self.rejects, n) + \
             struct.pack(f"<{n}d", *self.state)
 
 
@@ -223,78 +226,97 @@ Message = VectorMessage | StartMessage | StopMessage | TelemetryMessage
 
 
 def decode(data: bytes | bytearray | memoryview, *, n: int | None = None,
-           max_sender: int | None = None, kinds: tuple[Kind, ...] | None = None) -> Message:
-    """Decode and validate one message.
+           max_sender: int | None = None, kinds: tuple[Kind, ...] | None = None,
+           max_magnitude: float = MAX_MAGNITUDE) -> Message:
+    """Decode and validate one message (the checks and their order: the module docstring).
 
     ``n``: the expected vector dimension; ``max_sender``: the largest valid agent id (N);
-    ``kinds``: the kinds acceptable here. Raises :class:`MessageError` on anything invalid.
+    ``kinds``: the kinds acceptable here; ``max_magnitude``: the largest absolute value of a
+    vector message. Raises :class:`MessageError` (with its ``reason``) on anything invalid.
     """
     buf = bytes(data)
     if len(buf) < _PREFIX.size:
-        raise MessageError(f"message too short: {len(buf)} bytes")
+        raise MessageError(f"message too short: {len(buf)} bytes", Reason.LENGTH)
     magic, version, kind_b = _PREFIX.unpack_from(buf)
     if magic != MAGIC:
-        raise MessageError(f"bad magic byte 0x{magic:02x} (expected 0x{MAGIC:02x})")
+        raise MessageError(f"bad magic byte 0x{magic:02x} (expected 0x{MAGIC:02x})",
+                           Reason.MAGIC)
     if version != VERSION:
-        raise MessageError(f"unsupported protocol version {version} (this is version {VERSION})")
+        raise MessageError(f"unsupported protocol version {version} (this is version "
+                           f"{VERSION})", Reason.VERSION)
     try:
         kind = Kind(kind_b)
     except ValueError:
-        raise MessageError(f"unknown message kind {kind_b}") from None
+        raise MessageError(f"unknown message kind {kind_b}", Reason.KIND) from None
     if kinds is not None and kind not in kinds:
-        raise MessageError(f"unexpected message kind {kind.name} here")
-    try:
-        msg = _decode_body(kind, buf, n)
-    except struct.error as exc:
-        raise MessageError(f"malformed {kind.name} message: {exc}") from None
-    sender = getattr(msg, "sender", None)
-    if max_sender is not None and sender is not None and sender > max_sender:
-        raise MessageError(f"sender {sender} out of range: agents are 0..{max_sender}")
-    return msg
-
-
-def _decode_body(kind: Kind, buf: bytes, n: int | None) -> Message:
+        raise MessageError(f"unexpected message kind {kind.name} here", Reason.KIND)
     if kind in (Kind.ETA, Kind.SAMPLE):
-        if len(buf) < _VEC.size:
-            raise MessageError(f"{kind.name} message too short: {len(buf)} bytes")
-        _, _, _, sender, step, index, dim = _VEC.unpack_from(buf)
-        if len(buf) != vector_size(dim):
-            raise MessageError(f"{kind.name} message says n = {dim} ({vector_size(dim)} bytes) "
-                               f"but has {len(buf)} bytes")
-        if n is not None and dim != n:
-            raise MessageError(f"vector dimension {dim} does not match the system's n = {n}")
-        values = struct.unpack_from(f"<{dim}d", buf, _VEC.size)
-        return VectorMessage(kind, sender, step, index, values)
+        return _decode_vector(kind, buf, n, max_sender, max_magnitude)
     if kind == Kind.TELEMETRY:
-        return _decode_telemetry(buf, n)
+        return _decode_telemetry(buf, n, max_sender)
     layout = {Kind.START: _START, Kind.STOP: _STOP}[kind]
     if len(buf) != layout.size:
-        raise MessageError(f"{kind.name} message must be {layout.size} bytes, got {len(buf)}")
+        raise MessageError(f"{kind.name} message must be {layout.size} bytes, got {len(buf)}",
+                           Reason.LENGTH)
     fields = layout.unpack(buf)[3:]
     if kind == Kind.START:
         return StartMessage(*fields)
     return StopMessage(*fields)
 
 
-def _decode_telemetry(buf: bytes, n: int | None) -> TelemetryMessage:
+def _check_dimension(what: str, dim: int, n: int | None, *, empty_ok: bool = False) -> None:
+    if dim == 0 and not empty_ok:
+        raise MessageError(f"{what} has no values (n = 0)", Reason.DIMENSION)
+    if n is not None and dim != n and not (empty_ok and dim == 0):
+        raise MessageError(f"{what} dimension {dim} does not match the system's n = {n}",
+                           Reason.DIMENSION)
+
+
+def _check_sender(sender: int, max_sender: int | None) -> None:
+    if max_sender is not None and sender > max_sender:
+        raise MessageError(f"sender {sender} out of range: agents are 0..{max_sender}",
+                           Reason.SENDER_RANGE)
+
+
+def _decode_vector(kind: Kind, buf: bytes, n: int | None, max_sender: int | None,
+                   max_magnitude: float) -> VectorMessage:
+    if len(buf) < _VEC.size:
+        raise MessageError(f"{kind.name} message too short: {len(buf)} bytes", Reason.LENGTH)
+    _, _, _, sender, step, index, dim = _VEC.unpack_from(buf)
+    if len(buf) != vector_size(dim):
+        raise MessageError(f"{kind.name} message says n = {dim} ({vector_size(dim)} bytes) "
+                           f"but has {len(buf)} bytes", Reason.LENGTH)
+    _check_dimension("vector", dim, n)
+    _check_sender(sender, max_sender)
+    values = struct.unpack_from(f"<{dim}d", buf, _VEC.size)
+    msg = VectorMessage(kind, sender, step, index, values)
+    if max(abs(x) for x in values) > max_magnitude:
+        raise MessageError(f"a value beyond the magnitude limit {max_magnitude:g}",
+                           Reason.MAGNITUDE)
+    return msg
+
+
+def _decode_telemetry(buf: bytes, n: int | None, max_sender: int | None) -> TelemetryMessage:
     if len(buf) < _TELE.size:
-        raise MessageError(f"TELEMETRY message too short: {len(buf)} bytes")
-    (_, _, _, sender, step, events, late, done, last, min_inter, p50, p99,
+        raise MessageError(f"TELEMETRY message too short: {len(buf)} bytes", Reason.LENGTH)
+    (_, _, _, sender, step, events, late, done, last, min_inter, p50, p99, rejects,
      dim) = _TELE.unpack_from(buf)
     if len(buf) != _TELE.size + 8 * dim:
         raise MessageError(f"TELEMETRY message says n = {dim} ({_TELE.size + 8 * dim} bytes) "
-                           f"but has {len(buf)} bytes")
-    if n is not None and dim not in (0, n):
-        raise MessageError(f"telemetry state dimension {dim} does not match the system's n = {n}")
+                           f"but has {len(buf)} bytes", Reason.LENGTH)
+    _check_dimension("telemetry state", dim, n, empty_ok=True)
+    _check_sender(sender, max_sender)
     if done not in (0, 1):
         raise MessageError(f"telemetry 'done' flag must be 0 or 1, got {done}")
     state = struct.unpack_from(f"<{dim}d", buf, _TELE.size)
     return TelemetryMessage(sender, step, events, late, bool(done), last, min_inter, p50, p99,
-                            state)
+                            state, rejects)
 
 
 # -- the send-time attachment of a data publication ------------------------------------------
 _SEND_TIME = struct.Struct("<q")
+#: bytes of a data publication's attachment
+SEND_TIME_SIZE = _SEND_TIME.size
 
 
 def encode_send_time(unix_ns: int) -> bytes:
@@ -324,7 +346,7 @@ class ChunkHeader:
         if not (isinstance(self.count, int) and 1 <= self.count < 1 << 32
                 and isinstance(self.index, int) and 0 <= self.index < self.count):
             raise MessageError(f"chunk {self.index!r} of {self.count!r}: need 0 <= index < "
-                               "count < 2^32")
+                               "count < 2^32", Reason.REPLY)
 
     def encode(self) -> bytes:
         return _CHUNK.pack(self.index, self.count)
@@ -335,7 +357,8 @@ class ChunkHeader:
         if data is None:
             return cls(0, 1)
         if len(data) != _CHUNK.size:
-            raise MessageError(f"chunk header must be {_CHUNK.size} bytes, got {len(data)}")
+            raise MessageError(f"chunk header must be {_CHUNK.size} bytes, got {len(data)}",
+                               Reason.REPLY)
         return cls(*_CHUNK.unpack(bytes(data)))
 
 

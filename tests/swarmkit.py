@@ -57,7 +57,8 @@ def virtual_swarm(plan: Problem, steps: int, *, period_s: float = 1e-3, window: 
               for i in range(1, plan.N + 1)]
         for f in fs:
             for j in plan.in_neighbours(f.id):
-                bus.subscribe(key("t", "v") if j == 0 else key("t", "eta", j), f.inbox.put)
+                bus.subscribe(key("t", "v") if j == 0 else key("t", "eta", j),
+                              f.inbox.sink_for(j))
         sched = StepSchedule(clock.now_ns() + 10**6, period_s * 1e9, window)
         async with asyncio.TaskGroup() as tg:
             tg.create_task(leader.run(sched, steps))

@@ -95,6 +95,7 @@ def test_invalid_messages_are_dropped_and_counted(plan):
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
         f = r.run(main())
     assert f.trace.invalid == 3
+    assert f.trace.rejects.as_dict() == {"magic": 1, "dimension": 1, "sender_range": 1}
     assert [(x[0], x[1], x[5]) for x in f.trace.rx] == [(4, 0, 0)]
 
 
@@ -106,7 +107,7 @@ def test_future_broadcasts_wait_for_their_step(plan):
         tr = TraceRecorder(1, steps=5, n=2)
         f = FollowerAgent(plan.follower(1), max_sender=4, publish=lambda p, t: None,
                           clock=clock, trace=tr)
-        f.inbox.put(VectorMessage(Kind.ETA, 4, 3, 1, (1.0, 2.0)).encode(), None, 0)
+        f.inbox.put(VectorMessage(Kind.ETA, 4, 3, 1, (1.0, 2.0)).encode(), encode_send_time(0), 0)
         await f.run(StepSchedule(clock.now_ns(), 1e6), 5)
         return f
 

@@ -11,10 +11,12 @@ from hypothesis import strategies as st
 
 from etswarm.protocol.messages import (
     MAGIC,
+    MAX_MAGNITUDE,
     VERSION,
     ChunkHeader,
     Kind,
     MessageError,
+    Reason,
     StartMessage,
     StopMessage,
     TelemetryMessage,
@@ -30,11 +32,12 @@ from etswarm.protocol.observer import Broadcast
 from etswarm.protocol.status import AGENT_STATES, StatusRecord
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
+within = st.floats(-MAX_MAGNITUDE, MAX_MAGNITUDE)   # what a vector message may carry
 u64 = st.integers(0, 2**64 - 1)
 
 
 @given(sender=st.integers(1, 0xFFFF), step=u64, index=u64,
-       values=st.lists(finite, min_size=1, max_size=20))
+       values=st.lists(within, min_size=1, max_size=20))
 def test_eta_round_trip(sender, step, index, values):
     m = VectorMessage(Kind.ETA, sender, step, index, tuple(values))
     data = m.encode()
@@ -42,10 +45,22 @@ def test_eta_round_trip(sender, step, index, values):
     assert decode(data) == m
 
 
-@given(step=u64, values=st.lists(finite, min_size=1, max_size=8))
+@given(step=u64, values=st.lists(within, min_size=1, max_size=8))
 def test_sample_round_trip(step, values):
     m = VectorMessage(Kind.SAMPLE, 0, step, step, tuple(values))
     assert decode(m.encode(), n=len(values)) == m
+
+
+@given(values=st.lists(finite, min_size=1, max_size=4))
+def test_any_finite_vector_encodes_and_the_decoder_bounds_its_magnitude(values):
+    data = VectorMessage(Kind.ETA, 1, 3, 1, tuple(values)).encode()
+    if max(map(abs, values)) <= MAX_MAGNITUDE:
+        assert decode(data).values == tuple(values)
+    else:
+        with pytest.raises(MessageError, match="magnitude") as exc:
+            decode(data)
+        assert exc.value.reason == Reason.MAGNITUDE
+    assert decode(data, max_magnitude=math.inf).values == tuple(values)
 
 
 def test_layout_is_little_endian_and_compact():
@@ -104,7 +119,7 @@ def _vec(n=2, sender=1, kind=1, dim=None, values=None):
     (_vec(sender=9), {"max_sender": 4}, "sender 9 out of range"),
     (_vec(sender=0), {}, "from a follower"),
     (_vec(sender=2, kind=2), {}, "from sender 0"),
-    (_vec(n=0, values=[]), {}, "vector length"),
+    (_vec(n=0, values=[]), {}, "no values"),
     (_vec(), {"kinds": (Kind.START,)}, "unexpected message kind ETA"),
     (StopMessage(0).encode() + b"x", {}, "STOP message must be 4 bytes"),
     (bytes([MAGIC, VERSION, 4, 7]), {}, "stop reason"),

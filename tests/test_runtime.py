@@ -19,11 +19,19 @@ from etswarm.agents.options import EXIT_ABORTED, EXIT_OK, AgentOptions
 from etswarm.agents.process import run_agent_over
 from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import RunConfig, SwarmError
+from etswarm.protocol.control import control_tag
 from etswarm.protocol.keys import key
 from etswarm.protocol.messages import StartMessage, StopMessage, decode
 from etswarm.scenarios.report import build_report
 
 STEPS = 1200  # Example 3: followers 1, 2 fire at 578, followers 3, 4 at 1155
+KEY = bytes(range(32))  # the scripted runner's control key
+
+
+def _ctl(runner, msg) -> None:
+    """Publish a control message as the run's runner does: with its tag."""
+    payload = msg.encode()
+    runner.publisher(key("r", "ctl")).put(payload, control_tag(KEY, "r", payload))
 
 
 def _run(problem, tmp_path, **kw):
@@ -119,7 +127,8 @@ def _lone_agent(problem, script, agent_id=1):
             runner.token(key("r", "alive", j))
         agent = net.session("agent")
         task = asyncio.ensure_future(run_agent_over(
-            problem, AgentOptions(agent_id=agent_id, run_id="r", ready_timeout=2.0),
+            problem, AgentOptions(agent_id=agent_id, run_id="r", ready_timeout=2.0,
+                                  control_key=KEY),
             agent, LoopClock()))
         await script(net, runner)
         code = await asyncio.wait_for(task, 60.0)
@@ -133,7 +142,7 @@ def _lone_agent(problem, script, agent_id=1):
 def test_stop_before_start_aborts_the_agent():
     async def script(net, runner):
         await asyncio.sleep(1.0)
-        runner.put(key("r", "ctl"), StopMessage(1).encode())
+        _ctl(runner, StopMessage(1))
 
     code, sent = _lone_agent(example3_problem(100), script)
     assert code == EXIT_ABORTED
@@ -146,8 +155,7 @@ def test_runner_gone_mid_run_aborts_the_agent():
     async def script(net, runner):
         await asyncio.sleep(0.5)
         now = round(asyncio.get_running_loop().time() * 1e9)
-        runner.put(key("r", "ctl"), StartMessage(now + 10**8, problem.steps, 1e6, 1.0,
-                                                  problem.digest).encode())
+        _ctl(runner, StartMessage(now + 10**8, problem.steps, 1e6, 1.0, problem.digest))
         await asyncio.sleep(1.0)                                 # ~900 steps in
         runner.close()                                           # its liveliness vanishes
 
@@ -162,8 +170,7 @@ def test_wrong_digest_is_refused():
     async def script(net, runner):
         await asyncio.sleep(0.5)
         now = round(asyncio.get_running_loop().time() * 1e9)
-        runner.put(key("r", "ctl"), StartMessage(now + 10**8, 100, 1e6, 1.0,
-                                                  problem.digest ^ 1).encode())
+        _ctl(runner, StartMessage(now + 10**8, 100, 1e6, 1.0, problem.digest ^ 1))
 
     code, _ = _lone_agent(problem, script)
     assert code == 1                                             # EXIT_FAILED: not my scenario
