@@ -1,12 +1,14 @@
 """The live dashboard's look: :func:`render` is a pure function of a :class:`Snapshot`.
 
 One documented colour scale everywhere: **OK** green, **careful** cyan, **warning** yellow,
-**critical** red (a bound violation or a dead agent is critical; a deadline miss or a latency
-above the step period is a warning; a margin under one step is careful). ``NO_COLOR`` is
-respected (rich does), and ``ascii=True`` draws with ASCII only (boxes, sparklines, events).
+**critical** red (a bound violation or a dead agent is critical; a deadline miss, a refused
+message or a latency above the step period is a warning; a margin under one step is careful).
+``NO_COLOR`` is respected (rich does), and ``ascii=True`` draws with ASCII only (boxes,
+sparklines, events). The ``rej`` column counts the messages each follower refused (forged,
+malformed, replayed: :mod:`etswarm.protocol.inbound`); the header has the run's total.
 
 For a swarm too large for the screen the rows that matter come first — violations, deadline
-misses, dead agents, then the most active — and a line counts the rest.
+misses, dead agents, refused messages, then the most active — and a line counts the rest.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ __all__ = ["ViewOptions", "SORT_KEYS", "render", "sparkline", "LEVELS", "HELP", 
 #: the colour scale, by level
 LEVELS = {"ok": "green", "careful": "cyan", "warning": "yellow", "critical": "bold red"}
 #: the sort keys, in the order ``,`` and ``.`` walk through them
-SORT_KEYS = ("attention", "id", "events", "margin", "error", "misses", "latency")
+SORT_KEYS = ("attention", "id", "events", "margin", "error", "misses", "latency", "rejects")
 _SPARK = "▁▂▃▄▅▆▇█"
 _SPARK_ASCII = "_.-~=+*#"
 
@@ -39,7 +41,7 @@ s        save this frame as text and SVG (dashboard-<time>.txt/.svg)
 f        only followers that need attention (violation, miss, dead)
 x        clear the alerts                 h ?  this help
 colours: green ok, cyan careful (margin < 1 step), yellow warning (deadline miss,
-latency p99 above a step), red critical (bound violation, dead agent)"""
+refused messages, latency p99 above a step), red critical (bound violation, dead agent)"""
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,7 @@ def row_level(r: FollowerRow, period_us: float | None) -> str:
     """The colour level of one follower's row."""
     if r.violations or r.state == "dead":
         return "critical"
-    if r.misses or (period_us is not None and r.lat_p99_us is not None
+    if r.misses or r.rejects or (period_us is not None and r.lat_p99_us is not None
                     and r.lat_p99_us > period_us):
         return "warning"
     if r.margin is not None and r.margin < 1.0:
@@ -96,7 +98,7 @@ def row_level(r: FollowerRow, period_us: float | None) -> str:
 
 
 def _attention(r: FollowerRow) -> tuple[float, ...]:
-    return (-r.violations, -(r.state == "dead"), -r.misses, -r.events, r.id)
+    return (-r.violations, -(r.state == "dead"), -r.misses, -r.rejects, -r.events, r.id)
 
 
 _SORT = {
@@ -107,11 +109,12 @@ _SORT = {
     "error": lambda r: (-(r.error or 0.0), r.id),
     "misses": lambda r: (-r.misses, r.id),
     "latency": lambda r: (-(r.lat_p99_us or 0.0), r.id),
+    "rejects": lambda r: (-r.rejects, r.id),
 }
 
 
 def _needs_attention(r: FollowerRow) -> bool:
-    return bool(r.violations or r.misses or r.state == "dead")
+    return bool(r.violations or r.misses or r.rejects or r.state == "dead")
 
 
 def _bytes(n: int) -> str:
@@ -141,8 +144,12 @@ def _header(s: Snapshot, v: ViewOptions, width: int) -> list[RenderableType]:
                   f"{100 * frac:4.1f} %   elapsed {_clock(s.elapsed_s)}   ETA {_clock(s.eta_s)}")
     period = f" ({s.h * s.time_scale * 1e3:.3g} ms per step)" if s.time_scale else ""
     saving = s.saving
-    line2 = _line(f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}{period}   agents "
-                  f"{s.ready}/{s.agents} ready, {s.alive} alive")
+    refused = f"refused {s.rejects}"
+    agents = f"agents {s.ready}/{s.agents} ready, {s.alive} alive   "
+    pacing = f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}{period}   "
+    if len(pacing) + len(agents) + len(refused) > width:    # narrow: the period goes first
+        pacing = f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}   "
+    line2 = _line(pacing, agents, (refused, LEVELS["warning" if s.rejects else "ok"]))
     line2b = _line(f"broadcasts {s.broadcasts} vs {s.periodic} periodic: "
                    f"{_fmt(100 * saving if saving is not None else None, '.2f')} % saved "
                    f"({_bytes(s.broadcasts * s.message_bytes)} vs "
@@ -158,15 +165,15 @@ def _header(s: Snapshot, v: ViewOptions, width: int) -> list[RenderableType]:
 
 
 _COLUMNS = ("id", "state", "events", "ev/s", "last s", "min s", "s(k,h)", "margin",
-            "|eta-v|", "f_i(t_k)", "misses", "p50 µs", "p99 µs")
+            "|eta-v|", "f_i(t_k)", "misses", "rej", "p50 µs", "p99 µs")
 #: the columns left out on narrower terminals, least important first
-_DROP = ("p50 µs", "ev/s", "f_i(t_k)", "last s")
+_DROP = ("p50 µs", "ev/s", "f_i(t_k)", "last s", "min s")
 _STATE = {"running": "run", "waiting": "wait"}
 
 
 def _columns(width: int) -> tuple[str, ...]:
     cols = list(_COLUMNS)
-    need = 118
+    need = 124
     for c in _DROP:
         if width >= need:
             break
@@ -183,7 +190,7 @@ def _cells(r: FollowerRow, none: str) -> dict[str, str]:
             "ev/s": f(r.rate, ".3g"), "last s": f(r.last_step, "d"),
             "min s": f(r.min_step, "d"), "s(k,h)": f(r.bound, ".4g"),
             "margin": f(r.margin, ".4g"), "|eta-v|": f(r.error, ".2e"),
-            "f_i(t_k)": f(r.threshold, ".2e"), "misses": str(r.misses),
+            "f_i(t_k)": f(r.threshold, ".2e"), "misses": str(r.misses), "rej": str(r.rejects),
             "p50 µs": f(r.lat_p50_us, ".0f"), "p99 µs": f(r.lat_p99_us, ".0f")}
 
 

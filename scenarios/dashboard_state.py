@@ -8,8 +8,9 @@ derives, per follower: events and their rate, the last and smallest inter-event 
 :math:`s(k,h)` (eq. (34a)) now and the smallest margin :math:`s^i_l - s(k_{l+1},h)` over the
 intervals it has seen (a violation is a margin :math:`\\le 0`), the error
 :math:`\\|\\eta_i(t_k) - v(t_k)\\|` (with :math:`v(t_k) = e^{Shk}v(0)` computed here: the leader
-is deterministic), the threshold :math:`f_i(t_k)`, deadline misses and delivery latency. The
-snapshot is plain data; :mod:`.dashboard` renders it.
+is deterministic), the threshold :math:`f_i(t_k)`, deadline misses, delivery latency and the
+messages it refused (its telemetry's ``rejects``; the run's total adds the leader's and what the
+watching monitor refused itself). The snapshot is plain data; :mod:`.dashboard` renders it.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class FollowerRow:
     state: str                     # "waiting", "ready", "running", "done", "dead"
     step: int                      # its own step
     recent: tuple[int, ...] = ()   # its recent event steps
+    rejects: int = 0               # messages it refused (inbound filter), all reasons
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,7 @@ class Snapshot:
     alerts: tuple[Alert, ...] = ()
     joined_at: int | None = None   # the step a late watcher joined at
     wall: float = field(default_factory=time.time)
+    rejects: int = 0               # messages refused: every agent's, and the watcher's own
 
     @property
     def saving(self) -> float | None:
@@ -131,6 +134,7 @@ class DashboardModel:
         self._v: dict[int, np.ndarray] = {}
         self._known_dead: set[int] = set()
         self._misses_seen = np.zeros(N + 1, dtype=np.int64)
+        self._rejects_seen = np.zeros(N + 2, dtype=np.int64)   # agents 0..N, then the monitor
         self.joined_at: int | None = None
         self.phase = "starting"
 
@@ -151,6 +155,13 @@ class DashboardModel:
 
     def _alert(self, level: str, text: str) -> None:
         self.alerts.appendleft(Alert(time.time(), level, text))
+
+    def _rejects_alert(self, slot: int, count: int, who: str) -> None:
+        """A warning at the first refused message of ``who``, then at each doubling."""
+        if count and count >= 2 * self._rejects_seen[slot]:
+            self._alert("warning", f"{who} refused {count} message(s) so far (forged, "
+                                   "malformed or replayed)")
+            self._rejects_seen[slot] = count
 
     def _take_events(self) -> None:
         for e in self.monitor.poll():
@@ -214,6 +225,8 @@ class DashboardModel:
             if dead and i not in self._known_dead:
                 self._known_dead.add(i)
                 self._alert("critical", f"follower {i} left the swarm at step {k}")
+            rejects = t.rejects if t is not None else 0
+            self._rejects_alert(i, rejects, f"follower {i}")
             misses = t.late if t is not None else 0
             if misses and misses >= 2 * self._misses_seen[i]:    # the first, then doublings
                 self._alert("warning", f"follower {i}: {misses} late message(s) so far")
@@ -230,7 +243,7 @@ class DashboardModel:
                 misses=misses,
                 lat_p50_us=t.lat_p50_us if t is not None and t.lat_p50_us >= 0 else None,
                 lat_p99_us=t.lat_p99_us if t is not None and t.lat_p99_us >= 0 else None,
-                state=state, step=k, recent=tuple(self.recent[i - 1])))
+                state=state, step=k, recent=tuple(self.recent[i - 1]), rejects=rejects))
         broadcasts = int(self.events.sum())
         errs = [r.error for r in rows if r.error is not None]
         if errs and step > 0:
@@ -242,6 +255,10 @@ class DashboardModel:
             end = start.epoch_ns + (start.steps + 1) * start.period_ns
             eta = max(0.0, (end - now) / 1e9)
         leader = tel.get(0)
+        if leader is not None:
+            self._rejects_alert(0, leader.rejects, "the leader")
+        own = mon.rejects.total()
+        self._rejects_alert(N + 1, own, "the watcher (this view)")
         alive = len([w for w in pres.members["alive"] if isinstance(w, int)])
         done = bool(tel) and all(t.done for t in tel.values()) and len(tel) == N + 1
         phase = "done" if done else ("running" if step > 0 else self.phase)
@@ -257,4 +274,5 @@ class DashboardModel:
             dead=sum(1 for r in rows if r.state == "dead"),
             error_trend=tuple(self.error_trend), broadcast_trend=tuple(self.broadcast_trend),
             bound_note=self.bound_note, alerts=tuple(self.alerts), joined_at=self.joined_at,
-            wall=now / 1e9)
+            wall=now / 1e9, rejects=sum(r.rejects for r in rows) + own
+            + (leader.rejects if leader else 0))

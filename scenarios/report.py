@@ -27,6 +27,11 @@ simulate_agents`: the same calls as the agents, so a correct run matches it to r
 the faults as they happened; the vectorised simulator for swarms too large for it
 (:data:`PER_AGENT_BUDGET`), which rounds differently: over long runs the event-triggered
 dynamics amplify rounding between events (docs/swarm.md).
+* ``rejects``: the messages the agents and the runner refused
+  (:mod:`etswarm.protocol.inbound`): ``total``, ``by_reason`` (every
+  :class:`~etswarm.protocol.rejects.Reason`, zeros included), ``per_agent`` (by agent id:
+  ``total`` and the non-zero ``by_reason``) and ``runner`` (the same for the runner). A trace
+  written before reasons were recorded counts its ``invalid`` as ``unclassified``.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from etswarm.agents.runner import SwarmRun
 from etswarm.protocol.faults import FaultPlan
 from etswarm.protocol.messages import vector_size
 from etswarm.protocol.sim.reference import simulate_agents
+from etswarm.protocol.rejects import Reason
 from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bounds import InterEventBound
@@ -54,7 +60,7 @@ from .simulation import check_against_bound, simulation_report
 
 __all__ = ["build_report", "write_run_files", "render_report", "reference_check",
            "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE", "reference_for",
-           "PER_AGENT_BUDGET"]
+           "PER_AGENT_BUDGET", "rejects_report"]
 
 #: estimates must agree with the reference simulator to this (absolute, scaled by max(1, |v|))
 TOLERANCE = 1e-9
@@ -157,6 +163,27 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
     return first is None, first, d_eta
 
 
+def rejects_report(run: SwarmRun) -> dict[str, Any]:
+    """The ``rejects`` key: what every agent (its trace's meta) and the runner refused."""
+    def entry(by: dict[str, int]) -> dict[str, Any]:
+        return {"total": int(sum(by.values())), "by_reason": dict(by)}
+
+    per: dict[str, dict[str, Any]] = {}
+    for i, tr in sorted(run.traces.items()):
+        meta = tr["meta"]
+        by = {str(k): int(v) for k, v in (meta.get("rejects") or {}).items() if v}
+        if not by and meta.get("invalid"):
+            by = {"unclassified": int(meta["invalid"])}
+        per[str(i)] = entry(by)
+    runner = entry({k: int(v) for k, v in run.rejects.items() if v})
+    total: dict[str, int] = {r.value: 0 for r in Reason}
+    for e in [*per.values(), runner]:
+        for k, v in e["by_reason"].items():
+            total[k] = total.get(k, 0) + v
+    return {"total": sum(total.values()), "by_reason": total, "per_agent": per,
+            "runner": runner}
+
+
 def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
                  bound: InterEventBound | None | str = "compute"
                  ) -> tuple[dict[str, Any], InterEventBound | None]:
@@ -239,6 +266,7 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
                 "timings_s": {k: round(v, 4) for k, v in run.timings.items()},
                 "invalid_messages": int(sum(t["meta"].get("invalid", 0)
                                             for t in run.traces.values()))},
+        "rejects": rejects_report(run),
     })
     return json_safe(report), bound
 
@@ -341,6 +369,13 @@ def render_report(report: dict[str, Any]) -> Any:
         eff = ", ".join(f"{k} {f(v) if isinstance(v, float) else v}"
                         for k, v in fx["effect"].items())
         head.add_row("fault", f"{fx['fault']}: {eff}")
+    rj = r.get("rejects")
+    if rj is not None:
+        why = ", ".join(f"{k} {v}" for k, v in rj["by_reason"].items() if v)
+        who = ", ".join(f"{i}: {e['total']}" for i, e in rj["per_agent"].items() if e["total"])
+        head.add_row("messages refused", f"{rj['total']}" + (f" ({why}; agents {who or '-'}, "
+                                                            f"runner {rj['runner']['total']})"
+                                                            if rj["total"] else ""))
 
     per = Table(title="followers: inter-event steps vs Theorem 3", title_justify="left")
     for c in ("id", "events", "s min", "s mean", "s max", "s(k,h) last", "margin min",
