@@ -8,6 +8,8 @@ history, appearance and — when a session closes — disappearance, queryables 
 Deliveries are scheduled with ``loop.call_at(now + delay(key, payload))``; under
 :class:`~etswarm.agents.clock.VirtualTimeLoop` a whole swarm of thousands of steps runs in
 milliseconds, exactly reproducibly, and a test can make any publication late on purpose.
+``tap(key, session, payload, attachment)`` sees every delivery just before the subscriber's sink
+does (a test's oracle of what each receiver got, in its order).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from .transport import PresenceSink, Query, Reply, Sink
 __all__ = ["MemoryNetwork", "MemoryTransport"]
 
 Delay = Callable[[str, bytes], float]
+#: ``tap(key, receiving session's name, payload, attachment)``
+Tap = Callable[[str, str, bytes, "bytes | None"], None]
 
 
 @dataclass(eq=False)
@@ -48,8 +52,9 @@ class MemoryNetwork:
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, *, delay: Delay | None = None,
-                 now_ns: Callable[[], int] | None = None):
+                 now_ns: Callable[[], int] | None = None, tap: Tap | None = None):
         self.loop = loop
+        self.tap = tap
         self.delay: Delay = delay or (lambda key, payload: 0.0)
         self.now_ns = now_ns or (lambda: round(loop.time() * 1e9))
         self.sent: list[tuple[str, bytes]] = []
@@ -67,12 +72,14 @@ class MemoryNetwork:
         d = float(self.delay(key, payload))
         for expr, sink, owner in list(self._subs):
             if key_matches(expr, key):
-                self.loop.call_at(self.loop.time() + d, self._deliver, sink, owner, payload,
-                                  attachment)
+                self.loop.call_at(self.loop.time() + d, self._deliver, key, sink, owner,
+                                  payload, attachment)
 
-    def _deliver(self, sink: Sink, owner: MemoryTransport, payload: bytes,
+    def _deliver(self, key: str, sink: Sink, owner: MemoryTransport, payload: bytes,
                  attachment: bytes | None) -> None:
         if not owner.closed:
+            if self.tap is not None:
+                self.tap(key, owner.name, payload, attachment)
             sink(payload, attachment, self.now_ns())
 
     def presence(self, key: str, alive: bool) -> None:

@@ -48,13 +48,14 @@ U64_MAX = (1 << 64) - 1
 
 #: The largest absolute value a vector message may carry (``magnitude``). Chosen so that
 #: legitimate divergent runs pass — the paper's pathological Example 1 reaches 1.6e97 in its
-#: 500 steps, Example 2's 2.2e24 in 300 — while one accepted message cannot overflow an
-#: estimate: an update multiplies a predictor by at most
-#: :math:`c = \|E\| + \|\Phi\|\mu d_i(\sum_j a_{ij} + 1)` and a late one is first rolled forward
-#: by :math:`E^{k-m}`; with ``1e200`` that stays finite while
-#: :math:`c\,\max_{m\le K}\|E^m\| < 10^{108}` (the library's plans: below 1e18).
+#: 500 steps, Example 2's 2.2e24 in 300 — while nothing an accepted message carries can
+#: overflow what is computed from it: a norm :math:`\|x\|^2 \le n L^2` stays finite for
+#: any :math:`n < 10^8` (the trigger's gap, the reported errors), and an update multiplies a
+#: predictor by at most :math:`c = \|E\| + \|\Phi\|\mu d_i(\sum_j a_{ij} + 1)`, after a
+#: late one was rolled forward by :math:`E^{k-m}`: finite while
+#: :math:`c\,\max_{m\le K}\|E^m\| < 10^{158}` (the library's plans: below 1e18).
 #: ``tests/test_wire_inbound.py`` checks both sides on the shipped scenarios.
-MAX_MAGNITUDE = 1e200
+MAX_MAGNITUDE = 1e150
 
 
 class Reason(StrEnum):
