@@ -53,7 +53,7 @@ from etswarm.protocol.status import StatusRecord
 from .agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
 from .bridge import LoopBridge, Presence
 from .clock import Clock, StepSchedule
-from .control import ControlChannel, ControlKeyError, fetch_control_key
+from .control import ControlChannel, ControlKeyError, fetch_control_key, read_control_key_file
 from .lifecycle import wait_first
 from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
 from .records import atomic_write
@@ -96,8 +96,15 @@ class AgentProcess:
         self.inbound = InboundFilter(n=problem.n, max_sender=N, run_id=opts.run_id,
                                      counts=self.rejects)
         self.ctl = ControlChannel(self.bridge.loop, self.inbound, f"agent {self.id}")
-        if opts.control_key is not None:
-            self.ctl.set_key(opts.control_key)
+        secret = opts.control_key
+        if secret is None and opts.control_key_file is not None:
+            try:
+                secret = read_control_key_file(opts.control_key_file, opts.run_id,
+                                               problem.digest)
+            except ControlKeyError as exc:
+                raise AgentError(f"--control-key-file {opts.control_key_file}: {exc}") from None
+        if secret is not None:
+            self.ctl.set_key(secret)
         self.presence = Presence()
         self.inbox = Inbox()
         self.agent: FollowerAgent | LeaderAgent | None = None
