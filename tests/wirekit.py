@@ -113,7 +113,7 @@ class Receiver:
         if len(p) != 43:
             return "length"
         epoch, _steps, period, window, _digest = struct.unpack_from("<qQddQ", p, 3)
-        if not 0 < epoch or not (math.isfinite(period) and period > 0) or \
+        if epoch <= 0 or not (math.isfinite(period) and period > 0) or \
                 not (math.isfinite(window) and 0 < window <= 1):
             return "field"
         return None
@@ -151,9 +151,10 @@ def vector(kind: int, sender: int, step: int, index: int, values: list[float]) -
         struct.pack(f"<{len(values)}d", *values)
 
 
-def telemetry(sender: int, step: int, state: list[float], *, done: int = 0) -> bytes:
+def telemetry(sender: int, step: int, state: list[float], *, done: int = 0,
+              p50: float = 120.0) -> bytes:
     return struct.pack("<BBB", MAGIC, VERSION, TELEMETRY) + _TELE.pack(
-        sender, step, 3, 0, done, 0, 0, 120.0, 300.0, 0, len(state)) + \
+        sender, step, 3, 0, done, 0, 0, p50, 300.0, 0, len(state)) + \
         struct.pack(f"<{len(state)}d", *state)
 
 
@@ -236,7 +237,10 @@ class Fuzzer:
         if choice < 0.34:                                                # telemetry
             i = r.randint(0, self.N)
             sender = i if r.random() < 0.7 else r.randint(0, self.N + 2)
-            p = telemetry(sender, step, self._values() if r.random() < 0.8 else [])
+            bad = r.random() < 0.1                                       # fields out of domain
+            p = telemetry(sender, step, self._values() if r.random() < 0.8 else [],
+                          done=r.choice([2, 255]) if bad and r.random() < 0.5 else 0,
+                          p50=r.choice([-5.0, math.nan, math.inf]) if bad else 120.0)
             return "telemetry", i, self._mutate(p) if r.random() < 0.6 else p, None
         # data: an event broadcast or a leader sample, near the current step
         if r.random() < 0.3:
