@@ -34,7 +34,8 @@ from .agent import log_reject
 from .transport import Transport
 
 __all__ = ["ControlChannel", "write_control_key_file", "read_control_key_file",
-           "fetch_control_key", "ControlKeyError", "CONTROL_KEY_FILE", "HELD_CONTROL"]
+           "fetch_control_key", "key_reply", "ControlKeyError", "CONTROL_KEY_FILE",
+           "HELD_CONTROL"]
 
 log = logging.getLogger("etswarm.agent")
 
@@ -116,6 +117,12 @@ def read_control_key_file(path: str | Path, run_id: str, digest: int) -> bytes:
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
         log.warning("%s can be read by others (mode %o): chmod 600 it", path, mode & 0o777)
     return rec.key
+
+
+def key_reply(run_id: str, secret: bytes, digest: int) -> tuple[bytes, bytes]:
+    """``(payload, attachment)`` of the plan queryable's control-key reply (the runner's side
+    of :func:`fetch_control_key`)."""
+    return ControlKeyRecord(run_id, secret, digest).encode().encode(), CONTROL_KEY_MARK
 
 
 async def fetch_control_key(transport: Transport, run_id: str, digest: int, *,

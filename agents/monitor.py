@@ -25,7 +25,7 @@ import collections
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from etswarm.protocol.inbound import InboundFilter
 from etswarm.protocol.keys import key, parse_key
@@ -41,15 +41,17 @@ from etswarm.protocol.messages import (
     join_chunks,
 )
 from etswarm.protocol.problem import Problem
-from etswarm.protocol.rejects import RejectCounts
+from etswarm.protocol.rejects import Reason, RejectCounts
 from etswarm.protocol.status import StatusRecord
 
 from .bridge import LoopBridge, Presence
 from .trace import load_trace
 from .transport import Reply, Transport
 
+T = TypeVar("T")
+
 __all__ = ["EventRecord", "SwarmMonitor", "join_run", "gather_chunks", "gather_payloads",
-           "status_of", "trace_of"]
+           "query_candidates", "status_of", "trace_of"]
 
 
 @dataclass(frozen=True)
@@ -206,6 +208,27 @@ def gather_payloads(replies: list[Reply]) -> dict[str, list[bytes]]:
     return out
 
 
+async def query_candidates(transport: Transport, selector: str, timeout: float,
+                           parse: Callable[[int, bytes], T | None], counts: RejectCounts
+                           ) -> dict[int, list[T]]:
+    """What answers ``selector``, by agent id (the replying key's): ``parse(agent, payload)``
+    of each payload it accepts (not ``None``); the others are counted in ``counts``
+    (``reply``)."""
+    out: dict[int, list[T]] = {}
+    for k, payloads in gather_payloads(await transport.query(selector, timeout)).items():
+        try:
+            who = parse_key(k).who
+        except ValueError:
+            who = None
+        for data in payloads:
+            got = parse(who, data) if isinstance(who, int) else None
+            if got is not None:
+                out.setdefault(who, []).append(got)  # type: ignore[arg-type]
+            else:
+                counts.add(Reason.REPLY)
+    return out
+
+
 def status_of(agent: int, raw: bytes) -> StatusRecord | None:
     """``raw`` as agent ``agent``'s status record, or ``None`` if it is not one."""
     try:
@@ -253,11 +276,20 @@ async def join_run(transport: Transport, run_id: str, *, timeout: float = 30.0,
     return monitor, problem, monitor.start
 
 
-async def fetch_start(transport: Transport, run_id: str) -> StartMessage | None:
-    """The run's start message from its runner, or ``None`` before the start."""
+async def fetch_start(transport: Transport, run_id: str, *,
+                      inbound: InboundFilter | None = None) -> StartMessage | None:
+    """The run's start message from its runner, or ``None`` before the start. With
+    ``inbound`` (holding the run's control key) only a start with the runner's tag counts, as on
+    ``ctl``; the others are refused there. Without, it is taken as the runner says (a watcher
+    only shows it)."""
     for r in await transport.query(key(run_id, "start"), 2.0):
-        with contextlib.suppress(MessageError):
-            msg = decode(r.payload, kinds=(Kind.START,))
-            if isinstance(msg, StartMessage):
-                return msg
+        if inbound is not None:
+            msg: object = inbound.control(r.payload, r.attachment)
+        else:
+            try:
+                msg = decode(r.payload, kinds=(Kind.START,))
+            except MessageError:
+                continue
+        if isinstance(msg, StartMessage):
+            return msg
     return None

@@ -315,7 +315,7 @@ class AgentProcess:
         try:
             start, _, plan = await rejoin_plan(self.problem, self.transport, run_id=self.run_id,
                                                agent_id=self.id, trace_path=self.opts.trace_out,
-                                               clock=self.clock)
+                                               clock=self.clock, inbound=self.inbound)
         except RuntimeError as exc:
             raise AgentError(str(exc)) from None
         self.rejoined = plan

@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from etswarm.protocol.inbound import InboundFilter
 from etswarm.protocol.keys import key
-from etswarm.protocol.messages import MessageError, StartMessage
+from etswarm.protocol.messages import MAX_MAGNITUDE, MessageError, StartMessage
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.status import StatusRecord
@@ -81,7 +82,8 @@ async def _predictions(transport: Transport, run_id: str, problem: Problem, i: i
         for r in await transport.query(key(run_id, "status", j), timeout):
             with contextlib.suppress(MessageError, ValueError):
                 st = StatusRecord.decode(r.payload)
-                if st.id == j and st.prediction is not None and st.digest == problem.digest:
+                if st.id == j and st.prediction is not None and st.digest == problem.digest \
+                        and max(map(abs, st.prediction[2])) <= MAX_MAGNITUDE:
                     at, last, values = st.prediction
                     out[j] = (at, last, np.array(values, dtype=float))
 
@@ -90,7 +92,8 @@ async def _predictions(transport: Transport, run_id: str, problem: Problem, i: i
 
 
 async def rejoin_plan(problem: Problem, transport: Transport, *, run_id: str, agent_id: int,
-                      trace_path: Path | None, clock: Clock, timeout: float = 10.0
+                      trace_path: Path | None, clock: Clock, timeout: float = 10.0,
+                      inbound: InboundFilter | None = None
                       ) -> tuple[StartMessage, StepSchedule, RejoinPlan]:
     """The start, the schedule and the :class:`RejoinPlan` of restarted agent ``agent_id``.
     Raises ``RuntimeError`` saying what is missing (no start, no checkpoint, the run is over)."""
@@ -101,7 +104,7 @@ async def rejoin_plan(problem: Problem, transport: Transport, *, run_id: str, ag
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout
     while start is None and loop.time() < deadline:
-        start = await fetch_start(transport, run_id)
+        start = await fetch_start(transport, run_id, inbound=inbound)   # signed by the runner
         if start is None:
             await asyncio.sleep(0.1)
     if start is None:

@@ -13,12 +13,8 @@
 4. query every agent's trace (chunked replies), write them to the run directory, publish stop,
    wait for the agents to end.
 
-Start and stop carry the HMAC tag of the run's control secret (:mod:`etswarm.protocol.control`;
-``control_key``, drawn here unless given); the plan queryable also serves the secret, trust on
-first use, when the run expects ``--remote`` agents (:mod:`.control`). What the runner receives
-passes an :class:`~etswarm.protocol.inbound.InboundFilter` too: telemetry and broadcasts (in its
-monitor), status and trace replies (here); the rejects by reason are ``SwarmRun.rejects``, and a
-reply that does not parse is never a reason to fail the run while a valid one comes.
+Start and stop are signed with the run's ``control_key`` (:mod:`.control`); what the runner
+receives is filtered too (rejects in ``SwarmRun.rejects``; a bad reply never fails the run).
 
 :func:`etswarm.agents.swarm.run_swarm` runs it for real (a Zenoh session, one OS process per
 agent); :func:`etswarm.agents.inprocess.run_in_process` runs the same :class:`Runner` over the
@@ -37,13 +33,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from etswarm.protocol.control import (
-    CONTROL_KEY_MARK,
-    ControlKeyRecord,
-    control_tag,
-    new_control_key,
-)
-from etswarm.protocol.keys import RUNNER, key, parse_key
+from etswarm.protocol.control import new_control_key, sign_control
+from etswarm.protocol.keys import RUNNER, key
 from etswarm.protocol.messages import (
     StartMessage,
     StopMessage,
@@ -51,14 +42,15 @@ from etswarm.protocol.messages import (
     split_chunks,
 )
 from etswarm.protocol.problem import Problem
-from etswarm.protocol.rejects import Reason, RejectCounts
+from etswarm.protocol.rejects import RejectCounts
 
 from .bridge import LoopBridge
 from .casualties import Casualties
 from .clock import Clock
 from .collect import assemble_traces
+from .control import key_reply
 from .lifecycle import wait_first
-from .monitor import SwarmMonitor, gather_payloads, status_of, trace_of
+from .monitor import SwarmMonitor, query_candidates, status_of, trace_of
 from .records import RunDirectory
 from .supervise import Launcher
 from .transport import Query, Transport
@@ -232,40 +224,21 @@ class Runner:
                     await watch.changed.wait()
 
     async def _query(self, kind: str, timeout: float, want: Iterable[int],
-                     valid: Callable[[int, bytes], bool] = lambda i, data: True
-                     ) -> dict[int, list[bytes]]:
-        """Replies of ``kind/*`` by agent id, chunked payloads joined (then ``kind/<i>`` for
-        each wanted agent that did not answer): every candidate ``valid(i, payload)`` accepts;
-        the others are counted as rejects (``reply``)."""
-        async def ask(selector: str) -> dict[int, list[bytes]]:
-            out: dict[int, list[bytes]] = {}
-            replies = await self.transport.query(selector, timeout)
-            for k, payloads in gather_payloads(replies).items():
-                try:
-                    who = parse_key(k).who
-                except ValueError:
-                    who = None
-                for data in payloads:
-                    if isinstance(who, int) and valid(who, data):
-                        out.setdefault(who, []).append(data)
-                    else:
-                        self.rejects.add(Reason.REPLY)
-            return out
-
-        got = await ask(self._k(kind, "*"))
+                     parse: Callable[[int, bytes], Any]) -> dict[int, list[Any]]:
+        """Replies of ``kind/*`` by agent id, as ``parse`` reads them (then ``kind/<i>`` for
+        each wanted agent without one); what it refuses is counted (``reply``)."""
+        got = await query_candidates(self.transport, self._k(kind, "*"), timeout, parse,
+                                     self.rejects)
         for i in sorted(set(want) - set(got)):  # retry one by one
-            got.update(await ask(self._k(kind, i)))
+            got.update(await query_candidates(self.transport, self._k(kind, i), timeout, parse,
+                                              self.rejects))
         return got
 
     async def _check_digests(self) -> None:
-        got = await self._query("status", 5.0, self.ids,
-                                lambda i, raw: status_of(i, raw) is not None)
+        got = await self._query("status", 5.0, self.ids, status_of)
         mine = self.problem.digest
-        wrong = []
-        for i, raws in sorted(got.items()):
-            sts = [st for st in (status_of(i, raw) for raw in raws) if st is not None]
-            if not any(st.digest == mine for st in sts):
-                wrong.append(f"{i} ({sts[0].host}: {sts[0].digest:016x})")
+        wrong = [f"{i} ({sts[0].host}: {sts[0].digest:016x})" for i, sts in sorted(got.items())
+                 if not any(st.digest == mine for st in sts)]
         if wrong:
             raise SwarmError(f"agents run a different scenario than the runner (digest "
                              f"{mine:016x}): {', '.join(wrong)}; start them with the same "
@@ -291,14 +264,11 @@ class Runner:
                 return
             now = self.clock.unix_now_ns()
             if now > end_ns:  # telemetry is best effort: ask the agents themselves
-                got = await self._query("status", 1.0, [],
-                                        lambda i, raw: status_of(i, raw) is not None)
-                for i, raws in got.items():
-                    if any(st is not None and st.state == "done"
-                           for st in (status_of(i, raw) for raw in raws)):
-                            t = watch.telemetry.get(i)
-                            watch.telemetry[i] = TelemetryMessage(
-                                i, steps, t.events if t else 0, t.late if t else 0, True)
+                for i, sts in (await self._query("status", 1.0, [], status_of)).items():
+                    if any(st.state == "done" for st in sts):
+                        t = watch.telemetry.get(i)
+                        watch.telemetry[i] = TelemetryMessage(
+                            i, steps, t.events if t else 0, t.late if t else 0, True)
                 if now > limit:
                     slow = sorted(cas.waiting_for(watch))
                     raise SwarmError(f"agents {', '.join(map(str, slow))} did not finish within "
@@ -310,27 +280,25 @@ class Runner:
                     await watch.changed.wait()
 
     def _answer_plan(self, query: Query) -> None:
-        """The plan in chunks; with ``--remote`` agents also the control key record (trust on
-        first use, see :mod:`.control`), marked by its attachment."""
+        """The plan in chunks; with ``--remote`` agents the control key record too."""
         try:
             for head, part in split_chunks(self._plan_bytes, PLAN_CHUNK):
                 query.reply(self._k("plan"), part, head.encode())
             if self.cfg.remote:
-                rec = ControlKeyRecord(self.run_id, self.control_key, self.problem.digest)
-                query.reply(self._k("plan"), rec.encode().encode(), CONTROL_KEY_MARK)
+                query.reply(self._k("plan"), *key_reply(self.run_id, self.control_key,
+                                                        self.problem.digest))
         finally:
             query.drop()
 
     def _signed(self, msg: StartMessage | StopMessage) -> tuple[bytes, bytes]:
-        payload = msg.encode()
-        return payload, control_tag(self.control_key, self.run_id, payload)
+        return sign_control(self.control_key, self.run_id, msg.encode())
 
     def _answer_start(self, query: Query) -> None:
         try:
             if self.start is None:
                 query.reply_err("the run has not started")
             else:
-                query.reply(self._k("start"), self.start.encode())
+                query.reply(self._k("start"), *self._signed(self.start))
         finally:
             query.drop()
 
@@ -383,7 +351,7 @@ class Runner:
             self._emit("collecting", watch)
             alive = [i for i in self.ids if i not in self.casualties.dead]
             raw = await self._query("trace", cfg.collect_timeout, alive,
-                                    lambda i, data: trace_of(i, data) is not None)
+                                    lambda i, d: d if trace_of(i, d) is not None else None)
             result = self._result(watch, start, {i: datas[0] for i, datas in raw.items()})
             ctl.put(*self._signed(StopMessage(0)))
             stopped = True

@@ -38,7 +38,7 @@ from .keys import valid_run_id
 from .rejects import MessageError, Reason
 
 __all__ = ["CONTROL_KEY_SIZE", "CONTROL_TAG_SIZE", "CONTROL_KEY_MARK", "new_control_key",
-           "control_tag", "verify_control", "ControlKeyRecord"]
+           "control_tag", "sign_control", "verify_control", "ControlKeyRecord"]
 
 CONTROL_KEY_SIZE = 32
 CONTROL_TAG_SIZE = 32
@@ -60,6 +60,11 @@ def control_tag(key: bytes, run_id: str, payload: bytes) -> bytes:
         raise ValueError(f"a control key is {CONTROL_KEY_SIZE} bytes, got {len(key)}")
     msg = _DOMAIN + run_id.encode() + b"\x00" + bytes(payload)
     return hmac.new(key, msg, hashlib.sha256).digest()
+
+
+def sign_control(key: bytes, run_id: str, payload: bytes) -> tuple[bytes, bytes]:
+    """``(payload, tag)``: what the runner publishes (the tag as the attachment)."""
+    return payload, control_tag(key, run_id, payload)
 
 
 def verify_control(key: bytes | None, run_id: str, payload: bytes,

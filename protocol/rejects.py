@@ -1,6 +1,6 @@
 """Why a payload from the wire was refused: :class:`Reason`, :class:`MessageError`, counts.
 
-Every decoder of :mod:`.messages`, :mod:`.replies` and :mod:`.control` raises
+Every decoder of :mod:`.messages`, :mod:`.status` and :mod:`.control` raises
 :class:`MessageError` (a ``ValueError``) carrying one :class:`Reason`; the inbound filter
 (:mod:`.inbound`) adds the reasons that need context (who the key says sent it, the run's last
 step, what that sender sent before) and counts every reject by reason (:class:`RejectCounts`).

@@ -48,8 +48,8 @@ from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import SwarmRun
 from etswarm.protocol.faults import FaultPlan
 from etswarm.protocol.messages import vector_size
-from etswarm.protocol.sim.reference import simulate_agents
 from etswarm.protocol.rejects import Reason
+from etswarm.protocol.sim.reference import simulate_agents
 from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bounds import InterEventBound
