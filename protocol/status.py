@@ -73,6 +73,6 @@ class StatusRecord:
             pr = raw.get("prediction")
             pred = None if pr is None else (int(pr[0]), int(pr[1]),
                                             tuple(float(x) for x in pr[2]))
-        except (ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError) as exc:
+        except (ValueError, KeyError, TypeError, IndexError, RecursionError) as exc:
             raise MessageError(f"not a status record: {exc}") from None
         return cls(digest=digest, prediction=pred, **fields)

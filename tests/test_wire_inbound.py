@@ -273,3 +273,13 @@ def test_a_follower_survives_what_crashed_it():
                                              strict=True)] == [(4, 2)]
     assert f.telemetry().rejects == 3
     assert struct.unpack_from("<Q", f.telemetry().encode(), 3 + 2 + 8 * 3 + 1 + 8 * 4)[0] == 3
+
+
+def test_status_replies_that_nest_too_deep_are_refused_not_raised():
+    from etswarm.agents.monitor import status_of
+    from etswarm.protocol.messages import MessageError
+    from etswarm.protocol.status import StatusRecord
+
+    with pytest.raises(MessageError, match="not a status record"):
+        StatusRecord.decode(b"[" * 100_000)
+    assert status_of(1, b"[" * 100_000) is None
