@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -96,10 +97,8 @@ def _detection() -> list[dict[str, Any]]:
             stdout, _ = p.communicate(timeout=120)
         finally:
             if frozen is not None:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.kill(frozen, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
             if p.poll() is None:
                 p.kill()
                 p.communicate()
