@@ -43,7 +43,7 @@ from etswarm.protocol.faults import DROPPED, AgentKill, FaultPlan
 from etswarm.protocol.inbound import InboundFilter
 from etswarm.protocol.messages import TelemetryMessage, VectorMessage, decode_send_time
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
-from etswarm.protocol.rejects import RejectCounts
+from etswarm.protocol.rejects import MAX_MAGNITUDE, RejectCounts
 
 from .clock import Clock, StepSchedule
 from .trace import TraceRecorder
@@ -181,7 +181,11 @@ class LeaderAgent(_Agent):
             woke = await self.clock.wait_until(schedule.tick(k))
             self._check_kill(k)
             self._tick(k, schedule, woke)
-            self._send(VectorMessage.from_broadcast(self.gen.sample()))
+            sample = self.gen.sample()
+            if np.all(np.abs(sample.eta) <= MAX_MAGNITUDE):   # an unstable S over a long run
+                self._send(VectorMessage.from_broadcast(sample))
+            elif "diverged_at_step" not in self.trace.meta:
+                self.trace.meta["diverged_at_step"] = k
             self.gen.advance()
             self.trace.states[k + 1] = self.gen.v
             self.step = self.trace.steps_done = k + 1
@@ -255,7 +259,13 @@ class FollowerAgent(_Agent):
             self._tick(k, schedule, woke)
             b = obs.decide()
             if b is not None:
-                self._send(VectorMessage.from_broadcast(b), forced=b.forced)
+                if np.all(np.abs(b.eta) <= MAX_MAGNITUDE):   # also False for NaN / inf
+                    self._send(VectorMessage.from_broadcast(b), forced=b.forced)
+                elif "diverged_at_step" not in self.trace.meta:
+                    # a divergent run (a pathological h or mu, forced): nothing valid to send
+                    self.trace.meta["diverged_at_step"] = k
+                    log.warning("follower %d: its estimate is beyond %g at step %d; it sends "
+                                "nothing more", self.id, MAX_MAGNITUDE, k)
             if k == steps:  # decisions at t_0..t_K, updates up to t_K (as protocol.simulator)
                 self.trace.extra["eta_hat"] = obs.own_prediction
                 break

@@ -8,6 +8,7 @@
                                from what it collected)
     RUN/agents/agent-<i>.log   agent i's log (stdout and stderr)
     RUN/telemetry.csv          every telemetry message the runner received, with its time
+                               (and the messages the agent had refused so far: rejects)
     RUN/report.json ...        the report and its tables (written by the scenarios layer)
 
 A file is written to a temporary name in the same directory and renamed into place, so a
@@ -155,10 +156,10 @@ class RunDirectory:
         n = max((len(m.state) for _, m in rows), default=0)
         out = io.StringIO()
         w = csv.writer(out)
-        w.writerow([*_TELEMETRY_COLUMNS, *(f"x{q}" for q in range(n))])
+        w.writerow([*_TELEMETRY_COLUMNS, "rejects", *(f"x{q}" for q in range(n))])
         for recv_ns, m in rows:
             w.writerow([recv_ns, m.sender, m.step, m.events, m.late, int(m.done), m.last_event,
-                        m.min_inter, repr(m.lat_p50_us), repr(m.lat_p99_us),
+                        m.min_inter, repr(m.lat_p50_us), repr(m.lat_p99_us), m.rejects,
                         *(repr(x) for x in m.state)])
         return atomic_write(self.path / "telemetry.csv", out.getvalue())
 
@@ -174,11 +175,16 @@ class RunDirectory:
             header = next(r, None)
             if header is None or tuple(header[:len(_TELEMETRY_COLUMNS)]) != _TELEMETRY_COLUMNS:
                 raise ValueError(f"{p}: not an etswarm telemetry file")
+            # a 'rejects' column after the fixed ones (older files have none)
+            has_rej = len(header) > len(_TELEMETRY_COLUMNS) and \
+                header[len(_TELEMETRY_COLUMNS)] == "rejects"
+            x0 = len(_TELEMETRY_COLUMNS) + has_rej
             for row in r:
                 ints = [int(x) for x in row[:8]]
                 out.append((ints[0], TelemetryMessage(
                     ints[1], ints[2], ints[3], ints[4], bool(ints[5]), ints[6], ints[7],
-                    float(row[8]), float(row[9]), tuple(float(x) for x in row[10:]))))
+                    float(row[8]), float(row[9]), tuple(float(x) for x in row[x0:]),
+                    int(row[10]) if has_rej else 0)))
         return out
 
     def load_problem(self) -> Problem:

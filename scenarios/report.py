@@ -50,7 +50,7 @@ from etswarm.protocol.faults import FaultPlan
 from etswarm.protocol.messages import vector_size
 from etswarm.protocol.rejects import Reason
 from etswarm.protocol.sim.reference import simulate_agents
-from etswarm.protocol.sim.result import SimulationResult
+from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bounds import InterEventBound
 
@@ -69,11 +69,15 @@ PER_AGENT_BUDGET = 2_000_000
 
 
 def reference_for(run: SwarmRun) -> tuple[SimulationResult, str]:
-    """The reference simulation of ``run`` and which simulator made it (module docstring)."""
+    """The reference simulation of ``run`` and which simulator made it (module docstring);
+    for a divergent run (forced), up to the last step whose state is finite."""
     p = reference_problem(run)
-    if p.faults or p.N * p.steps <= PER_AGENT_BUDGET:
-        return simulate_agents(p), "per-agent"
-    return simulate(p), "vectorised"
+    sim = simulate_agents if p.faults or p.N * p.steps <= PER_AGENT_BUDGET else simulate
+    kind = "per-agent" if sim is simulate_agents else "vectorised"
+    try:
+        return sim(p), kind
+    except NonFiniteStateError as exc:
+        return sim(p.with_steps(max(0, exc.step - 1))), f"{kind}, until step {exc.step - 1}"
 
 
 def swarm_events(run: SwarmRun) -> list[np.ndarray]:
@@ -85,8 +89,9 @@ def swarm_events(run: SwarmRun) -> list[np.ndarray]:
 def swarm_errors(run: SwarmRun) -> np.ndarray:
     r""":math:`\|\eta_i(t_k) - v(t_k)\|`, shape (K+1, N), from the traces."""
     v = run.traces[0]["v"]
-    return np.stack([np.linalg.norm(run.traces[i]["eta"] - v, axis=1)
-                     for i in range(1, run.problem.N + 1)], axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):     # a divergent (forced) run
+        return np.stack([np.linalg.norm(run.traces[i]["eta"] - v, axis=1)
+                         for i in range(1, run.problem.N + 1)], axis=1)
 
 
 def _pct(x: np.ndarray, q: float) -> float | None:
@@ -204,7 +209,7 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     if reference is None:
         reference, kind = reference_for(run)
     ref = reference
-    upto = compared_steps(run)
+    upto = min(compared_steps(run), ref.steps)
     matches, first, d_eta = reference_check(run, ref, upto)
 
     for row, ev in zip(report["per_follower"], res.event_steps, strict=True):
@@ -250,6 +255,9 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
                                  for i, e in enumerate(ref.event_steps)},
                       "simulator": kind, "compared_steps": upto},
         "partial": run.partial,
+        "diverged_at_step": min((int(t["meta"]["diverged_at_step"]) for t in
+                                 run.traces.values() if "diverged_at_step" in t["meta"]),
+                                default=None),
         "compared_steps": upto,
         "steps_done": {str(i): int(t["meta"].get("steps_done", 0))
                        for i, t in sorted(run.traces.items())},

@@ -66,12 +66,17 @@ def reference_problem(run: SwarmRun) -> Problem:
 
 
 def compared_steps(run: SwarmRun) -> int:
-    """The last step every agent that ended alive reached (``run.steps`` for a whole run)."""
-    if run.partial is None:
-        return run.steps
-    dead = {int(inc["agent"]) for inc in run.incidents}
-    reached = [steps_reached(t) for i, t in run.traces.items() if i not in dead]
-    return min(reached, default=0)
+    """The last step every agent that ended alive reached (``run.steps`` for a whole run),
+    and before any agent's estimate went beyond what the wire carries (a divergent run: its
+    broadcasts stop there, ``meta["diverged_at_step"]``)."""
+    upto = run.steps
+    if run.partial is not None:
+        dead = {int(inc["agent"]) for inc in run.incidents}
+        upto = min((steps_reached(t) for i, t in run.traces.items() if i not in dead),
+                   default=0)
+    diverged = [int(t["meta"]["diverged_at_step"]) for t in run.traces.values()
+                if t["meta"].get("diverged_at_step") is not None]
+    return min([upto, *(d - 1 for d in diverged)])
 
 
 def _link_effects(run: SwarmRun, rule: int) -> dict[str, Any]:
