@@ -6,7 +6,10 @@ directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>`` and
 ``--listen tcp/<this host's address>:0`` (an address the other hosts can reach);
 ``--multicast`` turns on Zenoh multicast scouting (off by default). ``--control-key-file PATH``
 is the run's control key (``RUN/control.key``); without it the agent asks the runner (see
-:mod:`.control`).
+:mod:`.control`). A secured run (``etswarm run --secure``) hands each agent ``--credentials
+FILE``, the path of its own credentials (``RUN/secure/agent-<i>.json``; a directory holding it
+will do): the agent then authenticates (mutual TLS or user/password) and enforces the run's
+access rules (``docs/security.md``).
 
 ``python -m etswarm.agents`` starts light: a ``plan.npz`` needs numpy and Zenoh only (no scipy,
 no pydantic), which matters when a runner starts dozens of agents on two cores.
@@ -21,10 +24,14 @@ import signal
 import sys
 from pathlib import Path
 
+from etswarm.protocol.acl import agent_identity
+from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 
 from .clock import real_clock
 from .control import CONTROL_KEY_FILE, ControlKeyError, read_control_key_file
+from .credentials import Credentials
+from .credentials import load as load_credentials
 from .lifecycle import run_until_signal
 from .options import AgentOptions
 from .oshooks import set_parent_death_signal, set_realtime_priority
@@ -74,6 +81,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the run's control key (RUN/control.key of the runner's run directory): "
                         "start and stop are accepted only with its signature; without it the "
                         "key is asked from the runner that serves the plan (trust on first use)")
+    p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="a secured run: this agent's credentials (RUN/secure/agent-<i>.json "
+                        "from 'etswarm run --secure', or the directory holding it)")
     p.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
 
 
@@ -86,7 +96,8 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
                         trace_out=args.trace_out, ready_timeout=args.ready_timeout,
                         start_timeout=args.start_timeout, rt_priority=args.rt_priority,
                         rejoin=args.rejoin, checkpoint_period=args.checkpoint_period,
-                        on_kill=_die_now, control_key_file=args.control_key_file)
+                        on_kill=_die_now, control_key_file=args.control_key_file,
+                        credentials=args.credentials)
 
 
 def _die_now() -> None:
@@ -105,6 +116,17 @@ def load_any_plan(path: str | Path) -> Problem:
     return Problem.from_scenario(load_scenario(p))
 
 
+def agent_credentials(problem: Problem, opts: AgentOptions) -> Credentials | None:
+    """The agent's credentials (``opts.credentials``), checked against its id, run and scenario;
+    ``None`` for a plain run. Raises :class:`~etswarm.protocol.errors.SpecError`."""
+    if opts.credentials is None:
+        return None
+    who = agent_identity(opts.agent_id)
+    cred = load_credentials(opts.credentials, who)
+    cred.check(run_id=opts.run_id, identity=who, followers=problem.N)
+    return cred
+
+
 async def run_agent(problem: Problem, opts: AgentOptions) -> int:
     """Run one agent over a Zenoh session built from ``opts``; the session is always closed."""
     from .zenoh_transport import ZenohTransport
@@ -112,7 +134,7 @@ async def run_agent(problem: Problem, opts: AgentOptions) -> int:
     listen = [] if opts.mode == "client" else opts.listen
     conf = make_config(listen=listen, connect=opts.connect, mode=opts.mode,
                        multicast=opts.multicast, multicast_interface=opts.multicast_interface,
-                       lowlatency=opts.lowlatency)
+                       lowlatency=opts.lowlatency, credentials=agent_credentials(problem, opts))
     clock = real_clock()
     transport = ZenohTransport.open(conf)
     try:
@@ -137,6 +159,7 @@ def agent_main(plan_path: str | Path, opts: AgentOptions) -> int:
             print(f"etswarm: error: --control-key-file {opts.control_key_file}: {exc}; pass the "
                   f"run directory's {CONTROL_KEY_FILE} of this run", file=sys.stderr)
             return 2
+    agent_credentials(problem, opts)   # bad credentials: one line, before any session
     if opts.rt_priority:
         set_realtime_priority(opts.rt_priority)
     code, sig = run_until_signal(lambda: run_agent(problem, opts))
@@ -152,4 +175,8 @@ def main(argv: list[str] | None = None) -> int:
                                 description="Run one swarm agent.", allow_abbrev=False)
     add_arguments(p)
     args = p.parse_args(argv)
-    return agent_main(args.scenario, options_from_args(args))
+    try:
+        return agent_main(args.scenario, options_from_args(args))
+    except SpecError as exc:
+        print(f"etswarm: error: {exc}", file=sys.stderr)
+        return 2

@@ -47,3 +47,4 @@ class AgentOptions:
     #: on first use, see :mod:`etswarm.agents.control`)
     control_key: bytes | None = None
     control_key_file: Path | None = None   # ``--control-key-file``
+    credentials: Path | None = None  # a secured run: this agent's file (docs/security.md)

@@ -96,6 +96,8 @@ class RunConfig:
     rt_priority: int | None = None       # agents under SCHED_FIFO (root / CAP_SYS_NICE)
     topology: str = "auto"               # mesh (peers), star (router + clients), auto
     overwrite: bool = False              # replace an earlier run in ``out``
+    secure: str | None = None            # "mtls" | "usrpwd": credentials + access rules
+    rendezvous: str | None = None        # join this endpoint (e.g. a shared router) instead
     python: str = sys.executable
 
 

@@ -9,6 +9,13 @@ run's control secret is written to ``RUN/control.key`` (0600) and passed to the 
 by path (``--control-key-file``). Every
 step is undone in ``finally``: children ended by PID, session closed. The agents also die with
 the runner (``PR_SET_PDEATHSIG``, and the runner's liveliness).
+
+``secure`` (``mtls`` or ``usrpwd``): the credentials of every identity are generated into
+``RUN/secure/`` first (:mod:`.credentials`); the runner's session and every spawned agent (given
+the path of its own file, ``--credentials``) authenticate and enforce the run's access rules
+(``docs/security.md``). ``usrpwd`` runs as a star: only the runner, the one node that accepts
+connections, holds the password dictionary. ``rendezvous``: the runner and its agents join that
+endpoint (e.g. one shared by several runs) instead of meeting at the runner's own.
 """
 
 from __future__ import annotations
@@ -23,13 +30,16 @@ from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock
 from .control import CONTROL_KEY_FILE, write_control_key_file
+from .credentials import SECURE_DIR, Credentials
+from .credentials import generate as generate_credentials
+from .credentials import load as load_credentials
 from .lifecycle import run_until_signal
 from .monitor import SwarmMonitor
 from .records import RunDirectory, make_run_id
 from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmError, SwarmRun
 from .supervise import ChildSet
 from .transport import Transport
-from .zenoh_config import make_config
+from .zenoh_config import make_config, secure_endpoint
 
 __all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port"]
 
@@ -64,21 +74,28 @@ def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int, endp
         argv.append("--multicast")
     if cfg.rt_priority:
         argv += ["--rt-priority", str(cfg.rt_priority)]
+    if cfg.secure:
+        argv += ["--credentials", str(run_dir.path / SECURE_DIR / f"agent-{i}.json")]
     return argv
 
 
-def _open_rendezvous(cfg: RunConfig, star: bool) -> tuple[Transport, str]:
+def _open_rendezvous(cfg: RunConfig, star: bool, cred: Credentials | None
+                     ) -> tuple[Transport, str]:
+    """The runner's session, listening on the rendezvous endpoint (joining ``cfg.rendezvous``
+    too, if given), and the endpoint as the others reach it (``tls/`` in an mTLS run)."""
     import zenoh
 
     from .zenoh_transport import ZenohTransport
 
     tries = 1 if cfg.listen else 5
     last: Exception | None = None
+    kind = cred.kind if cred is not None else None
     for _ in range(tries):
-        endpoint = cfg.listen or f"tcp/127.0.0.1:{free_tcp_port()}"
+        endpoint = secure_endpoint(cfg.listen or f"tcp/127.0.0.1:{free_tcp_port()}", kind)
         conf = make_config(listen=[endpoint], mode="router" if star else "peer",
+                           connect=[cfg.rendezvous] if cfg.rendezvous else [],
                            multicast=cfg.multicast, multicast_interface=cfg.multicast_interface,
-                           lowlatency=cfg.lowlatency)
+                           lowlatency=cfg.lowlatency, credentials=cred)
         try:
             return ZenohTransport.open(conf), endpoint
         except zenoh.ZError as exc:  # port taken meanwhile: take another
@@ -86,29 +103,50 @@ def _open_rendezvous(cfg: RunConfig, star: bool) -> tuple[Transport, str]:
     raise SwarmError(f"cannot listen on the rendezvous endpoint: {last}")
 
 
+def _topology(cfg: RunConfig, problem: Problem) -> bool:
+    """Whether the run is a star (runner = router, agents = clients)."""
+    if cfg.topology not in ("auto", "mesh", "star"):
+        raise SwarmError(f"topology must be auto, mesh or star, got {cfg.topology!r}")
+    if cfg.secure not in (None, "mtls", "usrpwd"):
+        raise SwarmError(f"secure must be mtls or usrpwd, got {cfg.secure!r}")
+    if cfg.secure == "usrpwd":
+        if cfg.topology == "mesh":
+            raise SwarmError("--secure usrpwd runs as a star (in a mesh every agent would hold "
+                             "every password): drop --topology mesh, or use --secure mtls")
+        return True
+    star = cfg.topology == "star" or (cfg.topology == "auto" and problem.N + 1 > STAR_ABOVE)
+    if star and cfg.rendezvous:
+        raise SwarmError("a shared rendezvous needs the mesh topology (the agents of a star "
+                         "connect to the runner): use --topology mesh")
+    return star
+
+
 async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
                     progress: Callable[[RunProgress], None] | None,
                     view: Callable[[SwarmMonitor], Awaitable[None]] | None) -> SwarmRun:
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(cfg.out or RunDirectory.default_path(run_id))
-    if cfg.topology not in ("auto", "mesh", "star"):
-        raise SwarmError(f"topology must be auto, mesh or star, got {cfg.topology!r}")
-    star = cfg.topology == "star" or (cfg.topology == "auto" and problem.N + 1 > STAR_ABOVE)
+    star = _topology(cfg, problem)
     run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
     secret = new_control_key()      # start/stop are signed with it; the agents get it by file
     write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
                            ControlKeyRecord(run_id, secret, problem.digest))
-    transport, endpoint = _open_rendezvous(cfg, star)
+    cred = None
+    if cfg.secure:
+        files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N, cfg.secure)
+        cred = load_credentials(files["runner"], "runner")
+    transport, endpoint = _open_rendezvous(cfg, star, cred)
+    meet = secure_endpoint(cfg.rendezvous, cfg.secure) if cfg.rendezvous else endpoint
     children = ChildSet()
     clock = LoopClock(virtual=False)
 
     def launch(ids: list[int]) -> None:
         for i in ids:
-            children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, endpoint, star),
+            children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, meet, star),
                            run_dir.log(i))
 
     def relaunch(i: int) -> None:
-        children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, endpoint, star, rejoin=True),
+        children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, meet, star, rejoin=True),
                        run_dir.log(i))
 
     try:

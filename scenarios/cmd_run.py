@@ -6,7 +6,9 @@ Zenoh — checks it against the exact simulator, writes the run directory and pr
 a terminal (not with ``--json`` or ``--no-dashboard``; see :mod:`.dashboard`). LAN options:
 ``--listen`` (rendezvous endpoint), ``--agent-listen`` (where local agents listen), ``--remote``
 (agent ids you start yourself with ``etswarm agent``, e.g. on other hosts); see
-``docs/swarm.md``.
+``docs/swarm.md``. ``--secure [mtls|usrpwd]`` (default mtls) generates credentials into
+``RUN/secure/`` and lets only the run's agents in, each sending only on its own keys; see
+``docs/security.md``.
 """
 
 from __future__ import annotations
@@ -18,12 +20,13 @@ import os
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from etswarm.agents.credentials import AUTH_KINDS, DEFAULT_AUTH, SECURE_DIR
 from etswarm.agents.monitor import SwarmMonitor
-from etswarm.agents.records import RunDirectory, RunDirectoryError
+from etswarm.agents.records import RunDirectory, RunDirectoryError, make_run_id
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.agents.swarm import run_swarm
 from etswarm.protocol.errors import SpecError
@@ -84,7 +87,7 @@ class RunOptions:
                         listen=a.listen, agent_listen=a.agent_listen, remote=tuple(a.remote),
                         ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,
                         multicast=a.multicast, rt_priority=a.rt_priority,
-                        topology=a.topology, overwrite=a.overwrite)
+                        topology=a.topology, overwrite=a.overwrite, secure=a.secure)
         keepalive, faults = fault_overrides(a)
         return cls(a.scenario, a.steps, a.json,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg,
@@ -138,6 +141,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
                    help="run the agents under SCHED_FIFO priority P (root or CAP_SYS_NICE)")
     add_fault_arguments(p)
+    p.add_argument("--secure", nargs="?", const=DEFAULT_AUTH, default=None, choices=AUTH_KINDS,
+                   metavar="mtls|usrpwd",
+                   help="a secured run: credentials in RUN/secure/ (0600), only the run's "
+                        "agents join, each sends only on its own keys (Zenoh access control). "
+                        "mtls (the default): a per-run CA and one certificate per agent; "
+                        "usrpwd: user/password, as a star; see docs/security.md")
     p.set_defaults(func=run)
 
 
@@ -154,7 +163,8 @@ async def wait_readable(fd: int) -> None:
 
 def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = False,
                     stdout: Any = None, bound: InterEventBound | None = None,
-                    ready_fd: int | None = None) -> subprocess.Popen[bytes]:
+                    ready_fd: int | None = None, credentials: Path | None = None
+                    ) -> subprocess.Popen[bytes]:
     """``etswarm watch`` of this run as a background child on this terminal (or ``stdout``):
     it joins as a passive watcher, shows the dashboard, and exits when the run ends. ``bound``
     (already computed here) is handed over in a file, so it is not computed twice."""
@@ -162,6 +172,8 @@ def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = Fa
             "--listen", listen, "--until-done", "--background"]
     if ascii:
         argv.append("--ascii")
+    if credentials is not None:   # the path only: the secrets stay in the file
+        argv += ["--credentials", str(credentials)]
     if bound is not None:
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
             json.dump(bound_to_dict(bound), f)
@@ -183,6 +195,17 @@ def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
             p.wait(timeout=5)
 
 
+def _resolve_secure(opts: RunOptions, name: str) -> RunOptions:
+    """A secured run's run id and directory, fixed before the run (the dashboard and the
+    remote agents are told where their credentials will be)."""
+    cfg = opts.config
+    if not cfg.secure:
+        return opts
+    run_id = cfg.run_id or make_run_id(name)
+    out = cfg.out or RunDirectory.default_path(run_id)
+    return replace(opts, config=replace(cfg, run_id=run_id, out=out))
+
+
 def run(args: argparse.Namespace) -> int:
     opts = RunOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, steps=opts.steps, keepalive=opts.keepalive,
@@ -192,6 +215,8 @@ def run(args: argparse.Namespace) -> int:
             RunDirectory(opts.config.out).check_free(opts.config.overwrite)
         except RunDirectoryError as exc:
             raise SpecError(str(exc), field="--out") from None
+    opts = _resolve_secure(opts, problem.name)
+    secure_dir = opts.config.out / SECURE_DIR if opts.config.secure and opts.config.out else None
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
     bound = theorem3_bound(problem)
@@ -201,9 +226,10 @@ def run(args: argparse.Namespace) -> int:
         # the dashboard is a watcher process at the lowest CPU priority, on this terminal;
         # it says (on a pipe) when it has joined, and the agents are launched then
         r, w = os.pipe()
-        dashboards.append(spawn_dashboard(monitor.run_id, monitor.endpoint,
-                                          listen=opts.config.agent_listen, ascii=opts.ascii,
-                                          bound=bound, ready_fd=w))
+        dashboards.append(spawn_dashboard(
+            monitor.run_id, monitor.endpoint, listen=opts.config.agent_listen, ascii=opts.ascii,
+            bound=bound, ready_fd=w,
+            credentials=secure_dir / "watcher.json" if secure_dir else None))
         os.close(w)
         await wait_readable(r)
         os.close(r)
@@ -212,6 +238,9 @@ def run(args: argparse.Namespace) -> int:
     if opts.config.remote:
         print(f"etswarm: waiting for agents {', '.join(map(str, opts.config.remote))} to join "
               "(start them with 'etswarm agent')", file=sys.stderr)
+        if secure_dir is not None:
+            print(f"etswarm: their credentials: {secure_dir}/agent-<id>.json (copy each to its "
+                  "host, mode 0600; 'etswarm agent ... --credentials FILE')", file=sys.stderr)
     try:
         result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(),
                            view=view if opts.dashboard else None)
@@ -222,6 +251,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         _end(dashboards)
     report, bound = build_report(result, bound=bound)
+    report["run"]["secure"] = opts.config.secure or "off"
     write_run_files(result, report, bound)
     if opts.json:
         print(dumps(report))

@@ -3,7 +3,8 @@
 * ``etswarm watch --run-id ID --connect ENDPOINT`` joins the run as a passive Zenoh subscriber
   (its broadcasts, telemetry and liveliness; the plan and the start asked once from the runner)
   — from another terminal or another host, late or early — and leaves the run undisturbed: it
-  declares no token and publishes nothing.
+  declares no token and publishes nothing. A secured run (``etswarm run --secure``) needs
+  ``--credentials RUN/secure/watcher.json`` (or that directory): a watcher may only read.
 * ``etswarm watch RUN_DIR [--speed X]`` replays a run directory through the same dashboard
   (``p`` pause, ``+``/``-`` speed, ``←``/``→`` seek 5 %).
 
@@ -24,9 +25,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from etswarm.agents.credentials import Credentials
+from etswarm.agents.credentials import load as load_credentials
 from etswarm.agents.lifecycle import run_until_signal, wait_first
 from etswarm.agents.monitor import SwarmMonitor, fetch_start, join_run
 from etswarm.agents.zenoh_config import LOOPBACK_ANY_PORT, make_config
+from etswarm.protocol.acl import WATCHER_IDENTITY
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.keys import RUNNER, valid_run_id
 from etswarm.protocol.theory.bound_io import bound_from_dict
@@ -54,6 +58,7 @@ class WatchOptions:
     background: bool = False
     bound_file: Path | None = None
     ready_fd: int | None = None
+    credentials: Path | None = None
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> WatchOptions:
@@ -68,7 +73,7 @@ class WatchOptions:
                    list(a.listen or [LOOPBACK_ANY_PORT]), a.mode, a.speed, a.timeout,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.json, a.ascii,
                    a.until_done, a.background, Path(a.bound_file) if a.bound_file else None,
-                   a.ready_fd)
+                   a.ready_fd, a.credentials)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -90,6 +95,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="replay speed (default 1: as fast as it ran)")
     p.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",
                    help="seconds to wait for the run's runner to answer")
+    p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="a secured run: the watcher's credentials (RUN/secure/watcher.json "
+                        "from 'etswarm run --secure', or the directory holding it)")
     p.add_argument("--no-dashboard", action="store_true", help="no live view: print a summary")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--ascii", action="store_true", help="draw with ASCII only")
@@ -117,9 +125,12 @@ def watch_summary(monitor: SwarmMonitor, N: int) -> dict[str, Any]:
 async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
     from etswarm.agents.zenoh_transport import ZenohTransport
 
-    listen = [] if opts.mode == "client" else opts.listen
+    cred = _watcher_credentials(opts)
+    # a usrpwd run is a star: its watchers are clients of the runner (the router)
+    mode = "client" if cred is not None and cred.kind == "usrpwd" else opts.mode
+    listen = [] if mode == "client" else opts.listen
     transport = ZenohTransport.open(make_config(listen=listen, connect=opts.connect,
-                                                mode=opts.mode))
+                                                mode=mode, credentials=cred))
     try:
         assert opts.run_id is not None
         monitor, problem, _ = await join_run(transport, opts.run_id, timeout=opts.timeout)
@@ -157,6 +168,15 @@ async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
         return watch_summary(monitor, problem.N)
     finally:
         transport.close()
+
+
+def _watcher_credentials(opts: WatchOptions) -> Credentials | None:
+    if opts.credentials is None:
+        return None
+    cred = load_credentials(opts.credentials, WATCHER_IDENTITY)
+    assert opts.run_id is not None
+    cred.check(run_id=opts.run_id, identity=WATCHER_IDENTITY)
+    return cred
 
 
 async def _replay(opts: WatchOptions) -> None:
@@ -217,6 +237,8 @@ def run(args: argparse.Namespace) -> int:
     opts = WatchOptions.from_args(args)
     if opts.background:
         _background()
+    if opts.credentials is not None and opts.run_dir is None:
+        _watcher_credentials(opts)        # bad credentials: one line, before any session
     if opts.run_dir is not None:
         if not sys.stdout.isatty():
             raise SpecError("a replay needs a terminal (stdout is not one)", field="watch")
