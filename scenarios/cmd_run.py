@@ -87,7 +87,8 @@ class RunOptions:
                         listen=a.listen, agent_listen=a.agent_listen, remote=tuple(a.remote),
                         ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,
                         multicast=a.multicast, rt_priority=a.rt_priority,
-                        topology=a.topology, overwrite=a.overwrite, secure=a.secure)
+                        topology=a.topology, overwrite=a.overwrite, secure=a.secure,
+                        rendezvous=a.rendezvous)
         keepalive, faults = fault_overrides(a)
         return cls(a.scenario, a.steps, a.json,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg,
@@ -125,6 +126,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", default=None, metavar="EP",
                    help="rendezvous endpoint (default tcp/127.0.0.1:<free port>; on a LAN e.g. "
                         "tcp/10.0.0.5:7447)")
+    p.add_argument("--rendezvous", default=None, metavar="EP",
+                   help="meet at this existing Zenoh endpoint (e.g. a router shared by several "
+                        "runs) instead of at the runner's own; mesh topology only")
     p.add_argument("--agent-listen", default="tcp/127.0.0.1:0", metavar="EP",
                    help="where the spawned agents listen (on a LAN: tcp/<this host>:0)")
     p.add_argument("--remote", type=parse_ids, default=(), metavar="IDS",
