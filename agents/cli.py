@@ -131,10 +131,13 @@ async def run_agent(problem: Problem, opts: AgentOptions) -> int:
     """Run one agent over a Zenoh session built from ``opts``; the session is always closed."""
     from .zenoh_transport import ZenohTransport
 
-    listen = [] if opts.mode == "client" else opts.listen
-    conf = make_config(listen=listen, connect=opts.connect, mode=opts.mode,
+    cred = agent_credentials(problem, opts)
+    # a usrpwd run is a star (only its runner holds the passwords): its agents are clients
+    mode = "client" if cred is not None and cred.kind == "usrpwd" else opts.mode
+    listen = [] if mode == "client" else opts.listen
+    conf = make_config(listen=listen, connect=opts.connect, mode=mode,
                        multicast=opts.multicast, multicast_interface=opts.multicast_interface,
-                       lowlatency=opts.lowlatency, credentials=agent_credentials(problem, opts))
+                       lowlatency=opts.lowlatency, credentials=cred)
     clock = real_clock()
     transport = ZenohTransport.open(conf)
     try:
