@@ -83,6 +83,14 @@ class RunOptions:
     def from_args(cls, a: argparse.Namespace) -> RunOptions:
         if not 0 < a.window <= 1:
             raise SpecError(f"must be in (0, 1], got {a.window}", field="--window")
+        if a.secure == "usrpwd" and a.topology == "mesh":
+            raise SpecError("--secure usrpwd runs as a star (in a mesh every agent would hold "
+                            "every password): drop --topology mesh, or use --secure mtls",
+                            field="--topology")
+        if a.rendezvous and (a.secure or a.topology == "star"):
+            raise SpecError("a shared rendezvous needs a plain mesh run (a star's agents meet "
+                            "at the runner; a shared node holds no run's credentials): drop "
+                            "--rendezvous, or --secure and --topology star", field="--rendezvous")
         cfg = RunConfig(time_scale=a.time_scale, window=a.window, out=a.out, run_id=a.run_id,
                         listen=a.listen, agent_listen=a.agent_listen, remote=tuple(a.remote),
                         ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,

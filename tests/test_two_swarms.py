@@ -16,6 +16,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 
+import pytest
 import zenoh
 from securekit import finish, foreign, free_port, start_run, traces
 from swarmkit import example3_problem
@@ -99,9 +100,15 @@ def test_two_swarms_sharing_one_rendezvous(tmp_path):
     assert heard["shared-gamma"] >= STEPS and heard["shared-delta"] >= STEPS, dict(heard)
 
 
-def test_shared_rendezvous_needs_the_mesh(tmp_path):
-    rc, report, err = finish(start_run(tmp_path / "r", "--rendezvous", "tcp/127.0.0.1:9",
-                                       "--topology", "star", steps=10, time_scale=1),
+@pytest.mark.parametrize("extra, field", [
+    (["--rendezvous", "tcp/127.0.0.1:9", "--topology", "star"], "--rendezvous"),
+    (["--rendezvous", "tcp/127.0.0.1:9", "--secure"], "--rendezvous"),
+    (["--secure", "usrpwd", "--topology", "mesh"], "--topology"),
+])
+def test_refused_combinations(tmp_path, extra, field):
+    rc, report, err = finish(start_run(tmp_path / "r", *extra, steps=10, time_scale=1),
                              timeout=60)
-    assert rc == 1 and report is None
-    assert "shared rendezvous needs the mesh topology" in err
+    assert rc == 2 and report is None
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"etswarm: error: {field}: "), err
+    assert not (tmp_path / "r").exists()
