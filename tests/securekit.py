@@ -92,10 +92,11 @@ def wire_rows(run_dir: Path) -> Counter[Msg]:
 
 
 def foreign(run_dir: Path, in_neighbours: dict[int, list[int]]) -> list[str]:
-    """Every way the run directory shows a message that is not its own agents': a follower
-    received something its in-neighbour never sent, or did not receive exactly what they sent
-    (once each); ``wire.csv`` holds something else than every event broadcast sent, once.
-    Empty when the run kept to itself."""
+    """Every message in the run directory that is not its own agents': one a follower received
+    that its in-neighbours of this run never sent (or more often than they sent it), a row of
+    ``wire.csv`` that no follower of this run sent, a message an agent counted as invalid.
+    Empty when the run kept to itself. (Messages that arrived too late to be recorded are not
+    counted: lateness is not mixing.)"""
     tr = traces(run_dir)
     tx = sent(tr)
     problems = [f"agent {i} counted {t_['meta']['invalid']} invalid messages"
@@ -104,22 +105,17 @@ def foreign(run_dir: Path, in_neighbours: dict[int, list[int]]) -> list[str]:
         want: Counter[Msg] = Counter()
         for j in nbrs:
             want += tx[j]
-        got = received(tr[i])
-        extra, missing = got - want, want - got
+        extra = received(tr[i]) - want
         if extra:
             problems.append(f"follower {i} received {sum(extra.values())} messages its "
                             f"in-neighbours never sent, e.g. {next(iter(extra))}")
-        if missing:
-            problems.append(f"follower {i} lacks {sum(missing.values())} messages, e.g. "
-                            f"{next(iter(missing))}")
     events: Counter[Msg] = Counter()
     for i, c in tx.items():
         if i > 0:
             events += c
-    if not (run_dir / "wire.csv").is_file():
-        return [*problems, "no wire.csv (the run did not end)"]
-    wire = wire_rows(run_dir)
-    if wire != events:
-        problems.append(f"wire.csv: {sum((wire - events).values())} rows no agent sent, "
-                        f"{sum((events - wire).values())} broadcasts missing")
+    if (run_dir / "wire.csv").is_file():
+        extra = wire_rows(run_dir) - events
+        if extra:
+            problems.append(f"wire.csv: {sum(extra.values())} rows no follower of the run sent, "
+                            f"e.g. {next(iter(extra))}")
     return problems

@@ -24,7 +24,7 @@ from swarmkit import example3_problem
 from etswarm.agents.zenoh_config import make_config
 
 STEPS = 600          # events: followers 1, 2 at t0 and step 578; 3, 4 at t0
-TIME_SCALE = 8
+TIME_SCALE = 12      # 12 ms per step: ten agents at once on two cores keep their windows
 
 
 def _in_neighbours() -> dict[int, list[int]]:
@@ -34,9 +34,9 @@ def _in_neighbours() -> dict[int, list[int]]:
 
 def _check(run_dir, rc, report, err):
     assert rc == 0, err[-3000:]
-    assert report is not None and report["matches_reference"] is True, \
-        report and report["first_difference"]
     assert foreign(run_dir, _in_neighbours()) == []
+    assert report is not None and report["matches_reference"] is True, \
+        (report["first_difference"], report["broadcasts"])
 
 
 def test_foreign_finds_a_message_of_another_run(tmp_path):
