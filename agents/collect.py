@@ -42,8 +42,11 @@ def wire_trace(problem: Problem, agent: int, steps: int, events: list[EventRecor
             rec.states[k + 1] = gen.v
         rec.steps_done = steps
     else:
+        seen: set[int] = set()
         for e in sorted((e for e in events if e.sender == agent), key=lambda e: e.step):
-            rec.record_tx(e.step, e.index, e.send_ns)
+            if e.step not in seen:
+                seen.add(e.step)
+                rec.record_tx(e.step, e.index, e.send_ns)
         rec.steps_done = 0
     return load_trace(rec.to_npz_bytes())
 
@@ -52,8 +55,11 @@ def _add_wire_tx(tr: dict[str, Any], agent: int, events: list[EventRecord]) -> d
     """``tr`` with the broadcasts heard on the wire that it does not hold (after its last
     checkpoint) appended."""
     have = set(tr["tx_step"].tolist())
-    extra = sorted((e for e in events if e.sender == agent and e.step not in have),
-                   key=lambda e: e.step)
+    extra = []
+    for e in sorted((e for e in events if e.sender == agent), key=lambda e: e.step):
+        if e.step not in have:          # one broadcast per step (a repeat is not news)
+            have.add(e.step)
+            extra.append(e)
     if not extra:
         return tr
     rec = TraceRecorder.from_trace(tr)
