@@ -28,6 +28,7 @@ import contextlib
 import json
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -153,8 +154,13 @@ def intrude(tmp_path: Path, secure: str | None) -> tuple[Outcome, str]:
                     assert isinstance(m, TelemetryMessage)
                     tele[m.sender] = m.step
 
-        witness, err = _session("witness", connect=endpoint, cred=witness_cred, mode=mode,
-                                listen=not star)
+        witness, err = None, None
+        for _ in range(20):     # the runner may not listen yet when the credentials are there
+            witness, err = _session("witness", connect=endpoint, cred=witness_cred, mode=mode,
+                                    listen=not star)
+            if witness is not None:
+                break
+            time.sleep(0.5)
         assert witness is not None, err
         sessions["witness"] = witness
         witness.declare_subscriber(f"etswarm/{run_id}/**", on_sample)
