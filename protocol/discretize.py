@@ -44,7 +44,12 @@ def zoh(S: object, h: float) -> tuple[np.ndarray, np.ndarray]:
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = S * h
     M[:n, n:] = np.eye(n) * h
-    X = expm(M)
+    with np.errstate(all="ignore"):
+        X = expm(M)
+    if not np.all(np.isfinite(X)):
+        growth = float(np.max(np.linalg.eigvals(S).real)) * h
+        raise SpecError(f"e^(Sh) overflows float64 (h * max Re lambda(S) = {growth:.3g} > 709); "
+                        "choose a smaller h", field="h")
     return X[:n, :n].copy(), X[:n, n:].copy()
 
 

@@ -220,11 +220,11 @@ def topology_from_edges(followers: int, edges: Sequence[Sequence[float]],
             raise SpecError(f"weight must be a finite number > 0, got {w!r}", field=where)
         if j == 0:
             if a0[i - 1]:
-                raise SpecError(f"duplicate edge [0, {i}]", field=where)
+                raise SpecError(f"duplicate edge [0, {i}]; remove one of them", field=where)
             a0[i - 1] = w
         else:
             if (i, j) in inner:
-                raise SpecError(f"duplicate edge [{j}, {i}]", field=where)
+                raise SpecError(f"duplicate edge [{j}, {i}]; remove one of them", field=where)
             inner[(i, j)] = w
     keys = sorted(inner)
     rows = np.array([i - 1 for i, _ in keys], dtype=np.int64)
@@ -247,7 +247,8 @@ def topology_from_H(H: object, *, field: str = "graph.H") -> Topology:
     if np.any(off > 0):
         r, c = np.argwhere(off > 0)[0]
         raise SpecError(f"off-diagonal entry H[{r}][{c}] = {H[r, c]:g} is positive; a "
-                        "leader-following matrix has H_ij = -a_ij <= 0 off the diagonal",
+                        "leader-following matrix has H_ij = -a_ij <= 0 off the diagonal; make it "
+                        "<= 0",
                         field=field)
     a0 = H.sum(axis=1)
     tol = 1e-12 * max(1.0, float(np.abs(H).max()))

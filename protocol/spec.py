@@ -90,9 +90,16 @@ __all__ = [
     "parse_scenario",
     "load_scenario",
     "scenario_from_dict",
+    "MAX_H_NORM",
+    "MAX_FILE_BYTES",
 ]
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: the largest h * ||S||_1 accepted: beyond it e^(Sh) (relative error ~ h ||S|| eps) and the
+#: phases h Im(lambda_q) of Theorem 1 have lost their accuracy in float64
+MAX_H_NORM = 1e6
+#: the largest scenario file read (a file of 10^4 followers' edges is about 200 kB)
+MAX_FILE_BYTES = 64 << 20
 
 
 class Scenario(BaseModel):
@@ -135,8 +142,8 @@ class Scenario(BaseModel):
         for k, override in enumerate(self.trigger.agents):
             where = f"trigger.agents[{k}].id"
             if not 1 <= override.id <= N:
-                raise SpecError(f"follower {override.id} does not exist; followers are 1..{N}",
-                                field=where)
+                raise SpecError(f"follower {override.id} does not exist; followers are "
+                                f"1..{N}: give an id in 1..{N}", field=where)
             if override.id in seen:
                 raise SpecError(f"duplicate override for follower {override.id} (already in "
                                 f"trigger.agents[{seen[override.id]}]); merge them", field=where)
@@ -154,6 +161,13 @@ class Scenario(BaseModel):
                 if len(row) != n:
                     raise SpecError(f"has length {len(row)} but system.S is {n}×{n}; give "
                                     f"{count(n, 'entry')}", field=f"initial.eta[{i}]")
+        with np.errstate(over="ignore"):
+            h_norm = self.observer.h * float(np.abs(self.S()).sum(axis=0).max())
+        if not h_norm <= MAX_H_NORM:
+            raise SpecError(f"h * ||S||_1 = {h_norm:.3g} is beyond {MAX_H_NORM:g}: e^(Sh) and the "
+                            "phases h Im(lambda(S)) of Theorem 1 lose all accuracy in float64; "
+                            f"choose h <= {MAX_H_NORM * self.observer.h / h_norm:.3g} (or "
+                            "rescale time in S)", field="observer.h")
         self.triggers()
         return self
 
@@ -304,8 +318,24 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
 def load_scenario(path: str | PathLike[str]) -> Scenario:
     """Read and validate the scenario file at ``path`` (errors name the path)."""
     source = str(path)
+    p = Path(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"cannot read the scenario file ({exc})", source=source) from None
+        if p.is_dir():
+            raise SpecError("is a directory; give a scenario TOML file", source=source)
+        if p.exists() and not p.is_file():
+            raise SpecError("is not a regular file; give a scenario TOML file", source=source)
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise SpecError(f"is {size / 2**20:.0f} MiB, more than a scenario file may be "
+                            f"({MAX_FILE_BYTES >> 20} MiB); give the scenario's TOML file",
+                            source=source)
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SpecError(f"cannot read the scenario file ({exc.strerror or exc}); check the path "
+                        "and its permissions", source=source) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"is not UTF-8 text (byte {exc.start} is 0x{raw[exc.start]:02x}); give "
+                        "a scenario TOML file", source=source) from None
     return parse_scenario(text, source=source)

@@ -95,8 +95,9 @@ class GraphSpec(BaseModel):
                     raise InsideError((e,), f"'{what}' must be an integer vertex id "
                                              f"(0 = leader, 1..N = followers), got {edge[pos]!r}")
             if len(edge) == 3:
-                if not is_number(edge[2]):
-                    raise InsideError((e,), f"weight must be a number > 0, got {edge[2]!r}")
+                if not is_number(edge[2]) or not math.isfinite(edge[2]):
+                    raise InsideError((e,), f"weight must be a finite number > 0, got "
+                                             f"{edge[2]!r}")
                 out.append([edge[0], edge[1], float(edge[2])])
             else:
                 out.append([edge[0], edge[1]])
@@ -118,6 +119,13 @@ class GraphSpec(BaseModel):
         if self.H is not None and self.followers is not None and self.followers != len(self.H):
             raise SpecError(f"is {self.followers} but graph.H is {len(self.H)}×{len(self.H)}; "
                             "make them agree or drop 'followers'", field="graph.followers")
+        if self.edges is not None and self.followers is not None \
+                and self.followers > len(self.edges):
+            edges = count(len(self.edges), "edge")
+            raise SpecError(f"is {self.followers} but there are only {edges}: "
+                            "under Assumption 1 every follower needs an edge into it; give "
+                            "the edges of every follower or fewer followers",
+                            field="graph.followers")
         self.topology()  # Assumption 1 and the edge checks of protocol.graph
         return self
 

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from etswarm.protocol.errors import AssumptionError, SpecError
-from etswarm.protocol.spec import load_scenario, parse_scenario, scenario_from_dict
+from etswarm.protocol.spec import MAX_H_NORM, load_scenario, parse_scenario, scenario_from_dict
 from etswarm.protocol.triggers import Trigger
 
 LIBRARY = Path(__file__).resolve().parents[1] / "scenarios" / "library"
@@ -178,13 +178,15 @@ def test_equality_ignores_source():
     assert parse_scenario(BASE) != parse_scenario(BASE).with_overrides(h=0.5)
 
 
-finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+finite = st.floats(min_value=-1e300, max_value=1e300, width=64)
 
 
 @settings(max_examples=40, deadline=None)
 @given(S=st.lists(finite, min_size=4, max_size=4), v=st.lists(finite, min_size=2, max_size=2),
        h=st.floats(min_value=1e-12, max_value=1e6), description=st.text(max_size=20))
 def test_round_trip_property(S, v, h, description):
+    # the scenario model refuses h ||S||_1 beyond MAX_H_NORM (e^(Sh) loses all accuracy)
+    h = h / max(1.0, h * max(abs(S[0]) + abs(S[2]), abs(S[1]) + abs(S[3])) / (0.5 * MAX_H_NORM))
     sc = scenario_from_dict({
         "name": "prop", "description": description,
         "system": {"S": [S[:2], S[2:]]},
