@@ -22,7 +22,7 @@ from ..spectra import Spectra
 from .gains import optimal_gain
 from .sampling import analyze_sampling, feasible_mask, pair_geometry
 
-__all__ = ["Boundary", "PeriodSweep", "sweep_periods", "POINTS_PER_TURN"]
+__all__ = ["Boundary", "PeriodSweep", "sweep_periods", "grid_points", "POINTS_PER_TURN"]
 
 POINTS_PER_TURN = 256
 _MAX_GRID = 2_000_000
@@ -108,6 +108,15 @@ def _explain(spectra: Spectra, h: float, delta: float) -> tuple[list[str], str]:
     return changed, reason
 
 
+def grid_points(spectra: Spectra, h0: float, h1: float, n: int) -> tuple[int, int]:
+    """``(m, need)``: the points of the internal grid of :func:`sweep_periods` over
+    ``[h0, h1]`` (``n`` user points; at least 4096, ``POINTS_PER_TURN`` per turn of the fastest
+    rotation, at most ``_MAX_GRID``) and the points that rotation alone would need."""
+    w = float(np.max(np.abs(spectra.lam_S.imag), initial=0.0))
+    need = int(math.ceil(min((h1 - h0) * w / (2 * math.pi) * POINTS_PER_TURN, 1e18))) + 1
+    return int(min(max(n, 4096, need), _MAX_GRID)), need
+
+
 def sweep_periods(spectra: Spectra, h0: float, h1: float, n: int, *, xtol: float = 1e-13
                   ) -> PeriodSweep:
     """Feasibility (Theorem 1) at ``n`` points of ``[h0, h1]`` and the exact feasible set there.
@@ -135,9 +144,7 @@ def sweep_periods(spectra: Spectra, h0: float, h1: float, n: int, *, xtol: float
     if n < 2:
         raise SpecError(f"need at least 2 points, got {n}", field="--sweep")
     user = np.linspace(h0, h1, n)
-    w = float(np.max(np.abs(spectra.lam_S.imag), initial=0.0))
-    need = int(math.ceil((h1 - h0) * w / (2 * math.pi) * POINTS_PER_TURN)) + 1
-    m = int(min(max(n, 4096, need), _MAX_GRID))
+    m, need = grid_points(spectra, h0, h1, n)
     notes = []
     if need > _MAX_GRID:
         notes.append(f"grid capped at {_MAX_GRID} points ({need} wanted for "
