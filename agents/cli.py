@@ -18,7 +18,16 @@ import os
 import sys
 from pathlib import Path
 
+from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.spec_args import (
+    argtype,
+    check_connect_endpoint,
+    check_int,
+    check_listen_endpoint,
+    check_number,
+    check_run_id,
+)
 
 from .clock import real_clock
 from .lifecycle import run_until_signal
@@ -27,23 +36,38 @@ from .process import AgentOptions, run_agent_over
 from .zenoh_config import LOOPBACK_ANY_PORT, make_config
 
 __all__ = ["add_arguments", "options_from_args", "load_any_plan", "run_agent", "agent_main",
-           "main"]
+           "check_agent_id", "main"]
 
 log = logging.getLogger("etswarm.agent")
+
+
+_agent_id = argtype(lambda t: check_int(t, lo=0), "agent_id")
+_pid = argtype(lambda t: check_int(t, lo=1), "pid")
+_seconds = argtype(lambda t: check_number(t, lo=0.0, hi=86400.0, lo_open=True), "seconds")
+_priority = argtype(lambda t: check_int(t, lo=1, hi=99), "rt_priority")
+
+
+def _trace_path(text: str) -> Path:
+    if not text or Path(text).is_dir():
+        raise ValueError(f"{text!r} is a directory or empty; give a file name, e.g. agent-3.npz")
+    return Path(text)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO",
                    help="scenario TOML, or plan.npz from a run directory")
-    p.add_argument("--id", dest="agent_id", type=int, required=True,
+    p.add_argument("--id", dest="agent_id", type=_agent_id, required=True,
                    help="agent id: 0 is the leader, 1..N are followers")
     p.add_argument("--connect", action="append", default=[], metavar="EP",
+                   type=argtype(check_connect_endpoint, "connect_endpoint"),
                    help="Zenoh endpoint to connect to (the runner's), e.g. tcp/10.0.0.5:7447; "
                         "repeatable")
     p.add_argument("--listen", action="append", default=None, metavar="EP",
+                   type=argtype(check_listen_endpoint, "listen_endpoint"),
                    help=f"endpoint to listen on (default {LOOPBACK_ANY_PORT}; on a LAN an "
                         "address of this host, e.g. tcp/10.0.0.7:0); repeatable")
-    p.add_argument("--run-id", default="default", help="run id shared with the runner")
+    p.add_argument("--run-id", default="default", type=argtype(check_run_id, "run_id"),
+                   help="run id shared with the runner")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="peer: a direct mesh (default); client: through the runner, which "
                         "then is a Zenoh router (a star: fewer links for large swarms)")
@@ -53,14 +77,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="interface for multicast scouting, e.g. eth0")
     p.add_argument("--lowlatency", action="store_true",
                    help="Zenoh low-latency transport (every peer of the run must use it)")
-    p.add_argument("--trace-out", type=Path, default=None, metavar="PATH",
+    p.add_argument("--trace-out", type=argtype(_trace_path, "trace_path"), default=None,
+                   metavar="PATH",
                    help="also write this agent's trace (.npz) here on exit")
-    p.add_argument("--ready-timeout", type=float, default=30.0, metavar="S")
-    p.add_argument("--start-timeout", type=float, default=120.0, metavar="S")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
+    p.add_argument("--ready-timeout", type=_seconds, default=30.0, metavar="S")
+    p.add_argument("--start-timeout", type=_seconds, default=120.0, metavar="S")
+    p.add_argument("--rt-priority", type=_priority, default=None, metavar="P",
                    help="run under SCHED_FIFO at priority P (1-99; needs root or "
                         "CAP_SYS_NICE): real-time pacing on a busy machine")
-    p.add_argument("--parent-pid", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--parent-pid", type=_pid, default=None, help=argparse.SUPPRESS)
 
 
 def options_from_args(args: argparse.Namespace) -> AgentOptions:
@@ -77,10 +102,23 @@ def load_any_plan(path: str | Path) -> Problem:
     """A ``plan.npz`` (fast: numpy only) or a scenario TOML (via :mod:`etswarm.protocol.spec`)."""
     p = Path(path)
     if p.suffix == ".npz":
-        return Problem.load(p)
+        import zipfile
+
+        if not p.is_file():
+            raise SpecError("no such plan file; give RUN/plan.npz of a run directory",
+                            source=str(path))
+        try:
+            return Problem.load(p)
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            raise SpecError(f"is not a readable etswarm plan ({exc}); give RUN/plan.npz of a "
+                            "run directory, or the scenario's TOML", source=str(path)) from None
     from etswarm.protocol.spec import load_scenario
 
-    return Problem.from_scenario(load_scenario(p))
+    sc = load_scenario(p)
+    try:
+        return Problem.from_scenario(sc)
+    except SpecError as exc:
+        raise SpecError(exc.message, field=exc.field, source=str(path)) from None
 
 
 async def run_agent(problem: Problem, opts: AgentOptions) -> int:
@@ -100,13 +138,25 @@ async def run_agent(problem: Problem, opts: AgentOptions) -> int:
         transport.close()
 
 
-def agent_main(plan_path: str | Path, opts: AgentOptions) -> int:
-    """Process entry: logging, parent-death signal, plan, signals, :func:`run_agent`."""
+def check_agent_id(problem: Problem, agent_id: int) -> None:
+    """The agent id must name the leader (0) or a follower of the plan."""
+    if not 0 <= agent_id <= problem.N:
+        raise SpecError(f"agent {agent_id} does not exist: the scenario has the leader 0 and "
+                        f"followers 1..{problem.N}; give --id in 0..{problem.N}", field="--id")
+
+
+def agent_main(plan_path: str | Path, opts: AgentOptions, problem: Problem | None = None
+               ) -> int:
+    """Process entry: plan (``problem`` if already loaded), logging, parent-death signal,
+    signals, :func:`run_agent`. A bad plan or id raises :class:`SpecError` before anything
+    starts."""
+    if problem is None:
+        problem = load_any_plan(plan_path)
+    check_agent_id(problem, opts.agent_id)
     logging.basicConfig(level=os.environ.get("ETSWARM_LOG", "INFO"), stream=sys.stderr,
                         format=f"%(asctime)s agent[{opts.agent_id}] %(levelname)s %(message)s")
     if opts.parent_pid is not None:
         set_parent_death_signal(opts.parent_pid)
-    problem = load_any_plan(plan_path)
     if opts.rt_priority:
         set_realtime_priority(opts.rt_priority)
     code, sig = run_until_signal(lambda: run_agent(problem, opts))
@@ -122,4 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                                 description="Run one swarm agent.", allow_abbrev=False)
     add_arguments(p)
     args = p.parse_args(argv)
-    return agent_main(args.scenario, options_from_args(args))
+    try:
+        return agent_main(args.scenario, options_from_args(args))
+    except SpecError as exc:
+        print(f"etswarm agent: error: {exc}", file=sys.stderr)
+        return 2

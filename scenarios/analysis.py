@@ -27,7 +27,8 @@ from etswarm.protocol.theory.sweep import sweep_periods
 
 from .jsonout import json_safe
 
-__all__ = ["analyze", "sweep", "pairs_table", "theorem1_at", "inter_event_summary"]
+__all__ = ["analyze", "sweep", "pairs_table", "theorem1_at", "theorem1_gains",
+           "inter_event_summary"]
 
 
 def _pairs(v: np.ndarray) -> list[list[float]]:
@@ -45,14 +46,14 @@ def pairs_table(rep: SamplingReport) -> list[dict[str, Any]]:
     } for p in rep.pairs]
 
 
-def theorem1_at(spectra: Spectra, S: np.ndarray, Hd: np.ndarray, h: float, mu: float
-                ) -> dict[str, Any]:
-    """Theorem 1 (Corollary 3 with :math:`DH`), Properties 1-2 and :math:`\\rho(F(\\mu))` at
-    one ``h``, for the spectra of ``S`` and ``Hd``."""
+def theorem1_gains(spectra: Spectra, h: float, mu: float) -> tuple[SamplingReport, dict[str, Any]]:
+    """Theorem 1 at ``h`` (conditions, reasons, gain interval (13)), the optimal gain, Property
+    1's bound and :math:`\\rho(F(\\mu))`: the one computation behind ``analyze`` and the
+    refusals of ``simulate`` and ``run`` (:mod:`.verdict`)."""
     rep = analyze_sampling(spectra, h)
     geo = pair_geometry(spectra, np.array([h]))
     og = optimal_gain(geo)
-    return {
+    return rep, {
         "h": h,
         "feasible": rep.feasible,
         "conditions": rep.conditions,
@@ -65,11 +66,19 @@ def theorem1_at(spectra: Spectra, S: np.ndarray, Hd: np.ndarray, h: float, mu: f
         "rho_at_mu": float(rho_at(geo, mu)[0]),
         "mu_in_interval": bool(rep.mu_interval is not None
                                and rep.mu_interval[0] < mu < rep.mu_interval[1]),
-        "eig_H": _pairs(robust_eigenvalues(Hd)),
-        "eig_S": _pairs(robust_eigenvalues(S)),
-        "reasons": rep.reasons,
-        "pairs": pairs_table(rep),
     }
+
+
+def theorem1_at(spectra: Spectra, S: np.ndarray, Hd: np.ndarray, h: float, mu: float
+                ) -> dict[str, Any]:
+    """Theorem 1 (Corollary 3 with :math:`DH`), Properties 1-2 and :math:`\\rho(F(\\mu))` at
+    one ``h``, for the spectra of ``S`` and ``Hd``."""
+    rep, out = theorem1_gains(spectra, h, mu)
+    out["eig_H"] = _pairs(robust_eigenvalues(Hd))
+    out["eig_S"] = _pairs(robust_eigenvalues(S))
+    out["reasons"] = rep.reasons
+    out["pairs"] = pairs_table(rep)
+    return out
 
 
 def _scaling(problem: Problem) -> tuple[np.ndarray, str]:
@@ -79,7 +88,8 @@ def _scaling(problem: Problem) -> tuple[np.ndarray, str]:
     return fisher_fuller_scaling(problem.H, objective="robustness").d, "fisher-fuller"
 
 
-def analyze(problem: Problem) -> dict[str, Any]:
+def analyze(problem: Problem, *, bound: bool = True, scaling: bool = True,
+            beta_max_steps: int | None = None) -> dict[str, Any]:
     """Theorem 1 (Corollary 3 when the problem has ``D``), Properties 1-2, Corollaries 1-2,
     the same analysis with and without a diagonal scaling ``D``, and Theorems 3-4."""
     S, H, h, mu = problem.S, problem.H, problem.h, problem.mu
@@ -92,29 +102,40 @@ def analyze(problem: Problem) -> dict[str, Any]:
     if np.all(spectra.lam_S.real == 0) and np.all(spectra.lam_S != 0):
         ivs = sinusoidal_feasible_periods(spectra, max(4 * h, h + 1e-12))
         out["corollary2_intervals"] = [[a, b] for a, b in ivs]
-    d, source = _scaling(problem)
-    if has_D:
-        without = theorem1_at(Spectra.of(S, H), S, H, h, mu)
-        with_d = out
-    else:
-        without = out
-        DH = d[:, None] * H
-        with_d = theorem1_at(Spectra.of(S, DH), S, DH, h, mu)
+    out["notes"] = []
     keep = ("feasible", "conditions", "mu_interval", "mu_optimal", "rho_optimal", "eig_H",
             "reasons")
-    out["compare_D"] = {
-        "D": [float(x) for x in d],
-        "D_source": source,
-        "with_D": {k: with_d[k] for k in keep},
-        "without_D": {k: without[k] for k in keep},
-    }
-    out["inter_event"] = inter_event_summary(problem)
+    if has_D or scaling:
+        d, source = _scaling(problem)
+        if has_D:
+            without = theorem1_at(Spectra.of(S, H), S, H, h, mu)
+            with_d = out
+        else:
+            without = out
+            DH = d[:, None] * H
+            with_d = theorem1_at(Spectra.of(S, DH), S, DH, h, mu)
+        out["compare_D"] = {
+            "D": [float(x) for x in d],
+            "D_source": source,
+            "with_D": {k: with_d[k] for k in keep},
+            "without_D": {k: without[k] for k in keep},
+        }
+    else:
+        out["compare_D"] = {"D": None, "D_source": "not computed (--no-scaling)",
+                            "with_D": None, "without_D": {k: out[k] for k in keep}}
+        out["notes"].append("no Fisher-Fuller D compared (--no-scaling)")
+    if bound:
+        out["inter_event"] = inter_event_summary(problem, beta_max_steps=beta_max_steps)
+    else:
+        out["inter_event"] = None
+        out["notes"].append("Theorems 3-4 not computed (--no-bound)")
     return json_safe(out)
 
 
-def inter_event_summary(problem: Problem) -> dict[str, Any] | None:
+def inter_event_summary(problem: Problem, *, beta_max_steps: int | None = None
+                        ) -> dict[str, Any] | None:
     """Theorems 3-4 at the problem's (h, mu): gamma, beta, s*, tau_d* (None if periodic)."""
-    b = theorem3_bound(problem)
+    b = theorem3_bound(problem, beta_max_steps=beta_max_steps)
     if b is None:
         return None
     return {"applicable": b.applicable, "reason": b.reason, "gamma": b.gamma,
@@ -125,7 +146,8 @@ def inter_event_summary(problem: Problem) -> dict[str, Any] | None:
             "corollary4": b.skew}
 
 
-def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
+def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = True
+          ) -> dict[str, Any]:
     """Theorem 1 over ``n`` values of ``h`` in ``[h0, h1]``, the exact boundaries of the feasible
     set, the per-``h`` gain interval and optimal gain, and the same with a scaling ``D``."""
     S, H = problem.S, problem.H
@@ -134,12 +156,24 @@ def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
     geo = pair_geometry(spectra, sw.h)
     lo, hi, feas = gain_interval(geo)
     og = optimal_gain(geo)
-    d, source = _scaling(problem)
-    if source == "scenario":
-        other, label = Spectra.of(S, H), "without_D"
+    notes = list(sw.notes)
+    if scaling or not np.all(problem.d == 1.0):
+        d, source = _scaling(problem)
+        if source == "scenario":
+            other, label = Spectra.of(S, H), "without_D"
+        else:
+            other, label = Spectra.of(S, d[:, None] * H), "with_D"
+        sw2 = sweep_periods(other, h0, h1, n)
+        compare: dict[str, Any] = {
+            "D": [float(x) for x in d],
+            "D_source": source,
+            label: {"intervals": [[a, b] for a, b in sw2.intervals],
+                    "isolated_infeasible": sw2.isolated_infeasible,
+                    "feasible_fraction": float(np.mean(sw2.feasible))},
+        }
     else:
-        other, label = Spectra.of(S, d[:, None] * H), "with_D"
-    sw2 = sweep_periods(other, h0, h1, n)
+        compare = {"D": None, "D_source": "not computed (--no-scaling)"}
+        notes.append("no Fisher-Fuller D compared (--no-scaling)")
     return json_safe({
         "h": [float(x) for x in sw.h],
         "feasible": [bool(x) for x in sw.feasible],
@@ -151,12 +185,6 @@ def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
         "mu_optimal": [float(x) for x in og.mu], "rho_optimal": [float(x) for x in og.rho],
         "feasible_fraction": float(np.mean(feas)),
         "grid_points": sw.grid_points,
-        "notes": sw.notes,
-        "compare_D": {
-            "D": [float(x) for x in d],
-            "D_source": source,
-            label: {"intervals": [[a, b] for a, b in sw2.intervals],
-                    "isolated_infeasible": sw2.isolated_infeasible,
-                    "feasible_fraction": float(np.mean(sw2.feasible))},
-        },
+        "notes": notes,
+        "compare_D": compare,
     })

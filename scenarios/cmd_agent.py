@@ -5,9 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from etswarm.agents.cli import add_arguments, agent_main, options_from_args
+from etswarm.agents.cli import (
+    add_arguments,
+    agent_main,
+    check_agent_id,
+    load_any_plan,
+    options_from_args,
+)
+from etswarm.protocol import budget
 
-from .library import resolve_scenario
+from .library import open_problem, resolve_scenario
 
 __all__ = ["add_parser", "run"]
 
@@ -25,5 +32,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     path = Path(args.scenario)
-    plan = path if path.suffix == ".npz" else resolve_scenario(args.scenario)
-    return agent_main(plan, options_from_args(args))
+    if path.suffix == ".npz":
+        plan, problem = path, load_any_plan(path)
+    else:
+        plan = resolve_scenario(args.scenario)
+        problem = open_problem(args.scenario)[1]
+    opts = options_from_args(args)
+    check_agent_id(problem, opts.agent_id)
+    tr = budget.traces(0, problem.n, problem.steps)
+    budget.refuse_unless_fits([budget.Cost(tr.what, tr.bytes, 0.0, "fewer steps in the "
+                                           "scenario: run.steps {fit}", tr.scale)],
+                              source=args.scenario, field="run.steps")
+    return agent_main(plan, opts, problem)

@@ -1,4 +1,9 @@
-"""``etswarm analyze SCENARIO [--h H] [--mu MU] [--sweep H0:H1:N] [--plot FILE] [--json]``."""
+"""``etswarm analyze SCENARIO [--h H] [--mu MU] [--sweep H0:H1:N] [--plot FILE] [--json]``.
+
+The work is estimated first (:mod:`.costs`) and refused with a way out when it will not fit:
+``--no-bound`` skips Theorems 3-4 (the dense N n x N n F and its beta scan), ``--no-scaling``
+the comparison with a Fisher-Fuller D (Corollary 3), ``--beta-steps`` caps the beta scan.
+"""
 
 from __future__ import annotations
 
@@ -11,26 +16,27 @@ from rich.console import Console, Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
+from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.spec import MAX_H_NORM
 
 from .analysis import analyze, sweep
-from .argtypes import positive_float
+from .argtypes import add_model_options, figure_file, positive_int, sweep_range
+from .costs import analyze_costs, spectra_costs, sweep_costs
 from .jsonout import dumps
 from .library import open_problem
 
-__all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep"]
+__all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep",
+           "check_sweep_range"]
 
 
 def parse_sweep(text: str) -> tuple[float, float, int]:
-    parts = text.split(":")
+    """``H0:H1:N`` -> ``(h0, h1, n)`` (:data:`.argtypes.sweep_range`); :class:`SpecError`."""
     try:
-        if len(parts) != 3:
-            raise ValueError
-        h0, h1, n = float(parts[0]), float(parts[1]), int(parts[2])
-    except ValueError:
-        raise SpecError(f"expected H0:H1:N such as 1e-4:0.1:1000, got {text!r}",
-                        field="--sweep") from None
-    return h0, h1, n
+        return sweep_range(text)
+    except argparse.ArgumentTypeError as exc:
+        raise SpecError(str(exc), field="--sweep") from None
 
 
 @dataclass(frozen=True)
@@ -41,11 +47,14 @@ class AnalyzeOptions:
     sweep: tuple[float, float, int] | None = None
     plot: Path | None = None
     json: bool = False
+    bound: bool = True
+    scaling: bool = True
+    beta_steps: int | None = None
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> AnalyzeOptions:
-        return cls(a.scenario, a.h, a.mu, parse_sweep(a.sweep) if a.sweep else None,
-                   Path(a.plot) if a.plot else None, a.json)
+        return cls(a.scenario, a.h, a.mu, a.sweep, a.plot, a.json, not a.no_bound,
+                   not a.no_scaling, a.beta_steps)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -53,25 +62,56 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Theorem 1 (and Corollary 3 with D), the feasible gain "
                                    "interval, the optimal gain, Property 1's bound.",
                        allow_abbrev=False)
-    p.add_argument("scenario", help="a scenario TOML file or a library name")
-    p.add_argument("--h", type=positive_float, help="sampling period (default: the scenario's)")
-    p.add_argument("--mu", type=positive_float, help="observer gain (default: the scenario's)")
-    p.add_argument("--sweep", metavar="H0:H1:N", help="feasibility over N values of h")
-    p.add_argument("--plot", metavar="FILE.png", help="write the (h, mu) feasibility map")
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a library name")
+    add_model_options(p, steps=False)
+    p.add_argument("--sweep", metavar="H0:H1:N", type=sweep_range,
+                   help="feasibility over N values of h")
+    p.add_argument("--plot", metavar="FILE.png", type=figure_file,
+                   help="write the (h, mu) feasibility map")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-bound", action="store_true",
+                   help="skip Theorems 3-4 (the dense N n x N n F and its beta scan)")
+    p.add_argument("--no-scaling", action="store_true",
+                   help="skip the comparison with a Fisher-Fuller D (Corollary 3)")
+    p.add_argument("--beta-steps", type=positive_int, default=None, metavar="K",
+                   help="powers of F the scan for Theorem 3's beta may take")
     p.set_defaults(func=run)
+
+
+def check_sweep_range(problem: Problem, h0: float, h1: float) -> None:
+    """A sweep may not go where e^(Sh) has lost its accuracy (``h ||S||_1 <= MAX_H_NORM``)."""
+    norm = float(abs(problem.S).sum(axis=0).max())
+    if h1 * norm > MAX_H_NORM:
+        raise SpecError(f"H1 = {h1:g} gives h * ||S||_1 = {h1 * norm:.3g}, beyond {MAX_H_NORM:g} "
+                        "where e^(Sh) has no accuracy left; end the sweep at H1 <= "
+                        f"{MAX_H_NORM / norm:.3g}", field="--sweep")
 
 
 def run(args: argparse.Namespace) -> int:
     opts = AnalyzeOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu)
+    src = opts.scenario
+    if opts.sweep is not None:
+        check_sweep_range(problem, opts.sweep[0], opts.sweep[1])
+    budget.refuse_unless_fits(spectra_costs(problem, way_out="none for this many followers "
+                                            "yet"), source=src)
+    plot_costs = []
+    if opts.plot is not None:
+        lo_h, hi_h = opts.sweep[:2] if opts.sweep else (problem.h * 0.05, problem.h * 2)
+        plot_costs = sweep_costs(problem, lo_h, hi_h, 600, scaling=False)
     if opts.sweep is not None:
         h0, h1, n = opts.sweep
-        out = sweep(problem, h0, h1, n)
+        budget.refuse_unless_fits(sweep_costs(problem, h0, h1, n, scaling=opts.scaling)
+                                  + plot_costs, source=src, field="--sweep")
+        out = sweep(problem, h0, h1, n, scaling=opts.scaling)
         lo_h, hi_h = h0, h1
         renderable = render_sweep(problem.name, out)
     else:
-        out = analyze(problem)
+        budget.refuse_unless_fits(analyze_costs(problem, bound=opts.bound, scaling=opts.scaling,
+                                                beta_max_steps=opts.beta_steps) + plot_costs,
+                                  source=src)
+        out = analyze(problem, bound=opts.bound, scaling=opts.scaling,
+                      beta_max_steps=opts.beta_steps)
         lo_h, hi_h = problem.h * 0.05, problem.h * 2
         renderable = render_analysis(problem.name, out)
     if opts.plot is not None:
@@ -134,9 +174,11 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
     parts += [Text.from_markup(f"[red]•[/] {reason}") for reason in out["reasons"]]
     cd = out["compare_D"]
     w = cd["with_D"]
-    parts.append(Text(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
-                      f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
-                      f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}"))
+    if w is not None:
+        parts.append(Text(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
+                          f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
+                          f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}"))
+    parts += [Text(note, style="dim") for note in out.get("notes", [])]
     return Group(*parts)
 
 

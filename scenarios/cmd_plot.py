@@ -19,9 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
 
-from .argtypes import positive_float, positive_int
+from .argtypes import output_file, positive_float, positive_int
+from .costs import bound_costs, simulate_costs, spectra_costs, sweep_costs
 from .jsonout import dumps
 from .library import open_problem
 
@@ -100,7 +103,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                            help="scenario TOML files or library names, one panel each")
         else:
             f.add_argument("source", metavar="RUN_DIR", help="a run directory of 'etswarm run'")
-        f.add_argument("--out", metavar="PREFIX",
+        f.add_argument("--out", metavar="PREFIX", type=output_file,
                        help=f"write PREFIX.png, .svg, .csv (default ./<name>-{name})")
         f.add_argument("--json", action="store_true", help="print one JSON object")
         f.add_argument("--width", choices=tuple(WIDTHS), default=None,
@@ -133,7 +136,14 @@ def _map(o: PlotOptions, width: float) -> Made:
     h0 = o.h0 if o.h0 is not None else 0.05 * p.h
     h1 = o.h1 if o.h1 is not None else max(2 * p.h, 2 * h0)
     if not h0 < h1:
-        raise SpecError(f"need H0 < H1, got {h0:g} and {h1:g}", field="--h0")
+        raise SpecError(f"need H0 < H1, got {h0:g} and {h1:g}; give --h0 below --h1",
+                        field="--h0" if o.h0 is not None else "--h1")
+    from .cmd_analyze import check_sweep_range
+
+    check_sweep_range(p, h0, h1)
+    budget.refuse_unless_fits(spectra_costs(p), source=o.sources[0])
+    budget.refuse_unless_fits(sweep_costs(p, h0, h1, 600, scaling=False)
+                              + [budget.figure(600 * 400)], source=o.sources[0])
     d = map_data(p.spectra, h0, h1, name=p.name, mark=(p.h, p.mu), mu_scale=o.mu_scale)
     return p.name, lambda: draw_map(d, width=width), d.table(), []
 
@@ -142,19 +152,31 @@ def _rho(o: PlotOptions, width: float) -> Made:
     from .plots_theory import draw_rho, rho_data
 
     _, p = open_problem(o.sources[0], h=o.h, mu=o.mu)
+    budget.refuse_unless_fits(spectra_costs(p), source=o.sources[0])
     d = rho_data(p.spectra, p.h, name=p.name, mu=p.mu, mu_scale=o.mu_scale)
     notes = [] if d.interval else [f"h = {p.h:g} is pathological: no mu > 0 (Theorem 1)"]
     return p.name, lambda: draw_rho(d, width=width), d.table(), notes
 
 
-def _problems(o: PlotOptions) -> list[Any]:
-    return [open_problem(s, steps=o.steps)[1] for s in o.sources]
+def _problems(o: PlotOptions, *, bound: bool) -> list[Problem]:
+    """The panels' problems, each refused (one line, naming it) if it will not fit."""
+    out = []
+    steps_field = "--steps" if o.steps is not None else "run.steps"
+    for s in o.sources:
+        p = open_problem(s, steps=o.steps)[1]
+        costs = spectra_costs(p) + simulate_costs(p, bound=False, beta_max_steps=None,
+                                                  figure=True, steps_field=steps_field)
+        if bound:
+            costs += bound_costs(p, o.beta_steps)
+        budget.refuse_unless_fits(costs, source=s)
+        out.append(p)
+    return out
 
 
 def _errors(o: PlotOptions, width: float) -> Made:
     from .plots_sim import draw_errors, error_panel, errors_table
 
-    panels = [error_panel(p) for p in _problems(o)]
+    panels = [error_panel(p) for p in _problems(o, bound=False)]
     notes = [f"{q.name}: {q.note}".replace("\n", " ") for q in panels if q.note]
     name = "+".join(q.name for q in panels)
     return name, lambda: draw_errors(panels, width=width), errors_table(panels), notes
@@ -163,7 +185,7 @@ def _errors(o: PlotOptions, width: float) -> Made:
 def _steps(o: PlotOptions, width: float) -> Made:
     from .plots_sim import draw_steps, steps_panel, steps_table
 
-    panels = [steps_panel(p, beta_max_steps=o.beta_steps) for p in _problems(o)]
+    panels = [steps_panel(p, beta_max_steps=o.beta_steps) for p in _problems(o, bound=True)]
     notes = [f"{q.name}: {q.note}".replace("\n", " ") for q in panels if q.note]
     notes += [f"{q.name}: {q.reason}" for q in panels if q.curve is None]
     name = "+".join(q.name for q in panels)

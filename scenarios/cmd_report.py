@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,14 +21,22 @@ from rich.table import Table
 
 from etswarm.agents.records import RunDirectory
 from etswarm.agents.runner import SwarmRun
+from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.messages import StartMessage
 
+from .costs import simulate_costs
 from .jsonout import dumps
 from .report import build_report, render_report
 
 __all__ = ["add_parser", "run", "load_report", "swarm_run_from_dir", "compare_reports",
-           "render_compare", "COMPARED"]
+           "render_compare", "COMPARED", "REPORT_KEYS"]
+
+#: the keys a report.json must have to be rendered
+REPORT_KEYS = frozenset({"run", "scenario", "steps", "h", "agents", "broadcasts", "latency_us",
+                         "tick_jitter_us", "matches_reference", "first_difference", "gamma",
+                         "beta", "s_star", "deadline_misses", "final_error", "per_follower",
+                         "error"})
 
 #: (label, path into the report) of the measures compared side by side
 COMPARED: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -86,14 +95,29 @@ def load_report(path: Path) -> dict[str, Any]:
         raise SpecError("no such run directory; give the directory 'etswarm run' wrote",
                         source=str(path))
     f = path / "report.json"
+    rebuild = "remove it and run 'etswarm report' again to rebuild it from the traces"
     if f.is_file():
         try:
-            return dict(json.loads(f.read_text()))
+            out = json.loads(f.read_text())
         except (OSError, ValueError) as exc:
-            raise SpecError(f"report.json is unreadable ({exc})", source=str(path)) from None
+            raise SpecError(f"report.json is unreadable ({exc}); {rebuild}",
+                            source=str(path)) from None
+        if not isinstance(out, dict) or not out.keys() >= REPORT_KEYS:
+            missing = sorted(REPORT_KEYS - out.keys()) if isinstance(out, dict) else ["all"]
+            raise SpecError(f"report.json is not a report of a run (it lacks {', '.join(missing)})"
+                            f"; {rebuild}", source=str(path))
+        return out
     if not (path / "plan.npz").is_file():
-        raise SpecError("not a run directory (no report.json, no plan.npz)", source=str(path))
-    return build_report(swarm_run_from_dir(path))[0]
+        raise SpecError("not a run directory (no report.json, no plan.npz); give the directory "
+                        "'etswarm run' wrote", source=str(path))
+    try:
+        run = swarm_run_from_dir(path)
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+        raise SpecError(f"cannot read the run's plan or traces ({exc}); the run directory is "
+                        "damaged", source=str(path)) from None
+    budget.refuse_unless_fits(simulate_costs(run.problem, bound=True, beta_max_steps=None,
+                                             figure=False), source=str(path))
+    return build_report(run)[0]
 
 
 def _get(report: dict[str, Any], keys: tuple[str, ...]) -> Any:
@@ -140,10 +164,17 @@ def run(args: argparse.Namespace) -> int:
     if len(opts.runs) > 2:
         raise SpecError(f"give one run directory, or two to compare; got {len(opts.runs)}",
                         field="RUN_DIR")
+    if any(not str(p) or not a for p, a in zip(opts.runs, args.runs, strict=True)):
+        raise SpecError("is empty; give a run directory", field="RUN_DIR")
     reports = [load_report(p) for p in opts.runs]
     if len(reports) == 1:
         out: dict[str, Any] = reports[0]
-        renderable = render_report(out)
+        try:
+            renderable = render_report(out)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SpecError(f"report.json is not a report of this version ({exc!r} is wrong); "
+                            "remove it and run 'etswarm report' again to rebuild it",
+                            source=str(opts.runs[0])) from None
     else:
         names = (str(opts.runs[0]), str(opts.runs[1]))
         out = {"runs": list(names), "measures": compare_reports(*reports)}

@@ -19,20 +19,24 @@ import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from etswarm.agents.monitor import SwarmMonitor
 from etswarm.agents.runner import RunConfig, SwarmError
 from etswarm.agents.swarm import run_swarm
+from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bound_io import bound_to_dict
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 
-from .argtypes import positive_float, positive_int
+from . import argtypes as at
+from .costs import run_costs
 from .jsonout import dumps
 from .library import open_problem
 from .report import build_report, render_report, write_run_files
+from .simulation import NO_BOUND
+from .verdict import forced_keys, refuse_or_force
 
 __all__ = ["add_parser", "run", "parse_ids", "RunOptions", "EXIT_CODES"]
 
@@ -48,17 +52,11 @@ EXIT_CODES = {
 
 
 def parse_ids(text: str) -> tuple[int, ...]:
-    """``"3,4"`` or ``"2-5"`` -> agent ids."""
-    out: list[int] = []
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        a, _, b = part.partition("-")
-        try:
-            lo, hi = int(a), int(b or a)
-        except ValueError:
-            raise SpecError(f"expected agent ids like '3,4' or '2-5', got {text!r}",
-                            field="--remote") from None
-        out.extend(range(lo, hi + 1))
-    return tuple(sorted(set(out)))
+    """``"3,4"`` or ``"2-5"`` -> agent ids (:data:`.argtypes.agent_ids`)."""
+    try:
+        return at.agent_ids(text)
+    except argparse.ArgumentTypeError as exc:
+        raise SpecError(str(exc), field="--remote") from None
 
 
 @dataclass(frozen=True)
@@ -69,18 +67,22 @@ class RunOptions:
     dashboard: bool
     ascii: bool
     config: RunConfig
+    h: float | None = None
+    mu: float | None = None
+    force: bool = False
+    bound: bool = True
+    beta_steps: int | None = None
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> RunOptions:
-        if not 0 < a.window <= 1:
-            raise SpecError(f"must be in (0, 1], got {a.window}", field="--window")
         cfg = RunConfig(time_scale=a.time_scale, window=a.window, out=a.out, run_id=a.run_id,
                         listen=a.listen, agent_listen=a.agent_listen, remote=tuple(a.remote),
                         ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,
                         multicast=a.multicast, rt_priority=a.rt_priority,
                         topology=a.topology)
         return cls(a.scenario, a.steps, a.json,
-                   not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg)
+                   not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg,
+                   a.h, a.mu, a.force, not a.no_bound, a.beta_steps)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -92,31 +94,34 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         epilog="exit codes: " + "; ".join(f"{k}: {v}" for k, v in EXIT_CODES.items()),
         allow_abbrev=False)
     p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML or library name")
-    p.add_argument("--time-scale", type=positive_float, default=1.0, metavar="X",
+    p.add_argument("--time-scale", type=at.positive_float, default=1.0, metavar="X",
                    help="wall seconds per model second (1 = real time, 3 = three times slower)")
-    p.add_argument("--steps", type=positive_int, default=None, metavar="K",
-                   help="override run.steps")
+    at.add_model_options(p)
+    at.add_bound_options(p)
+    at.add_force_option(p)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.add_argument("--no-dashboard", action="store_true",
                    help="no live dashboard (it is off anyway with --json or when stdout is not a "
                         "terminal)")
     p.add_argument("--ascii", action="store_true",
                    help="draw the dashboard with ASCII only (NO_COLOR turns colours off)")
-    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+    p.add_argument("--out", type=at.output_dir, default=None, metavar="DIR",
                    help="run directory (default runs/<run-id>-<time>)")
-    p.add_argument("--window", type=float, default=1.0, metavar="W",
+    p.add_argument("--window", type=at.fraction, default=1.0, metavar="W",
                    help="receive window as a fraction of a step (default 1: until the next "
                         "tick)")
-    p.add_argument("--run-id", default=None, help="run id (default <name>-<random>)")
-    p.add_argument("--listen", default=None, metavar="EP",
+    p.add_argument("--run-id", type=at.run_id, default=None,
+                   help="run id (default <name>-<random>)")
+    p.add_argument("--listen", type=at.listen_endpoint, default=None, metavar="EP",
                    help="rendezvous endpoint (default tcp/127.0.0.1:<free port>; on a LAN e.g. "
                         "tcp/10.0.0.5:7447)")
-    p.add_argument("--agent-listen", default="tcp/127.0.0.1:0", metavar="EP",
+    p.add_argument("--agent-listen", type=at.listen_endpoint, default="tcp/127.0.0.1:0",
+                   metavar="EP",
                    help="where the spawned agents listen (on a LAN: tcp/<this host>:0)")
-    p.add_argument("--remote", type=parse_ids, default=(), metavar="IDS",
+    p.add_argument("--remote", type=at.agent_ids, default=(), metavar="IDS",
                    help="agent ids not spawned here (start them with 'etswarm agent')")
-    p.add_argument("--ready-timeout", type=positive_float, default=30.0, metavar="S")
-    p.add_argument("--lead", type=float, default=0.5, metavar="S",
+    p.add_argument("--ready-timeout", type=at.timeout_seconds, default=30.0, metavar="S")
+    p.add_argument("--lead", type=at.lead_seconds, default=0.5, metavar="S",
                    help="seconds from the start message to t0")
     p.add_argument("--lowlatency", action="store_true", help="Zenoh low-latency transport")
     p.add_argument("--multicast", action="store_true",
@@ -124,8 +129,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--topology", choices=("auto", "mesh", "star"), default="auto",
                    help="mesh: agents are Zenoh peers linked directly; star: the runner is a "
                         "Zenoh router and the agents its clients; auto: mesh up to 24 agents")
-    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
-                   help="run the agents under SCHED_FIFO priority P (root or CAP_SYS_NICE)")
+    p.add_argument("--rt-priority", type=at.rt_priority, default=None, metavar="P",
+                   help="run the agents under SCHED_FIFO priority P, 1..99 (root or "
+                        "CAP_SYS_NICE)")
     p.set_defaults(func=run)
 
 
@@ -142,17 +148,19 @@ async def wait_readable(fd: int) -> None:
 
 def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = False,
                     stdout: Any = None, bound: InterEventBound | None = None,
+                    no_bound: bool = False,
                     ready_fd: int | None = None) -> subprocess.Popen[bytes]:
     """``etswarm watch`` of this run as a background child on this terminal (or ``stdout``):
     it joins as a passive watcher, shows the dashboard, and exits when the run ends. ``bound``
-    (already computed here) is handed over in a file, so it is not computed twice."""
+    (already computed here) is handed over in a file, so it is not computed twice (``no_bound``:
+    there is none, ``--no-bound``)."""
     argv = [sys.executable, "-m", "etswarm", "watch", "--run-id", run_id, "--connect", endpoint,
             "--listen", listen, "--until-done", "--background"]
     if ascii:
         argv.append("--ascii")
-    if bound is not None:
+    if bound is not None or no_bound:
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
-            json.dump(bound_to_dict(bound), f)
+            json.dump(None if bound is None else bound_to_dict(bound), f)
         argv += ["--bound-file", f.name]
     if ready_fd is not None:
         argv += ["--ready-fd", str(ready_fd)]
@@ -171,12 +179,33 @@ def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
             p.wait(timeout=5)
 
 
+def check_run(opts: RunOptions, problem: Problem) -> None:
+    """The options that depend on the scenario (``--remote`` ids), the run's length and what it
+    costs (:mod:`.costs`), before anything starts."""
+    bad = [i for i in opts.config.remote if i > problem.N]
+    if bad:
+        raise SpecError(f"agent {bad[0]} does not exist: the scenario has the leader 0 and "
+                        f"followers 1..{problem.N}; give ids in 0..{problem.N}", field="--remote")
+    field = "--steps" if opts.steps is not None else "run.steps"
+    budget.run_duration(problem.steps, problem.h, opts.config.time_scale, problem.N + 1,
+                        field="--time-scale" if opts.config.time_scale != 1.0 else field,
+                        source=opts.scenario)
+    local = problem.N + 1 - len(opts.config.remote)
+    budget.refuse_unless_fits(run_costs(problem, bound=opts.bound,
+                                        beta_max_steps=opts.beta_steps, local_agents=local,
+                                        steps_field=field), source=opts.scenario)
+
+
 def run(args: argparse.Namespace) -> int:
     opts = RunOptions.from_args(args)
-    sc, problem = open_problem(opts.scenario, steps=opts.steps)
+    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps)
+    check_run(opts, problem)
+    forced = refuse_or_force(problem, force=opts.force, action="run", source=opts.scenario,
+                             overridden={"observer.h": opts.h is not None,
+                                         "observer.mu": opts.mu is not None})
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
-    bound = theorem3_bound(problem)
+    bound = theorem3_bound(problem, beta_max_steps=opts.beta_steps) if opts.bound else None
     dashboards: list[subprocess.Popen[bytes]] = []
 
     async def view(monitor: SwarmMonitor) -> None:
@@ -185,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
         r, w = os.pipe()
         dashboards.append(spawn_dashboard(monitor.run_id, monitor.endpoint,
                                           listen=opts.config.agent_listen, ascii=opts.ascii,
-                                          bound=bound, ready_fd=w))
+                                          bound=bound, ready_fd=w, no_bound=not opts.bound))
         os.close(w)
         await wait_readable(r)
         os.close(r)
@@ -204,6 +233,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         _end(dashboards)
     report, bound = build_report(result, bound=bound)
+    report.update(forced_keys(forced))
+    if not opts.bound:
+        report["bound_reason"] = NO_BOUND
     write_run_files(result, report, bound)
     if opts.json:
         print(dumps(report))

@@ -1,4 +1,9 @@
-"""``etswarm simulate SCENARIO [--steps K] [--h H] [--mu MU] [--out DIR] [--plot F] [--json]``."""
+"""``etswarm simulate SCENARIO [--steps K] [--h H] [--mu MU] [--out DIR] [--plot F] [--json]``.
+
+A pathological h or a gain outside the feasible interval is refused (:mod:`.verdict`) unless
+``--force``; the work is estimated first (:mod:`.costs`) and refused with a way out when it will
+not fit (fewer ``--steps``, ``--beta-steps``, ``--no-bound``).
+"""
 
 from __future__ import annotations
 
@@ -14,12 +19,21 @@ from rich.table import Table
 from rich.text import Text
 
 from etswarm.agents.records import atomic_write
+from etswarm.protocol import budget
 from etswarm.protocol.spec import Scenario
 
-from .argtypes import positive_float, positive_int
+from .argtypes import (
+    add_bound_options,
+    add_force_option,
+    add_model_options,
+    figure_file,
+    output_dir,
+)
+from .costs import simulate_costs
 from .jsonout import dumps
 from .library import open_problem
 from .simulation import SimulationRun, run_simulation, simulation_report
+from .verdict import forced_keys, refuse_or_force
 
 __all__ = ["add_parser", "SimulateOptions", "render_simulation", "write_simulation"]
 
@@ -34,11 +48,13 @@ class SimulateOptions:
     out: Path | None = None
     plot: Path | None = None
     json: bool = False
+    force: bool = False
+    bound: bool = True
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> SimulateOptions:
-        return cls(a.scenario, a.steps, a.h, a.mu, a.beta_steps,
-                   Path(a.out) if a.out else None, Path(a.plot) if a.plot else None, a.json)
+        return cls(a.scenario, a.steps, a.h, a.mu, a.beta_steps, a.out, a.plot, a.json,
+                   a.force, not a.no_bound)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,17 +62,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="Simulate the observer network exactly at the sampling "
                                    "instants and compare inter-event steps with s(k,h).",
                        allow_abbrev=False)
-    p.add_argument("scenario", help="a scenario TOML file or a library name")
-    p.add_argument("--steps", type=positive_int, help="horizon in steps (default: the "
-                                                      "scenario's)")
-    p.add_argument("--h", type=positive_float, help="sampling period (default: the scenario's)")
-    p.add_argument("--mu", type=positive_float, help="observer gain (default: the scenario's)")
-    p.add_argument("--beta-steps", type=positive_int, default=None, metavar="K",
-                   help="powers of F the scan for Theorem 3's beta may take (default: about "
-                        "4e10 flops' worth, at most 200000; a count, so reports are the same "
-                        "on every machine)")
-    p.add_argument("--out", metavar="DIR", help="write result.npz, report.json and a figure")
-    p.add_argument("--plot", metavar="FILE.png", help="write the error / inter-event figure")
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a library name")
+    add_model_options(p)
+    add_bound_options(p)
+    add_force_option(p)
+    p.add_argument("--out", metavar="DIR", type=output_dir,
+                   help="write result.npz, report.json and a figure")
+    p.add_argument("--plot", metavar="FILE.png", type=figure_file,
+                   help="write the error / inter-event figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -83,8 +96,21 @@ def write_simulation(out: Path, sim: SimulationRun, report: dict[str, Any], scen
 def run(args: argparse.Namespace) -> int:
     opts = SimulateOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps)
-    sim = run_simulation(problem, beta_max_steps=opts.beta_steps)
+    steps_field = "--steps" if opts.steps is not None else "run.steps"
+    budget.refuse_unless_fits(simulate_costs(problem, bound=False, beta_max_steps=None,
+                                             figure=False, steps_field=steps_field),
+                              source=opts.scenario)
+    forced = refuse_or_force(problem, force=opts.force, action="simulate",
+                             source=opts.scenario,
+                             overridden={"observer.h": opts.h is not None,
+                                         "observer.mu": opts.mu is not None})
+    budget.refuse_unless_fits(simulate_costs(problem, bound=opts.bound,
+                                             beta_max_steps=opts.beta_steps,
+                                             figure=opts.plot is not None or opts.out is not None,
+                                             steps_field=steps_field), source=opts.scenario)
+    sim = run_simulation(problem, beta_max_steps=opts.beta_steps, bound=opts.bound)
     out = simulation_report(sim)
+    out.update(forced_keys(forced))
     plot = opts.plot
     if opts.out is not None:
         write_simulation(opts.out, sim, out, sc)

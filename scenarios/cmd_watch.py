@@ -31,11 +31,11 @@ from etswarm.protocol.errors import SpecError
 from etswarm.protocol.keys import RUNNER, valid_run_id
 from etswarm.protocol.theory.bound_io import bound_from_dict
 
-from .argtypes import positive_float
+from . import argtypes as at
 from .dashboard_state import Snapshot
 from .jsonout import dumps
 
-__all__ = ["add_parser", "run", "WatchOptions", "watch_summary"]
+__all__ = ["add_parser", "run", "WatchOptions", "watch_summary", "check_run_dir"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,12 @@ class WatchOptions:
             if not a.run_id or not a.connect:
                 raise SpecError("give a run directory to replay, or --run-id ID and --connect "
                                 "ENDPOINT to watch a live run", field="watch")
+        else:
+            check_run_dir(a.run_dir)
+            if a.run_id or a.connect:
+                raise SpecError("give a run directory to replay, or --run-id and --connect to "
+                                "watch a live run, not both", field="--run-id" if a.run_id
+                                else "--connect")
             if not valid_run_id(a.run_id):
                 raise SpecError(f"must be 1-64 characters of [A-Za-z0-9_-], got {a.run_id!r}",
                                 field="--run-id")
@@ -71,24 +77,41 @@ class WatchOptions:
                    a.ready_fd)
 
 
+def check_run_dir(text: str) -> Path:
+    """A run directory of 'etswarm run' (it has the plan the agents ran), or SpecError."""
+    p = Path(text)
+    if not text or not p.exists():
+        raise SpecError("no such run directory; give the directory 'etswarm run' wrote",
+                        source=text or "RUN_DIR")
+    if not p.is_dir():
+        raise SpecError("is not a directory; give the run directory 'etswarm run' wrote",
+                        source=text)
+    if not (p / "plan.npz").is_file():
+        raise SpecError("is not a run directory (no plan.npz); give the directory 'etswarm run' "
+                        "wrote", source=text)
+    return p
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("watch", help="the live dashboard of a running swarm, or a replay",
                        description=__doc__.split("\n\n")[0] if __doc__ else None,
                        allow_abbrev=False)
     p.add_argument("run_dir", nargs="?", metavar="RUN_DIR",
                    help="a finished run's directory to replay (else --run-id and --connect)")
-    p.add_argument("--run-id", default=None, help="the run to watch live")
-    p.add_argument("--connect", action="append", default=None, metavar="EP",
+    p.add_argument("--run-id", type=at.run_id, default=None, help="the run to watch live")
+    p.add_argument("--connect", action="append", type=at.connect_endpoint, default=None,
+                   metavar="EP",
                    help="a Zenoh endpoint of the run (the runner's rendezvous endpoint, e.g. "
                         "tcp/10.0.0.5:7447)")
-    p.add_argument("--listen", action="append", default=None, metavar="EP",
+    p.add_argument("--listen", action="append", type=at.listen_endpoint, default=None,
+                   metavar="EP",
                    help=f"where this watcher listens (default {LOOPBACK_ANY_PORT}; from another "
                         "host: an address of this host, e.g. tcp/10.0.0.7:0)")
     p.add_argument("--mode", choices=("peer", "client"), default="peer",
                    help="peer (a mesh run, the default) or client (a star run, via its router)")
-    p.add_argument("--speed", type=positive_float, default=1.0, metavar="X",
+    p.add_argument("--speed", type=at.positive_float, default=1.0, metavar="X",
                    help="replay speed (default 1: as fast as it ran)")
-    p.add_argument("--timeout", type=positive_float, default=30.0, metavar="S",
+    p.add_argument("--timeout", type=at.timeout_seconds, default=30.0, metavar="S",
                    help="seconds to wait for the run's runner to answer")
     p.add_argument("--no-dashboard", action="store_true", help="no live view: print a summary")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -97,7 +120,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--until-done", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--background", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--bound-file", default=None, help=argparse.SUPPRESS)
-    p.add_argument("--ready-fd", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--ready-fd", type=at.file_descriptor, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
@@ -199,7 +222,8 @@ def _read_bound(path: Path | None) -> Any:
     try:
         data = json.loads(path.read_text())
         path.unlink()
-        return bound_from_dict(data)
+        return None if data is None else bound_from_dict(data)   # null: 'run --no-bound'
+
     except (OSError, ValueError, TypeError):
         return "compute"
 

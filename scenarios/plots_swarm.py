@@ -45,7 +45,7 @@ class SwarmRecord:
 def open_run(path: str | Path) -> SwarmRecord:
     """Load a run directory, or explain in one line why ``path`` is not one."""
     p = Path(path)
-    hint = ("a run directory is what 'etswarm run' writes (RUN/plan.npz, "
+    hint = ("give the directory 'etswarm run' wrote (RUN/plan.npz, "
             "RUN/agents/agent-<i>.npz); scenarios are plotted by 'etswarm plot errors|steps|"
             "map|rho'")
     if not p.exists():

@@ -11,7 +11,9 @@ named measures, :func:`write_run_files` writes the run directory's tables, and
 * ``deadline_misses`` (broadcasts and samples applied after their step), ``latency_us``
   (``p50``, ``p99``, ``max``, ``count``: publish to the receiver's Zenoh callback),
   ``tick_jitter_us`` (wake-up lateness of the step timer), ``agents`` (processes),
-  ``matches_reference`` (bool: same events, same steps, estimates within ``1e-9``) and
+  ``matches_reference`` (bool: same events, same steps, estimates within the relative
+  tolerance :math:`|a-b|\\le` ``RTOL`` :math:`\\max(|a|,|b|)+` ``ATOL``, see :func:`close`)
+  and
   ``first_difference`` (``null`` or where the swarm and
   :func:`etswarm.protocol.sim.simulator.simulate` first differ);
 * ``followers`` (per follower: events, inter-event steps min/mean/max, smallest margin over the
@@ -39,10 +41,27 @@ from .jsonout import dumps, json_safe
 from .simulation import check_against_bound, simulation_report
 
 __all__ = ["build_report", "write_run_files", "render_report", "reference_check",
-           "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE"]
+           "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE", "RTOL", "ATOL", "close"]
 
-#: estimates must agree with the reference simulator to this (absolute, scaled by max(1, |v|))
-TOLERANCE = 1e-9
+#: estimates agree with the reference simulator when |a - b| <= RTOL max(|a|, |b|) + ATOL:
+#: relative, so a correct run whose errors diverge to 1e20 (a forced pathological h) matches
+RTOL = 1e-9
+ATOL = 1e-12
+TOLERANCE = RTOL   # the name of earlier versions
+
+
+def close(a: np.ndarray, b: np.ndarray, scale: np.ndarray | float = 0.0) -> np.ndarray:
+    r"""Elementwise ``|a - b| <= RTOL max(|a|, |b|, scale) + ATOL`` (``False`` where not finite).
+
+    ``scale`` is the magnitude of the quantities ``a`` and ``b`` are computed from: an error
+    norm :math:`\|\eta_i - v\|` carries the rounding of :math:`\eta_i` and :math:`v`, so it
+    is compared relative to :math:`\max(\|\eta_i\|, \|v\|)` — the relative tolerance of the
+    estimates themselves.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        mag = np.maximum(np.maximum(np.abs(a), np.abs(b)), scale)
+        return np.abs(a - b) <= RTOL * mag + ATOL
 
 
 def swarm_events(run: SwarmRun) -> list[np.ndarray]:
@@ -95,16 +114,18 @@ def reference_check(run: SwarmRun, ref: SimulationResult
         if first is None or step < first["step"]:
             first = cand
     eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.problem.N + 1)])
-    scale = max(1.0, float(np.abs(ref.v).max()))
     d_eta = float(np.abs(eta - ref.eta).max()) if np.all(np.isfinite(eta)) else math.inf
     if first is None and ref.error is not None:
         err = swarm_errors(run)
-        dev = np.abs(err - ref.error) > TOLERANCE * scale
+        v = np.linalg.norm(run.traces[0]["v"], axis=1)
+        size = np.stack([np.linalg.norm(run.traces[i]["eta"], axis=1)
+                         for i in range(1, run.problem.N + 1)], axis=1)
+        dev = ~close(err, ref.error, np.maximum(size, v[:, None]))
         if dev.any():
             k, i = (int(a[0]) for a in np.nonzero(dev))
             first = {"what": "estimate", "follower": i + 1, "step": k,
                      "swarm_error": float(err[k, i]), "reference_error": float(ref.error[k, i])}
-    if first is None and not d_eta <= TOLERANCE * scale:
+    if first is None and not close(eta, ref.eta).all():
         i = int(np.argmax(np.abs(eta - ref.eta).max(axis=1)))
         first = {"what": "final estimate", "follower": i + 1, "step": run.steps,
                  "difference": d_eta}
@@ -244,6 +265,8 @@ def render_report(report: dict[str, Any]) -> Any:
     head.add_row("steps, h, time scale", f"{r['steps']}, {r['h']:g}, "
                  f"{r['run']['time_scale']:g} ({r['run']['period_ms']:.3g} ms per step)")
     head.add_row("matches reference simulator", ok + where)
+    if r.get("forced"):
+        head.add_row("[red]forced[/] (--force)", "; ".join(r.get("forced_reasons", [])))
     saving = 100 * b["saving"] if b["saving"] is not None else None
     head.add_row("broadcasts sent / periodic", f"{b['sent']} / {b['periodic']} "
                  f"(saving {f(saving, '.2f')} %; plus {b['initial']} at t0)")

@@ -21,7 +21,11 @@ from etswarm.protocol.theory.bounds import InterEventBound, beta_certified, theo
 
 from .jsonout import json_safe
 
-__all__ = ["SimulationRun", "run_simulation", "simulation_report", "check_against_bound"]
+__all__ = ["SimulationRun", "run_simulation", "simulation_report", "check_against_bound",
+           "NO_BOUND"]
+
+#: the bound's reason when it was skipped
+NO_BOUND = "not computed (--no-bound)"
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,7 @@ class SimulationRun:
     bound: InterEventBound | None
     check: BoundCheck | None
     wall_time_s: float
+    bound_note: str | None = None     # why there is no bound, when it was not computed
 
 
 def check_against_bound(problem: Problem, result: SimulationResult, *,
@@ -50,11 +55,14 @@ def check_against_bound(problem: Problem, result: SimulationResult, *,
 
 
 def run_simulation(problem: Problem, *, record_errors: bool = True,
-                   beta_max_steps: int | None = None) -> SimulationRun:
-    """Simulate exactly (:func:`~etswarm.protocol.sim.simulator.simulate`) and check."""
+                   beta_max_steps: int | None = None, bound: bool = True) -> SimulationRun:
+    """Simulate exactly (:func:`~etswarm.protocol.sim.simulator.simulate`) and check against
+    Theorem 3 (``bound=False``: no bound, ``--no-bound``)."""
     t0 = time.perf_counter()
     res = simulate(problem, record_errors=record_errors)
     wall = time.perf_counter() - t0
+    if not bound:
+        return SimulationRun(problem, res, None, None, wall, NO_BOUND)
     return check_against_bound(problem, res, beta_max_steps=beta_max_steps, wall_time_s=wall)
 
 
@@ -93,7 +101,7 @@ def simulation_report(run: SimulationRun) -> dict[str, Any]:
         "bound_min_margin": check.min_margin if check else None,
         "bound_first_violation": check.first_violation if check else None,
         "bound_applicable": bool(bound is not None and bound.applicable),
-        "bound_reason": (bound.reason if bound is not None else
+        "bound_reason": (bound.reason if bound is not None else run.bound_note or
                          "periodic trigger: f_i is not positive, Theorem 3 does not apply"),
         "min_inter_event_steps": int(all_inter.min()) if all_inter.size else None,
         "final_error": float(res.final_error),

@@ -154,4 +154,5 @@ def test_bad_numeric_flags_exit_2_naming_the_flag(argv: list[str], flag: str,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert f"argument {flag}: must be a finite number > 0" in err
+    assert err.startswith(f"etswarm: error: {flag}: must be a finite number > 0")
+    assert len(err.splitlines()) == 1

@@ -1,0 +1,119 @@
+"""What each command will cost, from the estimators of :mod:`etswarm.protocol.budget`.
+
+Each ``*_costs`` function lists the :class:`~etswarm.protocol.budget.Cost` of a command's heavy
+steps for one problem and the options given; the command passes them to
+:func:`~etswarm.protocol.budget.refuse_unless_fits` before it starts any of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from etswarm.protocol import budget
+from etswarm.protocol.budget import Cost
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.theory.sweep import grid_points
+from etswarm.protocol.theory.transient import default_scan_steps
+
+__all__ = ["block_sizes", "spectra_costs", "bound_costs", "analyze_costs", "sweep_costs",
+           "simulate_costs", "run_costs", "pairs_estimate"]
+
+
+def block_sizes(problem: Problem) -> list[int]:
+    """Sizes of the strongly connected blocks of the graph (the blocks
+    :func:`~etswarm.protocol.spectra.robust_eigenvalues` decomposes), from the sparse topology."""
+    from scipy.sparse.csgraph import connected_components
+
+    ncomp, labels = connected_components(problem.topology.A_sparse(), directed=True,
+                                         connection="strong")
+    return [int(x) for x in np.bincount(labels, minlength=ncomp)]
+
+
+def spectra_costs(problem: Problem, *, way_out: str | None = None) -> list[Cost]:
+    """The spectra of ``H`` (or ``DH``) and ``S`` of Theorem 1."""
+    c = budget.spectra(problem.N, block_sizes(problem))
+    if way_out is not None:
+        c = Cost(c.what, c.bytes, c.seconds, way_out)
+    return [c, budget.spectra(problem.n, [problem.n], what="S")]
+
+
+def pairs_estimate(problem: Problem) -> int:
+    """The eigen-pairs of Theorem 1: the computed ones if the spectra are known, else N n."""
+    cached = problem.__dict__.get("spectra")
+    return int(cached.pairs.shape[0]) if cached is not None else problem.N * problem.n
+
+
+def bound_costs(problem: Problem, beta_max_steps: int | None, *, scan: bool = True
+                ) -> list[Cost]:
+    """Theorem 3's bound: nothing for a periodic trigger, else the dense F, G and (``scan``:
+    F may be Schur) the beta scan."""
+    if problem.envelope is None:
+        return []
+    N, n = problem.N, problem.n
+    k = beta_max_steps if beta_max_steps is not None else default_scan_steps(N * n)
+    out = [budget.dense_theory(N, n)]
+    if scan:
+        out.append(budget.beta_scan(N, n, k))
+    return out
+
+
+def _corollary2(problem: Problem) -> list[Cost]:
+    """The listing of Corollary 2's intervals up to 4h (purely imaginary spectrum of S)."""
+    w = float(np.linalg.norm(problem.S, 1))
+    count = 4 * problem.h * w / (2 * math.pi) + 1
+    return [budget.listing(count, f"Corollary 2's {count:.3g} intervals of h up to 4 h",
+                           "a smaller h")]
+
+
+def analyze_costs(problem: Problem, *, bound: bool, scaling: bool,
+                  beta_max_steps: int | None = None) -> list[Cost]:
+    """``etswarm analyze`` at one h: spectra (with and without D), the Fisher-Fuller D,
+    Theorem 3, Corollary 2's listing."""
+    out = spectra_costs(problem, way_out="none yet for this many followers (a sparse path is "
+                                          "planned)") * 2
+    if scaling and np.all(problem.d == 1.0):
+        out.append(budget.fisher_fuller(problem.N))
+    if bound:
+        out += bound_costs(problem, beta_max_steps)
+    return out + _corollary2(problem)
+
+
+def sweep_costs(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool) -> list[Cost]:
+    """``etswarm analyze --sweep H0:H1:N`` (the spectra must be known: the grid depends on
+    them): the grids with and without D, the user's points in the report."""
+    m, _ = grid_points(problem.spectra, h0, h1, n)
+    out = [dataclasses.replace(budget.sweep(m, n, pairs_estimate(problem)), field="--sweep")]
+    if scaling and np.all(problem.d == 1.0):
+        out.append(budget.fisher_fuller(problem.N))
+    return out
+
+
+def simulate_costs(problem: Problem, *, bound: bool, beta_max_steps: int | None,
+                   figure: bool, steps_field: str = "run.steps") -> list[Cost]:
+    """``etswarm simulate``: the simulator's arrays, Theorem 3 (``bound``), the figure;
+    ``steps_field`` is where the number of steps came from (``--steps`` or ``run.steps``)."""
+    periodic = problem.envelope is None
+    sim = budget.simulation(problem.N, problem.n, problem.steps, periodic=periodic,
+                            way_out="fewer steps: --steps {fit}")
+    out = [dataclasses.replace(sim, field=steps_field)]
+    if bound:
+        out += bound_costs(problem, beta_max_steps)
+    if figure:
+        fig = budget.figure(float(problem.steps + 1) * problem.N,
+                            way_out="fewer steps: --steps {fit}", scale=float(problem.steps))
+        out.append(dataclasses.replace(fig, field=steps_field))
+    return out
+
+
+def run_costs(problem: Problem, *, bound: bool, beta_max_steps: int | None,
+              local_agents: int, steps_field: str = "run.steps") -> list[Cost]:
+    """``etswarm run``: the agent processes on this host, the traces, the reference
+    simulation and Theorem 3 of the report."""
+    traces = budget.traces(problem.N, problem.n, problem.steps)
+    out = [budget.swarm_processes(local_agents), dataclasses.replace(traces, field=steps_field)]
+    out += simulate_costs(problem, bound=bound, beta_max_steps=beta_max_steps, figure=True,
+                          steps_field=steps_field)
+    return out
