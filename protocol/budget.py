@@ -46,7 +46,8 @@ _STACKS = 48e6                # the scan's power tables (16 MB each, three at a 
 _DENSE_S = 3e-8               # seconds per d^3: eigvals, Schur, eig, Sylvester, SVDs of F
 _SCAN_S = 6e-10               # seconds per d^3 and power of the beta scan
 _EIG_BYTES = 128.0            # bytes per entry of an eigen-decomposed block (complex copies)
-_EIG_S = 3e-8                 # seconds per b^3 of a block's eig with left and right vectors
+_EIG_S3 = 3e-8                # seconds per b^3 of a block's eig with left and right vectors
+_EIG_S4 = 1e-9                # seconds per b^4: one spectral projector's 2-norm per eigenvalue
 _FF_S2, _FF_S4 = 1e-3, 8e-8   # Fisher-Fuller search: seconds per N^2 and per N^4
 _SWEEP_BYTES = 250.0          # bytes per (grid point x eigen-pair)
 _SWEEP_S = 6e-6               # seconds per (grid point x eigen-pair)
@@ -175,7 +176,7 @@ def _fit(c: Cost, used: float, limit: float) -> str:
     if c.scale is None or "{fit}" not in c.way_out:
         return c.way_out
     fit = max(1, int(c.scale * limit / max(used, 1e-300) * 0.9))
-    return c.way_out.replace("{fit}", f"{fit:d}" if fit < 1e6 else f"{fit:.2e}")
+    return c.way_out.replace("{fit}", f"{fit:d}")
 
 
 def refuse_unless_fits(costs: Iterable[Cost], limits: Limits | None = None, *,
@@ -230,7 +231,7 @@ def spectra(N: int, blocks: Iterable[int], *, what: str = "H") -> Cost:
     big = max(b, default=0.0)
     return Cost(f"the spectrum of the {N}x{N} {what} (Theorem 1; largest strongly connected "
                 f"block {int(big)})", 32.0 * N * N + _EIG_BYTES * big * big,
-                _EIG_S * sum(x ** 3 for x in b),
+                sum(_EIG_S3 * x ** 3 + _EIG_S4 * x ** 4 for x in b),
                 "check Theorem 1 elsewhere and skip the check (--force)")
 
 

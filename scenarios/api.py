@@ -32,17 +32,18 @@ from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 from etswarm.protocol.theory.sampling import SamplingReport, analyze_sampling
 
 from . import analysis
-from .library import open_problem
+from .library import API_NAMES, open_problem
+from .verdict import RefusalError, refuse_or_force
 
 __all__ = ["load", "analyze", "sweep", "simulate", "check_bound", "run", "open_run",
-           "Analysis", "RunRecord"]
+           "Analysis", "RunRecord", "RefusalError"]
 
 
 def load(scenario: str | Path, *, h: float | None = None, mu: float | None = None,
          steps: int | None = None) -> Problem:
     """The :class:`~etswarm.protocol.problem.Problem` of a scenario file or library name
     (``"paper-example-1"`` ... ``"paper-example-3-alpha2"``), with overrides."""
-    return open_problem(str(scenario), h=h, mu=mu, steps=steps)[1]
+    return open_problem(str(scenario), h=h, mu=mu, steps=steps, names=API_NAMES)[1]
 
 
 @dataclass(frozen=True)
@@ -97,8 +98,17 @@ def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
     return analysis.sweep(problem, h0, h1, n)
 
 
-def simulate(problem: Problem, *, record_errors: bool = True) -> SimulationResult:
-    """The exact simulation of the observer network (event steps, states, error norms)."""
+def simulate(problem: Problem, *, record_errors: bool = True, force: bool = False
+             ) -> SimulationResult:
+    """The exact simulation of the observer network (event steps, states, error norms).
+
+    A pathological ``h`` or a ``mu`` outside the feasible interval (Theorem 1: the error does
+    not converge) raises :class:`RefusalError` (a ``ValueError``) naming the failing conditions,
+    the nearest feasible ``h`` or the interval and ``mu*``; ``force=True`` simulates anyway.
+    """
+    refuse_or_force(problem, force=force, action="simulate", source=problem.name,
+                    names={"observer.h": "h", "observer.mu": "mu"},
+                    overridden={"observer.h": True, "observer.mu": True})
     return _simulate(problem, record_errors=record_errors)
 
 
@@ -109,11 +119,16 @@ def check_bound(problem: Problem, result: SimulationResult) -> BoundCheck | None
                                                               horizon=result.steps)
 
 
-def run(problem: Problem, *, out: str | Path, in_process: bool = False, **config: Any
-        ) -> SwarmRun:
+def run(problem: Problem, *, out: str | Path, in_process: bool = False, force: bool = False,
+        **config: Any) -> SwarmRun:
     """Run ``problem`` as a swarm: real processes over Zenoh, or (``in_process=True``) the same
     runtime in this process over the in-memory network in virtual time. ``config`` takes the
-    fields of :class:`~etswarm.agents.runner.RunConfig` (``time_scale``, ``window``...)."""
+    fields of :class:`~etswarm.agents.runner.RunConfig` (``time_scale``, ``window``...).
+    Like :func:`simulate`, a pathological ``h`` or an infeasible ``mu`` raises
+    :class:`RefusalError` unless ``force=True``."""
+    refuse_or_force(problem, force=force, action="run", source=problem.name,
+                    names={"observer.h": "h", "observer.mu": "mu"},
+                    overridden={"observer.h": True, "observer.mu": True})
     cfg = RunConfig(out=Path(out), **config)
     if in_process:
         from etswarm.agents.inprocess import run_in_process

@@ -23,7 +23,7 @@ from etswarm.protocol.spec import MAX_H_NORM
 
 from .analysis import analyze, sweep
 from .argtypes import add_model_options, figure_file, positive_int, sweep_range
-from .costs import analyze_costs, spectra_costs, sweep_costs
+from .costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from .jsonout import dumps
 from .library import open_problem
 
@@ -93,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
     src = opts.scenario
     if opts.sweep is not None:
         check_sweep_range(problem, opts.sweep[0], opts.sweep[1])
-    budget.refuse_unless_fits(spectra_costs(problem, way_out="none for this many followers "
-                                            "yet"), source=src)
+    budget.refuse_unless_fits(spectra_costs(problem, way_out=NO_WAY_OUT), source=src)
     plot_costs = []
     if opts.plot is not None:
         lo_h, hi_h = opts.sweep[:2] if opts.sweep else (problem.h * 0.05, problem.h * 2)

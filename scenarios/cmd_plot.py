@@ -24,7 +24,7 @@ from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 
 from .argtypes import output_file, positive_float, positive_int
-from .costs import bound_costs, simulate_costs, spectra_costs, sweep_costs
+from .costs import NO_WAY_OUT, bound_costs, simulate_costs, spectra_costs, sweep_costs
 from .jsonout import dumps
 from .library import open_problem
 
@@ -141,7 +141,7 @@ def _map(o: PlotOptions, width: float) -> Made:
     from .cmd_analyze import check_sweep_range
 
     check_sweep_range(p, h0, h1)
-    budget.refuse_unless_fits(spectra_costs(p), source=o.sources[0])
+    budget.refuse_unless_fits(spectra_costs(p, way_out=NO_WAY_OUT), source=o.sources[0])
     budget.refuse_unless_fits(sweep_costs(p, h0, h1, 600, scaling=False)
                               + [budget.figure(600 * 400)], source=o.sources[0])
     d = map_data(p.spectra, h0, h1, name=p.name, mark=(p.h, p.mu), mu_scale=o.mu_scale)
@@ -152,7 +152,7 @@ def _rho(o: PlotOptions, width: float) -> Made:
     from .plots_theory import draw_rho, rho_data
 
     _, p = open_problem(o.sources[0], h=o.h, mu=o.mu)
-    budget.refuse_unless_fits(spectra_costs(p), source=o.sources[0])
+    budget.refuse_unless_fits(spectra_costs(p, way_out=NO_WAY_OUT), source=o.sources[0])
     d = rho_data(p.spectra, p.h, name=p.name, mu=p.mu, mu_scale=o.mu_scale)
     notes = [] if d.interval else [f"h = {p.h:g} is pathological: no mu > 0 (Theorem 1)"]
     return p.name, lambda: draw_rho(d, width=width), d.table(), notes
@@ -164,10 +164,12 @@ def _problems(o: PlotOptions, *, bound: bool) -> list[Problem]:
     steps_field = "--steps" if o.steps is not None else "run.steps"
     for s in o.sources:
         p = open_problem(s, steps=o.steps)[1]
-        costs = spectra_costs(p) + simulate_costs(p, bound=False, beta_max_steps=None,
-                                                  figure=True, steps_field=steps_field)
+        costs = spectra_costs(p, way_out=NO_WAY_OUT)
+        costs += simulate_costs(p, bound=False, beta_max_steps=None, figure=True,
+                                steps_field=steps_field)
         if bound:
-            costs += bound_costs(p, o.beta_steps)
+            costs += bound_costs(p, o.beta_steps, way_out="this figure needs Theorem 3's "
+                                 "bound: draw 'plot errors' instead, which needs none")
         budget.refuse_unless_fits(costs, source=s)
         out.append(p)
     return out

@@ -81,7 +81,7 @@ def swarm_run_from_dir(path: Path) -> SwarmRun:
     missing = [i for i in range(problem.N + 1) if i not in traces]
     if missing:
         raise SpecError(f"no trace of agents {', '.join(map(str, missing))}: the report cannot be "
-                        "rebuilt", source=str(path))
+                        "rebuilt; give a finished run's directory", source=str(path))
     meta = traces[0]["meta"]
     start = StartMessage(int(meta["epoch_ns"]), int(meta["steps"]), float(meta["period_ns"]),
                          float(meta["window"]), int(meta["digest"], 16))
@@ -112,9 +112,11 @@ def load_report(path: Path) -> dict[str, Any]:
                         "'etswarm run' wrote", source=str(path))
     try:
         run = swarm_run_from_dir(path)
+    except SpecError:
+        raise
     except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
         raise SpecError(f"cannot read the run's plan or traces ({exc}); the run directory is "
-                        "damaged", source=str(path)) from None
+                        "damaged: give another one", source=str(path)) from None
     budget.refuse_unless_fits(simulate_costs(run.problem, bound=True, beta_max_steps=None,
                                              figure=False), source=str(path))
     return build_report(run)[0]

@@ -18,6 +18,7 @@ import os
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,7 +32,8 @@ from etswarm.protocol.theory.bound_io import bound_to_dict
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 
 from . import argtypes as at
-from .costs import run_costs
+from .costs import bound_costs, run_costs
+from .interrupt import in_child
 from .jsonout import dumps
 from .library import open_problem
 from .report import build_report, render_report, write_run_files
@@ -179,6 +181,10 @@ def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
             p.wait(timeout=5)
 
 
+def _now(compute: Callable[[], InterEventBound | None]) -> InterEventBound | None:
+    return compute()
+
+
 def check_run(opts: RunOptions, problem: Problem) -> None:
     """The options that depend on the scenario (``--remote`` ids), the run's length and what it
     costs (:mod:`.costs`), before anything starts."""
@@ -193,7 +199,8 @@ def check_run(opts: RunOptions, problem: Problem) -> None:
     local = problem.N + 1 - len(opts.config.remote)
     budget.refuse_unless_fits(run_costs(problem, bound=opts.bound,
                                         beta_max_steps=opts.beta_steps, local_agents=local,
-                                        steps_field=field), source=opts.scenario)
+                                        steps_field=field, check=not opts.force),
+                              source=opts.scenario)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -205,7 +212,12 @@ def run(args: argparse.Namespace) -> int:
                                          "observer.mu": opts.mu is not None})
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
-    bound = theorem3_bound(problem, beta_max_steps=opts.beta_steps) if opts.bound else None
+    # (in a child when it takes a while: Ctrl-C then acts at once, also inside LAPACK)
+    bound = None
+    if opts.bound:
+        heavy = sum(c.seconds for c in bound_costs(problem, opts.beta_steps)) > 0.5
+        bound = (in_child if heavy else _now)(
+            lambda: theorem3_bound(problem, beta_max_steps=opts.beta_steps))
     dashboards: list[subprocess.Popen[bytes]] = []
 
     async def view(monitor: SwarmMonitor) -> None:

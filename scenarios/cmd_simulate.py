@@ -29,7 +29,7 @@ from .argtypes import (
     figure_file,
     output_dir,
 )
-from .costs import simulate_costs
+from .costs import CHECK_WAY_OUT, simulate_costs, spectra_costs
 from .jsonout import dumps
 from .library import open_problem
 from .simulation import SimulationRun, run_simulation, simulation_report
@@ -97,8 +97,9 @@ def run(args: argparse.Namespace) -> int:
     opts = SimulateOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps)
     steps_field = "--steps" if opts.steps is not None else "run.steps"
-    budget.refuse_unless_fits(simulate_costs(problem, bound=False, beta_max_steps=None,
-                                             figure=False, steps_field=steps_field),
+    check = [] if opts.force else spectra_costs(problem, way_out=CHECK_WAY_OUT)
+    budget.refuse_unless_fits(check + simulate_costs(problem, bound=False, beta_max_steps=None,
+                                                     figure=False, steps_field=steps_field),
                               source=opts.scenario)
     forced = refuse_or_force(problem, force=opts.force, action="simulate",
                              source=opts.scenario,
@@ -162,4 +163,7 @@ def render_simulation(out: dict[str, Any]) -> RenderableType:
     fe = out["final_error"]
     lines.append(Text("final estimation error max_i ||eta_i - v|| = "
                       + (f"{fe:.3e}" if fe is not None else "not finite")))
+    if out.get("forced"):
+        lines.append(Text("forced (--force): " + "; ".join(out["forced_reasons"]),
+                          style="bold red"))
     return Group(*lines)

@@ -20,6 +20,7 @@ import json
 import os
 import sys
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ from etswarm.agents.monitor import SwarmMonitor, fetch_start, join_run
 from etswarm.agents.zenoh_config import LOOPBACK_ANY_PORT, make_config
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.keys import RUNNER, valid_run_id
+from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bound_io import bound_from_dict
 
 from . import argtypes as at
@@ -89,6 +91,11 @@ def check_run_dir(text: str) -> Path:
     if not (p / "plan.npz").is_file():
         raise SpecError("is not a run directory (no plan.npz); give the directory 'etswarm run' "
                         "wrote", source=text)
+    try:
+        Problem.load((p / "plan.npz").read_bytes())
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise SpecError(f"its plan.npz is unreadable ({exc}); the run directory is damaged: "
+                        "give another one", source=text) from None
     return p
 
 

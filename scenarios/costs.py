@@ -18,8 +18,16 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.sweep import grid_points
 from etswarm.protocol.theory.transient import default_scan_steps
 
-__all__ = ["block_sizes", "spectra_costs", "bound_costs", "analyze_costs", "sweep_costs",
-           "simulate_costs", "run_costs", "pairs_estimate"]
+__all__ = ["CHECK_WAY_OUT", "NO_WAY_OUT", "block_sizes", "spectra_costs", "bound_costs",
+           "analyze_costs", "sweep_costs", "simulate_costs", "run_costs", "pairs_estimate"]
+
+
+#: the way out of a Theorem 1 check (simulate, run) that will not fit
+CHECK_WAY_OUT = ("skip the check of Theorem 1 (--force: the report then says it was not "
+                 "checked)")
+#: when Theorem 1 itself is the work (analyze, plot)
+NO_WAY_OUT = (f"raise the budget to wait for it ({budget.TIME_ENV}=SECONDS, "
+              f"{budget.MEMORY_ENV}=SIZE); a sparse path for large swarms is planned")
 
 
 def block_sizes(problem: Problem) -> list[int]:
@@ -46,17 +54,22 @@ def pairs_estimate(problem: Problem) -> int:
     return int(cached.pairs.shape[0]) if cached is not None else problem.N * problem.n
 
 
-def bound_costs(problem: Problem, beta_max_steps: int | None, *, scan: bool = True
-                ) -> list[Cost]:
+def bound_costs(problem: Problem, beta_max_steps: int | None, *, scan: bool = True,
+                way_out: str | None = None) -> list[Cost]:
     """Theorem 3's bound: nothing for a periodic trigger, else the dense F, G and (``scan``:
-    F may be Schur) the beta scan."""
+    F may be Schur) the beta scan; ``way_out`` of the dense part (default ``--no-bound``)."""
     if problem.envelope is None:
         return []
     N, n = problem.N, problem.n
     k = beta_max_steps if beta_max_steps is not None else default_scan_steps(N * n)
-    out = [budget.dense_theory(N, n)]
+    out = [budget.dense_theory(N, n) if way_out is None else
+           budget.dense_theory(N, n, way_out=way_out)]
     if scan:
-        out.append(budget.beta_scan(N, n, k))
+        c = budget.beta_scan(N, n, k)
+        if way_out is not None:      # no --no-bound here: only the cap
+            c = dataclasses.replace(c, way_out="cap it with --beta-steps {fit} (beta is then a "
+                                                "lower bound)")
+        out.append(c)
     return out
 
 
@@ -72,8 +85,9 @@ def analyze_costs(problem: Problem, *, bound: bool, scaling: bool,
                   beta_max_steps: int | None = None) -> list[Cost]:
     """``etswarm analyze`` at one h: spectra (with and without D), the Fisher-Fuller D,
     Theorem 3, Corollary 2's listing."""
-    out = spectra_costs(problem, way_out="none yet for this many followers (a sparse path is "
-                                          "planned)") * 2
+    # the spectra of H (Theorem 1) and again for the listing of eig(H), and the same for DH
+    twice = scaling or not np.all(problem.d == 1.0)
+    out = spectra_costs(problem, way_out=NO_WAY_OUT) * (4 if twice else 2)
     if scaling and np.all(problem.d == 1.0):
         out.append(budget.fisher_fuller(problem.N))
     if bound:
@@ -109,11 +123,13 @@ def simulate_costs(problem: Problem, *, bound: bool, beta_max_steps: int | None,
 
 
 def run_costs(problem: Problem, *, bound: bool, beta_max_steps: int | None,
-              local_agents: int, steps_field: str = "run.steps") -> list[Cost]:
-    """``etswarm run``: the agent processes on this host, the traces, the reference
-    simulation and Theorem 3 of the report."""
+              local_agents: int, steps_field: str = "run.steps", check: bool = True
+              ) -> list[Cost]:
+    """``etswarm run``: Theorem 1's check (``check``), the agent processes on this host, the
+    traces, the reference simulation and Theorem 3 of the report."""
     traces = budget.traces(problem.N, problem.n, problem.steps)
-    out = [budget.swarm_processes(local_agents), dataclasses.replace(traces, field=steps_field)]
+    out = spectra_costs(problem, way_out=CHECK_WAY_OUT) if check else []
+    out += [budget.swarm_processes(local_agents), dataclasses.replace(traces, field=steps_field)]
     out += simulate_costs(problem, bound=bound, beta_max_steps=beta_max_steps, figure=True,
                           steps_field=steps_field)
     return out

@@ -23,8 +23,11 @@ import sys
 import traceback
 from collections.abc import Callable
 from types import FrameType
+from typing import TypeVar
 
-__all__ = ["run_supervised", "INTERRUPTED", "NO_FORK_ENV"]
+T = TypeVar("T")
+
+__all__ = ["run_supervised", "in_child", "INTERRUPTED", "NO_FORK_ENV"]
 
 #: the one line printed when a command is interrupted
 INTERRUPTED = "etswarm: interrupted"
@@ -95,3 +98,48 @@ def run_supervised(work: Callable[[], int]) -> int:
         print(f"etswarm: error: the computation was killed by {name}{hint}", file=sys.stderr)
         return 1
     return code
+
+
+def in_child(compute: Callable[[], T]) -> T:
+    """``compute()`` in a forked child, its result pickled back: a KeyboardInterrupt reaches this
+    process at once even while the child is inside LAPACK (the child is then killed). For
+    heavy, pure computations before anything with threads or sockets exists (the bound that
+    ``etswarm run`` computes before it starts the swarm)."""
+    import pickle
+
+    if not hasattr(os, "fork") or os.environ.get(NO_FORK_ENV):
+        return compute()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        code = 0
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                payload = pickle.dumps((True, compute()))
+            except BaseException as exc:  # handed to the parent, raised there
+                payload = pickle.dumps((False, exc))
+            with os.fdopen(w, "wb") as f:
+                f.write(payload)
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(w)
+    try:
+        with os.fdopen(r, "rb") as f:
+            data = f.read()
+        os.waitpid(pid, 0)
+    except BaseException:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+        raise
+    if not data:
+        raise RuntimeError("the computation's child process died without a result")
+    ok, value = pickle.loads(data)
+    if not ok:
+        raise value
+    return value  # type: ignore[no-any-return]

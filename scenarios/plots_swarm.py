@@ -11,6 +11,7 @@ sends :math:`N` messages at every :math:`t_k` (eq. (11): the ``periodic`` trigge
 
 from __future__ import annotations
 
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,13 +56,15 @@ def open_run(path: str | Path) -> SwarmRecord:
     rd = RunDirectory(p)
     try:
         problem = rd.load_problem()
-    except (OSError, ValueError, KeyError) as exc:
-        raise SpecError(f"cannot read the plan: {exc}", source=str(rd.plan)) from None
-    traces = rd.load_traces()
+        traces = rd.load_traces()
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise SpecError(f"cannot read the plan or the traces ({exc}); the run directory is "
+                        "damaged: give another one", source=str(rd.plan)) from None
     missing = [i for i in range(1, problem.N + 1) if i not in traces]
     if missing:
         raise SpecError(f"no readable trace for follower(s) {', '.join(map(str, missing))} "
-                        "(the run did not finish?)", source=str(rd.agents))
+                        "(the run did not finish?); give a finished run's directory",
+                        source=str(rd.agents))
     return SwarmRecord(p, problem, traces)
 
 

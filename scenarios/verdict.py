@@ -21,6 +21,7 @@ from etswarm.protocol.spectra import Spectra
 from etswarm.protocol.theory.sweep import grid_points, sweep_periods
 
 from .analysis import theorem1_gains
+from .costs import spectra_costs
 from .library import CLI_NAMES
 
 __all__ = ["Verdict", "RefusalError", "theorem1_verdict", "nearest_feasible_h", "refuse_or_force",
@@ -130,7 +131,7 @@ def _mu_message(v: Verdict) -> str:
     return (f"mu = {v.mu:.10g} is outside the feasible interval ({lo:.10g}, {hi:.10g}) at "
             f"h = {v.h:.10g} (rho(F(mu)) = {v.rho_at_mu:.6g} >= 1, Theorem 1: the error does "
             f"not converge); the optimal gain is mu* = {v.mu_optimal:.10g} (rho = "
-            f"{v.rho_optimal:.6g})")
+            f"{v.rho_optimal:.9g})")
 
 
 def refuse_or_force(problem: Problem, *, force: bool, action: str, source: str | None = None,
@@ -146,25 +147,31 @@ def refuse_or_force(problem: Problem, *, force: bool, action: str, source: str |
         return names.get(key, key) if overridden.get(key) else key
 
     lim = budget.Limits.of_machine() if limits is None else limits
-    check = budget.spectra(problem.N, [problem.N])
-    if force and (check.bytes > lim.memory_bytes or check.seconds > lim.seconds):
-        return [f"Theorem 1 not checked: {check.what} would need about "
-                f"{budget.fmt_bytes(check.bytes)} and {budget.fmt_seconds(check.seconds)}"]
+    check = spectra_costs(problem)
+    need, take = sum(c.bytes for c in check), sum(c.seconds for c in check)
+    if force and (need > lim.memory_bytes or take > lim.seconds):
+        return [f"Theorem 1 not checked: {check[0].what} would need about "
+                f"{budget.fmt_bytes(need)} and {budget.fmt_seconds(take)}"]
     v = theorem1_verdict(problem, search=not force, limits=lim)
     if v.ok:
         return []
+    def opt(key: str, value: str) -> str:
+        n = names.get(key, key)
+        return f"{n} {value}" if n.startswith("-") else f"{n}={value}"
+
     if not v.feasible:
         field, msg = name("observer.h"), _h_message(v)
-        fix = f"choose another h ({names.get('observer.h', 'h')} H)"
+        fix = f"choose another h ({opt('observer.h', 'H')})"
     else:
         field, msg = name("observer.mu"), _mu_message(v)
-        fix = (f"choose mu in the interval ({names.get('observer.mu', 'mu')} "
-               f"{v.mu_optimal:.6g})")
+        fix = f"choose mu in the interval ({opt('observer.mu', f'{v.mu_optimal:.6g}')})"
     details = v.reasons if not v.feasible else []
     if force:
         return [f"{field}: {msg}", *details]
-    raise RefusalError(f"{msg}; {fix}, or add --force to {action} anyway", details=details,
-                  field=field, source=source)
+    forcing = "add --force" if names.get("observer.h", "").startswith("-") else \
+        "pass force=True"
+    raise RefusalError(f"{msg}; {fix}, or {forcing} to {action} anyway", details=details,
+                       field=field, source=source)
 
 
 def forced_keys(reasons: list[str]) -> dict[str, object]:

@@ -441,3 +441,105 @@ def command_lines(command: str) -> list[tuple[list[str], str]]:
         out.append(([*base, "extra-argument"], "extra-argument"))
     out += SEMANTIC.get(command, [])
     return out
+
+
+# -- run directories (report, watch RUN_DIR, plot broadcasts|latency) -------------------------
+
+def _copy_run(run: Path, tmp: Path, name: str) -> Path:
+    import shutil
+
+    dst = tmp / name
+    shutil.copytree(run, dst)
+    return dst
+
+
+def _damage(name: str, damage: Callable[[Path], None]) -> Callable[[Path, Path], str]:
+    def make(run: Path, tmp: Path) -> str:
+        d = _copy_run(run, tmp, name)
+        damage(d)
+        return str(d)
+    return make
+
+
+def _write(rel: str, data: str | bytes) -> Callable[[Path], None]:
+    def do(d: Path) -> None:
+        p = d / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data if isinstance(data, bytes) else data.encode())
+    return do
+
+
+def _remove(*rels: str) -> Callable[[Path], None]:
+    def do(d: Path) -> None:
+        import shutil
+
+        for rel in rels:
+            p = d / rel
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+    return do
+
+
+def _both(*steps: Callable[[Path], None]) -> Callable[[Path], None]:
+    def do(d: Path) -> None:
+        for s in steps:
+            s(d)
+    return do
+
+
+def _mkdir(p: Path) -> Path:
+    p.mkdir(exist_ok=True)
+    return p
+
+
+def _file(p: Path) -> Path:
+    p.write_text("x")
+    return p
+
+
+_WRONG_TYPES = ('{"run": 3, "scenario": "x", "steps": 1, "h": 0.1, "agents": 5, '
+                '"broadcasts": [], "latency_us": null, "tick_jitter_us": 1, '
+                '"matches_reference": true, "first_difference": null, "gamma": null, '
+                '"beta": null, "s_star": null, "deadline_misses": 0, "final_error": 0.0, '
+                '"per_follower": 7, "error": "no"}')
+
+_NPZ_OTHER = (b"PK\x03\x04" + b"\x00" * 40)        # a zip header and nothing else
+#: name -> (make(run_dir, tmp) -> path, which commands, a fragment of the message)
+RUN_DIR_CASES: dict[str, tuple[Callable[[Path, Path], str], tuple[str, ...], str]] = {
+    "empty directory": (lambda run, tmp: str(_mkdir(tmp / "empty")), ("report", "watch",
+                                                                      "plot"), "plan.npz"),
+    "a file": (lambda run, tmp: str(_file(tmp / "f.txt")), ("report", "watch", "plot"),
+               "directory"),
+    "missing": (lambda run, tmp: str(tmp / "nothing"), ("report", "watch", "plot"),
+                "no such run directory"),
+    "garbage plan": (_damage("gplan", _both(_remove("report.json"), _write("plan.npz",
+                                                                           b"\x00garbage"))),
+                     ("report", "watch", "plot"), "plan"),
+    "truncated plan zip": (_damage("tplan", _both(_remove("report.json"),
+                                                  _write("plan.npz", _NPZ_OTHER))),
+                           ("report", "watch", "plot"), "plan"),
+    "report.json not JSON": (_damage("rj1", _write("report.json", "{not json")), ("report",),
+                             "report.json is unreadable"),
+    "report.json a list": (_damage("rj2", _write("report.json", "[1, 2, 3]")), ("report",),
+                           "not a report"),
+    "report.json empty object": (_damage("rj3", _write("report.json", "{}")), ("report",),
+                                 "it lacks"),
+    "report.json wrong types": (_damage("rj4", _write("report.json", _WRONG_TYPES)),
+                                ("report",), "not a report of this version"),
+    "no traces": (_damage("nt", _remove("report.json", "agents")), ("report", "plot"),
+                  "trace"),
+    "a garbage trace": (_damage("gt", _both(_remove("report.json"),
+                                            _write("agents/agent-1.npz", b"junk"))),
+                        ("report", "plot"), "trace"),
+    "a truncated trace zip": (_damage("zt", _both(_remove("report.json"),
+                                                  _write("agents/agent-2.npz", _NPZ_OTHER))),
+                              ("report", "plot"), "damaged"),
+}
+
+
+#: argv prefixes per command of the run-directory battery
+RUN_DIR_COMMANDS = {"report": [["report"], ["report", "--json"]],
+                    "watch": [["watch"], ["watch", "--json"]],
+                    "plot": [["plot", "broadcasts"], ["plot", "latency"]]}

@@ -48,8 +48,9 @@ def run_cli(argv: list[str]) -> tuple[int, str, str]:
             code = main(argv)
         except SystemExit as exc:  # must not happen: main returns
             code = -1000 - int(exc.code or 0)
+    quiet = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
     shown = "".join(f"{w.category.__name__}: {w.message}\n" for w in caught
-                    if not issubclass(w.category, DeprecationWarning))
+                    if not issubclass(w.category, quiet))     # what Python shows by default
     return code, out.getvalue(), err.getvalue() + shown
 
 
