@@ -9,7 +9,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-from battery_cases import DIR, FILE, RUN, SC
+from battery_lines import DIR, FILE, RUN, SC
 
 from etswarm.scenarios.cli import main
 

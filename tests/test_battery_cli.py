@@ -4,9 +4,13 @@ the option or argument as typed and a fix, with exit code 2 (cases: ``battery_ca
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
-from battery_cases import COMMANDS, command_lines
 from battery_kit import FIX_WORDS, Places, make_run_dir, one_line_error, run_cli
+from battery_lines import COMMANDS, command_lines
 
 CASES = [(cmd, argv, field) for cmd in COMMANDS for argv, field in command_lines(cmd)]
 
@@ -44,3 +48,28 @@ def test_no_abbreviation_is_read_as_another_option(argv: list[str]) -> None:
     args = parser.parse_args(argv[:-1])
     assert args.h == 0.5 if "--h" in argv else args.mu == 3.0
     assert args.multicast is False
+
+
+SUBPROCESS = [
+    (["run", "paper-example-3", "--h", "-0.5"], "--h"),
+    (["run", "paper-example-3", "--run-id", "a/b*"], "--run-id"),
+    (["run", "paper-example-3", "--listen", "garbage"], "--listen"),
+    (["run", "paper-example-3", "--lead", "-1"], "--lead"),
+    (["run", "paper-example-3", "--rt-priority", "500"], "--rt-priority"),
+    (["agent", "paper-example-3", "--id", "1", "--connect", "tcp/127.0.0.1:0"], "--connect"),
+    (["watch", "--run-id", "x", "--connect", "tcp/127.0.0.1:99999"], "--connect"),
+    (["analyze", "paper-example-3", "--sweep", "0.001:0.1:10000000"], "--sweep"),
+    (["simulate", "paper-example-3", "--steps", "1e12"], "--steps"),
+    (["plot", "map", "paper-example-3", "--h0", "nan"], "--h0"),
+    (["report", "/nonexistent/run"], "/nonexistent/run"),
+]
+
+
+@pytest.mark.parametrize(("argv", "field"), SUBPROCESS, ids=[" ".join(a) for a, _ in SUBPROCESS])
+def test_malformed_command_line_in_a_real_process(argv: list[str], field: str,
+                                                  tmp_path: Path) -> None:
+    """The console path (``python -m etswarm``: the forked worker of computing commands)."""
+    r = subprocess.run([sys.executable, "-m", "etswarm", *argv], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=60)
+    line = one_line_error(r.returncode, r.stderr)
+    assert field in line and r.stdout == ""

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from battery_cases import RUN_DIR_CASES, RUN_DIR_COMMANDS
 from battery_kit import FIX_WORDS, make_run_dir, one_line_error, run_cli
+from battery_lines import RUN_DIR_CASES, RUN_DIR_COMMANDS
 
 CASES = [(name, argv) for name, (_, cmds, _) in RUN_DIR_CASES.items() for c in cmds
          for argv in RUN_DIR_COMMANDS[c]]
