@@ -23,7 +23,7 @@ from typing import Any, NoReturn
 from etswarm.protocol.errors import SpecError
 
 __all__ = ["main", "entry", "COMMAND_MODULES", "Parser", "UsageError", "build_parser",
-           "SUPERVISED", "format_error"]
+           "SUPERVISED", "format_error", "zenoh_message"]
 
 #: subcommand modules, in the order ``etswarm --help`` lists them
 COMMAND_MODULES = [
@@ -148,6 +148,21 @@ def _dispatch(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("etswarm: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        zenoh = sys.modules.get("zenoh")   # Zenoh refused an endpoint (a port in use ...)
+        if zenoh is None or not isinstance(exc, zenoh.ZError):
+            raise
+        print(f"etswarm: error: {zenoh_message(exc)}", file=sys.stderr)
+        return 2
+
+
+def zenoh_message(exc: Exception) -> str:
+    """A Zenoh error in one line: its first sentence, without Rust source locations."""
+    text = " ".join(str(exc).split())
+    text = re.sub(r"\s*at /\S+\.rs:\d+\.?", "", text)
+    text = re.sub(r"\[([^\]]*)\]", r"(\1)", text).strip()
+    return (f"Zenoh: {text[:300]}; check --listen and --connect (a free port, an address of "
+            "this host, a reachable peer)")
 
 
 def main(argv: list[str] | None = None, *, supervise: bool = False) -> int:

@@ -73,3 +73,21 @@ def test_malformed_command_line_in_a_real_process(argv: list[str], field: str,
                        cwd=tmp_path, timeout=60)
     line = one_line_error(r.returncode, r.stderr)
     assert field in line and r.stdout == ""
+
+
+@pytest.mark.parametrize("argv", [["watch", "--run-id", "x", "--connect", "tcp/127.0.0.1:1",
+                                   "--json", "--timeout", "2"],
+                                  ["agent", "paper-example-3", "--id", "1", "--ready-timeout",
+                                   "2"]])
+def test_a_listen_port_in_use_is_one_line(argv: list[str], tmp_path: Path) -> None:
+    """Zenoh refuses the endpoint (the syntax was fine): one line, not its traceback."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        busy = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        r = subprocess.run([sys.executable, "-m", "etswarm", *argv, "--listen", busy],
+                           capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    line = one_line_error(r.returncode, r.stderr)
+    assert "Address already in use" in line and "--listen" in line
