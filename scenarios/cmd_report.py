@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -28,7 +29,8 @@ from etswarm.protocol.messages import StartMessage
 
 from .costs import simulate_costs
 from .jsonout import dumps
-from .report import build_report, render_report
+from .report import build_report
+from .report_render import render_report
 
 __all__ = ["add_parser", "run", "load_report", "swarm_run_from_dir", "compare_reports",
            "render_compare", "COMPARED", "REPORT_KEYS"]
@@ -81,8 +83,15 @@ def swarm_run_from_dir(path: Path) -> SwarmRun:
     d = RunDirectory(path)
     problem = d.load_problem()
     found = d.load_traces()
+    damaged = sorted(f"agents/{p.name}" for p in d.agents.glob("agent-*.npz")
+                     if (m := re.fullmatch(r"agent-(\d+)\.npz", p.name)) is not None
+                     and int(m.group(1)) not in found)
+    if damaged:
+        raise SpecError(f"{damaged[0]} is not a readable trace (damaged); remove it to rebuild "
+                        "the report without that agent's record", source=str(path))
     if not found:
-        raise SpecError("no agent trace in agents/: the run never started, nothing to report",
+        raise SpecError("no readable agent trace in agents/ (the run never started, or its "
+                        "traces are damaged): nothing to report; give another run directory",
                         source=str(path))
     meta = next(t["meta"] for _, t in sorted(found.items()))
     steps = int(meta["steps"])

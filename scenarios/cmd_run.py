@@ -42,7 +42,8 @@ from .fault_options import add_fault_arguments, fault_overrides
 from .interrupt import in_child
 from .jsonout import dumps
 from .library import open_problem
-from .report import build_report, render_report, write_run_files
+from .report import build_report, write_run_files
+from .report_render import render_report
 from .simulation import NO_BOUND
 from .verdict import forced_keys, refuse_or_force
 

@@ -79,7 +79,7 @@ def test_bound_and_measures_reported(swarm_run):
 def test_report_renders(swarm_run):
     from rich.console import Console
 
-    from etswarm.scenarios.report import render_report
+    from etswarm.scenarios.report_render import render_report
 
     report, _ = swarm_run
     console = Console(width=110, record=True, color_system=None)
