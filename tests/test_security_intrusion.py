@@ -227,7 +227,9 @@ def test_secure_the_forgeries_are_dropped(tmp_path, secure):
     assert w["insider_own_key"] == 10, w
     # ... but not agent 2's key nor ctl: nobody received those
     assert w["forged_eta"] == 0 and w["forged_stop"] == 0, w
-    assert w["ctl"] == 2, w              # the runner's start and its final stop
+    # the runner's final stop, and its start if the witness was in by then (it may have had to
+    # retry while the runner came up); no other control message
+    assert 1 <= w["ctl"] <= 2, w
     landed = o.landed_at_victims()
     assert landed == {"stranger": 0, "rogue": 0, "insider": 0, "invalid": 0}, landed
     assert foreign(o.run_dir, _in_neighbours()) == []
