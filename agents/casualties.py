@@ -17,10 +17,11 @@ from typing import Any
 
 from etswarm.protocol.problem import Problem
 
+from .bridge import Presence
 from .monitor import SwarmMonitor
 from .supervise import Launcher
 
-__all__ = ["Incident", "Casualties", "describe_exit"]
+__all__ = ["Incident", "Casualties", "describe_exit", "not_ready"]
 
 
 def describe_exit(rc: int | None) -> str:
@@ -33,6 +34,23 @@ def describe_exit(rc: int | None) -> str:
         except ValueError:
             return f"killed by signal {-rc}"
     return f"exited with code {rc}"
+
+
+def not_ready(problem: Problem, pres: Presence, want: set[int]) -> str:
+    """Who is missing at the ready deadline, and what the half-ready ones wait for."""
+    missing = sorted(int(i) for i in pres.missing("ready", want))
+    never = [i for i in missing if not pres.has("alive", i)]
+    half = [i for i in missing if pres.has("alive", i)]
+    parts = []
+    if never:
+        parts.append(f"never joined: {', '.join(map(str, never))}")
+    if half:
+        waits = []
+        for i in half:
+            peers = sorted(pres.missing("alive", problem.out_neighbours(i)))
+            waits.append(f"{i} (waits for {', '.join(map(str, peers))})" if peers else str(i))
+        parts.append(f"joined but not ready: {', '.join(waits)}")
+    return f"missing {', '.join(map(str, missing))} ({'; '.join(parts)})"
 
 
 @dataclass

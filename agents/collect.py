@@ -4,8 +4,9 @@ r"""Every agent's trace at the end of a run — also when some agents died or th
 (``sources``):
 
 * ``"reply"`` — the trace the live agent sent in answer to the runner's query;
-* ``"file"`` — the trace in the run directory: written by the agent itself on exit, at an
-  injected kill, or as its last periodic checkpoint (a process killed from outside);
+* ``"file"`` — the trace in the run directory: written by the agent itself on exit or at an
+  injected kill, or, for a process killed from outside, its journal (:mod:`.journal`, appended
+  every few seconds);
 * ``"wire"`` — nothing on disk: rebuilt from what the runner heard. For a follower its event
   broadcasts (steps, indices, send times; its estimates stay NaN), for the leader the exact
   :math:`v(t_k) = E^k v(0)` of the plan (the leader is deterministic).
@@ -16,6 +17,8 @@ on the wire, and are added to its file trace too (``meta["tx_from_wire"]`` count
 
 from __future__ import annotations
 
+import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +26,11 @@ import numpy as np
 
 from etswarm.protocol.problem import Problem
 
+from .journal import journal_path, read_journal
 from .monitor import EventRecord
-from .trace import Rows, TraceRecorder, load_trace
+from .trace import Rows, TraceRecorder, load_trace, npz_bytes
 
-__all__ = ["assemble_traces", "wire_trace", "steps_reached"]
+__all__ = ["assemble_traces", "wire_trace", "steps_reached", "trace_npz"]
 
 
 def wire_trace(problem: Problem, agent: int, steps: int, events: list[EventRecord],
@@ -72,6 +76,23 @@ def _add_wire_tx(tr: dict[str, Any], agent: int, events: list[EventRecord]) -> d
     return load_trace(rec.to_npz_bytes())
 
 
+def _from_disk(path: Path) -> dict[str, Any] | None:
+    """The trace at ``path`` or in its journal (:mod:`.journal`), whichever got further (the
+    file wins a tie: it is whole); ``None`` if neither is readable."""
+    best = None
+    for read in (load_trace, read_journal):
+        p = path if read is load_trace else journal_path(path)
+        if not p.is_file():
+            continue
+        try:
+            tr = read(p)
+        except (ValueError, KeyError, OSError, zipfile.BadZipFile):
+            continue
+        if best is None or steps_reached(tr) > steps_reached(best):
+            best = tr
+    return best
+
+
 def assemble_traces(problem: Problem, steps: int, replies: dict[int, bytes],
                     files: dict[int, Path], events: list[EventRecord],
                     meta: dict[str, Any]) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
@@ -86,11 +107,10 @@ def assemble_traces(problem: Problem, steps: int, replies: dict[int, bytes],
                 tr, sources[i] = load_trace(replies[i]), "reply"
             except (ValueError, KeyError, OSError):
                 tr = None
-        if tr is None and files.get(i) is not None and files[i].is_file():
-            try:
-                tr, sources[i] = load_trace(files[i]), "file"
-            except (ValueError, KeyError, OSError):
-                tr = None
+        if tr is None and files.get(i) is not None:
+            tr = _from_disk(files[i])
+            if tr is not None:
+                sources[i] = "file"
         if tr is None:
             tr, sources[i] = wire_trace(problem, i, steps, events, meta), "wire"
         elif i > 0 and sources[i] == "file":
@@ -107,3 +127,9 @@ def steps_reached(tr: dict[str, Any]) -> int:
     states = tr["v"] if tr["role"] == "leader" else tr["eta"]
     ok = np.flatnonzero(np.isfinite(states).all(axis=1))
     return int(ok[-1]) if ok.size else 0
+
+
+def trace_npz(tr: dict[str, Any]) -> bytes:
+    """A trace dict (as :func:`load_trace` gives it) as ``.npz`` bytes again."""
+    return npz_bytes({k: np.array(json.dumps(v)) if k == "meta" else np.asarray(v)
+                      for k, v in tr.items()})

@@ -32,6 +32,7 @@ reject counts by reason go into the trace's meta and, as a total, into the telem
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import socket
@@ -54,11 +55,12 @@ from .agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
 from .bridge import LoopBridge, Presence
 from .clock import Clock, StepSchedule
 from .control import ControlChannel, ControlKeyError, fetch_control_key, read_control_key_file
+from .journal import Journal, journal_path
 from .lifecycle import wait_first
 from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
 from .records import atomic_write
-from .rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader, write_checkpoint
-from .trace import TraceRecorder, npz_bytes
+from .rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
+from .trace import TraceRecorder
 from .transport import Query, Transport
 
 __all__ = ["AgentProcess", "run_agent_over", "PRE_ROLL", "TRACE_CHUNK"]
@@ -111,6 +113,7 @@ class AgentProcess:
         self.trace: TraceRecorder | None = None
         self.state = "joining"
         self.rejoined: RejoinPlan | None = None
+        self.journal: Journal | None = None
 
     # -- declarations ---------------------------------------------------------------------------
     def _k(self, kind: str, who: int | str | None = None) -> str:
@@ -268,16 +271,18 @@ class AgentProcess:
             await asyncio.sleep(self.opts.telemetry_period)
             if path is not None and period > 0 and self.clock.now_ns() - last > period * 1e9:
                 last = self.clock.now_ns()
-                await self._checkpoint(path)
+                self._checkpoint(path)
 
-    async def _checkpoint(self, path: Path) -> None:
-        """The trace so far (built here, between steps), written by a worker thread."""
+    def _checkpoint(self, path: Path) -> None:
+        """Append the trace's growth to its journal (:mod:`.journal`: raw bytes, on the loop,
+        a fraction of a millisecond; an agent killed from outside loses at most a period)."""
         assert self.trace is not None
         try:
-            arrays = self.trace.arrays()               # copies, on the loop: quick
-            await asyncio.to_thread(lambda: write_checkpoint(path, npz_bytes(arrays)))
+            if self.journal is None:
+                self.journal = Journal(journal_path(path), self.trace)
+            self.journal.flush()
         except OSError as exc:
-            log.warning("checkpoint to %s failed: %s", path, exc)
+            log.warning("checkpoint to %s failed: %s", journal_path(path), exc)
 
     async def _abort_watch(self) -> None:
         which = await wait_first(self._runner_gone(), self.ctl.stop)
@@ -335,6 +340,7 @@ class AgentProcess:
         data = checkpoint(self.trace, state)
         if self.opts.trace_out is not None:
             atomic_write(self.opts.trace_out, data)
+            self._drop_journal()
         log.warning("agent %d: %s", self.id, exc)
         if self.opts.on_kill is not None:
             self.opts.on_kill()
@@ -374,6 +380,15 @@ class AgentProcess:
                 atomic_write(self.opts.trace_out, self.trace.to_npz_bytes())
             except OSError as exc:
                 log.error("cannot write the trace to %s: %s", self.opts.trace_out, exc)
+                return
+        self._drop_journal()
+
+    def _drop_journal(self) -> None:
+        """The whole trace is written: its journal is not needed any more."""
+        if self.journal is not None:
+            with contextlib.suppress(OSError):
+                self.journal.close(remove=True)
+            self.journal = None
 
 
 def _only_aborted(exc: BaseException) -> AbortedError | AgentKilledError:

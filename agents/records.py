@@ -39,7 +39,7 @@ __all__ = ["RunDirectory", "RunDirectoryError", "atomic_write", "make_run_id", "
 #: the files of a run directory (besides agents/agent-<i>.npz and .log)
 RUN_FILES = ("scenario.toml", "plan.npz", "report.json", "report.png", "events.csv", "error.csv",
              "wire.csv", "telemetry.csv", "faults.csv")
-_AGENT_FILE = re.compile(r"(\.)?agent-\d+\.(npz|log)(\.\d+\.(tmp|ckpt))?")
+_AGENT_FILE = re.compile(r"(\.)?agent-\d+\.(npz|log)(\.journal|\.\d+\.(tmp|ckpt))?")
 
 
 class RunDirectoryError(ValueError):

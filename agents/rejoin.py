@@ -2,9 +2,9 @@ r"""An agent's records across its death: checkpoints, and the rejoin of a restar
 
 * :func:`checkpoint` — the trace as ``.npz`` bytes with the agent's whole state at this step
   (``ckpt_*``: :meth:`~etswarm.protocol.observer.FollowerObserver.snapshot`, or the leader's
-  :math:`v`), written atomically to ``--trace-out`` every few seconds while the agent runs
-  (:func:`write_checkpoint`: an agent killed from outside loses at most that much) and, at an
-  injected kill, just before the process dies (it loses nothing).
+  :math:`v`), written atomically to ``--trace-out`` at an injected kill, just before the process
+  dies (it loses nothing). While it runs, an agent appends its trace's growth to a journal every
+  few seconds (:mod:`.journal`): one killed from outside loses at most that much.
 * :func:`rejoin_plan` — a restarted agent (``etswarm agent --rejoin``, spawned by the runner
   when the scenario's kill has a ``restart``) resumes from that checkpoint: it takes the run's
   start from the runner's ``start`` queryable, asks every in-neighbour for its predictor
@@ -37,7 +37,7 @@ from .monitor import fetch_start
 from .trace import TraceRecorder, load_trace
 from .transport import Transport
 
-__all__ = ["checkpoint", "write_checkpoint", "RejoinPlan", "rejoin_plan", "restore_leader",
+__all__ = ["checkpoint", "RejoinPlan", "rejoin_plan", "restore_leader",
            "REJOIN_MARGIN"]
 
 #: a late restarted agent rejoins this many steps after the step it came up at
@@ -52,14 +52,6 @@ def checkpoint(trace: TraceRecorder, state: FollowerObserver | LeaderGenerator |
     elif isinstance(state, LeaderGenerator):
         trace.extra.update({"ckpt_k": np.array(state.k), "ckpt_v": state.v.copy()})
     return trace.to_npz_bytes()
-
-
-def write_checkpoint(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a rename (atomic for readers and for a crash of this
-    process; no fsync: a checkpoint guards against a dying process, not a dying machine)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.ckpt")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 @dataclass

@@ -45,9 +45,9 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.rejects import RejectCounts
 
 from .bridge import LoopBridge
-from .casualties import Casualties
+from .casualties import Casualties, describe_exit, not_ready
 from .clock import Clock
-from .collect import assemble_traces
+from .collect import assemble_traces, trace_npz
 from .control import key_reply
 from .lifecycle import wait_first
 from .monitor import SwarmMonitor, query_candidates, status_of, trace_of
@@ -96,6 +96,7 @@ class RunConfig:
     rt_priority: int | None = None       # agents under SCHED_FIFO (root / CAP_SYS_NICE)
     topology: str = "auto"               # mesh (peers), star (router + clients), auto
     overwrite: bool = False              # replace an earlier run in ``out``
+    checkpoint_period: float = 2.0       # agents checkpoint their traces this often (0: never)
     secure: str | None = None            # "mtls" | "usrpwd": credentials + access rules
     rendezvous: str | None = None        # join this endpoint (e.g. a shared router) instead
     python: str = sys.executable
@@ -200,25 +201,13 @@ class Runner:
             dead = self.launcher.exited()
             if dead:
                 i, rc = sorted(dead.items())[0]
-                raise SwarmError(f"agent {i} exited with code {rc} before it was ready: "
-                                 f"{self.launcher.last_log_line(i)}")
+                raise SwarmError(f"agent {i} {describe_exit(rc)} before it was ready"
+                                 + (f": {line}" if (line := self.launcher.last_log_line(i))
+                                    else ""))
             now = self._now()
             if now >= deadline:
-                missing = sorted(int(i) for i in pres.missing("ready", want))
-                never = [i for i in missing if not pres.has("alive", i)]
-                half = [i for i in missing if pres.has("alive", i)]
-                parts = []
-                if never:
-                    parts.append(f"never joined: {', '.join(map(str, never))}")
-                if half:
-                    waits = []
-                    for i in half:
-                        peers = sorted(pres.missing("alive", self.problem.out_neighbours(i)))
-                        waits.append(f"{i} (waits for {', '.join(map(str, peers))})" if peers
-                                     else str(i))
-                    parts.append(f"joined but not ready: {', '.join(waits)}")
                 raise SwarmError(f"agents not ready after {self.cfg.ready_timeout:g} s — "
-                                 f"missing {', '.join(map(str, missing))} ({'; '.join(parts)})")
+                                 + not_ready(self.problem, pres, want))
             watch.changed.clear()
             self._emit("starting", watch)
             with contextlib.suppress(TimeoutError):
@@ -384,6 +373,9 @@ class Runner:
         for i, data in sorted(replies.items()):
             if sources.get(i) == "reply":
                 self.dir.write_trace(i, data)  # atomic: a local agent rewrites it on exit too
+        for i, tr in traces.items():       # a dead agent's record, from its journal or the wire
+            if tr["meta"].get("rebuilt_from") in ("journal", "wire"):
+                self.dir.write_trace(i, trace_npz(tr))
         self.dir.write_telemetry(watch.telemetry_log)
         wire: list[WireRow] = [("eta", e.sender, e.step, e.index, e.size, e.send_ns,
                                 e.recv_ns) for e in watch.events]

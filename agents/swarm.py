@@ -66,6 +66,8 @@ def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int, endp
             "--trace-out", str(run_dir.trace(i)), "--start-timeout", str(cfg.ready_timeout + 30)]
     if rejoin:
         argv.append("--rejoin")
+    if cfg.checkpoint_period != 2.0:
+        argv += ["--checkpoint-period", repr(cfg.checkpoint_period)]
     if star:
         argv += ["--mode", "client"]
     if cfg.lowlatency:

@@ -84,6 +84,10 @@ class Rows:
         """The rows so far, (len, cols), a copy."""
         return self._a[:self._n].copy()
 
+    def array_from(self, start: int) -> np.ndarray:
+        """Rows ``start ..`` (a view: use it at once)."""
+        return self._a[start:self._n]
+
     @classmethod
     def of(cls, columns: list[np.ndarray]) -> Rows:
         rows = cls(len(columns), max(64, len(columns[0]) if columns else 0))
@@ -131,10 +135,14 @@ class TraceRecorder:
         """Messages refused, all reasons together (the meta's ``invalid``)."""
         return self.rejects.total()
 
+    def meta_now(self) -> dict[str, Any]:
+        """``meta`` with the counters as they are now (``completed``, ``steps_done``, ...)."""
+        return {**self.meta, "completed": self.completed, "steps_done": self.steps_done,
+                "invalid": self.invalid, "rejects": self.rejects.as_dict()}
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything as arrays (copies: a worker thread may write them while the agent runs)."""
-        meta = {**self.meta, "completed": self.completed, "steps_done": self.steps_done,
-                "invalid": self.invalid, "rejects": self.rejects.as_dict()}
+        meta = self.meta_now()
         tx = self.tx.array()
         out: dict[str, np.ndarray] = {
             "format": np.array(TRACE_FORMAT), "agent": np.array(self.agent),

@@ -69,14 +69,14 @@ def _run(out: Path, *extra: str) -> subprocess.Popen[str]:
 
 
 def _pid_of(out: Path, i: int, timeout: float = 60.0) -> int:
-    from etswarm.agents.trace import load_trace
+    from etswarm.agents.journal import read_journal
 
-    path = out / "agents" / f"agent-{i}.npz"
+    path = out / "agents" / f"agent-{i}.npz.journal"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if path.is_file():
             try:
-                return int(load_trace(path)["meta"]["pid"])
+                return int(read_journal(path)["meta"]["pid"])
             except (OSError, ValueError, KeyError):
                 pass
         time.sleep(0.05)

@@ -89,10 +89,14 @@ def swarm_run_from_dir(path: Path) -> SwarmRun:
     if damaged:
         raise SpecError(f"{damaged[0]} is not a readable trace (damaged); remove it to rebuild "
                         "the report without that agent's record", source=str(path))
-    if not found:
+    if not found and not list(d.agents.glob("agent-*.npz.journal")):
         raise SpecError("no readable agent trace in agents/ (the run never started, or its "
                         "traces are damaged): nothing to report; give another run directory",
                         source=str(path))
+    if not found:       # journals only (every process killed from outside)
+        found = {i: t for i, t in assemble_traces(
+            problem, problem.steps, {}, {i: d.trace(i) for i in range(problem.N + 1)}, [],
+            {})[0].items() if t["meta"].get("rebuilt_from") == "journal"}
     meta = next(t["meta"] for _, t in sorted(found.items()))
     steps = int(meta["steps"])
     start = StartMessage(int(meta["epoch_ns"]), steps, float(meta["period_ns"]),

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from swarmkit import ROOT, alive
 
+from etswarm.agents.journal import read_journal
 from etswarm.agents.trace import load_trace
 
 CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -30,13 +31,13 @@ def _run(out: Path, *extra: str) -> subprocess.Popen[str]:
 
 def _agent_pid(out: Path, i: int, runner: subprocess.Popen[str], timeout: float = 60.0) -> int:
     """Agent ``i``'s PID, from its first checkpoint (bounded wait: some steps were made)."""
-    path = out / "agents" / f"agent-{i}.npz"
+    path = out / "agents" / f"agent-{i}.npz.journal"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert runner.poll() is None, runner.communicate()[1][-2000:]
         if path.is_file():
             try:
-                return int(load_trace(path)["meta"]["pid"])
+                return int(read_journal(path)["meta"]["pid"])
             except (OSError, ValueError, KeyError):
                 pass        # being replaced right now: try again
         time.sleep(0.05)

@@ -37,9 +37,9 @@ def _wait_running(runner, out, n_agents=5, timeout=60.0):
 
 
 def _wait_checkpoints(out, n_agents=5, timeout=30.0):
-    """Bounded wait until every agent has written a checkpoint of its trace."""
+    """Bounded wait until every agent has journalled its trace once (agents/journal.py)."""
     deadline = time.monotonic() + timeout
-    paths = [out / "agents" / f"agent-{i}.npz" for i in range(n_agents)]
+    paths = [out / "agents" / f"agent-{i}.npz.journal" for i in range(n_agents)]
     while time.monotonic() < deadline and not all(p.is_file() for p in paths):
         time.sleep(0.05)
     assert all(p.is_file() for p in paths), "no checkpoint within 30 s"
