@@ -17,7 +17,9 @@ agent id, role, steps and dimension.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import os
 import struct
 from pathlib import Path
@@ -25,11 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from .records import atomic_write
 from .trace import TRACE_FORMAT, TraceRecorder
 
-__all__ = ["Journal", "read_journal", "journal_path"]
+__all__ = ["Journal", "TraceFile", "read_journal", "journal_path"]
 
 _REC = struct.Struct("<4sqq")
+log = logging.getLogger("etswarm.agent")
 
 
 def journal_path(trace_path: Path) -> Path:
@@ -78,6 +82,41 @@ class Journal:
         os.close(self._fd)
         if remove:
             self.path.unlink(missing_ok=True)
+
+
+class TraceFile:
+    """An agent's trace on disk at ``path`` (``--trace-out``; ``None``: none): its journal
+    while it runs (:meth:`checkpoint`), then the whole ``.npz`` written atomically
+    (:meth:`write`), after which the journal goes."""
+
+    def __init__(self, path: Path | None):
+        self.path = path
+        self.journal: Journal | None = None
+
+    def checkpoint(self, trace: TraceRecorder) -> None:
+        """Append the trace's growth to its journal (a fraction of a millisecond)."""
+        if self.path is None:
+            return
+        try:
+            if self.journal is None:
+                self.journal = Journal(journal_path(self.path), trace)
+            self.journal.flush()
+        except OSError as exc:
+            log.warning("checkpoint to %s failed: %s", journal_path(self.path), exc)
+
+    def write(self, data: bytes) -> None:
+        """The whole trace (``.npz`` bytes), atomically; then the journal is not needed."""
+        if self.path is None:
+            return
+        try:
+            atomic_write(self.path, data)
+        except OSError as exc:
+            log.error("cannot write the trace to %s: %s", self.path, exc)
+            return
+        if self.journal is not None:
+            with contextlib.suppress(OSError):
+                self.journal.close(remove=True)
+            self.journal = None
 
 
 def read_journal(path: Path) -> dict[str, Any]:

@@ -32,12 +32,10 @@ reject counts by reason go into the trace's meta and, as a total, into the telem
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import os
 import socket
 import time
-from pathlib import Path
 
 from etswarm.protocol.inbound import InboundFilter
 from etswarm.protocol.keys import RUNNER, key
@@ -55,10 +53,9 @@ from .agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
 from .bridge import LoopBridge, Presence
 from .clock import Clock, StepSchedule
 from .control import ControlChannel, ControlKeyError, fetch_control_key, read_control_key_file
-from .journal import Journal, journal_path
+from .journal import TraceFile
 from .lifecycle import wait_first
 from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
-from .records import atomic_write
 from .rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
 from .trace import TraceRecorder
 from .transport import Query, Transport
@@ -113,7 +110,7 @@ class AgentProcess:
         self.trace: TraceRecorder | None = None
         self.state = "joining"
         self.rejoined: RejoinPlan | None = None
-        self.journal: Journal | None = None
+        self.trace_file = TraceFile(opts.trace_out)
 
     # -- declarations ---------------------------------------------------------------------------
     def _k(self, kind: str, who: int | str | None = None) -> str:
@@ -270,19 +267,9 @@ class AgentProcess:
             self.send_telemetry()
             await asyncio.sleep(self.opts.telemetry_period)
             if path is not None and period > 0 and self.clock.now_ns() - last > period * 1e9:
-                last = self.clock.now_ns()
-                self._checkpoint(path)
-
-    def _checkpoint(self, path: Path) -> None:
-        """Append the trace's growth to its journal (:mod:`.journal`: raw bytes, on the loop,
-        a fraction of a millisecond; an agent killed from outside loses at most a period)."""
-        assert self.trace is not None
-        try:
-            if self.journal is None:
-                self.journal = Journal(journal_path(path), self.trace)
-            self.journal.flush()
-        except OSError as exc:
-            log.warning("checkpoint to %s failed: %s", journal_path(path), exc)
+                last = self.clock.now_ns()     # its journal (agents.journal): raw bytes, fast
+                assert self.trace is not None
+                self.trace_file.checkpoint(self.trace)
 
     async def _abort_watch(self) -> None:
         which = await wait_first(self._runner_gone(), self.ctl.stop)
@@ -337,10 +324,7 @@ class AgentProcess:
         lives = self.trace.meta.setdefault("incarnations", [{"from": 0, "to": None}])
         lives[-1]["to"] = exc.step
         state = self.agent.obs if isinstance(self.agent, FollowerAgent) else self.agent.gen
-        data = checkpoint(self.trace, state)
-        if self.opts.trace_out is not None:
-            atomic_write(self.opts.trace_out, data)
-            self._drop_journal()
+        self.trace_file.write(checkpoint(self.trace, state))
         log.warning("agent %d: %s", self.id, exc)
         if self.opts.on_kill is not None:
             self.opts.on_kill()
@@ -375,20 +359,7 @@ class AgentProcess:
         if self.trace is None:
             return
         self.trace.meta["cpu_s"] = time.process_time()
-        if self.opts.trace_out is not None:
-            try:
-                atomic_write(self.opts.trace_out, self.trace.to_npz_bytes())
-            except OSError as exc:
-                log.error("cannot write the trace to %s: %s", self.opts.trace_out, exc)
-                return
-        self._drop_journal()
-
-    def _drop_journal(self) -> None:
-        """The whole trace is written: its journal is not needed any more."""
-        if self.journal is not None:
-            with contextlib.suppress(OSError):
-                self.journal.close(remove=True)
-            self.journal = None
+        self.trace_file.write(self.trace.to_npz_bytes())
 
 
 def _only_aborted(exc: BaseException) -> AbortedError | AgentKilledError:
