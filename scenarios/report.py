@@ -87,10 +87,13 @@ def close(a: np.ndarray, b: np.ndarray, scale: np.ndarray | float = 0.0) -> np.n
         return np.abs(a - b) <= RTOL * mag + ATOL
 
 
-def reference_for(run: SwarmRun) -> tuple[SimulationResult, str]:
-    """The reference simulation of ``run`` and which simulator made it (module docstring);
-    for a divergent run (forced), up to the last step whose state is finite."""
+def reference_for(run: SwarmRun, steps: int | None = None) -> tuple[SimulationResult, str]:
+    """The reference simulation of ``run`` (over its first ``steps``: a partial run's) and which
+    simulator made it (module docstring); for a divergent run (forced), up to the last step
+    whose state is finite."""
     p = reference_problem(run)
+    if steps is not None and steps < p.steps:
+        p = p.with_steps(steps)
     sim = simulate_agents if p.faults or p.N * p.steps <= PER_AGENT_BUDGET else simulate
     kind = "per-agent" if sim is simulate_agents else "vectorised"
     try:
@@ -229,10 +232,11 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     bound = checked.bound
     report = simulation_report(checked)
     kind = "given"
+    upto = compared_steps(run)
     if reference is None:
-        reference, kind = reference_for(run)
+        reference, kind = reference_for(run, upto)
     ref = reference
-    upto = min(compared_steps(run), ref.steps)
+    upto = min(upto, ref.steps)
     matches, first, d_eta = reference_check(run, ref, upto)
 
     for row, ev in zip(report["per_follower"], res.event_steps, strict=True):

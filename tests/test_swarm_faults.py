@@ -92,8 +92,9 @@ def test_killed_and_frozen_followers_are_noticed_and_the_rest_carries_on(tmp_pat
 
 def test_a_restarted_follower_rejoins_and_the_run_matches_the_reference(tmp_path):
     out = tmp_path / "run"
-    # 2 ms per step: the replacement process has 4 s (2000 steps) to come up
-    runner = _run(out, "--steps", "5000", "--time-scale", "2", "--kill", "2@1000:3000",
+    # 3 ms per step: the replacement process has 6 s (2000 steps) to come up, and its start-up
+    # (about a second of CPU on 2 cores) delays fewer messages
+    runner = _run(out, "--steps", "4000", "--time-scale", "3", "--kill", "2@1000:3000",
                   "--drop", "0.2", "--keepalive", "300")
     rc, stdout, stderr = _finish(runner)
     report = json.loads(stdout)
