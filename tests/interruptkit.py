@@ -56,11 +56,18 @@ def interrupt(argv: list[str], *, cwd: Path, timeout: float = 60.0, busy: float 
         if not workers:
             raise AssertionError(f"no worker appeared: exit {p.poll()}, "
                                  f"{p.stderr.read() if p.stderr and p.poll() is not None else ''}")
-        busy_pid = workers[0] if workers != [p.pid] else p.pid
-        while cpu_seconds(busy_pid) < busy and p.poll() is None \
-                and time.monotonic() < deadline:
+        # the worker is the child that computes: a short-lived helper child (an import may run
+        # one, such as ldconfig) must not be mistaken for it, so the children are read again
+        # on every poll and the busiest one counts
+        while p.poll() is None and time.monotonic() < deadline:
+            if workers != [p.pid]:
+                workers = list(dict.fromkeys([*workers, *_children(p.pid)]))
+            if max(cpu_seconds(w) for w in workers) >= busy:
+                break
             time.sleep(0.05)
-        assert p.poll() is None, "the command ended before it was interrupted"
+        if p.poll() is not None:
+            raise AssertionError(f"the command ended (exit {p.returncode}) before it was "
+                                 f"interrupted: {p.stderr.read() if p.stderr else ''}")
         t0 = time.monotonic()
         p.send_signal(signal.SIGINT)
         code = p.wait(timeout=10)
