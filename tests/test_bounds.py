@@ -67,8 +67,11 @@ def test_s_solves_its_equation(bound):
     np.testing.assert_allclose(bound.chi3(k), chi3_direct(bound, k), rtol=1e-11)
     lhs, rhs = lhs_rhs(bound, s, chi3_direct(bound, k))
     np.testing.assert_allclose(lhs / rhs, 1.0, rtol=0, atol=1e-12)
-    # the theorem's bracket: 0 < s <= sigma_m / (h (chi1 + chi3))
-    assert np.all(s <= bound.sigma_m / (bound.h * (bound.chi1 + bound.chi3(k))) * (1 + 1e-14))
+    # the theorem's bracket: 0 < s <= sigma_m / (h (chi1 + chi3)); the solve works in u = ln s
+    # to 1e-15 max(1, |u|), so at s ~ 1e-194 (|u| ~ 446) s itself is good to ~4e-13 relative
+    top = bound.sigma_m / (bound.h * (bound.chi1 + bound.chi3(k)))
+    u = np.log(s)
+    assert np.all(u <= np.log(top) + 4e-15 * np.maximum(1.0, np.abs(u)))
 
 
 def test_skew_flag_auto(bound):

@@ -75,7 +75,8 @@ def test_example3_beta_disagrees_with_paper(tc3):
                                                                                       abs=5e-5)
     # F is defective (H has a Jordan block at 3) but not at a dominant eigenvalue; the
     # dominant-part bound certifies the scan: upper == value.
-    assert tc3.upper == pytest.approx(tc3.value, rel=1e-12)
+    # upper (from eigenvectors) and the scan's value agree to the BLAS kernels' rounding
+    assert tc3.upper == pytest.approx(tc3.value, rel=1e-10)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -127,7 +128,8 @@ def test_beta_matches_brute_force_scan(kind, seed):
     else:
         ref = brute_beta(F, tc.gamma, 4000)
     assert tc.value == pytest.approx(ref, rel=1e-10)
-    assert tc.upper is not None and ref <= tc.upper * (1 + 1e-12)
+    # the scan divides by the computed gamma: k steps add ~k eps to ||(F/gamma)^k||
+    assert tc.upper is not None and ref <= tc.upper * (1 + 1e-10)
     if kind == "normal":
         assert tc.value == pytest.approx(1.0, abs=1e-11)
         assert tc.upper == pytest.approx(1.0, abs=1e-9)

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import schur, solve_sylvester
+from scipy.linalg import schur, solve_sylvester, svd
 
 from ..errors import SpecError
 from ..validate import as_matrix
@@ -129,6 +129,17 @@ def _growth_defect(T11: np.ndarray) -> tuple[bool, str]:
         return True, (f"||A_dom^k|| grows without bound (||A_dom^(2^{len(g_arr) - 1})|| = "
                       f"{last:.3g} vs {early:.3g} earlier): numerically defective")
     return False, ""
+
+
+def _spectral_norms(stack: np.ndarray) -> np.ndarray:
+    """``||M||_2`` of each (finite) matrix of ``stack``: LAPACK's divide-and-conquer SVD,
+    batched; where it does not converge, each matrix again with the QR-iteration SVD
+    (``gesvd``)."""
+    try:
+        return np.linalg.norm(stack, ord=2, axis=(1, 2))
+    except np.linalg.LinAlgError:
+        return np.array([float(svd(M, compute_uv=False, lapack_driver="gesvd")[0])
+                         for M in stack])
 
 
 def _power_table(A: np.ndarray, B: int) -> np.ndarray:
@@ -283,8 +294,18 @@ def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int 
     value, k, k_arg = 1.0, 0, 0
     tail = nIP
     while True:
-        stack = cur @ pows                                   # A^(k+1) .. A^(k+batch)
-        norms = np.linalg.norm(stack, ord=2, axis=(1, 2))
+        with np.errstate(over="ignore", invalid="ignore"):
+            stack = cur @ pows                               # A^(k+1) .. A^(k+batch)
+        if not np.all(np.isfinite(stack)):
+            # ||A^k|| beyond the floating-point range: the dominant eigenvalue is defective
+            # though its computed copies split beyond the cluster tolerance (a Jordan block of
+            # size m splits by ~eps^(1/m)), or gamma underestimates rho(F)
+            return TransientConstant(
+                math.inf, gamma, f"{how_gamma}; ||F^k||/gamma^k overflows by k = {k + batch} "
+                "(a defective dominant eigenvalue whose computed copies split apart, or an "
+                "ill-conditioned gamma): unbounded at working precision, beta = inf",
+                k + batch, True, None)
+        norms = _spectral_norms(stack)
         j = int(np.argmax(norms))
         if norms[j] > value * (1.0 + 1e-12):
             k_arg = k + j + 1
