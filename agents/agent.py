@@ -46,6 +46,7 @@ from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 from etswarm.protocol.rejects import MAX_MAGNITUDE, RejectCounts
 
 from .clock import Clock, StepSchedule
+from .steps import StepLoop
 from .trace import TraceRecorder
 
 __all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED",
@@ -128,9 +129,23 @@ class _Agent:
         self.done = False
         self.min_inter = 0     # smallest inter-event step so far (0: none)
         self.latencies: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._schedule: StepSchedule | None = None
+        self._end = 0
 
-    def _tick(self, k: int, schedule: StepSchedule, woke: int) -> None:
-        self.trace.tick_late_ns[k] = max(0, woke - schedule.tick(k))
+    def _tick(self, k: int, woke: int) -> None:
+        assert self._schedule is not None
+        self.trace.tick_late_ns[k] = max(0, woke - self._schedule.tick(k))
+
+    async def run(self, schedule: StepSchedule, steps: int) -> None:
+        """Every step to ``steps`` on ``schedule``, alone on its own
+        :class:`~etswarm.agents.steps.StepLoop` (a process steps its agents on one loop:
+        :meth:`AgentProcess.run_steps <etswarm.agents.process.AgentProcess.run_steps>`)."""
+        await StepLoop(self.clock).run(self, schedule, steps)
+
+    def complete(self) -> None:
+        """The last step is done."""
+        self.trace.steps_done = self.step
+        self.trace.completed = True
 
     def _check_kill(self, k: int) -> None:
         if self.kill is not None and k == self.kill.step:
@@ -173,24 +188,31 @@ class LeaderAgent(_Agent):
                  trace: TraceRecorder, kill: AgentKill | None = None):
         super().__init__(0, publish=publish, clock=clock, trace=trace, kill=kill)
         self.gen = generator
-        self.step = generator.k
+        self.step = self.first_step = generator.k
         trace.states[generator.k] = generator.v
 
-    async def run(self, schedule: StepSchedule, steps: int) -> None:
-        for k in range(self.gen.k, steps):
-            woke = await self.clock.wait_until(schedule.tick(k))
-            self._check_kill(k)
-            self._tick(k, schedule, woke)
-            sample = self.gen.sample()
-            if np.all(np.abs(sample.eta) <= MAX_MAGNITUDE):   # an unstable S over a long run
-                self._send(VectorMessage.from_broadcast(sample))
-            elif "diverged_at_step" not in self.trace.meta:
-                self.trace.meta["diverged_at_step"] = k
-            self.gen.advance()
-            self.trace.states[k + 1] = self.gen.v
-            self.step = self.trace.steps_done = k + 1
-        self.trace.steps_done = self.step
-        self.trace.completed = True
+    needs_deadline = False
+
+    def begin(self, schedule: StepSchedule, steps: int) -> None:
+        self._schedule, self._end = schedule, steps
+
+    def at_tick(self, k: int, woke_ns: int) -> None:
+        """Step ``k`` (all of it, at :math:`t_k`): publish :math:`v(t_k)`, advance."""
+        if k >= self._end:
+            return
+        self._check_kill(k)
+        self._tick(k, woke_ns)
+        sample = self.gen.sample()
+        if np.all(np.abs(sample.eta) <= MAX_MAGNITUDE):   # an unstable S over a long run
+            self._send(VectorMessage.from_broadcast(sample))
+        elif "diverged_at_step" not in self.trace.meta:
+            self.trace.meta["diverged_at_step"] = k
+        self.gen.advance()
+        self.trace.states[k + 1] = self.gen.v
+        self.step = self.trace.steps_done = k + 1
+
+    def at_deadline(self, k: int) -> None:
+        pass
 
 
 class FollowerAgent(_Agent):
@@ -250,32 +272,38 @@ class FollowerAgent(_Agent):
             if send_ns:
                 self.latencies.append(recv_ns - send_ns)
 
-    async def run(self, schedule: StepSchedule, steps: int) -> None:
-        obs = self.obs
+    needs_deadline = True
+
+    def begin(self, schedule: StepSchedule, steps: int) -> None:
+        self._schedule, self._end = schedule, steps
         self.inbound.steps = steps   # from now on a step beyond K is refused
-        for k in range(obs.k, steps + 1):
-            woke = await self.clock.wait_until(schedule.tick(k))
-            self._check_kill(k)
-            self._tick(k, schedule, woke)
-            b = obs.decide()
-            if b is not None:
-                if np.all(np.abs(b.eta) <= MAX_MAGNITUDE):   # also False for NaN / inf
-                    self._send(VectorMessage.from_broadcast(b), forced=b.forced)
-                elif "diverged_at_step" not in self.trace.meta:
-                    # a divergent run (a pathological h or mu, forced): nothing valid to send
-                    self.trace.meta["diverged_at_step"] = k
-                    log.warning("follower %d: its estimate is beyond %g at step %d; it sends "
-                                "nothing more", self.id, MAX_MAGNITUDE, k)
-            if k == steps:  # decisions at t_0..t_K, updates up to t_K (as protocol.simulator)
-                self.trace.extra["eta_hat"] = obs.own_prediction
-                break
-            await self.clock.wait_until(schedule.deadline(k))
-            self._apply(k)
-            obs.update()
-            self.trace.states[k + 1] = obs.eta
-            self.step = self.trace.steps_done = k + 1
-        self.trace.steps_done = self.step
-        self.trace.completed = True
+
+    def at_tick(self, k: int, woke_ns: int) -> None:
+        """Step ``k`` at :math:`t_k`: evaluate the trigger, publish the broadcast on an event
+        (at :math:`t_K` only the decision: updates go up to :math:`t_K`, as
+        protocol.simulator)."""
+        self._check_kill(k)
+        self._tick(k, woke_ns)
+        obs = self.obs
+        b = obs.decide()
+        if b is not None:
+            if np.all(np.abs(b.eta) <= MAX_MAGNITUDE):   # also False for NaN / inf
+                self._send(VectorMessage.from_broadcast(b), forced=b.forced)
+            elif "diverged_at_step" not in self.trace.meta:
+                # a divergent run (a pathological h or mu, forced): nothing valid to send
+                self.trace.meta["diverged_at_step"] = k
+                log.warning("follower %d: its estimate is beyond %g at step %d; it sends "
+                            "nothing more", self.id, MAX_MAGNITUDE, k)
+        if k == self._end:
+            self.trace.extra["eta_hat"] = obs.own_prediction
+
+    def at_deadline(self, k: int) -> None:
+        """The receive window of step ``k`` closed: apply what is due, update to
+        :math:`t_{k+1}`."""
+        self._apply(k)
+        self.obs.update()
+        self.trace.states[k + 1] = self.obs.eta
+        self.step = self.trace.steps_done = k + 1
 
     def finish(self, steps: int) -> None:
         """Record what was never applied (call after a grace period): a message of a step

@@ -12,9 +12,10 @@ from __future__ import annotations
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from etswarm.protocol.idranges import format_ids
 from etswarm.protocol.problem import Problem
 
 from .bridge import Presence
@@ -66,6 +67,10 @@ class Incident:
     restart_planned: int | None = None
     restarted: bool = False       # a replacement was launched
     detection_ms: float | None = None   # from its recorded death to the runner noticing it
+    #: the process it ran in (``None``: unknown, e.g. an in-process run) and every agent that
+    #: process ran (a packed host's K agents die together when the process does)
+    pid: int | None = None
+    process_agents: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -74,7 +79,9 @@ class Incident:
         what = "killed as planned" if self.planned else "died"
         back = " (restart launched)" if self.restarted else ""
         line = f": {self.log_line}" if self.log_line else ""
-        return f"agent {self.agent} {what} near step {self.step}, {self.cause}{back}{line}"
+        host = f" (host pid {self.pid} of agents {format_ids(self.process_agents)})" \
+            if len(self.process_agents) > 1 else ""
+        return f"agent {self.agent} {what} near step {self.step}, {self.cause}{host}{back}{line}"
 
 
 class Casualties:
@@ -134,6 +141,10 @@ class Casualties:
                        cause=how + (f", {rc_text}" if rc_text else ""),
                        log_line=self.launcher.last_log_line(i) if rc is not None else "",
                        restart_planned=kill.restart if kill is not None else None)
+        where = getattr(self.launcher, "process_of", None)
+        proc = where(i) if where is not None else None
+        if proc is not None:
+            inc.pid, inc.process_agents = proc[0], list(proc[1])
         if kill is not None and kill.restart is not None and i not in self.remote \
                 and self.relaunch is not None:
             self.relaunch(i)

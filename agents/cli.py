@@ -1,8 +1,9 @@
 """One agent process: its arguments, and its entry point (``python -m etswarm.agents``).
 
 ``etswarm agent SCENARIO --id I [--connect EP ...] [--listen EP ...] [--run-id R]`` runs one
-agent: ``I = 0`` is the leader, ``1..N`` the followers. ``SCENARIO`` is a scenario TOML or a run
-directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>`` and
+agent: ``I = 0`` is the leader, ``1..N`` the followers. ``--ids 3-40 --trace-dir DIR`` runs
+those agents in this one process instead (a packed host, :mod:`.packed`). ``SCENARIO`` is a
+scenario TOML or a run directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>`` and
 ``--listen tcp/<this host's address>:0`` (an address the other hosts can reach);
 ``--multicast`` turns on Zenoh multicast scouting (off by default). ``--control-key-file PATH``
 is the run's control key (``RUN/control.key``); without it the agent asks the runner (see
@@ -26,6 +27,7 @@ from pathlib import Path
 
 from etswarm.protocol.acl import agent_identity
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.idranges import format_ids, parse_agent_ids
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec_args import (
     argtype,
@@ -43,11 +45,12 @@ from .credentials import load as load_credentials
 from .lifecycle import run_until_signal
 from .options import AgentOptions
 from .oshooks import set_parent_death_signal, set_realtime_priority
+from .packed import run_agents_over
 from .process import run_agent_over
 from .zenoh_config import LOOPBACK_ANY_PORT, make_config
 
 __all__ = ["add_arguments", "options_from_args", "load_any_plan", "run_agent", "agent_main",
-           "check_agent_id", "main"]
+           "check_agent_id", "check_agent_ids", "main"]
 
 log = logging.getLogger("etswarm.agent")
 
@@ -57,6 +60,7 @@ _pid = argtype(lambda t: check_int(t, lo=1), "pid")
 _seconds = argtype(lambda t: check_number(t, lo=0.0, hi=86400.0, lo_open=True), "seconds")
 _priority = argtype(lambda t: check_int(t, lo=1, hi=99), "rt_priority")
 _period = argtype(lambda t: check_number(t, lo=0.0, hi=3600.0), "seconds")
+_ids = argtype(parse_agent_ids, "agent_ids")
 
 
 def _trace_path(text: str) -> Path:
@@ -68,8 +72,12 @@ def _trace_path(text: str) -> Path:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO",
                    help="scenario TOML, or plan.npz from a run directory")
-    p.add_argument("--id", dest="agent_id", type=_agent_id, required=True,
-                   help="agent id: 0 is the leader, 1..N are followers")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--id", dest="agent_id", type=_agent_id, default=None,
+                     help="agent id: 0 is the leader, 1..N are followers")
+    who.add_argument("--ids", type=_ids, default=(), metavar="IDS",
+                     help="a packed host: run these agents (e.g. 3-40) in this one process "
+                          "(one session, one step loop)")
     p.add_argument("--connect", action="append", default=[], metavar="EP",
                    type=argtype(check_connect_endpoint, "connect_endpoint"),
                    help="Zenoh endpoint to connect to (the runner's), e.g. tcp/10.0.0.5:7447; "
@@ -92,6 +100,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trace-out", type=argtype(_trace_path, "trace_path"), default=None,
                    metavar="PATH",
                    help="also write this agent's trace (.npz) here on exit")
+    p.add_argument("--trace-dir", type=Path, default=None, metavar="DIR",
+                   help="with --ids: write agent i's trace to DIR/agent-<i>.npz on exit")
     p.add_argument("--ready-timeout", type=_seconds, default=30.0, metavar="S")
     p.add_argument("--start-timeout", type=_seconds, default=120.0, metavar="S")
     p.add_argument("--rt-priority", type=_priority, default=None, metavar="P",
@@ -113,7 +123,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace) -> AgentOptions:
-    return AgentOptions(agent_id=args.agent_id, run_id=args.run_id, mode=args.mode,
+    """The options of ``etswarm agent`` / ``python -m etswarm.agents``; :class:`SpecError` for
+    options that do not go together."""
+    ids = tuple(args.ids)
+    if ids and args.trace_out is not None:
+        raise SpecError("one trace file cannot hold a host's agents; give --trace-dir DIR "
+                        "(agent i's trace is DIR/agent-<i>.npz)", field="--trace-out")
+    if args.trace_dir is not None and not ids:
+        raise SpecError("--trace-dir is for a packed host (--ids); one agent writes "
+                        "--trace-out FILE", field="--trace-dir")
+    if ids and args.credentials is not None:
+        raise SpecError("a secured run's credentials are per agent: run its agents one per "
+                        "process (--id, or --agents-per-process 1)", field="--credentials")
+    if ids and args.rejoin:
+        raise SpecError("a restarted agent rejoins alone: give --id I with --rejoin",
+                        field="--rejoin")
+    return AgentOptions(agent_id=ids[0] if ids else args.agent_id, ids=ids,
+                        trace_dir=args.trace_dir, run_id=args.run_id, mode=args.mode,
                         connect=list(args.connect),
                         listen=list(args.listen or [LOOPBACK_ANY_PORT]),
                         multicast=args.multicast, multicast_interface=args.multicast_interface,
@@ -179,17 +205,25 @@ async def run_agent(problem: Problem, opts: AgentOptions) -> int:
     clock = real_clock()
     transport = ZenohTransport.open(conf)
     try:
+        if opts.ids:       # a packed host: its agents on this one session and step loop
+            return await run_agents_over(problem, opts, transport, clock)
         return await run_agent_over(problem, opts, transport, clock)
     finally:
         clock.close()
         transport.close()
 
 
-def check_agent_id(problem: Problem, agent_id: int) -> None:
+def check_agent_id(problem: Problem, agent_id: int, field: str = "--id") -> None:
     """The agent id must name the leader (0) or a follower of the plan."""
     if not 0 <= agent_id <= problem.N:
         raise SpecError(f"agent {agent_id} does not exist: the scenario has the leader 0 and "
-                        f"followers 1..{problem.N}; give --id in 0..{problem.N}", field="--id")
+                        f"followers 1..{problem.N}; give {field} in 0..{problem.N}", field=field)
+
+
+def check_agent_ids(problem: Problem, opts: AgentOptions) -> None:
+    """Every id this process is to run exists (:func:`check_agent_id`)."""
+    for i in opts.hosted():
+        check_agent_id(problem, i, "--ids" if opts.ids else "--id")
 
 
 def agent_main(plan_path: str | Path, opts: AgentOptions, problem: Problem | None = None
@@ -199,9 +233,10 @@ def agent_main(plan_path: str | Path, opts: AgentOptions, problem: Problem | Non
     starts."""
     if problem is None:
         problem = load_any_plan(plan_path)
-    check_agent_id(problem, opts.agent_id)
+    check_agent_ids(problem, opts)
+    who = f"host[{format_ids(opts.ids)}]" if opts.ids else f"agent[{opts.agent_id}]"
     logging.basicConfig(level=os.environ.get("ETSWARM_LOG", "INFO"), stream=sys.stderr,
-                        format=f"%(asctime)s agent[{opts.agent_id}] %(levelname)s %(message)s")
+                        format=f"%(asctime)s {who} %(levelname)s %(message)s")
     if opts.parent_pid is not None:
         set_parent_death_signal(opts.parent_pid)
     if opts.control_key_file is not None:
@@ -217,7 +252,7 @@ def agent_main(plan_path: str | Path, opts: AgentOptions, problem: Problem | Non
         set_realtime_priority(opts.rt_priority)
     code, sig = run_until_signal(lambda: run_agent(problem, opts))
     if sig is not None:
-        log.info("agent %d stopped by signal %d", opts.agent_id, sig)
+        log.info("%s stopped by signal %d", who, sig)
         return 128 + sig
     assert code is not None
     return code

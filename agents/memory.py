@@ -93,11 +93,11 @@ class MemoryNetwork:
             sink(key, alive)
 
     def drop_session(self, s: MemoryTransport) -> None:
-        self._subs = [x for x in self._subs if x[2] is not s]
-        self._watchers = [x for x in self._watchers if x[2] is not s]
-        self._queryables = [x for x in self._queryables if x[2] is not s]
+        self._subs[:] = [x for x in self._subs if x[2] is not s]
+        self._watchers[:] = [x for x in self._watchers if x[2] is not s]
+        self._queryables[:] = [x for x in self._queryables if x[2] is not s]
         gone = [k for k, owner in self._tokens if owner is s]
-        self._tokens = [x for x in self._tokens if x[1] is not s]
+        self._tokens[:] = [x for x in self._tokens if x[1] is not s]
         for k in gone:
             if not any(k2 == k for k2, _ in self._tokens):
                 self.presence(k, False)
@@ -114,6 +114,24 @@ class _Publisher:
         pass
 
 
+class _Declared:
+    """One declaration, undone by :meth:`undeclare` (a token's watchers then see it go)."""
+
+    def __init__(self, table: list, entry: tuple, net: MemoryNetwork | None = None):  # type: ignore[type-arg]
+        self.table, self.entry, self.net = table, entry, net
+
+    def undeclare(self) -> None:
+        table = self.table
+        for j, x in enumerate(table):
+            if x is self.entry:
+                del table[j]
+                break
+        else:
+            return
+        if self.net is not None and not any(k == self.entry[0] for k, _ in self.net._tokens):
+            self.net.presence(self.entry[0], False)
+
+
 class MemoryTransport:
     """One session on a :class:`MemoryNetwork` (a :class:`~.transport.Transport`)."""
 
@@ -128,22 +146,30 @@ class MemoryTransport:
     def put(self, key: str, payload: bytes) -> None:
         self.net.publish(key, bytes(payload), None)
 
-    def subscribe(self, key_expr: str, sink: Sink) -> None:
-        self.net._subs.append((key_expr, sink, self))
+    def subscribe(self, key_expr: str, sink: Sink) -> _Declared:
+        entry = (key_expr, sink, self)
+        self.net._subs.append(entry)
+        return _Declared(self.net._subs, entry)
 
-    def token(self, key: str) -> None:
+    def token(self, key: str) -> _Declared:
         fresh = not any(k == key for k, _ in self.net._tokens)
-        self.net._tokens.append((key, self))
+        entry = (key, self)
+        self.net._tokens.append(entry)
         if fresh:
             self.net.presence(key, True)
+        return _Declared(self.net._tokens, entry, self.net)
 
-    def watch_presence(self, key_expr: str, sink: PresenceSink) -> None:
-        self.net._watchers.append((key_expr, sink, self))
+    def watch_presence(self, key_expr: str, sink: PresenceSink) -> _Declared:
+        entry = (key_expr, sink, self)
+        self.net._watchers.append(entry)
         for k in sorted({k for k, _ in self.net._tokens if key_matches(key_expr, k)}):
             self.net.loop.call_soon(self.net._notify, sink, self, k, True)
+        return _Declared(self.net._watchers, entry)
 
-    def queryable(self, key: str, handler: Callable[[Query], None]) -> None:
-        self.net._queryables.append((key, handler, self))
+    def queryable(self, key: str, handler: Callable[[Query], None]) -> _Declared:
+        entry = (key, handler, self)
+        self.net._queryables.append(entry)
+        return _Declared(self.net._queryables, entry)
 
     async def query(self, selector: str, timeout: float) -> list[Reply]:
         queries = []

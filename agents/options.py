@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .oshooks import EXIT_ABORTED
@@ -48,3 +48,18 @@ class AgentOptions:
     control_key: bytes | None = None
     control_key_file: Path | None = None   # ``--control-key-file``
     credentials: Path | None = None  # a secured run: this agent's file (docs/security.md)
+    #: a packed host (``--ids``): every agent it runs, in one process (``agent_id``: the first)
+    ids: tuple[int, ...] = ()
+    trace_dir: Path | None = None    # ``--trace-dir``: agent i's trace is DIR/agent-<i>.npz
+
+    def hosted(self) -> tuple[int, ...]:
+        """The ids this process runs."""
+        return self.ids or (self.agent_id,)
+
+    def for_agent(self, i: int) -> AgentOptions:
+        """The options of agent ``i`` of a packed host (its own trace file; an injected kill
+        ends only that agent, not the process)."""
+        trace = self.trace_dir / f"agent-{i}.npz" if self.trace_dir is not None \
+            else self.trace_out
+        return replace(self, agent_id=i, ids=(), trace_out=trace,
+                       on_kill=self.on_kill if not self.ids else None)

@@ -50,13 +50,14 @@ from etswarm.protocol.rejects import RejectCounts
 from etswarm.protocol.status import StatusRecord
 
 from .agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
-from .bridge import LoopBridge, Presence
 from .clock import Clock, StepSchedule
 from .control import ControlChannel, ControlKeyError, fetch_control_key, read_control_key_file
+from .host import HostContext, ScopedTransport
 from .journal import TraceFile
 from .lifecycle import wait_first
 from .options import EXIT_ABORTED, EXIT_FAILED, EXIT_KILLED, EXIT_OK, AgentError, AgentOptions
 from .rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
+from .steps import PRE_ROLL
 from .trace import TraceRecorder
 from .transport import Query, Transport
 
@@ -64,9 +65,6 @@ __all__ = ["AgentProcess", "run_agent_over", "PRE_ROLL", "TRACE_CHUNK"]
 
 log = logging.getLogger("etswarm.agent")
 
-#: ticks before t0 at which an agent wakes (and computes on a throw-away copy) without sending:
-#: at t0 every agent broadcasts at once, and a process woken from a long idle is slow
-PRE_ROLL = 5
 #: a trace is sent as query replies of at most this many bytes (each with a chunk header)
 TRACE_CHUNK = 32 * 1024
 
@@ -82,15 +80,18 @@ class AgentProcess:
     lifecycle, :meth:`close` its clean-up."""
 
     def __init__(self, problem: Problem, opts: AgentOptions, transport: Transport,
-                 clock: Clock):
+                 clock: Clock, host: HostContext | None = None):
         N = problem.N
         if not 0 <= opts.agent_id <= N:
             raise AgentError(f"agent id {opts.agent_id} out of range: the scenario has the "
                              f"leader 0 and followers 1..{N}")
-        self.problem, self.opts, self.transport, self.clock = problem, opts, transport, clock
+        self.host = host if host is not None else HostContext(transport, clock)
+        # its own declarations on the shared session: undone alone when it dies in a host
+        self.transport: ScopedTransport = ScopedTransport(transport)
+        self.problem, self.opts, self.clock = problem, opts, clock
         self.id = opts.agent_id
         self.run_id = opts.run_id
-        self.bridge = LoopBridge(asyncio.get_running_loop())
+        self.bridge = self.host.bridge
         self.rejects = RejectCounts()
         self.inbound = InboundFilter(n=problem.n, max_sender=N, run_id=opts.run_id,
                                      counts=self.rejects)
@@ -104,13 +105,14 @@ class AgentProcess:
                 raise AgentError(f"--control-key-file {opts.control_key_file}: {exc}") from None
         if secret is not None:
             self.ctl.set_key(secret)
-        self.presence = Presence()
+        self.presence = self.host.presence
         self.inbox = Inbox()
         self.agent: FollowerAgent | LeaderAgent | None = None
         self.trace: TraceRecorder | None = None
         self.state = "joining"
         self.rejoined: RejoinPlan | None = None
         self.trace_file = TraceFile(opts.trace_out)
+        self._checkpointed_ns = clock.now_ns()
 
     # -- declarations ---------------------------------------------------------------------------
     def _k(self, kind: str, who: int | str | None = None) -> str:
@@ -128,7 +130,7 @@ class AgentProcess:
         self.tele_pub = t.publisher(self._k("telemetry", self.id), reliable=False)
         t.queryable(self._k("trace", self.id), b.sink(self._answer_trace))
         t.queryable(self._k("status", self.id), b.sink(self._answer_status))
-        t.watch_presence(self._k("alive", "*"), b.sink(self.presence.on_change))
+        self.host.watch_run(self.run_id)       # one liveliness watch per process
         t.token(self._k("alive", self.id))
 
     def publish(self, payload: bytes, send_ns: int) -> None:
@@ -181,9 +183,9 @@ class AgentProcess:
                              f"liveliness from {', '.join(missing)}") from None
         if self.inbound.control_key is None:
             try:
-                secret = await fetch_control_key(self.transport, self.run_id,
-                                                 self.problem.digest, inbound=self.inbound,
-                                                 timeout=self.opts.ready_timeout)
+                secret = await self.host.control_key(self.run_id, lambda: fetch_control_key(
+                    self.transport, self.run_id, self.problem.digest, inbound=self.inbound,
+                    timeout=self.opts.ready_timeout))
             except ControlKeyError as exc:
                 raise AgentError(f"agent {self.id}: {exc}") from None
             log.info("agent %d: control key from the runner's plan queryable (trust on "
@@ -193,12 +195,13 @@ class AgentProcess:
         self.transport.token(self._k("ready", self.id))
         self.state = "ready"
 
-    def _warm_up(self) -> None:
+    def _warm_up(self, full: bool = True) -> None:
         """Pay first-use costs before t0, without sending anything: the transport resolves the
-        data publisher's route, Python runs one step of the observer on a throw-away copy and
-        encodes its broadcast."""
+        data publisher's route; ``full``: Python also runs one step of the observer on a
+        throw-away copy and encodes its broadcast (in a packed host one agent per pre-roll tick
+        does: the code is then warm for all)."""
         self.data_pub.warm()
-        if self.id > 0:
+        if self.id > 0 and full:
             obs = self.problem.follower(self.id)
             b = obs.decide()
             if b is not None:
@@ -251,7 +254,7 @@ class AgentProcess:
             self.agent = FollowerAgent(obs, max_sender=p.N, publish=self.publish,
                                        clock=self.clock, trace=self.trace, inbox=self.inbox,
                                        faults=p.faults, kill=kill, inbound=self.inbound)
-        return StepSchedule(self.clock.from_unix(start.epoch_ns), start.period_ns, start.window)
+        return self.host.schedule(start.epoch_ns, start.period_ns, start.window)
 
     def send_telemetry(self) -> None:
         if self.agent is not None:
@@ -260,16 +263,17 @@ class AgentProcess:
             except Exception as exc:  # noqa: BLE001 - telemetry is best effort
                 log.debug("telemetry: %s", exc)
 
-    async def _telemetry_loop(self) -> None:
-        period, path = self.opts.checkpoint_period, self.opts.trace_out
-        last = self.clock.now_ns()
-        while True:
-            self.send_telemetry()
-            await asyncio.sleep(self.opts.telemetry_period)
-            if path is not None and period > 0 and self.clock.now_ns() - last > period * 1e9:
-                last = self.clock.now_ns()     # its journal (agents.journal): raw bytes, fast
-                assert self.trace is not None
-                self.trace_file.checkpoint(self.trace)
+    def checkpoint_due(self, now_ns: int) -> bool:
+        period = self.opts.checkpoint_period
+        return (self.opts.trace_out is not None and period > 0 and self.trace is not None
+                and now_ns - self._checkpointed_ns > period * 1e9)
+
+    def checkpoint(self, now_ns: int) -> None:
+        """The trace's growth to its journal (agents.journal: raw bytes, fast); the host's
+        telemetry task calls it when :meth:`checkpoint_due`."""
+        self._checkpointed_ns = now_ns
+        assert self.trace is not None
+        self.trace_file.checkpoint(self.trace)
 
     async def _abort_watch(self) -> None:
         which = await wait_first(self._runner_gone(), self.ctl.stop)
@@ -281,18 +285,15 @@ class AgentProcess:
         log.info("agent %d running: %d steps of %.6g ms", self.id, start.steps,
                  start.period_ns / 1e6)
         self.trace.meta["cpu_start_s"] = time.process_time()
+        self._checkpointed_ns = self.clock.now_ns()
         async with asyncio.TaskGroup() as tg:
-            tel = tg.create_task(self._telemetry_loop())
             watch = tg.create_task(self._abort_watch())
-            first = self.agent.step
-            for j in range(PRE_ROLL, 0, -1):  # wake on the schedule before t0, send nothing
-                await self.clock.wait_until(schedule.tick(first - j))
-                self._warm_up()
-            await self.agent.run(schedule, int(start.steps))
-            # grace: one more window for the last broadcasts, then count the leftovers
-            await self.clock.wait_until(schedule.deadline(int(start.steps)))
-            self.agent.finish(int(start.steps))
-            tel.cancel()
+            with self.host.running(self):      # telemetry (+ checkpoints), by the host
+                # on the process's one step loop: PRE_ROLL warm-up ticks before t0 (sending
+                # nothing), the steps, then grace: one more window for the last broadcasts,
+                # and the leftovers are counted (agent.finish)
+                await self.host.steps.run(self.agent, schedule, int(start.steps),
+                                          warm=self._warm_up, grace=True, pre_roll=PRE_ROLL)
             watch.cancel()
         self.state = "done"
         self.trace.meta["cpu_s"] = time.process_time()  # whole process, set-up included
@@ -355,11 +356,12 @@ class AgentProcess:
         return EXIT_OK
 
     def close(self) -> None:
-        """Write the trace (``--trace-out``); the transport is closed by its owner."""
-        if self.trace is None:
-            return
-        self.trace.meta["cpu_s"] = time.process_time()
-        self.trace_file.write(self.trace.to_npz_bytes())
+        """Write the trace (``--trace-out``), then undeclare this agent's declarations (its
+        liveliness token vanishes); the session is closed by its owner."""
+        if self.trace is not None:
+            self.trace.meta["cpu_s"] = time.process_time()
+            self.trace_file.write(self.trace.to_npz_bytes())
+        self.transport.close()
 
 
 def _only_aborted(exc: BaseException) -> AbortedError | AgentKilledError:
@@ -375,11 +377,13 @@ def _only_aborted(exc: BaseException) -> AbortedError | AgentKilledError:
 
 
 async def run_agent_over(problem: Problem, opts: AgentOptions, transport: Transport,
-                         clock: Clock) -> int:
-    """Run one agent to the end over ``transport`` (which the caller closes); its exit code."""
+                         clock: Clock, host: HostContext | None = None) -> int:
+    """Run one agent to the end over ``transport`` (which the caller closes; ``host``: the
+    process's shared :class:`~etswarm.agents.host.HostContext`, one of its own if ``None``);
+    its exit code."""
     proc: AgentProcess | None = None
     try:
-        proc = AgentProcess(problem, opts, transport, clock)
+        proc = AgentProcess(problem, opts, transport, clock, host)
         return await proc.run()
     except AgentError as exc:
         log.error("%s", exc)

@@ -38,8 +38,10 @@ __all__ = ["RunDirectory", "RunDirectoryError", "atomic_write", "make_run_id", "
 
 #: the files of a run directory (besides agents/agent-<i>.npz and .log)
 RUN_FILES = ("scenario.toml", "plan.npz", "report.json", "report.png", "events.csv", "error.csv",
-             "wire.csv", "telemetry.csv", "faults.csv")
-_AGENT_FILE = re.compile(r"(\.)?agent-\d+\.(npz|log)(\.journal|\.\d+\.(tmp|ckpt))?")
+             "wire.csv", "telemetry.csv", "faults.csv", "control.key")
+#: an agent's trace, journal or log, or a packed host's log (``host-<ids>.log``)
+_AGENT_FILE = re.compile(r"(\.)?agent-\d+\.(npz|log)(\.journal|\.\d+\.(tmp|ckpt))?"
+                         r"|host-[0-9,-]+\.log")
 
 
 class RunDirectoryError(ValueError):

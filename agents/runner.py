@@ -99,6 +99,7 @@ class RunConfig:
     checkpoint_period: float = 2.0       # agents checkpoint their traces this often (0: never)
     secure: str | None = None            # "mtls" | "usrpwd": credentials + access rules
     rendezvous: str | None = None        # join this endpoint (e.g. a shared router) instead
+    agents_per_process: int | str = 1    # K agents to a process (packed hosts), or "auto"
     python: str = sys.executable
 
 
@@ -228,6 +229,11 @@ class Runner:
     async def _check_digests(self) -> None:
         got = await self._query("status", 5.0, self.ids, status_of)
         mine = self.problem.digest
+        twice = [f"{i} (pids {', '.join(str(st.pid) for st in sts)})"
+                 for i, sts in sorted(got.items()) if len({(st.host, st.pid) for st in sts}) > 1]
+        if twice:   # e.g. 'etswarm host --ids' overlapping the runner's own agents
+            raise SwarmError(f"agents run twice: {', '.join(twice)}; give each agent to one "
+                             "process (remote hosts only the runner's --remote ids)")
         wrong = [f"{i} ({sts[0].host}: {sts[0].digest:016x})" for i, sts in sorted(got.items())
                  if not any(st.digest == mine for st in sts)]
         if wrong:

@@ -55,27 +55,44 @@ def last_error_line(lines: list[str]) -> str:
 
 
 class ChildSet:
-    """The runner's agent processes, signalled only by their own PIDs."""
+    """The runner's agent processes, signalled only by their own PIDs. A packed host is one
+    process for several agents (:meth:`spawn_group`): each of its agents maps to it, so its
+    exit is every one of its agents' exit."""
 
     def __init__(self) -> None:
         self.procs: dict[int, subprocess.Popen[bytes]] = {}
-        self._logs: dict[int, IO[bytes]] = {}
+        self._logs: dict[Path, IO[bytes]] = {}
         self.log_paths: dict[int, Path] = {}
         self.history: dict[int, list[int | None]] = {}   # exit codes of earlier incarnations
+        self.groups: dict[int, tuple[int, ...]] = {}     # agent -> the agents of its process
 
     def spawn(self, agent_id: int, argv: list[str], log_path: Path) -> None:
-        """Start agent ``agent_id`` (again: a restart appends to its log and keeps the exit code
-        of the one before in ``history``)."""
-        old = self.procs.get(agent_id)
-        if old is not None:
-            self.history.setdefault(agent_id, []).append(old.poll())
-            self._logs.pop(agent_id).close()
-        log = open(log_path, "ab")  # noqa: SIM115 - closed in close()
-        self._logs[agent_id] = log
-        self.log_paths[agent_id] = log_path
-        self.procs[agent_id] = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
-                                                stderr=subprocess.STDOUT, env=dict(os.environ),
-                                                start_new_session=True, close_fds=True)
+        """Start agent ``agent_id`` alone (again: a restart appends to its log and keeps the
+        exit code of the one before in ``history``)."""
+        self.spawn_group((agent_id,), argv, log_path)
+
+    def spawn_group(self, ids: tuple[int, ...], argv: list[str], log_path: Path) -> None:
+        """Start one process that runs the agents ``ids`` (a packed host, logging to
+        ``log_path``)."""
+        for i in ids:
+            old = self.procs.get(i)
+            if old is not None:
+                self.history.setdefault(i, []).append(old.poll())
+        log = self._logs.get(log_path)
+        if log is None:
+            log = self._logs[log_path] = open(log_path, "ab")  # noqa: SIM115 - closed in close()
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
+                                stderr=subprocess.STDOUT, env=dict(os.environ),
+                                start_new_session=True, close_fds=True)
+        for i in ids:
+            self.procs[i] = proc
+            self.log_paths[i] = log_path
+            self.groups[i] = tuple(ids)
+
+    def process_of(self, agent_id: int) -> tuple[int, tuple[int, ...]] | None:
+        """The PID of agent ``agent_id``'s (current) process and every agent it runs."""
+        p = self.procs.get(agent_id)
+        return None if p is None else (p.pid, self.groups.get(agent_id, (agent_id,)))
 
     def exited(self) -> dict[int, int]:
         return {i: rc for i, p in self.procs.items() if (rc := p.poll()) is not None}
@@ -92,18 +109,21 @@ class ChildSet:
             return ""
         return last_error_line(lines)
 
+    def _unique(self) -> list[subprocess.Popen[bytes]]:
+        return list({p.pid: p for p in self.procs.values()}.values())
+
     async def wait_all(self, timeout: float) -> bool:
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout
         while loop.time() < deadline:
-            if all(p.poll() is not None for p in self.procs.values()):
+            if all(p.poll() is not None for p in self._unique()):
                 return True
             await asyncio.sleep(0.02)
-        return all(p.poll() is not None for p in self.procs.values())
+        return all(p.poll() is not None for p in self._unique())
 
     def terminate(self, grace: float = 3.0) -> None:
         """SIGTERM every live child, SIGKILL what is left after ``grace`` s; reap all."""
-        live = [p for p in self.procs.values() if p.poll() is None]
+        live = [p for p in self._unique() if p.poll() is None]
         for p in live:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(p.pid, signal.SIGTERM)

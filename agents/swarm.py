@@ -4,7 +4,10 @@
 endpoint (loopback, a free port, unless ``listen`` says otherwise; a router when the swarm runs
 as a star), spawns the leader and the followers as ``python -m etswarm.agents`` processes
 (:class:`~etswarm.agents.supervise.ChildSet`; ids in ``remote`` are left to be started by hand,
-e.g. on other hosts), and hands all of it to the :class:`~etswarm.agents.runner.Runner`. The
+e.g. on other hosts), and hands all of it to the :class:`~etswarm.agents.runner.Runner`. With
+``agents_per_process`` K > 1 (or ``auto``: :func:`packing`) the local agents run K to a process
+(packed hosts, :mod:`.packed`: ``--ids``, consecutive ids, the leader in the first), each
+process logging to ``RUN/agents/host-<ids>.log``; a planned restart comes back alone. The
 run's control secret is written to ``RUN/control.key`` (0600) and passed to the spawned agents
 by path (``--control-key-file``). Every
 step is undone in ``finally``: children ended by PID, session closed. The agents also die with
@@ -20,12 +23,14 @@ endpoint (e.g. one shared by several runs) instead of meeting at the runner's ow
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
 from collections.abc import Awaitable, Callable
 
 from etswarm.protocol.control import ControlKeyRecord, new_control_key
+from etswarm.protocol.idranges import format_ids
 from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock
@@ -33,6 +38,7 @@ from .control import CONTROL_KEY_FILE, write_control_key_file
 from .credentials import SECURE_DIR, Credentials
 from .credentials import generate as generate_credentials
 from .credentials import load as load_credentials
+from .host import auto_agents_per_process
 from .lifecycle import run_until_signal
 from .monitor import SwarmMonitor
 from .records import RunDirectory, make_run_id
@@ -41,10 +47,11 @@ from .supervise import ChildSet
 from .transport import Transport
 from .zenoh_config import make_config, secure_endpoint
 
-__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port"]
+__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks"]
 
-#: with topology "auto", swarms of more agents than this run as a star (router + clients):
-#: a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up with at n = 51
+#: with topology "auto", swarms of more agent sessions (processes) than this run as a star
+#: (router + clients): a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up
+#: with at n = 51; packed hosts (``agents_per_process``) make few sessions of many agents
 STAR_ABOVE = 24
 
 
@@ -55,15 +62,36 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int, endpoint: str,
-                star: bool, rejoin: bool = False) -> list[str]:
-    argv = [cfg.python, "-m", "etswarm.agents", str(run_dir.plan), "--id", str(i),
+def packing(cfg: RunConfig, agents: int) -> int:
+    """K, the agents per process of ``cfg.agents_per_process`` for ``agents`` local agents
+    (``"auto"``: :func:`~etswarm.agents.host.auto_agents_per_process` on this machine's
+    cores)."""
+    k = cfg.agents_per_process
+    if k == "auto":
+        return auto_agents_per_process(agents, os.cpu_count() or 1)
+    if not isinstance(k, int) or isinstance(k, bool) or k < 1:
+        raise SwarmError(f"agents per process must be an integer >= 1 or auto, got {k!r}")
+    return k
+
+
+def chunks(ids: list[int], k: int) -> list[tuple[int, ...]]:
+    """``ids`` in runs of ``k`` (the last one shorter): the agents of each process."""
+    return [tuple(ids[j:j + k]) for j in range(0, len(ids), k)]
+
+
+def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int | tuple[int, ...],
+                endpoint: str, star: bool, rejoin: bool = False) -> list[str]:
+    """The command line of agent ``i``'s process, or of a packed host of the agents ``i``."""
+    who = ["--id", str(i)] if isinstance(i, int) else ["--ids", format_ids(i)]
+    # an agent also writes its trace itself on exit: an interrupted run keeps it
+    trace = ["--trace-out", str(run_dir.trace(i))] if isinstance(i, int) else \
+        ["--trace-dir", str(run_dir.agents)]
+    argv = [cfg.python, "-m", "etswarm.agents", str(run_dir.plan), *who,
             "--control-key-file", str(run_dir.path / CONTROL_KEY_FILE),
             "--connect", endpoint, "--listen", cfg.agent_listen, "--run-id", run_id,
             "--parent-pid", str(os.getpid()),
             "--ready-timeout", str(cfg.ready_timeout + AGENT_GRACE_S),
-            # the agent also writes its trace itself on exit: an interrupted run keeps it
-            "--trace-out", str(run_dir.trace(i)), "--start-timeout", str(cfg.ready_timeout + 30)]
+            *trace, "--start-timeout", str(cfg.ready_timeout + 30)]
     if rejoin:
         argv.append("--rejoin")
     if cfg.checkpoint_period != 2.0:
@@ -116,7 +144,13 @@ def _topology(cfg: RunConfig, problem: Problem) -> bool:
             raise SwarmError("--secure usrpwd runs as a star (in a mesh every agent would hold "
                              "every password): drop --topology mesh, or use --secure mtls")
         return True
-    star = cfg.topology == "star" or (cfg.topology == "auto" and problem.N + 1 > STAR_ABOVE)
+    local = problem.N + 1 - len(cfg.remote)
+    k = packing(cfg, local)
+    if k > 1 and cfg.secure:
+        raise SwarmError("a secured run's credentials are per agent process: drop "
+                         "--agents-per-process, or --secure")
+    sessions = math.ceil(local / k) + len(cfg.remote)   # Zenoh sessions of the run's agents
+    star = cfg.topology == "star" or (cfg.topology == "auto" and sessions > STAR_ABOVE)
     if star and cfg.rendezvous:
         raise SwarmError("a shared rendezvous needs the mesh topology (the agents of a star "
                          "connect to the runner): use --topology mesh")
@@ -143,9 +177,14 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
     clock = LoopClock(virtual=False)
 
     def launch(ids: list[int]) -> None:
-        for i in ids:
-            children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, meet, star),
-                           run_dir.log(i))
+        k = packing(cfg, len(ids))
+        for group in chunks(ids, k):
+            if k == 1:
+                children.spawn(group[0], _agent_argv(cfg, run_dir, run_id, group[0], meet, star),
+                               run_dir.log(group[0]))
+            else:           # a packed host: one process, one session, one step loop
+                children.spawn_group(group, _agent_argv(cfg, run_dir, run_id, group, meet, star),
+                                     run_dir.agents / f"host-{format_ids(group)}.log")
 
     def relaunch(i: int) -> None:
         children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, meet, star, rejoin=True),

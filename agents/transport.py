@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-__all__ = ["Sink", "PresenceSink", "Reply", "Query", "Publisher", "Transport"]
+__all__ = ["Sink", "PresenceSink", "Reply", "Query", "Publisher", "Declared", "Transport"]
 
 #: ``sink(payload, attachment, recv_unix_ns)``: one received publication
 Sink = Callable[[bytes, "bytes | None", int], None]
@@ -53,6 +53,12 @@ class Publisher(Protocol):
         ...
 
 
+class Declared(Protocol):
+    """What a declaration returns: undone early by :meth:`undeclare` (else at ``close``)."""
+
+    def undeclare(self) -> None: ...
+
+
 class Transport(Protocol):
     """Publish/subscribe, liveliness and queries on key expressions (``etswarm.protocol.keys``)."""
 
@@ -66,18 +72,18 @@ class Transport(Protocol):
         """A one-off publication (e.g. the runner's last-resort stop)."""
         ...
 
-    def subscribe(self, key_expr: str, sink: Sink) -> None: ...
+    def subscribe(self, key_expr: str, sink: Sink) -> Declared: ...
 
-    def token(self, key: str) -> None:
+    def token(self, key: str) -> Declared:
         """Declare a liveliness token (presence) on ``key`` until :meth:`close`."""
         ...
 
-    def watch_presence(self, key_expr: str, sink: PresenceSink) -> None:
+    def watch_presence(self, key_expr: str, sink: PresenceSink) -> Declared:
         """Call ``sink`` for every token matching ``key_expr``: those already there (history)
         and each one that appears or vanishes later."""
         ...
 
-    def queryable(self, key: str, handler: Callable[[Query], None]) -> None: ...
+    def queryable(self, key: str, handler: Callable[[Query], None]) -> Declared: ...
 
     async def query(self, selector: str, timeout: float) -> list[Reply]:
         """All replies to ``selector`` within ``timeout`` seconds (no consolidation)."""

@@ -95,24 +95,30 @@ class ZenohTransport:
     def put(self, key: str, payload: bytes) -> None:
         self.session.put(key, payload)
 
-    def subscribe(self, key_expr: str, sink: Sink) -> None:
+    def subscribe(self, key_expr: str, sink: Sink) -> Any:
         def on_sample(s: zenoh.Sample) -> None:   # Zenoh's thread: copy out, hand on
             sink(s.payload.to_bytes(), _bytes(s.attachment), time.time_ns())
 
-        self._decls.append(self.session.declare_subscriber(key_expr, on_sample))
+        return self._declared(self.session.declare_subscriber(key_expr, on_sample))
 
-    def token(self, key: str) -> None:
-        self._decls.append(self.session.liveliness().declare_token(key))
+    def _declared(self, d: Any) -> Any:
+        """Keep ``d`` referenced until :meth:`close`; the caller may undeclare it sooner."""
+        self._decls.append(d)
+        return d
 
-    def watch_presence(self, key_expr: str, sink: PresenceSink) -> None:
+    def token(self, key: str) -> Any:
+        return self._declared(self.session.liveliness().declare_token(key))
+
+    def watch_presence(self, key_expr: str, sink: PresenceSink) -> Any:
         def on_change(s: zenoh.Sample) -> None:
             sink(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
 
-        self._decls.append(self.session.liveliness().declare_subscriber(
+        return self._declared(self.session.liveliness().declare_subscriber(
             key_expr, on_change, history=True))
 
-    def queryable(self, key: str, handler: Callable[[Query], None]) -> None:
-        self._decls.append(self.session.declare_queryable(key, lambda q: handler(_Query(q))))
+    def queryable(self, key: str, handler: Callable[[Query], None]) -> Any:
+        return self._declared(self.session.declare_queryable(key,
+                                                             lambda q: handler(_Query(q))))
 
     def _get(self, selector: str, timeout: float) -> list[Reply]:
         out = []

@@ -12,12 +12,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from etswarm.protocol import spec_args
+from etswarm.protocol import idranges, spec_args
 from etswarm.protocol.spec_args import argtype, check_int, check_number
 
 __all__ = ["positive_float", "positive_int", "fraction", "rt_priority", "lead_seconds",
            "timeout_seconds", "file_descriptor", "run_id", "listen_endpoint",
-           "connect_endpoint", "agent_ids", "sweep_range", "output_file", "output_dir",
+           "connect_endpoint", "agent_ids", "agents_per_process", "sweep_range", "output_file",
+           "output_dir",
            "figure_file", "add_model_options", "add_force_option", "add_bound_options",
            "FIGURE_SUFFIXES", "MAX_AGENT_IDS"]
 
@@ -43,32 +44,24 @@ file_descriptor = argtype(lambda t: check_int(t, lo=0, hi=1 << 20), "file_descri
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif",
                    ".tiff", ".webp", ".pgf")
 #: ids one --remote may name (a swarm is smaller)
-MAX_AGENT_IDS = 100_000
+MAX_AGENT_IDS = idranges.MAX_AGENT_IDS
+#: ``"3,4"`` or ``"2-5"`` -> agent ids (0 is the leader), by
+#: :func:`etswarm.protocol.idranges.parse_agent_ids`
+agent_ids = argtype(idranges.parse_agent_ids, "agent_ids")
 
 
-def _agent_ids(text: str) -> tuple[int, ...]:
-    """``"3,4"`` or ``"2-5"`` -> agent ids (0 is the leader)."""
-    out: set[int] = set()
-    parts = [p.strip() for p in text.split(",")]
-    if not any(parts):
-        raise ValueError(f"expected agent ids like '3,4' or '2-5', got {text!r}")
-    for part in filter(None, parts):
-        a, dash, b = part.partition("-")
-        try:
-            lo, hi = int(a), int(b if dash else a)
-        except ValueError:
-            raise ValueError(f"expected agent ids like '3,4' or '2-5', got {text!r}") from None
-        if lo < 0 or hi < lo:
-            raise ValueError(f"{part!r} is not a range of agent ids (0 = the leader, then "
-                             "1..N); write LOW-HIGH with LOW <= HIGH, e.g. 2-5")
-        if hi - lo + len(out) >= MAX_AGENT_IDS:
-            raise ValueError(f"{text!r} names more than {MAX_AGENT_IDS} agents; a swarm has "
-                             "N + 1, give the ids of this run")
-        out.update(range(lo, hi + 1))
-    return tuple(sorted(out))
+def _per_process(text: str) -> int | str:
+    """``auto`` or an integer >= 1 (agents per process)."""
+    if text.strip() == "auto":
+        return "auto"
+    try:
+        return check_int(text, lo=1)
+    except ValueError:
+        raise ValueError(f"expected an integer >= 1 or auto (agents in one process), got "
+                         f"{text!r}") from None
 
 
-agent_ids = argtype(_agent_ids, "agent_ids")
+agents_per_process = argtype(_per_process, "agents_per_process")
 
 
 def _sweep_range(text: str) -> tuple[float, float, int]:

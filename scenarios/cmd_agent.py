@@ -8,7 +8,7 @@ from pathlib import Path
 from etswarm.agents.cli import (
     add_arguments,
     agent_main,
-    check_agent_id,
+    check_agent_ids,
     load_any_plan,
     options_from_args,
 )
@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         plan = resolve_scenario(args.scenario)
         problem = open_problem(args.scenario)[1]
     opts = options_from_args(args)
-    check_agent_id(problem, opts.agent_id)
+    check_agent_ids(problem, opts)
     tr = budget.traces(0, problem.n, problem.steps)
     budget.refuse_unless_fits([budget.Cost(tr.what, tr.bytes, 0.0, "fewer steps in the "
                                            "scenario: run.steps {fit}", tr.scale)],

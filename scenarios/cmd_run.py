@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
 import subprocess
 import sys
@@ -29,9 +30,10 @@ from etswarm.agents.credentials import AUTH_KINDS, DEFAULT_AUTH, SECURE_DIR
 from etswarm.agents.monitor import SwarmMonitor
 from etswarm.agents.records import RunDirectory, RunDirectoryError, make_run_id
 from etswarm.agents.runner import RunConfig, SwarmError
-from etswarm.agents.swarm import run_swarm
+from etswarm.agents.swarm import packing, run_swarm
 from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.idranges import format_ids
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bound_io import bound_to_dict
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
@@ -92,6 +94,9 @@ class RunOptions:
             raise SpecError("--secure usrpwd runs as a star (in a mesh every agent would hold "
                             "every password): drop --topology mesh, or use --secure mtls",
                             field="--topology")
+        if a.secure and a.agents_per_process != 1:
+            raise SpecError("a secured run's credentials are per agent process: drop "
+                            "--agents-per-process (or --secure)", field="--agents-per-process")
         if a.rendezvous and (a.secure or a.topology == "star"):
             raise SpecError("a shared rendezvous needs a plain mesh run (a star's agents meet "
                             "at the runner; a shared node holds no run's credentials): drop "
@@ -101,7 +106,7 @@ class RunOptions:
                         ready_timeout=a.ready_timeout, lead=a.lead, lowlatency=a.lowlatency,
                         multicast=a.multicast, rt_priority=a.rt_priority,
                         topology=a.topology, overwrite=a.overwrite, secure=a.secure,
-                        rendezvous=a.rendezvous)
+                        rendezvous=a.rendezvous, agents_per_process=a.agents_per_process)
         keepalive, faults = fault_overrides(a)
         return cls(a.scenario, a.steps, a.json,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.ascii, cfg,
@@ -149,7 +154,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    metavar="EP",
                    help="where the spawned agents listen (on a LAN: tcp/<this host>:0)")
     p.add_argument("--remote", type=at.agent_ids, default=(), metavar="IDS",
-                   help="agent ids not spawned here (start them with 'etswarm agent')")
+                   help="agent ids not spawned here, e.g. 3-40,41 (start them with 'etswarm "
+                        "host --ids' or 'etswarm agent --id')")
+    p.add_argument("--agents-per-process", type=at.agents_per_process, default=1,
+                   metavar="K|auto",
+                   help="packed hosts: K agents in one process (one Zenoh session, one timer "
+                        "for all; each agent keeps its own keys and traffic). Default 1; auto: "
+                        "about one process per core (docs/swarm.md)")
     p.add_argument("--ready-timeout", type=at.timeout_seconds, default=30.0, metavar="S")
     p.add_argument("--lead", type=at.lead_seconds, default=0.5, metavar="S",
                    help="seconds from the start message to t0")
@@ -243,8 +254,9 @@ def check_run(opts: RunOptions, problem: Problem) -> None:
                         field="--time-scale" if opts.config.time_scale != 1.0 else field,
                         source=opts.scenario)
     local = problem.N + 1 - len(opts.config.remote)
+    processes = math.ceil(local / packing(opts.config, local)) if local else 0
     budget.refuse_unless_fits(run_costs(problem, bound=opts.bound,
-                                        beta_max_steps=opts.beta_steps, local_agents=local,
+                                        beta_max_steps=opts.beta_steps, local_agents=processes,
                                         steps_field=field, check=not opts.force),
                               source=opts.scenario)
 
@@ -288,8 +300,8 @@ def run(args: argparse.Namespace) -> int:
         monitor.viewer_ready.set()
 
     if opts.config.remote:
-        print(f"etswarm: waiting for agents {', '.join(map(str, opts.config.remote))} to join "
-              "(start them with 'etswarm agent')", file=sys.stderr)
+        print(f"etswarm: waiting for agents {format_ids(opts.config.remote)} to join "
+              "(start them with 'etswarm host --ids' or 'etswarm agent --id')", file=sys.stderr)
         if secure_dir is not None:
             print(f"etswarm: their credentials: {secure_dir}/agent-<id>.json (copy each to its "
                   "host, mode 0600; 'etswarm agent ... --credentials FILE')", file=sys.stderr)
