@@ -3,8 +3,8 @@
 ``etswarm agent SCENARIO --id I [--connect EP ...] [--listen EP ...] [--run-id R]`` runs one
 agent: ``I = 0`` is the leader, ``1..N`` the followers. ``--ids 3-40 --trace-dir DIR`` runs
 those agents in this one process instead (a packed host, :mod:`.packed`). ``SCENARIO`` is a
-scenario TOML or a run directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>`` and
-``--listen tcp/<this host's address>:0`` (an address the other hosts can reach);
+scenario TOML or a run directory's ``plan.npz``. On a LAN: ``--connect tcp/<runner-host>:<port>``
+and ``--listen tcp/<this host's address>:0`` (an address the other hosts can reach);
 ``--multicast`` turns on Zenoh multicast scouting (off by default). ``--control-key-file PATH``
 is the run's control key (``RUN/control.key``); without it the agent asks the runner (see
 :mod:`.control`). A secured run (``etswarm run --secure``) hands each agent ``--credentials
