@@ -69,15 +69,21 @@ def _trace_path(text: str) -> Path:
     return Path(text)
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def add_arguments(p: argparse.ArgumentParser, *, host: bool = False) -> None:
+    """The options of one agent (``--id``) or a packed host (``--ids``); ``host``: of
+    ``etswarm host`` (``--ids`` only; no ``--trace-out``, no ``--rejoin``)."""
     p.add_argument("scenario", metavar="SCENARIO",
                    help="scenario TOML, or plan.npz from a run directory")
-    who = p.add_mutually_exclusive_group(required=True)
-    who.add_argument("--id", dest="agent_id", type=_agent_id, default=None,
-                     help="agent id: 0 is the leader, 1..N are followers")
-    who.add_argument("--ids", type=_ids, default=(), metavar="IDS",
-                     help="a packed host: run these agents (e.g. 3-40) in this one process "
-                          "(one session, one step loop)")
+    ids_help = ("a packed host: run these agents (e.g. 3-40) in this one process (one session, "
+                "one step loop)")
+    if host:
+        p.add_argument("--ids", type=_ids, required=True, metavar="IDS", help=ids_help)
+        p.set_defaults(agent_id=None, trace_out=None, rejoin=False)
+    else:
+        who = p.add_mutually_exclusive_group(required=True)
+        who.add_argument("--id", dest="agent_id", type=_agent_id, default=None,
+                         help="agent id: 0 is the leader, 1..N are followers")
+        who.add_argument("--ids", type=_ids, default=(), metavar="IDS", help=ids_help)
     p.add_argument("--connect", action="append", default=[], metavar="EP",
                    type=argtype(check_connect_endpoint, "connect_endpoint"),
                    help="Zenoh endpoint to connect to (the runner's), e.g. tcp/10.0.0.5:7447; "
@@ -97,9 +103,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="interface for multicast scouting, e.g. eth0")
     p.add_argument("--lowlatency", action="store_true",
                    help="Zenoh low-latency transport (every peer of the run must use it)")
-    p.add_argument("--trace-out", type=argtype(_trace_path, "trace_path"), default=None,
-                   metavar="PATH",
-                   help="also write this agent's trace (.npz) here on exit")
+    if not host:
+        p.add_argument("--trace-out", type=argtype(_trace_path, "trace_path"), default=None,
+                       metavar="PATH", help="also write this agent's trace (.npz) here on exit")
     p.add_argument("--trace-dir", type=Path, default=None, metavar="DIR",
                    help="with --ids: write agent i's trace to DIR/agent-<i>.npz on exit")
     p.add_argument("--ready-timeout", type=_seconds, default=30.0, metavar="S")
@@ -107,9 +113,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt-priority", type=_priority, default=None, metavar="P",
                    help="run under SCHED_FIFO at priority P (1-99; needs root or "
                         "CAP_SYS_NICE): real-time pacing on a busy machine")
-    p.add_argument("--rejoin", action="store_true",
-                   help="a restarted agent: resume from the checkpoint in --trace-out at the "
-                        "scenario's restart step (the runner starts these itself)")
+    if not host:
+        p.add_argument("--rejoin", action="store_true",
+                       help="a restarted agent: resume from the checkpoint in --trace-out at "
+                            "the scenario's restart step (the runner starts these itself)")
     p.add_argument("--checkpoint-period", type=_period, default=2.0, metavar="S",
                    help="seconds between checkpoints of the trace to --trace-out (0: none)")
     p.add_argument("--control-key-file", type=Path, default=None, metavar="PATH",

@@ -34,6 +34,7 @@ COMMAND_MODULES = [
     "etswarm.scenarios.cmd_watch",
     "etswarm.scenarios.cmd_report",
     "etswarm.scenarios.cmd_agent",
+    "etswarm.scenarios.cmd_host",
 ]
 #: commands whose work runs in a forked child when started from the console (Ctrl-C at once)
 SUPERVISED = frozenset({"analyze", "simulate", "plot", "report"})
