@@ -126,7 +126,10 @@ def add_arguments(p: argparse.ArgumentParser, *, host: bool = False) -> None:
     p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
                    help="a secured run: this agent's credentials (RUN/secure/agent-<i>.json "
                         "from 'etswarm run --secure', or the directory holding it)")
-    p.add_argument("--parent-pid", type=_pid, default=None, help=argparse.SUPPRESS)
+    if not host:
+        p.add_argument("--parent-pid", type=_pid, default=None, help=argparse.SUPPRESS)
+    else:
+        p.set_defaults(parent_pid=None)
 
 
 def options_from_args(args: argparse.Namespace) -> AgentOptions:
@@ -137,13 +140,13 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
         raise SpecError("one trace file cannot hold a host's agents; give --trace-dir DIR "
                         "(agent i's trace is DIR/agent-<i>.npz)", field="--trace-out")
     if args.trace_dir is not None and not ids:
-        raise SpecError("--trace-dir is for a packed host (--ids); one agent writes "
-                        "--trace-out FILE", field="--trace-dir")
+        raise SpecError("is for a packed host (--ids); for one agent use --trace-out FILE",
+                        field="--trace-dir")
     if ids and args.credentials is not None:
-        raise SpecError("a secured run's credentials are per agent: run its agents one per "
-                        "process (--id, or --agents-per-process 1)", field="--credentials")
+        raise SpecError("a secured run's credentials are per agent: use one process per agent "
+                        "(--id, or --agents-per-process 1)", field="--credentials")
     if ids and args.rejoin:
-        raise SpecError("a restarted agent rejoins alone: give --id I with --rejoin",
+        raise SpecError("a restarted agent rejoins alone: use --id I with --rejoin",
                         field="--rejoin")
     return AgentOptions(agent_id=ids[0] if ids else args.agent_id, ids=ids,
                         trace_dir=args.trace_dir, run_id=args.run_id, mode=args.mode,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
@@ -20,9 +21,11 @@ from etswarm.protocol.control import new_control_key
 from etswarm.protocol.problem import Problem
 
 from .clock import LoopClock, VirtualTimeLoop
+from .host import auto_agents_per_process
 from .memory import MemoryNetwork
 from .monitor import SwarmMonitor
 from .options import AgentOptions
+from .packed import run_agents_over
 from .process import run_agent_over
 from .records import RunDirectory, make_run_id
 from .runner import AGENT_GRACE_S, RunConfig, Runner, RunProgress, SwarmRun
@@ -36,19 +39,46 @@ class TaskLauncher:
     """Agents as tasks on the running loop, each with its own session of ``network``."""
 
     def __init__(self, problem: Problem, network: MemoryNetwork, *, run_id: str,
-                 run_dir: RunDirectory, ready_timeout: float, control_key: bytes | None = None):
+                 run_dir: RunDirectory, ready_timeout: float, control_key: bytes | None = None,
+                 agents_per_process: int = 1):
         self.problem, self.network, self.run_id = problem, network, run_id
         self.run_dir, self.ready_timeout = run_dir, ready_timeout
         self.control_key = control_key if control_key is not None else new_control_key()
+        self.per_process = agents_per_process
         self.tasks: dict[int, asyncio.Task[int]] = {}
+        self.groups: dict[int, tuple[int, ...]] = {}
 
     def launch(self, ids: list[int]) -> None:
-        for i in ids:
-            self.tasks[i] = asyncio.get_running_loop().create_task(self._agent(i))
+        """Each agent a task with its own session; with ``agents_per_process`` K > 1, K agents
+        to a task, session and :class:`~etswarm.agents.host.HostContext` (a packed host)."""
+        loop = asyncio.get_running_loop()
+        for j in range(0, len(ids), self.per_process):
+            group = tuple(ids[j:j + self.per_process])
+            task = loop.create_task(self._agent(group[0]) if self.per_process == 1
+                                    else self._host(group))
+            for i in group:
+                self.tasks[i], self.groups[i] = task, group
+
+    def process_of(self, agent_id: int) -> tuple[int, tuple[int, ...]] | None:
+        """A packed host's "process" (this one's PID) and its agents; ``None`` alone."""
+        group = self.groups.get(agent_id, (agent_id,))
+        return (os.getpid(), group) if len(group) > 1 else None
+
+    async def _host(self, ids: tuple[int, ...]) -> int:
+        opts = AgentOptions(agent_id=ids[0], ids=ids, run_id=self.run_id,
+                            ready_timeout=self.ready_timeout + AGENT_GRACE_S,
+                            trace_dir=self.run_dir.agents, checkpoint_period=0.0,
+                            control_key=self.control_key)
+        transport = self.network.session(f"host-{ids[0]}-{ids[-1]}")
+        try:
+            return await run_agents_over(self.problem, opts, transport, LoopClock())
+        finally:
+            transport.close()
 
     def relaunch(self, i: int) -> None:
         """A replacement of agent ``i`` that rejoins (``--rejoin``)."""
         self.tasks[i] = asyncio.get_running_loop().create_task(self._agent(i, rejoin=True))
+        self.groups[i] = (i,)
 
     async def _agent(self, i: int, rejoin: bool = False) -> int:
         opts = AgentOptions(agent_id=i, run_id=self.run_id,
@@ -63,7 +93,8 @@ class TaskLauncher:
             transport.close()
 
     def kill(self, i: int) -> None:
-        """End agent ``i`` abruptly (its session closes: its liveliness vanishes)."""
+        """End agent ``i`` abruptly (its session closes: its liveliness vanishes); in a packed
+        host, with every agent of its host (as SIGKILL of the process)."""
         self.tasks[i].cancel()
 
     def exited(self) -> dict[int, int]:
@@ -88,7 +119,7 @@ class TaskLauncher:
     async def wait_all(self, timeout: float) -> bool:
         if not self.tasks:
             return True
-        _, pending = await asyncio.wait(list(self.tasks.values()), timeout=timeout)
+        _, pending = await asyncio.wait(set(self.tasks.values()), timeout=timeout)
         return not pending
 
     def close(self) -> None:
@@ -110,8 +141,11 @@ async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(out)
     run_dir.create(problem, None, overwrite=cfg.overwrite)
+    k = cfg.agents_per_process
     launcher = TaskLauncher(problem, network, run_id=run_id, run_dir=run_dir,
-                            ready_timeout=cfg.ready_timeout)
+                            ready_timeout=cfg.ready_timeout,
+                            agents_per_process=auto_agents_per_process(
+                                problem.N + 1, os.cpu_count() or 1) if k == "auto" else int(k))
     if on_launch is not None:
         on_launch(launcher)
     transport = network.session("runner")

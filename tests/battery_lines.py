@@ -31,6 +31,7 @@ ENDPOINT_BAD = ["garbage", "tcp/", "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "tcp/
 CONNECT_BAD = [*ENDPOINT_BAD, "tcp/127.0.0.1:0"]
 RUN_ID_BAD = ["a/b", "a*", "x$y", "#", "?q", "", "a b", "x" * 65, "ünï", "a/b*", "**"]
 IDS_BAD = ["x", "3-1", "-2", "1-1000000000", ",", "1;2", "1.5"]
+PER_PROCESS_BAD = ["0", "-1", "1.5", "abc", "", "nan", "Auto", "auto1"]
 SWEEP_BAD = ["1:0:5", "0:1:5", "-1:1:5", "0.001:0.1", "0.001:0.1:1", "0.001:0.1:x", "a:b:c",
              "0.001:0.1:1.5", "nan:1:5", "0.001:inf:5", "0.001:0.1:10:3", "", "0.1:0.1:5",
              "0.001:1e300:10"]
@@ -63,7 +64,8 @@ COMMANDS: dict[str, tuple[list[str], dict[str, list[str]], str]] = {
              "--agent-listen": ENDPOINT_BAD, "--remote": IDS_BAD,
              "--ready-timeout": SECONDS_BAD, "--lead": LEAD_BAD,
              "--rt-priority": PRIORITY_BAD, "--topology": CHOICE_BAD,
-             "--rendezvous": CONNECT_BAD, **FAULT_OPTIONS}, "SCENARIO"),
+             "--rendezvous": CONNECT_BAD, "--agents-per-process": PER_PROCESS_BAD,
+             **FAULT_OPTIONS}, "SCENARIO"),
     "watch": (["watch", "--run-id", "battery", "--connect", "tcp/127.0.0.1:7447", "--json"],
               {"--run-id": RUN_ID_BAD, "--connect": CONNECT_BAD, "--listen": ENDPOINT_BAD,
                "--mode": CHOICE_BAD, "--speed": POSITIVE_BAD, "--timeout": SECONDS_BAD},
@@ -89,7 +91,13 @@ COMMANDS: dict[str, tuple[list[str], dict[str, list[str]], str]] = {
                "--run-id": RUN_ID_BAD, "--mode": CHOICE_BAD, "--ready-timeout": SECONDS_BAD,
                "--start-timeout": SECONDS_BAD, "--rt-priority": PRIORITY_BAD,
                "--trace-out": [DIR, ""], "--parent-pid": ["0", "-1", "abc"],
-               "--checkpoint-period": PERIOD_BAD}, "SCENARIO"),
+               "--checkpoint-period": PERIOD_BAD, "--ids": IDS_BAD}, "SCENARIO"),
+    "host": (["host", SC, "--ids", "1-2", "--run-id", "battery"],
+             {"--ids": IDS_BAD, "--agents-per-process": PER_PROCESS_BAD,
+              "--connect": CONNECT_BAD, "--listen": ENDPOINT_BAD, "--run-id": RUN_ID_BAD,
+              "--mode": CHOICE_BAD, "--ready-timeout": SECONDS_BAD,
+              "--start-timeout": SECONDS_BAD, "--rt-priority": PRIORITY_BAD,
+              "--checkpoint-period": PERIOD_BAD}, "SCENARIO"),
 }
 
 #: options every command has besides those above (flags)
@@ -98,7 +106,8 @@ FLAGS = {"analyze": ["--json", "--no-bound", "--no-scaling"],
          "run": ["--json", "--no-bound", "--force", "--no-dashboard", "--ascii", "--lowlatency",
                  "--multicast", "--overwrite"],
          "watch": ["--json", "--no-dashboard", "--ascii"], "report": ["--json"],
-         "agent": ["--multicast", "--lowlatency", "--rejoin"]}
+         "agent": ["--multicast", "--lowlatency", "--rejoin", "--trace-dir"],
+         "host": ["--multicast", "--lowlatency", "--trace-dir"]}
 for _plot in ("map", "rho", "errors", "steps", "broadcasts", "latency"):
     FLAGS[f"plot {_plot}"] = ["--json"]
 
@@ -120,7 +129,13 @@ SEMANTIC: dict[str, list[tuple[list[str], str]]] = {
             (["run", SC, "--json", "--rendezvous", "tcp/127.0.0.1:7447", "--secure"],
              "--rendezvous"),
             (["run", SC, "--json", "--secure", "nope"], "--secure"),
-            (["run", SC, "--json", "--secure", "MTLS"], "--secure")],
+            (["run", SC, "--json", "--secure", "MTLS"], "--secure"),
+            (["run", SC, "--json", "--secure", "--agents-per-process", "2"],
+             "--agents-per-process")],
+    "host": [(["host", SC, "--ids", "1-99", "--run-id", "battery"], "--ids"),
+             (["host", SC, "--ids", "5-3", "--run-id", "battery"], "--ids"),
+             (["host", SC, "--ids", "1-2", "--agents-per-process", "0"], "--agents-per-process"),
+             (["host", SC, "--ids", "1-2", "--credentials", FILE], "--credentials")],
     "watch": [(["watch"], "watch"), (["watch", "--run-id", "x"], "watch"),
               (["watch", RUN, "--run-id", "x"], "--run-id"), (["watch", DIR], DIR),
               (["watch", FILE], FILE), (["watch", f"{DIR}/missing"], "missing")],
@@ -133,7 +148,11 @@ SEMANTIC: dict[str, list[tuple[list[str], str]]] = {
     "plot latency": [(["plot", "latency", DIR], DIR)],
     "agent": [(["agent", SC, "--id", "9", "--run-id", "battery"], "--id"),
               (["agent", f"{DIR}/plan.npz", "--id", "1"], "plan.npz"),
-              (["agent", FILE + ".npz", "--id", "1"], ".npz")],
+              (["agent", FILE + ".npz", "--id", "1"], ".npz"),
+              (["agent", SC, "--ids", "1-2", "--trace-out", f"{DIR}/x.npz"], "--trace-out"),
+              (["agent", SC, "--ids", "2-9"], "--ids"),
+              (["agent", SC, "--id", "1", "--trace-dir", DIR], "--trace-dir"),
+              (["agent", SC, "--ids", "1-2", "--rejoin"], "--rejoin")],
 }
 _ALL_OPTIONS = sorted({o for _, opts, _ in COMMANDS.values() for o in opts}
                       | {f for fl in FLAGS.values() for f in fl})
