@@ -37,13 +37,16 @@ from .transport import Declared, PresenceSink, Publisher, Query, Reply, Sink, Tr
 if TYPE_CHECKING:
     from .process import AgentProcess
 
-__all__ = ["HostContext", "ScopedTransport", "auto_agents_per_process", "CHECKPOINT_SHARE"]
+__all__ = ["HostContext", "ScopedTransport", "auto_agents_per_process", "CHECKPOINT_SHARE",
+           "TELEMETRY_SLICE"]
 
 log = logging.getLogger("etswarm.agent")
 
 #: a telemetry round checkpoints at most this share of a host's agents (at least one): the
 #: journal writes of K agents are spread over rounds instead of stalling one tick
 CHECKPOINT_SHARE = 1 / 8
+#: a host sends the telemetry of at most this many agents per wake-up of its telemetry task
+TELEMETRY_SLICE = 50
 
 
 def auto_agents_per_process(agents: int, cores: int) -> int:
@@ -160,13 +163,16 @@ class HostContext:
                 self._tel = None
 
     async def _telemetry(self, period: float) -> None:
-        """Every ``period`` s: every running agent's telemetry, then the checkpoints that are
+        """Every ``period`` s: every running agent's telemetry (in slices of at most
+        :data:`TELEMETRY_SLICE` agents spread over the period), then the checkpoints that are
         due (at most :data:`CHECKPOINT_SHARE` of the agents per round, in turn)."""
         while self._running:
             procs = list(self._running.values())
-            for p in procs:
-                p.send_telemetry()
-            await asyncio.sleep(period)
+            slices = max(1, math.ceil(len(procs) / TELEMETRY_SLICE))
+            for j in range(slices):            # a slice per wake-up: no long stall of a tick
+                for p in procs[j::slices]:
+                    p.send_telemetry()
+                await asyncio.sleep(period / slices)
             budget = max(1, math.ceil(len(procs) * CHECKPOINT_SHARE))
             now = self.clock.now_ns()
             for j in range(len(procs)):

@@ -61,6 +61,7 @@ class _Member:
     future: asyncio.Future[None]
     warm: Callable[[bool], None] | None
     k: int                   # the next step to tick
+    active: bool = True      # False once it left (done, failed or cancelled)
 
 
 @dataclass(eq=False)
@@ -83,7 +84,8 @@ class _Group:
         return m
 
     def discard(self, m: _Member) -> None:
-        if m in self.members:
+        if m.active:
+            m.active = False
             self.members.remove(m)
 
     def _fail(self, m: _Member, exc: BaseException) -> None:
@@ -127,7 +129,7 @@ class _Group:
             if any(m.agent.needs_deadline for m in ticked):
                 await clock.wait_until(sch.deadline(k))
             for m in ticked:
-                if m.k == k + 1 and m in self.members:
+                if m.k == k + 1 and m.active:
                     try:
                         m.agent.at_deadline(k)
                     except Exception as exc:  # noqa: BLE001
@@ -139,6 +141,7 @@ class _Group:
             for m in self.members:
                 m.agent.finish(steps)
         for m in self.members:
+            m.active = False
             if not m.future.done():
                 m.future.set_result(None)
         self.members.clear()

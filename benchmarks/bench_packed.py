@@ -1,0 +1,191 @@
+"""Packed agent hosts at swarm scale (issue 9): hundreds of followers on two cores.
+
+Rows (``run()``), every swarm in this one run, real Zenoh on loopback, random digraphs of
+``tests/swarmkit.py`` (h = 1 ms in the file, paced by the time scale to the period named):
+
+* 200 followers at 10 ms per step, 1000 steps, packed (``auto``): deadline misses <= 1 %, every
+  agent ready <= 3 s after launch, the report matches the reference simulator when no event
+  broadcast was late;
+* 1000 followers at 50 ms per step, 400 steps, packed: misses <= 1 %, resident memory of the
+  whole process tree (runner + hosts, sampled every 0.25 s during the run) <= 4 GiB, ready <= 10 s;
+* 50 followers at 10 ms per step, packed: misses <= 0.5 %, beside the same swarm unpacked
+  (one process per agent);
+* CPU per follower-step in a packed host: the host processes' CPU time over the steps
+  (``cpu_s - cpu_start_s`` of their agents' traces) over followers x steps; target <= 30 us;
+* the t0 burst (every follower broadcasts at t0): the latest tick at t0, the step-0 broadcasts
+  applied late, and their delivery p99; start-up CPU per process (CPU time before its first
+  step: imports, session, declarations, readiness), packed and unpacked.
+
+The figures are noisy when other work runs on the machine; the bench says nothing about which.
+Until the scenario library has ``random-200`` and ``random-1000`` (``[graph] generate``), the
+scenarios are generated here.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+GIB = 1024 ** 3
+
+
+def _tree_rss(root: int) -> int:
+    """Resident bytes of ``root`` and all its descendants (from /proc)."""
+    parent: dict[int, int] = {}
+    rss: dict[int, int] = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            parent[int(d)] = int(fields[1])
+            rss[int(d)] = int(fields[21]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, IndexError, ValueError):
+            continue
+    keep, frontier = {root}, [root]
+    while frontier:
+        p = frontier.pop()
+        kids = [c for c, pp in parent.items() if pp == p and c not in keep]
+        keep.update(kids)
+        frontier.extend(kids)
+    return sum(rss.get(p, 0) for p in keep)
+
+
+class _RssSampler:
+    """The peak of :func:`_tree_rss` of this process, sampled on a thread."""
+
+    def __init__(self, period: float = 0.25):
+        self.period, self.peak = period, 0
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._loop, daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period):
+            self.peak = max(self.peak, _tree_rss(os.getpid()))
+
+    def __enter__(self) -> _RssSampler:
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._t.join(5)
+
+
+def _swarm(N: int, period_ms: float, steps: int, per_process: int | str, seed: int = 11
+           ) -> tuple[Any, int]:
+    """One real run; the run and the peak resident memory of the process tree."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from swarmkit import random_scenario_toml
+
+    from etswarm.agents.runner import RunConfig
+    from etswarm.agents.swarm import run_swarm
+    from etswarm.protocol.problem import Problem
+    from etswarm.protocol.spec import parse_scenario
+
+    sc = parse_scenario(random_scenario_toml(N, seed=seed, steps=steps))
+    problem = Problem.from_scenario(sc)
+    with tempfile.TemporaryDirectory() as d, _RssSampler() as rss:
+        run = run_swarm(problem, RunConfig(time_scale=period_ms / (problem.h * 1e3),
+                                           out=Path(d) / "run", ready_timeout=120,
+                                           agents_per_process=per_process))
+    return run, rss.peak
+
+
+def _figures(run: Any) -> dict[str, float]:
+    """Misses, t0 burst, CPU per follower-step and start-up CPU of one run."""
+    from etswarm.protocol.sim.simulator import simulate
+    from etswarm.scenarios.report import reference_check
+
+    late = rx = late0 = 0
+    lat0: list[np.ndarray] = []
+    per_pid: dict[int, list[tuple[float, float]]] = {}
+    for i, t in run.traces.items():
+        m = t["meta"]
+        per_pid.setdefault(int(m.get("pid", -1)), []).append(
+            (float(m.get("cpu_start_s", np.nan)), float(m.get("cpu_s", np.nan))))
+        if i == 0:
+            continue
+        late += int(np.sum(t["rx_late"]))
+        rx += int(t["rx_late"].size)
+        step0 = t["rx_step"] == 0
+        late0 += int(np.sum(t["rx_late"][step0]))
+        lat0.append((t["rx_recv_ns"][step0] - t["rx_send_ns"][step0]) / 1e3)
+    tick0 = max(float(t["tick_late_ns"][0]) for t in run.traces.values()) / 1e6
+    steps, N = run.problem.steps, run.problem.N
+    run_cpu = sum(max(c for _, c in v) - min(s for s, _ in v) for v in per_pid.values())
+    start_cpu = [min(s for s, _ in v) for v in per_pid.values()]
+    ok = reference_check(run, simulate(run.problem))[0]
+    lat0_all = np.concatenate(lat0) if lat0 else np.zeros(1)
+    return {"miss_pct": 100.0 * late / max(1, rx), "late": float(late), "rx": float(rx),
+            "ready_s": float(run.timings["ready_s"]), "matches": float(ok),
+            "cpu_us": 1e6 * run_cpu / max(1, N * steps), "processes": float(len(per_pid)),
+            "startup_cpu_s": float(np.mean(start_cpu)), "tick0_ms": tick0,
+            "late0": float(late0), "lat0_p99_us": float(np.percentile(lat0_all, 99))}
+
+
+def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | None,
+          cpu: bool = False) -> list[dict[str, Any]]:
+    rows = [{"name": f"{tag}: deadline misses", "value": f["miss_pct"], "unit": "%"}
+            if miss is None else
+            {"name": f"{tag}: deadline misses", "value": f["miss_pct"], "unit": "%",
+             "target": f"<= {miss:g} %", "ok": bool(f["miss_pct"] <= miss)},
+            {"name": f"{tag}: late messages", "value": f["late"], "unit": f"of {f['rx']:.0f}"},
+            {"name": f"{tag}: agent processes", "value": f["processes"], "unit": "procs"}]
+    if ready is not None:
+        rows.append({"name": f"{tag}: all ready after launch", "value": f["ready_s"],
+                     "unit": "s", "target": f"<= {ready:g} s", "ok": bool(f["ready_s"] <= ready)})
+    rows.append({"name": f"{tag}: matches reference (if no late broadcast)",
+                 "value": f["matches"], "unit": "bool", "target": "1 when 0 late",
+                 "ok": bool(f["matches"] or f["late"] > 0)})
+    if cpu:
+        rows.append({"name": f"{tag}: CPU per follower-step (host processes)",
+                     "value": f["cpu_us"], "unit": "us", "target": "<= 30 us",
+                     "ok": bool(f["cpu_us"] <= 30.0)})
+    rows += [{"name": f"{tag}: t0 burst, latest tick at t0", "value": f["tick0_ms"],
+              "unit": "ms"},
+             {"name": f"{tag}: t0 burst, step-0 broadcasts applied late", "value": f["late0"],
+              "unit": "msgs"},
+             {"name": f"{tag}: t0 burst, step-0 delivery p99", "value": f["lat0_p99_us"],
+              "unit": "us"},
+             {"name": f"{tag}: start-up CPU per process", "value": f["startup_cpu_s"],
+              "unit": "s"}]
+    return rows
+
+
+def run() -> list[dict[str, Any]]:
+    out: list[dict[str, Any]] = []
+    r200, _ = _swarm(200, 10.0, 1000, "auto")
+    out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=1.0,
+                 ready=3.0, cpu=True)
+    del r200
+    r1000, peak = _swarm(1000, 50.0, 400, "auto")
+    out += _rows("1000 followers, 50 ms, 400 steps, packed", _figures(r1000), miss=1.0,
+                 ready=10.0, cpu=True)
+    out.append({"name": "1000 followers: resident memory of all processes (peak)",
+                "value": peak / GIB, "unit": "GiB", "target": "<= 4 GiB",
+                "ok": bool(peak <= 4 * GIB)})
+    del r1000
+    r50p, _ = _swarm(50, 10.0, 500, "auto")
+    out += _rows("50 followers, 10 ms, 500 steps, packed", _figures(r50p), miss=0.5,
+                 ready=None, cpu=True)
+    r50u, _ = _swarm(50, 10.0, 500, 1)
+    out += _rows("50 followers, 10 ms, 500 steps, unpacked (beside)", _figures(r50u), miss=None,
+                 ready=None)
+    return out
+
+
+if __name__ == "__main__":
+    t = time.perf_counter()
+    for r in run():
+        print(f"{r['name']:<64} {r['value']:>10.4g} {r['unit']}  {r.get('target', '')}")
+    print(f"took {time.perf_counter() - t:.1f} s")
