@@ -12,3 +12,6 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("etswarm", derandomize=True, deadline=None)
 settings.load_profile("etswarm")
+
+# two network namespaces for the two-host tests (tests/netnskit.py; skipped unless root)
+from netnskit import two_hosts  # noqa: E402, F401

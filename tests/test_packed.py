@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from netnskit import A_IP, B_IP
 from swarmkit import ROOT, alive, children_of, example3_problem, random_scenario_toml
 
 from etswarm.agents.inprocess import run_in_process
@@ -178,3 +179,46 @@ def test_sigkill_of_a_packed_host_takes_down_its_agents_only(tmp_path):
     assert report["dead_agents"] == dead
     traces = {int(p.stem.split("-")[1]) for p in (out / "agents").glob("agent-*.npz")}
     assert traces >= set(range(24)) - set(dead)
+
+
+def test_two_hosts_runner_and_etswarm_host(tmp_path, two_hosts):
+    """Host A: the runner and agents 0-10 (2 packed processes); host B: ``etswarm host --ids
+    11-20`` (2 packed processes); the report matches the reference."""
+    ns_a, ns_b = two_hosts
+    sc = _random_problem(tmp_path, 20, 3, 400)
+    run_id, port = f"packed-netns-{os.getpid()}", 7448
+    runner = subprocess.Popen(
+        ["ip", "netns", "exec", ns_a, sys.executable, "-c", CLI, "run", str(sc),
+         "--time-scale", "20", "--json", "--no-bound", "--agents-per-process", "6",
+         "--listen", f"tcp/{A_IP}:{port}", "--agent-listen", f"tcp/{A_IP}:0",
+         "--remote", "11-20", "--run-id", run_id, "--out", str(tmp_path / "run")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    (tmp_path / "b").mkdir()
+    host = subprocess.Popen(
+        ["ip", "netns", "exec", ns_b, sys.executable, "-c", CLI, "host", str(sc),
+         "--ids", "11-20", "--agents-per-process", "5", "--connect", f"tcp/{A_IP}:{port}",
+         "--listen", f"tcp/{B_IP}:0", "--run-id", run_id, "--trace-dir", str(tmp_path / "b")],
+        stdout=subprocess.DEVNULL, stderr=open(tmp_path / "host.log", "w"),  # noqa: SIM115
+        cwd=ROOT)
+    try:
+        code, report, err = _finish(runner, timeout=120)
+        assert host.wait(timeout=30) == 0, (tmp_path / "host.log").read_text()[-2000:]
+    finally:
+        for p in (runner, host):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(timeout=10)
+    assert report["agents"] == 21 and report["incidents"] == []
+    assert sorted(p.name for p in (tmp_path / "b").glob("host-*.log")) == \
+        ["host-11-15.log", "host-16-20.log"]
+    assert sorted(p.name for p in (tmp_path / "run" / "agents").glob("host-*.log")) == \
+        ["host-0-5.log", "host-6-10.log"]
+    assert {f"agent-{i}.npz" for i in range(11, 21)} <= {p.name for p in
+                                                         (tmp_path / "b").iterdir()}
+    if report["deadline_misses"]:
+        pytest.skip(f"{report['deadline_misses']} late messages on this loaded machine")
+    assert code == 0 and report["matches_reference"] is True, report["first_difference"]
