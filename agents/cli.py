@@ -25,7 +25,7 @@ import signal
 import sys
 from pathlib import Path
 
-from etswarm.protocol.acl import agent_identity
+from etswarm.protocol.acl import agent_identity, host_identity
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.idranges import format_ids, parse_agent_ids
 from etswarm.protocol.problem import Problem
@@ -125,7 +125,8 @@ def add_arguments(p: argparse.ArgumentParser, *, host: bool = False) -> None:
                         "key is asked from the runner that serves the plan (trust on first use)")
     p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
                    help="a secured run: this agent's credentials (RUN/secure/agent-<i>.json "
-                        "from 'etswarm run --secure', or the directory holding it)")
+                        "from 'etswarm run --secure'; a packed host's: host-<ids>.json), or "
+                        "the directory holding it")
     if not host:
         p.add_argument("--parent-pid", type=_pid, default=None, help=argparse.SUPPRESS)
     else:
@@ -142,9 +143,6 @@ def options_from_args(args: argparse.Namespace) -> AgentOptions:
     if args.trace_dir is not None and not ids:
         raise SpecError("is for a packed host (--ids); for one agent use --trace-out FILE",
                         field="--trace-dir")
-    if ids and args.credentials is not None:
-        raise SpecError("a secured run's credentials are per agent: use one process per agent "
-                        "(--id, or --agents-per-process 1)", field="--credentials")
     if ids and args.rejoin:
         raise SpecError("a restarted agent rejoins alone: use --id I with --rejoin",
                         field="--rejoin")
@@ -195,6 +193,20 @@ def agent_credentials(problem: Problem, opts: AgentOptions) -> Credentials | Non
     ``None`` for a plain run. Raises :class:`~etswarm.protocol.errors.SpecError`."""
     if opts.credentials is None:
         return None
+    if opts.ids:       # a packed host: a host identity that holds all of its agents
+        cred = load_credentials(opts.credentials, host_identity(opts.ids))
+        try:
+            held = parse_agent_ids(cred.identity.removeprefix("host-")) \
+                if cred.identity.startswith("host-") else ()
+        except ValueError:
+            held = ()
+        if not set(opts.ids) <= set(held):
+            raise SpecError(f"holds the credentials of {cred.identity!r}, which may not send "
+                            f"for agents {format_ids(set(opts.ids) - set(held))}; pass the "
+                            "run's host-<ids>.json of these agents (RUN/secure/)",
+                            field="--credentials", source=str(cred.path))
+        cred.check(run_id=opts.run_id, identity=cred.identity, followers=problem.N)
+        return cred
     who = agent_identity(opts.agent_id)
     cred = load_credentials(opts.credentials, who)
     cred.check(run_id=opts.run_id, identity=who, followers=problem.N)

@@ -66,6 +66,8 @@ class Credentials:
     ca_pem: bytes | None = None      # mtls
     cert_pem: bytes | None = None
     key_pem: bytes | None = None
+    #: the run's packed hosts (each one's agent ids): every node's access rules name them
+    hosts: tuple[tuple[int, ...], ...] = ()
 
     def __repr__(self) -> str:       # never print a secret by accident
         return f"Credentials({self.kind}, {self.identity}, run {self.run_id}, {self.path})"
@@ -179,18 +181,24 @@ def _ca_pem(cert: Any) -> bytes:
 
 # -- a run's credentials -----------------------------------------------------------------------
 def generate(directory: str | Path, run_id: str, N: int, kind: str = DEFAULT_AUTH, *,
-             hosts: Iterable[str] = ()) -> dict[str, Path]:
+             hosts: Iterable[str] = (), packs: Iterable[Iterable[int]] = ()
+             ) -> dict[str, Path]:
     """Write the credentials of every identity of a run of ``N`` followers into ``directory``
-    (created with mode 0700; files 0600); identity -> its file."""
+    (created with mode 0700; files 0600); identity -> its file. ``packs``: the run's packed
+    hosts (each one's agent ids), identities ``host-<ids>`` allowed exactly their agents'
+    keys (:func:`etswarm.protocol.acl.host_identity`); ``hosts``: host names for the
+    certificates."""
     if kind not in AUTH_KINDS:
         raise SpecError(f"must be mtls or usrpwd, got {kind!r}", field="--secure")
     d = Path(directory)
     d.mkdir(mode=0o700, parents=True, exist_ok=True)
     os.chmod(d, 0o700)
     out: dict[str, Path] = {}
-    base = {"format": FORMAT, "kind": kind, "run_id": run_id, "followers": int(N)}
+    groups = [sorted(set(g)) for g in packs]
+    base = {"format": FORMAT, "kind": kind, "run_id": run_id, "followers": int(N),
+            "hosts": groups}
     if kind == "usrpwd":
-        words = {who: secrets.token_urlsafe(24) for who in identities(N)}
+        words = {who: secrets.token_urlsafe(24) for who in identities(N, groups)}
         write_private(d / DICTIONARY, "".join(f"{u}:{p}\n" for u, p in words.items()))
         for who, pw in words.items():
             doc = {**base, "identity": who, "user": who, "password": pw}
@@ -201,7 +209,7 @@ def generate(directory: str | Path, run_id: str, N: int, kind: str = DEFAULT_AUT
     ca_key, ca_cert = make_ca(run_id)
     ca = _ca_pem(ca_cert).decode()
     host_list = list(hosts)
-    for who in identities(N):
+    for who in identities(N, groups):
         cert, key = issue_certificate(ca_key, ca_cert, who, host_list)
         doc = {**base, "identity": who, "ca": ca, "certificate": cert.decode(),
                "private_key": key.decode()}
@@ -236,6 +244,7 @@ def load(path: str | Path, identity: str | None = None) -> Credentials:
             raise ValueError(f"format is {doc.get('format')!r}, expected {FORMAT!r}")
         kind, who, run_id = doc["kind"], doc["identity"], doc["run_id"]
         followers = int(doc["followers"])
+        hosts = tuple(tuple(int(i) for i in g) for g in doc.get("hosts", []))
         if kind not in AUTH_KINDS:
             raise ValueError(f"kind {kind!r} is not mtls or usrpwd")
     except (ValueError, KeyError, TypeError, AttributeError) as exc:
@@ -248,10 +257,10 @@ def load(path: str | Path, identity: str | None = None) -> Credentials:
         if kind == "usrpwd":
             dic = p.parent / doc["dictionary"] if doc.get("dictionary") else None
             return Credentials(kind, who, run_id, followers, p, user=str(doc["user"]),
-                               password=str(doc["password"]), dictionary=dic)
+                               password=str(doc["password"]), dictionary=dic, hosts=hosts)
         return Credentials(kind, who, run_id, followers, p, ca_pem=doc["ca"].encode(),
                            cert_pem=doc["certificate"].encode(),
-                           key_pem=doc["private_key"].encode())
+                           key_pem=doc["private_key"].encode(), hosts=hosts)
     except (KeyError, AttributeError) as exc:
         raise SpecError(f"the {kind} credentials lack {exc}", field="--credentials",
                         source=where) from None

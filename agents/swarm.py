@@ -29,6 +29,7 @@ import signal
 import socket
 from collections.abc import Awaitable, Callable
 
+from etswarm.protocol.acl import agent_identity, host_identity
 from etswarm.protocol.control import ControlKeyRecord, new_control_key
 from etswarm.protocol.idranges import format_ids
 from etswarm.protocol.problem import Problem
@@ -74,6 +75,25 @@ def packing(cfg: RunConfig, agents: int) -> int:
     return k
 
 
+def host_packs(cfg: RunConfig, problem: Problem) -> list[tuple[int, ...]]:
+    """The packed hosts a secured run makes credentials for: the local ones (K > 1), and each
+    consecutive range of ``cfg.remote`` (``etswarm host --ids A-B``; one of several
+    processes there holds the range's identity too)."""
+    local = [i for i in range(problem.N + 1) if i not in set(cfg.remote)]
+    k = packing(cfg, len(local))
+    out = chunks(local, k) if k > 1 else []
+    remote = sorted(cfg.remote)
+    j = 0
+    while j < len(remote):
+        e = j
+        while e + 1 < len(remote) and remote[e + 1] == remote[e] + 1:
+            e += 1
+        if e > j:
+            out.append(tuple(remote[j:e + 1]))
+        j = e + 1
+    return out
+
+
 def chunks(ids: list[int], k: int) -> list[tuple[int, ...]]:
     """``ids`` in runs of ``k`` (the last one shorter): the agents of each process."""
     return [tuple(ids[j:j + k]) for j in range(0, len(ids), k)]
@@ -105,7 +125,8 @@ def _agent_argv(cfg: RunConfig, run_dir: RunDirectory, run_id: str, i: int | tup
     if cfg.rt_priority:
         argv += ["--rt-priority", str(cfg.rt_priority)]
     if cfg.secure:
-        argv += ["--credentials", str(run_dir.path / SECURE_DIR / f"agent-{i}.json")]
+        who = agent_identity(i) if isinstance(i, int) else host_identity(i)
+        argv += ["--credentials", str(run_dir.path / SECURE_DIR / f"{who}.json")]
     return argv
 
 
@@ -146,9 +167,6 @@ def _topology(cfg: RunConfig, problem: Problem) -> bool:
         return True
     local = problem.N + 1 - len(cfg.remote)
     k = packing(cfg, local)
-    if k > 1 and cfg.secure:
-        raise SwarmError("a secured run's credentials are per agent process: drop "
-                         "--agents-per-process, or --secure")
     sessions = math.ceil(local / k) + len(cfg.remote)   # Zenoh sessions of the run's agents
     star = cfg.topology == "star" or (cfg.topology == "auto" and sessions > STAR_ABOVE)
     if star and cfg.rendezvous:
@@ -168,8 +186,9 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
     write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
                            ControlKeyRecord(run_id, secret, problem.digest))
     cred = None
-    if cfg.secure:
-        files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N, cfg.secure)
+    if cfg.secure:          # a packed host (local, or each range of --remote) has its own
+        files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N, cfg.secure,
+                                     packs=host_packs(cfg, problem))
         cred = load_credentials(files["runner"], "runner")
     transport, endpoint = _open_rendezvous(cfg, star, cred)
     meet = secure_endpoint(cfg.rendezvous, cfg.secure) if cfg.rendezvous else endpoint

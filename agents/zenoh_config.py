@@ -78,7 +78,8 @@ def _secure(conf: zenoh.Config, cred: Credentials, mode: str) -> None:
     if cred.kind == "usrpwd" and behind_router:
         return
     conf.insert_json5("access_control", json.dumps(access_control(
-        cred.run_id, cred.followers, auth=cred.kind, behind_router=behind_router)))
+        cred.run_id, cred.followers, auth=cred.kind, behind_router=behind_router,
+        hosts=cred.hosts)))
 
 
 def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequence[str] = (),

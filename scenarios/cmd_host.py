@@ -74,6 +74,7 @@ def host_argv(plan: Path, ids: tuple[int, ...], opts: AgentOptions, args: argpar
     for flag, value in (("--multicast-interface", opts.multicast_interface),
                         ("--trace-dir", opts.trace_dir),
                         ("--control-key-file", opts.control_key_file),
+                        ("--credentials", opts.credentials),
                         ("--rt-priority", opts.rt_priority)):
         if value is not None:
             argv += [flag, str(value)]

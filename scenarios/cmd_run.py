@@ -94,9 +94,6 @@ class RunOptions:
             raise SpecError("--secure usrpwd runs as a star (in a mesh every agent would hold "
                             "every password): drop --topology mesh, or use --secure mtls",
                             field="--topology")
-        if a.secure and a.agents_per_process != 1:
-            raise SpecError("a secured run's credentials are per agent process: drop "
-                            "--agents-per-process (or --secure)", field="--agents-per-process")
         if a.rendezvous and (a.secure or a.topology == "star"):
             raise SpecError("a shared rendezvous needs a plain mesh run (a star's agents meet "
                             "at the runner; a shared node holds no run's credentials): drop "
@@ -303,8 +300,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"etswarm: waiting for agents {format_ids(opts.config.remote)} to join "
               "(start them with 'etswarm host --ids' or 'etswarm agent --id')", file=sys.stderr)
         if secure_dir is not None:
-            print(f"etswarm: their credentials: {secure_dir}/agent-<id>.json (copy each to its "
-                  "host, mode 0600; 'etswarm agent ... --credentials FILE')", file=sys.stderr)
+            print(f"etswarm: their credentials: {secure_dir}/agent-<id>.json, and host-<ids>.json "
+                  "for each range (copy each to its host, mode 0600; 'etswarm agent ... "
+                  "--credentials FILE', 'etswarm host ... --credentials FILE')", file=sys.stderr)
     try:
         result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(),
                            view=view if opts.dashboard else None)

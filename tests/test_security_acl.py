@@ -221,6 +221,27 @@ def test_the_runs_rules_end_to_end(ids):
     assert got == {f"{P}/ctl"}
 
 
+def test_a_packed_host_sends_only_for_its_own_agents(tmp_path):
+    """A packed host's identity (host-<ids>) may put exactly its agents' keys: host-3-4 not
+    agent 2's (another host's), nor ctl; every node knows the hosts from the credentials."""
+    files = creds.generate(tmp_path / "s", RUN, N, "mtls", packs=[(0, 1, 2), (3, 4)])
+    c = {w: creds.load(p) for w, p in files.items()}
+    assert c["runner"].hosts == ((0, 1, 2), (3, 4)) and "host-0-2" in c
+    table = grants(RUN, N, [(3, 4)])["host-3-4"]
+    assert set(table["put"]) == set(grants(RUN, N)["agent-3"]["put"]) | set(
+        grants(RUN, N)["agent-4"]["put"])
+    keys = [f"{P}/obs/3/eta", f"{P}/obs/4/eta", f"{P}/telemetry/4", f"{P}/obs/2/eta",
+            f"{P}/telemetry/2", f"{P}/ctl"]
+    got = _deliver(lambda ep: make_config(listen=[ep], credentials=c["runner"]),
+                   lambda ep: make_config(listen=[], connect=[ep], credentials=c["host-3-4"]),
+                   "connector", keys)
+    assert got == {f"{P}/obs/3/eta", f"{P}/obs/4/eta", f"{P}/telemetry/4"}
+    got = _deliver(lambda ep: make_config(listen=[ep], credentials=c["host-0-2"]),
+                   lambda ep: make_config(listen=[], connect=[ep], credentials=c["host-3-4"]),
+                   "connector", keys)
+    assert got == {f"{P}/obs/3/eta", f"{P}/obs/4/eta", f"{P}/telemetry/4"}
+
+
 def test_a_usrpwd_client_cannot_tell_its_router(tmp_path):
     """Why make_config gives a usrpwd client no rules: with them it would accept nothing."""
     files = creds.generate(tmp_path / "u", RUN, N, "usrpwd")
