@@ -1,16 +1,20 @@
-"""The step loops of the leader and of a follower, over an injected clock and transport.
+"""The steps of the leader and of a follower, over an injected clock and transport.
 
 These wrap :mod:`etswarm.protocol.observer` — the one per-agent update rule — and add only time and
-messages. A follower's step :math:`k` (schedule :class:`~etswarm.agents.clock.StepSchedule`):
+messages. A step is two calls, made by the process's one timer
+(:class:`~etswarm.agents.steps.StepLoop`, for all the agents of a packed host at once):
+:meth:`FollowerAgent.at_tick` (1.) and :meth:`FollowerAgent.at_deadline` (2. and 3.); ``run`` is
+that loop for one agent alone. A follower's step :math:`k` (schedule
+:class:`~etswarm.agents.clock.StepSchedule`):
 
 Decisions are made at :math:`t_0..t_K` and updates up to :math:`t_K`, as in
 :func:`etswarm.protocol.sim.simulator.simulate`.
 
-1. wake at ``tick(k)``; :meth:`FollowerObserver.decide` evaluates the trigger at :math:`t_k`
+1. at ``tick(k)``: :meth:`FollowerObserver.decide` evaluates the trigger at :math:`t_k`
    and, on an event, the broadcast :math:`(i, k, l, \\eta_i(t_k))` is published — the only thing
    a follower ever puts on the data path;
-2. wait until ``deadline(k)`` (the receive window; with ``window = 1`` it is the next tick, so a
-   step costs one wake-up), then apply every neighbour broadcast and leader sample received for
+2. at ``deadline(k)`` (the receive window; with ``window = 1`` it is the next tick, so a
+   step costs one wake-up): apply every neighbour broadcast and leader sample received for
    steps :math:`\\le k` (:meth:`FollowerObserver.receive`; one of an earlier step is late: the
    observer rolls it forward with :math:`e^{Sh(k-m)}` and the trace counts a deadline miss),
    keeping those of later steps for later;
