@@ -141,8 +141,9 @@ class AgentProcess:
         a = self.agent
         pred = None
         if a is not None and self.state == "running":
-            if isinstance(a, FollowerAgent):
-                pred = (a.obs.k, int(a.obs.pred_step[0]), tuple(float(x) for x in a.obs.pred[0]))
+            if isinstance(a, FollowerAgent):   # none before its first neighbour's event
+                pred = (a.obs.k, int(a.obs.pred_step[0]), tuple(float(x) for x in a.obs.pred[0])
+                        ) if a.obs.pred_step[0] >= 0 else None
             else:
                 pred = (a.gen.k, a.gen.k, tuple(float(x) for x in a.gen.v))
         return StatusRecord(self.id, "leader" if self.id == 0 else "follower", os.getpid(),

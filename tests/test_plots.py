@@ -197,13 +197,14 @@ def test_steps_are_the_simulators_against_theorem3(capsys: pytest.CaptureFixture
 # ---------------------------------------------------------------------------------- swarm
 @pytest.fixture(scope="module")
 def swarm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
-    """Example 3 in process, in virtual time, with every 40th message 2.5 steps late."""
+    """Example 3 in process, in virtual time, with follower 1's broadcasts 2.5 steps late (by
+    key, not by a count of all publications: their order at one instant is no contract)."""
     _, p = open_problem("paper-example-3")
     count = [0]
 
     def delay(key: str, payload: bytes) -> float:
         count[0] += 1
-        return 2.5e-3 if count[0] % 40 == 0 else 20e-6 * (1 + count[0] % 7)
+        return 2.5e-3 if key.endswith("/obs/1/eta") else 20e-6 * (1 + count[0] % 7)
 
     out = tmp_path_factory.mktemp("swarm") / "run"
     run = run_in_process(p.with_steps(1200), RunConfig(ready_timeout=5.0), out=out, delay=delay)
