@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from .process import AgentProcess
 
 __all__ = ["HostContext", "ScopedTransport", "auto_agents_per_process", "CHECKPOINT_SHARE",
-           "TELEMETRY_SLICE"]
+           "TELEMETRY_SLICE", "TELEMETRY_RATE"]
 
 log = logging.getLogger("etswarm.agent")
 
@@ -47,6 +47,9 @@ log = logging.getLogger("etswarm.agent")
 CHECKPOINT_SHARE = 1 / 8
 #: a host sends the telemetry of at most this many agents per wake-up of its telemetry task
 TELEMETRY_SLICE = 50
+#: ... and at most this many telemetry messages a second (the runner decodes every one): a host
+#: of K agents sends each one's every max(telemetry period, K / TELEMETRY_RATE) seconds
+TELEMETRY_RATE = 200.0
 
 
 def auto_agents_per_process(agents: int, cores: int) -> int:
@@ -163,16 +166,17 @@ class HostContext:
                 self._tel = None
 
     async def _telemetry(self, period: float) -> None:
-        """Every ``period`` s: every running agent's telemetry (in slices of at most
-        :data:`TELEMETRY_SLICE` agents spread over the period), then the checkpoints that are
-        due (at most :data:`CHECKPOINT_SHARE` of the agents per round, in turn)."""
+        """Every ``period`` s (longer for a large host, :data:`TELEMETRY_RATE`): every running
+        agent's telemetry (in slices of at most :data:`TELEMETRY_SLICE` agents spread over the
+        period), then the checkpoints that are due (at most :data:`CHECKPOINT_SHARE` of the agents per round, in turn)."""
         while self._running:
             procs = list(self._running.values())
+            period_k = max(period, len(procs) / TELEMETRY_RATE)
             slices = max(1, math.ceil(len(procs) / TELEMETRY_SLICE))
             for j in range(slices):            # a slice per wake-up: no long stall of a tick
                 for p in procs[j::slices]:
                     p.send_telemetry()
-                await asyncio.sleep(period / slices)
+                await asyncio.sleep(period_k / slices)
             budget = max(1, math.ceil(len(procs) * CHECKPOINT_SHARE))
             now = self.clock.now_ns()
             for j in range(len(procs)):

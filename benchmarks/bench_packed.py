@@ -81,8 +81,8 @@ class _RssSampler:
         self._t.join(5)
 
 
-def _swarm(N: int, period_ms: float, steps: int, per_process: int | str, seed: int = 11
-           ) -> tuple[Any, int]:
+def _swarm(N: int, period_ms: float, steps: int, per_process: int | str, seed: int = 11,
+           lead: float = 0.5) -> tuple[Any, int]:
     """One real run; the run and the peak resident memory of the process tree."""
     sys.path.insert(0, str(ROOT / "tests"))
     from swarmkit import random_scenario_toml
@@ -97,7 +97,7 @@ def _swarm(N: int, period_ms: float, steps: int, per_process: int | str, seed: i
     with tempfile.TemporaryDirectory() as d, _RssSampler() as rss:
         run = run_swarm(problem, RunConfig(time_scale=period_ms / (problem.h * 1e3),
                                            out=Path(d) / "run", ready_timeout=120,
-                                           agents_per_process=per_process))
+                                           agents_per_process=per_process, lead=lead))
     return run, rss.peak
 
 
@@ -164,11 +164,11 @@ def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | N
 
 def run() -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
-    r200, _ = _swarm(200, 10.0, 1000, "auto")
+    r200, _ = _swarm(200, 10.0, 1000, "auto", lead=1.0)
     out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=1.0,
                  ready=3.0, cpu=True)
     del r200
-    r1000, peak = _swarm(1000, 50.0, 400, "auto")
+    r1000, peak = _swarm(1000, 50.0, 400, "auto", lead=2.0)
     out += _rows("1000 followers, 50 ms, 400 steps, packed", _figures(r1000), miss=1.0,
                  ready=10.0, cpu=True)
     out.append({"name": "1000 followers: resident memory of all processes (peak)",
