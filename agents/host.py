@@ -168,7 +168,8 @@ class HostContext:
     async def _telemetry(self, period: float) -> None:
         """Every ``period`` s (longer for a large host, :data:`TELEMETRY_RATE`): every running
         agent's telemetry (in slices of at most :data:`TELEMETRY_SLICE` agents spread over the
-        period), then the checkpoints that are due (at most :data:`CHECKPOINT_SHARE` of the agents per round, in turn)."""
+        period), then the checkpoints that are due (at most :data:`CHECKPOINT_SHARE` of the
+        agents per round, in turn)."""
         while self._running:
             procs = list(self._running.values())
             period_k = max(period, len(procs) / TELEMETRY_RATE)
