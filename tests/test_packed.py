@@ -11,6 +11,7 @@ its agents, the report names them and their process, the others finish.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import json
 import os
@@ -25,7 +26,10 @@ import pytest
 from netnskit import A_IP, B_IP
 from swarmkit import ROOT, alive, children_of, example3_problem, random_scenario_toml
 
-from etswarm.agents.inprocess import run_in_process
+from etswarm.agents.clock import LoopClock, VirtualTimeLoop
+from etswarm.agents.inprocess import run_in_process, run_in_process_async
+from etswarm.agents.options import AgentOptions
+from etswarm.agents.packed import EXIT_DUPLICATE, run_agents_over
 from etswarm.agents.runner import RunConfig
 from etswarm.protocol.faults import AgentKill, FaultPlan, LinkFault
 from etswarm.protocol.problem import Problem
@@ -94,6 +98,35 @@ def test_a_kill_in_a_packed_host_ends_that_agent_alone(tmp_path):
     assert t3["meta"]["killed_at_step"] == 900 and "ckpt_eta" in t3
     for i in (0, 1, 4):             # the others of the host ran to the end
         assert run.traces[i]["meta"]["completed"] and run.traces[i]["meta"]["steps_done"] == 1500
+
+
+def test_a_host_of_agents_the_runner_runs_itself_refuses(tmp_path):
+    """``etswarm host --ids 1-2`` for agents the runner spawned: exit code 2, nothing declared;
+    the run goes on."""
+    p = example3_problem(300)
+    codes: list[int] = []
+
+    async def main():
+        def on_launch(launcher):
+            async def intruder():
+                opts = AgentOptions(agent_id=1, ids=(1, 2), run_id=launcher.run_id,
+                                    ready_timeout=5.0, checkpoint_period=0.0)
+                t = launcher.network.session("intruder")
+                try:
+                    codes.append(await run_agents_over(p, opts, t, LoopClock()))
+                finally:
+                    t.close()
+
+            asyncio.get_running_loop().call_later(0.05, asyncio.ensure_future, intruder())
+
+        return await run_in_process_async(p, RunConfig(ready_timeout=5.0), out=tmp_path / "r",
+                                          on_launch=on_launch)
+
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
+        run = r.run(main())
+    assert codes == [EXIT_DUPLICATE]
+    report, _ = build_report(run)
+    assert report["matches_reference"] is True and run.incidents == []
 
 
 def _run_cli(*argv: str, timeout: float = 240.0) -> subprocess.Popen:
