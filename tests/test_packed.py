@@ -152,7 +152,7 @@ def _finish(proc: subprocess.Popen, timeout: float = 240.0) -> tuple[int, dict, 
 def test_100_followers_in_4_packed_hosts_match_the_simulator(tmp_path):
     sc = _random_problem(tmp_path, 100, 11, 300)
     out = tmp_path / "run"
-    proc = _run_cli("run", str(sc), "--agents-per-process", "26", "--time-scale", "30",
+    proc = _run_cli("run", str(sc), "--agents-per-process", "26", "--time-scale", "50",
                     "--json", "--no-bound", "--out", str(out), "--ready-timeout", "60")
     code, report, err = _finish(proc)
     hosts = sorted(p.name for p in (out / "agents").glob("host-*.log"))
