@@ -136,6 +136,18 @@ class _Agent:
         self._schedule: StepSchedule | None = None
         self._end = 0
 
+    first_step: int          # its first decision (> 0 for a restarted agent)
+    needs_deadline: bool     # whether its step has a part at the deadline
+
+    def begin(self, schedule: StepSchedule, steps: int) -> None:
+        raise NotImplementedError
+
+    def at_tick(self, k: int, woke_ns: int) -> None:
+        raise NotImplementedError
+
+    def at_deadline(self, k: int) -> None:
+        raise NotImplementedError
+
     def _tick(self, k: int, woke: int) -> None:
         assert self._schedule is not None
         self.trace.tick_late_ns[k] = max(0, woke - self._schedule.tick(k))
