@@ -53,24 +53,39 @@ TRACE_FORMAT = "etswarm-trace-1"
 
 
 class Rows:
-    """A growing table of int64 rows (amortised O(1) appends; :meth:`array` is one copy), read
-    back as tuples; a trace's broadcasts and receptions, so that a checkpoint copies arrays
-    instead of converting Python lists."""
+    """A growing table of int64 rows, read back as tuples; a trace's broadcasts and receptions,
+    so that a checkpoint copies arrays instead of converting Python lists. :meth:`append` only
+    appends the tuple to a list (a step must stay cheap); the rows move into the array, many
+    at once, when they are read (amortised O(1); :meth:`array` is one copy)."""
 
     def __init__(self, cols: int, cap: int = 64):
         self._a = np.empty((cap, cols), dtype=np.int64)
         self._n = 0
+        self._tail: list[tuple[int, ...]] = []   # appended, not yet in _a
 
     def append(self, row: tuple[int, ...]) -> None:
-        if self._n == self._a.shape[0]:
-            self._a = np.concatenate([self._a, np.empty_like(self._a)])
-        self._a[self._n] = row
-        self._n += 1
+        self._tail.append(row)
+
+    def _flush(self) -> None:
+        tail = self._tail
+        if not tail:
+            return
+        need = self._n + len(tail)
+        if need > self._a.shape[0]:
+            grown = np.empty((max(need, 2 * self._a.shape[0]), self._a.shape[1]), np.int64)
+            grown[:self._n] = self._a[:self._n]
+            self._a = grown
+        self._a[self._n:need] = tail
+        self._n = need
+        self._tail = []
 
     def __len__(self) -> int:
-        return self._n
+        return self._n + len(self._tail)
 
     def __getitem__(self, i: int) -> tuple[int, ...]:
+        if i == -1 and self._tail:        # the last row (a sender's previous broadcast)
+            return tuple(int(x) for x in self._tail[-1])
+        self._flush()
         if i < 0:
             i += self._n
         if not 0 <= i < self._n:
@@ -78,14 +93,17 @@ class Rows:
         return tuple(int(x) for x in self._a[i])
 
     def __iter__(self) -> Iterator[tuple[int, ...]]:
+        self._flush()
         return (tuple(r) for r in self._a[:self._n].tolist())
 
     def array(self) -> np.ndarray:
         """The rows so far, (len, cols), a copy."""
+        self._flush()
         return self._a[:self._n].copy()
 
     def array_from(self, start: int) -> np.ndarray:
         """Rows ``start ..`` (a view: use it at once)."""
+        self._flush()
         return self._a[start:self._n]
 
     @classmethod

@@ -31,6 +31,7 @@ A neighbour (or leader sample) that sent nothing keeps its open-loop prediction.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -38,7 +39,10 @@ import numpy as np
 
 from .triggers import Trigger
 
-__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator"]
+__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator", "THRESHOLD_CHUNK"]
+
+#: thresholds :math:`f_i(t_k)` are evaluated this many steps at a time (one vectorised call)
+THRESHOLD_CHUNK = 256
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,26 @@ class FollowerObserver:
         self.forced = 0  # broadcasts made by the keepalive (or a rejoin), not the trigger
         self.force_next = False  # the next decision broadcasts whatever the trigger says
         self._decided = False
+        # per-step constants and scratch (the same numpy operations as the formulas, in the
+        # same order, only without re-deriving the constants: the numbers are unchanged)
+        self._wsum = self.weights.sum()
+        self._ET = self.E.T                     # a view, as in ``pred @ E.T``
+        self._a, self._b = np.empty(n), np.empty(n)
+        self._thr: list[float] = []             # f_i(t_k) for k = _thr_k0 ..
+        self._thr_k0 = 0
+
+    def threshold(self, k: int) -> float:
+        """:math:`f_i(t_k)` (the trigger at :math:`t_k = kh`), from a cache filled
+        :data:`THRESHOLD_CHUNK` steps at a time by one vectorised call of the trigger: the same
+        elementwise operations on the same :math:`kh` as ``trigger.threshold(k * h)``."""
+        i = k - self._thr_k0
+        thr = self._thr
+        if 0 <= i < len(thr):
+            return thr[i]
+        t = np.arange(k, k + THRESHOLD_CHUNK, dtype=float) * self.h
+        self._thr = np.asarray(self.trigger.threshold(t), dtype=float).tolist()
+        self._thr_k0 = k
+        return self._thr[0]
 
     # -- the three calls of one step ---------------------------------------------------------
     def decide(self) -> Broadcast | None:
@@ -126,8 +150,9 @@ class FollowerObserver:
         self._decided = True
         forced = False
         if self.k > 0 and not self.force_next:
-            gap = float(np.linalg.norm(self.eta - self.pred[0]))
-            if not gap > float(self.trigger.threshold(self.k * self.h)):
+            d = self.eta - self.pred[0]
+            gap = math.sqrt(d.dot(d))   # np.linalg.norm's own operations: sqrt(x.dot(x))
+            if not gap > self.threshold(self.k):
                 if not (self.keepalive and self.k - self.pred_step[0] >= self.keepalive):
                     return None
                 forced = True
@@ -165,11 +190,22 @@ class FollowerObserver:
         """Advance :math:`\\eta_i` and every predictor from :math:`t_k` to :math:`t_{k+1}`."""
         if not self._decided:
             raise RuntimeError(f"follower {self.id}: update() before decide() at step {self.k}")
-        rel = self.weights @ self.pred[1:] - self.weights.sum() * self.pred[0]
-        self.eta = self.E @ self.eta + self.Phi @ (self.gain * rel)
-        self.pred = self.pred @ self.E.T
-        self.k += 1
+        self._advance()
         self._decided = False
+
+    def _advance(self) -> None:
+        # rel = w @ pred[1:] - sum(w) pred[0]; eta = E eta + Phi (gain rel); pred = pred E^T,
+        # each product the same BLAS call as the formula's, into scratch buffers
+        P, a, b = self.pred, self._a, self._b
+        np.matmul(self.weights, P[1:], out=a)
+        np.multiply(self._wsum, P[0], out=b)
+        np.subtract(a, b, out=a)
+        np.multiply(self.gain, a, out=a)
+        eta = self.E @ self.eta
+        eta += np.matmul(self.Phi, a, out=b)
+        self.eta = eta
+        self.pred = P @ self._ET
+        self.k += 1
 
     # -- a rejoin after a death (docs/faults.md) ---------------------------------------------
     def snapshot(self) -> dict[str, np.ndarray]:

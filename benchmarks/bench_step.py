@@ -1,0 +1,260 @@
+"""CPU per follower-step, in process: the agents' own step code without the network.
+
+K :class:`~etswarm.agents.agent.FollowerAgent` s (each with its observer, trace recorder and
+inbound filter) run their real ``run()`` coroutines in lockstep on a minimal virtual clock: a
+driver resumes every coroutine once per tick, so what is timed is exactly a follower's step —
+inbox drain, :class:`~etswarm.protocol.inbound.InboundFilter`, observer decide / receive /
+update, trigger check, broadcast encode, trace recording — and none of an event loop's or a
+timer's wake-up (in a packed host one timer wakes K agents; that cost is measured apart, per
+wake, on a real ``timerfd``). Publications go straight into the listeners' inboxes (what the
+Zenoh callback does: an append), the leader's samples are encoded before the clock starts.
+So the figure is the lower bound of a packed host's CPU per follower-step (target there:
+<= 30 µs). CPU time is ``time.process_time`` over the whole run, the best of 5 rounds (other
+processes on the machine only ever add to it).
+
+Rows: Example 3 (4 followers, n = 2, 2 of them hear the leader every step), a random digraph
+of 50 followers (n = 2), the observer alone (decide + update), the cost of one clock wake-up
+(timerfd, asyncio), the telemetry encode, and an agent process's start-up CPU (import to
+ready-to-step: ``python -c`` of the agent's imports, measured in a child).
+
+``python -m benchmarks.bench_step --tree DIR`` runs the same measures on another checkout of
+the project (e.g. an older commit in a temporary worktree), for before/after figures on the
+same machine in the same minute.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import resource
+import subprocess
+import sys
+import time
+from collections.abc import Generator
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+ROUNDS = 5
+
+
+class _Tick:
+    """An awaitable that suspends a step coroutine once (the driver resumes it)."""
+
+    def __await__(self) -> Generator[None, None, None]:
+        yield None
+
+
+class LockstepClock:
+    """A virtual clock whose waits suspend until the driver moves time on (no event loop)."""
+
+    def __init__(self) -> None:
+        self.t = 0
+
+    def now_ns(self) -> int:
+        return self.t
+
+    def from_unix(self, unix_ns: int) -> int:
+        return int(unix_ns)
+
+    def unix_now_ns(self) -> int:
+        return self.t
+
+    async def wait_until(self, t_ns: int) -> int:
+        while self.t < t_ns:
+            await _Tick()
+        return self.t
+
+    def close(self) -> None:
+        pass
+
+
+def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
+    """Step every follower of ``problem`` for ``steps`` steps; (CPU s, follower-steps, events)."""
+    from etswarm.agents.agent import FollowerAgent
+    from etswarm.agents.trace import TraceRecorder
+    from etswarm.protocol.messages import VectorMessage, encode_send_time
+
+    period = 1_000_000
+    clock = LockstepClock()
+    agents: dict[int, FollowerAgent] = {}
+    listeners = {j: problem.out_neighbours(j) for j in range(problem.N + 1)}
+
+    def publisher(j: int) -> Any:
+        def publish(payload: bytes, send_ns: int) -> None:
+            att = encode_send_time(send_ns)
+            for i in listeners[j]:
+                agents[i].inbox.sink_for(j)(payload, att, clock.t)
+        return publish
+
+    for i in range(1, problem.N + 1):
+        agents[i] = FollowerAgent(problem.follower(i), max_sender=problem.N,
+                                  publish=publisher(i), clock=clock,
+                                  trace=TraceRecorder(i, steps=steps, n=problem.n))
+    sinks = [agents[i].inbox.sink_for(0) for i in listeners[0]]
+    gen = problem.leader()
+    samples = []
+    for _ in range(steps + 1):
+        samples.append((VectorMessage.from_broadcast(gen.sample()).encode(),
+                        encode_send_time(1)))
+        gen.advance()
+    from etswarm.agents.clock import StepSchedule
+
+    sched = StepSchedule(period, period, 1.0)
+    coros = [a.run(sched, steps) for a in agents.values()]
+    t0 = time.process_time()
+    for k in range(steps + 1):
+        clock.t = sched.tick(k)
+        payload, att = samples[k]
+        for s in sinks:
+            s(payload, att, clock.t)
+        for c in coros:
+            with contextlib.suppress(StopIteration):
+                c.send(None)
+    cpu = time.process_time() - t0
+    for c in coros:
+        c.close()
+    events = sum(len(a.trace.tx) for a in agents.values())
+    return cpu, problem.N * steps, events
+
+
+def observer_cpu(problem: Any, steps: int) -> float:
+    """µs of CPU per decide + update of one observer with no messages (the quiet step)."""
+    obs = [problem.follower(i) for i in range(1, problem.N + 1)]
+    t0 = time.process_time()
+    for _ in range(steps):
+        for o in obs:
+            o.decide()
+            o.update()
+    return (time.process_time() - t0) / (steps * len(obs)) * 1e6
+
+
+def wake_cpu(ticks: int = 2000, period_ns: int = 200_000) -> float:
+    """µs of CPU per wake-up of an asyncio loop on the agents' clock (``real_clock``)."""
+    from etswarm.agents.clock import real_clock
+
+    async def main() -> float:
+        clock = real_clock()
+        try:
+            t = clock.now_ns() + period_ns
+            c0 = time.process_time()
+            for k in range(ticks):
+                await clock.wait_until(t + k * period_ns)
+            return (time.process_time() - c0) / ticks * 1e6
+        finally:
+            clock.close()
+
+    return asyncio.run(main())
+
+
+def telemetry_cpu(problem: Any, count: int = 2000) -> float:
+    from etswarm.agents.agent import FollowerAgent
+    from etswarm.agents.trace import TraceRecorder
+
+    a = FollowerAgent(problem.follower(1), max_sender=problem.N, publish=lambda p, t: None,
+                      clock=LockstepClock(), trace=TraceRecorder(1, steps=10, n=problem.n))
+    a.latencies.extend(range(1000, 1512))
+    t0 = time.process_time()
+    for _ in range(count):
+        a.telemetry().encode()
+    return (time.process_time() - t0) / count * 1e6
+
+
+#: what an agent process does before it is ready to step (``python -m etswarm.agents
+#: RUN/plan.npz``): import its modules, load the plan, build its observer, open and close a
+#: Zenoh session (loopback, no peers)
+_STARTUP = """
+import resource, sys
+from etswarm.agents.cli import load_any_plan
+import etswarm.agents.process, etswarm.agents.zenoh_transport
+from etswarm.agents.zenoh_config import make_config
+import zenoh
+p = load_any_plan({plan!r})
+p.follower(1)
+zenoh.open(make_config()).close()
+u = resource.getrusage(resource.RUSAGE_SELF)
+print(u.ru_utime + u.ru_stime, len(sys.modules))
+"""
+
+
+def startup_cpu(tree: Path) -> tuple[float, int]:
+    """CPU s (best of 3) of a fresh interpreter doing an agent's start-up, and its module
+    count."""
+    import tempfile
+
+    from etswarm.protocol.problem import Problem
+    from etswarm.protocol.spec import load_scenario
+
+    with tempfile.TemporaryDirectory() as d:
+        plan = Path(d) / "plan.npz"
+        Problem.from_scenario(load_scenario(ROOT / "scenarios" / "library" /
+                                            "paper-example-3.toml")).save(plan)
+        code = _use_tree_code(tree) + _STARTUP.format(plan=str(plan))
+        runs = []
+        for _ in range(3):
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                 check=True, cwd=d)
+            cpu, mods = out.stdout.split()[-2:]
+            runs.append((float(cpu), int(mods)))
+    return min(runs)
+
+
+def _use_tree_code(tree: Path) -> str:
+    if tree.resolve() == ROOT:
+        return ""
+    return (f"import sys, types\np = types.ModuleType('etswarm')\n"
+            f"p.__path__ = [{str(tree / 'etswarm')!r}, {str(tree)!r}]\n"
+            "sys.modules['etswarm'] = p\n")
+
+
+def use_tree(tree: Path) -> None:
+    """Import ``etswarm`` from another checkout (its ``protocol/``, ``agents/`` folders)."""
+    exec(_use_tree_code(tree), {})   # noqa: S102 - a fixed snippet, our own paths
+
+
+def run(tree: Path = ROOT) -> list[dict[str, Any]]:
+    from etswarm.protocol.problem import Problem
+    from etswarm.protocol.spec import load_scenario, parse_scenario
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from swarmkit import random_scenario_toml
+
+    ex3 = Problem.from_scenario(load_scenario(ROOT / "scenarios" / "library" /
+                                              "paper-example-3.toml"), steps=4000)
+    rnd = Problem.from_scenario(parse_scenario(random_scenario_toml(50, seed=11, steps=400)))
+    rows: list[dict[str, Any]] = []
+    for name, prob, steps in (("Example 3 (4 followers)", ex3, 4000),
+                              ("random digraph, 50 followers", rnd, 400)):
+        per, ev = [], 0
+        for _ in range(ROUNDS):
+            cpu, fsteps, ev = lockstep_cpu(prob, steps)
+            per.append(cpu / fsteps * 1e6)
+        rows.append({"name": f"follower-step CPU, {name}", "value": min(per),
+                     "unit": "us", "target": "<= 30 us", "ok": min(per) <= 30,
+                     "events": ev})
+    rows.append({"name": "observer decide+update (quiet step), Example 3",
+                 "value": min(observer_cpu(ex3, 2000) for _ in range(ROUNDS)),
+                 "unit": "us"})
+    rows.append({"name": "clock wake-up (timerfd + asyncio), per tick",
+                 "value": wake_cpu(), "unit": "us"})
+    rows.append({"name": "telemetry build + encode, per message",
+                 "value": telemetry_cpu(ex3), "unit": "us"})
+    cpu, mods = startup_cpu(tree)
+    rows.append({"name": "agent start-up CPU (imports, plan, session)", "value": cpu,
+                 "unit": "s", "modules": mods})
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    rows.append({"name": "bench process max RSS", "value": ru.ru_maxrss / 1024, "unit": "MiB"})
+    return rows
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    where = ROOT
+    if args[:1] == ["--tree"]:
+        where = Path(args[1]).resolve()
+        use_tree(where)
+    import etswarm.agents.agent as _agent
+
+    print(f"# etswarm from {Path(_agent.__file__).parent.parent}")
+    for r in run(where):
+        print(f"{r['name']:<52} {r['value']:>10.4g} {r['unit']}")
