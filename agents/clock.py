@@ -20,7 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
-import ctypes.util
+import gc
 import math
 import os
 import selectors
@@ -29,7 +29,7 @@ import time
 from typing import Protocol
 
 __all__ = ["Clock", "TimerfdClock", "LoopClock", "VirtualTimeLoop", "StepSchedule",
-           "real_clock", "timerfd_available"]
+           "real_clock", "steady_gc", "timerfd_available"]
 
 
 class Clock(Protocol):
@@ -87,15 +87,26 @@ class _Itimerspec(ctypes.Structure):
 
 
 def _libc() -> ctypes.CDLL | None:
+    """glibc's ``libc.so.6`` directly: ``ctypes.util.find_library`` runs ``/sbin/ldconfig -p``
+    in a child process (~10 ms, at every agent start), so it is only the fallback."""
     if not sys.platform.startswith("linux"):
         return None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.timerfd_create  # noqa: B018 - probe the symbol
-        libc.timerfd_settime  # noqa: B018
-    except (OSError, AttributeError):
-        return None
-    return libc
+    for name in ("libc.so.6", None):
+        try:
+            if name is None:
+                from ctypes.util import find_library
+
+                name = find_library("c")
+                if name is None:
+                    return None
+            libc = ctypes.CDLL(name, use_errno=True)
+            libc.timerfd_create  # noqa: B018 - probe the symbol
+            libc.timerfd_settime.argtypes = [ctypes.c_int, ctypes.c_int,
+                                             ctypes.POINTER(_Itimerspec), ctypes.c_void_p]
+            return libc
+        except (OSError, AttributeError):
+            continue
+    return None
 
 
 _LIBC = _libc()
@@ -117,6 +128,9 @@ class TimerfdClock:
             err = ctypes.get_errno()
             raise OSError(err, f"timerfd_create: {os.strerror(err)}")
         self._fd = fd
+        self._spec = _Itimerspec()              # re-armed in place at every wait
+        self._spec_ref = ctypes.byref(self._spec)
+        self._settime = _LIBC.timerfd_settime
         self._waiter: asyncio.Future[None] | None = None
         self.overruns = 0  # expirations that found no waiter (should stay 0)
         self._loop.add_reader(fd, self._on_readable)
@@ -131,10 +145,9 @@ class TimerfdClock:
         return time.time_ns()
 
     def _arm(self, t_ns: int) -> None:
-        assert _LIBC is not None
-        spec = _Itimerspec()
-        spec.it_value.tv_sec, spec.it_value.tv_nsec = divmod(max(int(t_ns), 1), 1_000_000_000)
-        if _LIBC.timerfd_settime(self._fd, _TFD_TIMER_ABSTIME, ctypes.byref(spec), None) != 0:
+        value = self._spec.it_value
+        value.tv_sec, value.tv_nsec = divmod(max(int(t_ns), 1), 1_000_000_000)
+        if self._settime(self._fd, _TFD_TIMER_ABSTIME, self._spec_ref, None) != 0:
             err = ctypes.get_errno()
             raise OSError(err, f"timerfd_settime: {os.strerror(err)}")
 
@@ -209,8 +222,23 @@ def _resolve(fut: asyncio.Future[None]) -> None:
         fut.set_result(None)
 
 
-def real_clock(loop: asyncio.AbstractEventLoop | None = None) -> Clock:
-    """The precise clock where the platform has one (timerfd), else the loop's clock."""
+def steady_gc() -> None:
+    """Keep the garbage collector from stalling steps: collect once, then move everything
+    alive (modules, the plan, numpy, Zenoh's objects) into the permanent generation
+    (``gc.freeze``), so the collector's passes during the run only look at what the run
+    allocates — a full pass over the whole set-up heap took milliseconds, longer than a step
+    at h = 1 ms. Young collections stay as they are (they are short). Call it after set-up."""
+    gc.collect()
+    gc.freeze()
+
+
+def real_clock(loop: asyncio.AbstractEventLoop | None = None, *,
+               steady: bool = True) -> Clock:
+    """The precise clock where the platform has one (timerfd), else the loop's clock.
+
+    A real-time run: ``steady`` also calls :func:`steady_gc` (the plan is loaded by then)."""
+    if steady:
+        steady_gc()
     if timerfd_available():
         return TimerfdClock(loop)
     return LoopClock(loop, virtual=False)

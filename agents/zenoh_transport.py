@@ -96,10 +96,16 @@ class ZenohTransport:
         self.session.put(key, payload)
 
     def subscribe(self, key_expr: str, sink: Sink) -> None:
+        """``sink`` runs on Zenoh's own I/O thread (``indirect=False``: no hand-off to a
+        Python callback thread, which cost one thread wake-up per sample — with the lowlatency
+        transport the p50 one-way latency went from 130–155 to 95 µs); a sink only appends or
+        hands on (:class:`~etswarm.agents.agent.Inbox`, :class:`~.bridge.LoopBridge`)."""
         def on_sample(s: zenoh.Sample) -> None:   # Zenoh's thread: copy out, hand on
-            sink(s.payload.to_bytes(), _bytes(s.attachment), time.time_ns())
+            t = time.time_ns()
+            sink(s.payload.to_bytes(), _bytes(s.attachment), t)
 
-        self._decls.append(self.session.declare_subscriber(key_expr, on_sample))
+        self._decls.append(self.session.declare_subscriber(
+            key_expr, zenoh.handlers.Callback(on_sample, indirect=False)))
 
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))

@@ -35,7 +35,7 @@ async def _paced_send(send: Any, count: int) -> None:
     from etswarm.agents.clock import real_clock
     from etswarm.protocol.messages import Kind, VectorMessage
 
-    clock = real_clock()
+    clock = real_clock(steady=False)
     t0 = clock.now_ns() + 200_000_000
     try:
         for k in range(count):
@@ -49,56 +49,56 @@ async def _paced_send(send: Any, count: int) -> None:
 def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = False) -> None:
     import threading
 
-    import zenoh
-
     from etswarm.agents.agent import Inbox
     from etswarm.agents.zenoh_config import make_config
+    from etswarm.agents.zenoh_transport import ZenohTransport
 
     inbox = Inbox()
     done = threading.Event()
     got = [0]
+    sink = inbox.sink_for(1)
 
-    def cb(s: zenoh.Sample) -> None:  # exactly the agents' receive path (ZenohTransport)
-        att = s.attachment
-        inbox.put(s.payload.to_bytes(), None if att is None else att.to_bytes(), time.time_ns())
+    def counted(payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
+        sink(payload, attachment, recv_ns)
         got[0] += 1
         if got[0] >= count:
             done.set()
 
-    with zenoh.open(make_config(listen=[endpoint], lowlatency=lowlatency)) as session:
-        sub = session.declare_subscriber("bench/eta", cb)
-        token = session.liveliness().declare_token("bench/ready")
+    # exactly the agents' receive path: ZenohTransport.subscribe -> the inbox's sink
+    t = ZenohTransport.open(make_config(listen=[endpoint], lowlatency=lowlatency))
+    try:
+        t.subscribe("bench/eta", counted)
+        t.token("bench/ready")
         print("ready", flush=True)
         done.wait(timeout)
         lat = [(r - s) / 1e3 for _, s, r in inbox.drain()]
-        del sub, token
+    finally:
+        t.close()
     print(json.dumps(lat), flush=True)
 
 
 def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
-    import zenoh
-
     from etswarm.agents.zenoh_config import make_config
+    from etswarm.agents.zenoh_transport import ZenohTransport
     from etswarm.protocol.messages import encode_send_time
 
-    with zenoh.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
-                                lowlatency=lowlatency)) as session:
-        ready = asyncio.Event()
-        pub = session.declare_publisher(
-            "bench/eta", congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME, express=True,
-            reliability=zenoh.Reliability.RELIABLE)
+    t = ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
+                                        lowlatency=lowlatency))
+    try:
+        pub = t.publisher("bench/eta", realtime=True)    # the agents' data publisher
 
         async def main() -> None:
             loop = asyncio.get_running_loop()
-            sub = session.liveliness().declare_subscriber(
-                "bench/ready", lambda s: loop.call_soon_threadsafe(ready.set), history=True)
+            ready = asyncio.Event()
+            t.watch_presence("bench/ready",
+                             lambda k, alive: alive and loop.call_soon_threadsafe(ready.set))
             async with asyncio.timeout(20):
                 await ready.wait()
-            await _paced_send(lambda p, t: pub.put(p, attachment=encode_send_time(t)), count)
-            del sub
+            await _paced_send(lambda p, s: pub.put(p, encode_send_time(s)), count)
 
         asyncio.run(main())
+    finally:
+        t.close()
 
 
 def _udp_recv(port: int, count: int, timeout: float) -> None:
