@@ -129,6 +129,35 @@ def observer_cpu(problem: Any, steps: int) -> float:
     return (time.process_time() - t0) / (steps * len(obs)) * 1e6
 
 
+def batch_cpu(problem: Any, steps: int) -> tuple[float, float] | None:
+    """µs of CPU per quiet step of the followers that do not hear the leader: stepped every
+    tick (decide + update) and in batches (``lookahead`` until the next broadcast, ``commit``,
+    then that step per tick); ``None`` on an older tree without batches."""
+    ids = [i for i in range(1, problem.N + 1) if 0 not in problem.in_neighbours(i)]
+    tick = [problem.follower(i) for i in ids]
+    if not hasattr(tick[0], "lookahead"):
+        return None
+    t0 = time.process_time()
+    for o in tick:
+        for _ in range(steps):
+            o.decide()
+            o.update()
+    per_tick = time.process_time() - t0
+    batch = [problem.follower(i) for i in ids]
+    t0 = time.process_time()
+    for o in batch:
+        while o.k < steps:
+            run = o.lookahead(steps - o.k)
+            o.commit(run, run.quiet)
+            if o.k < steps:
+                o.decide()
+                o.update()
+    batched = time.process_time() - t0
+    for a, b in zip(tick, batch, strict=True):
+        assert a.eta.tobytes() == b.eta.tobytes() and a.events == b.events
+    return per_tick / (steps * len(ids)) * 1e6, batched / (steps * len(ids)) * 1e6
+
+
 def wake_cpu(ticks: int = 2000, period_ns: int = 200_000) -> float:
     """µs of CPU per wake-up of an asyncio loop on the agents' clock (``real_clock``)."""
     from etswarm.agents.clock import real_clock
@@ -235,6 +264,12 @@ def run(tree: Path = ROOT) -> list[dict[str, Any]]:
     rows.append({"name": "observer decide+update (quiet step), Example 3",
                  "value": min(observer_cpu(ex3, 2000) for _ in range(ROUNDS)),
                  "unit": "us"})
+    b = batch_cpu(ex3, 4000)
+    if b is not None:
+        rows.append({"name": "quiet step, Example 3 followers 3-4, every tick", "value": b[0],
+                     "unit": "us"})
+        rows.append({"name": "quiet step, same, in batches (lookahead + commit)",
+                     "value": b[1], "unit": "us"})
     rows.append({"name": "clock wake-up (timerfd + asyncio), per tick",
                  "value": wake_cpu(), "unit": "us"})
     rows.append({"name": "telemetry build + encode, per message",

@@ -207,8 +207,8 @@ def _misses(run: Any) -> tuple[int, int, np.ndarray, np.ndarray]:
     return late, rx, np.concatenate(lat), ticks
 
 
-def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
-                           ) -> list[dict[str, Any]]:
+def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None,
+                           lowlatency: bool = False) -> list[dict[str, Any]]:
     import os
 
     from etswarm.agents.runner import RunConfig
@@ -223,11 +223,13 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
     sc = load_scenario(ROOT / "scenarios" / "library" / "paper-example-3.toml")
     with tempfile.TemporaryDirectory() as d:
         run = run_swarm(Problem.from_scenario(sc, steps=steps),
-                        RunConfig(time_scale=1.0, out=Path(d) / "run", rt_priority=rt_priority))
+                        RunConfig(time_scale=1.0, out=Path(d) / "run", rt_priority=rt_priority,
+                                  lowlatency=lowlatency))
     late, rx, lat, ticks = _misses(run)
     ok, _, _ = reference_check(run, simulate(run.problem))
     frac = 100.0 * late / max(1, rx)
-    tag = "Example 3 real time" + (f" SCHED_FIFO {rt_priority}" if rt_priority else "")
+    tag = "Example 3 real time" + (f" SCHED_FIFO {rt_priority}" if rt_priority else "") + \
+        (" lowlatency" if lowlatency else "")
     return [
         {"name": f"{tag} (h=1 ms, {steps} steps): deadline misses", "value": frac,
          "unit": "%", "target": "<= 0.1 %", "ok": bool(frac <= 0.1)},

@@ -39,7 +39,7 @@ import numpy as np
 
 from .triggers import Trigger
 
-__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator", "THRESHOLD_CHUNK"]
+__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator", "QuietRun", "THRESHOLD_CHUNK"]
 
 #: thresholds :math:`f_i(t_k)` are evaluated this many steps at a time (one vectorised call)
 THRESHOLD_CHUNK = 256
@@ -75,6 +75,23 @@ class LeaderGenerator:
     def advance(self) -> None:
         self.v = self.E @ self.v
         self.k += 1
+
+
+@dataclass(frozen=True)
+class QuietRun:
+    r""":meth:`FollowerObserver.lookahead`: from step ``start``, ``quiet = len(etas)`` steps
+    without a broadcast; ``etas[j]``, ``preds[j]``: :math:`\eta_i` and the predictors at
+    ``start + j + 1``. ``quiet`` below the limit asked for: step ``start + quiet`` broadcasts."""
+
+    start: int
+    etas: list[np.ndarray]
+    preds: list[np.ndarray]
+    thresholds: list[float]
+    thresholds_from: int
+
+    @property
+    def quiet(self) -> int:
+        return len(self.etas)
 
 
 class FollowerObserver:
@@ -148,22 +165,29 @@ class FollowerObserver:
         if self._decided:
             raise RuntimeError(f"follower {self.id}: decide() called twice at step {self.k}")
         self._decided = True
-        forced = False
-        if self.k > 0 and not self.force_next:
-            d = self.eta - self.pred[0]
-            gap = math.sqrt(d.dot(d))   # np.linalg.norm's own operations: sqrt(x.dot(x))
-            if not gap > self.threshold(self.k):
-                if not (self.keepalive and self.k - self.pred_step[0] >= self.keepalive):
-                    return None
-                forced = True
-        elif self.force_next:
-            forced, self.force_next = True, False
+        forced = self._due()
+        if forced is None:
+            return None
+        self.force_next = False
         self.pred[0] = self.eta
         self.pred_step[0] = self.k
         b = Broadcast(self.id, self.k, self.events, self.eta.copy(), forced)
         self.events += 1
         self.forced += forced
         return b
+
+    def _due(self) -> bool | None:
+        """Does step k broadcast? ``None``: no; ``False``: the trigger (4) fires (or t0);
+        ``True``: forced (the keepalive is due, or the first decision after a rejoin)."""
+        if self.k > 0 and not self.force_next:
+            d = self.eta - self.pred[0]
+            gap = math.sqrt(d.dot(d))   # np.linalg.norm's own operations: sqrt(x.dot(x))
+            if gap > self.threshold(self.k):
+                return False
+            if self.keepalive and self.k - self.pred_step[0] >= self.keepalive:
+                return True
+            return None
+        return self.force_next
 
     def receive(self, b: Broadcast) -> bool:
         """Apply a neighbour's broadcast (or the leader's sample); return ``True`` if it was late.
@@ -206,6 +230,53 @@ class FollowerObserver:
         self.eta = eta
         self.pred = P @ self._ET
         self.k += 1
+
+    # -- quiet steps in a batch (a follower that does not hear the leader) -------------------
+    def lookahead(self, limit: int) -> QuietRun:
+        r"""The next at most ``limit`` steps as they go if no broadcast arrives, without
+        changing this observer: each is :meth:`decide`'s check and :meth:`update`'s arithmetic
+        (the same methods, on a copy: the same numbers), and the run stops before the first
+        step whose decision would broadcast (the trigger (4), the keepalive or a rejoin's
+        forced broadcast).
+
+        For a follower whose in-neighbours are all followers, whose broadcasts are the only
+        input, the steps of the returned :class:`QuietRun` are exactly what stepping every
+        tick gives while nothing arrives: an agent may sleep until step ``k + run.quiet``
+        (or the first arrival) and then :meth:`commit` the steps it slept through."""
+        if self._decided:
+            raise RuntimeError(f"follower {self.id}: lookahead() after decide() at step "
+                               f"{self.k}")
+        twin = self._twin()
+        etas, preds = [], []
+        while len(etas) < limit and twin._due() is None:   # decide(): no broadcast
+            twin._advance()                                  # update()
+            etas.append(twin.eta)
+            preds.append(twin.pred)
+        return QuietRun(self.k, etas, preds, self._thr, self._thr_k0)
+
+    def commit(self, run: QuietRun, steps: int) -> None:
+        """Adopt the first ``steps`` steps of ``run`` (a :meth:`lookahead` from this very
+        state): afterwards the observer is exactly as if it had decided (no broadcast) and
+        updated ``steps`` times."""
+        if run.start != self.k or self._decided:
+            raise RuntimeError(f"follower {self.id}: the lookahead from step {run.start} does "
+                               f"not start at this state (step {self.k})")
+        if not 0 <= steps <= len(run.etas):
+            raise ValueError(f"follower {self.id}: can commit 0..{len(run.etas)} quiet steps, "
+                             f"not {steps}")
+        if steps:
+            self.eta = run.etas[steps - 1]
+            self.pred = run.preds[steps - 1].copy()   # decide() writes into its own
+            self.k += steps
+            self._thr, self._thr_k0 = run.thresholds, run.thresholds_from
+
+    def _twin(self) -> FollowerObserver:
+        twin = object.__new__(FollowerObserver)
+        twin.__dict__.update(self.__dict__)
+        twin.pred = self.pred.copy()
+        twin.pred_step = self.pred_step.copy()
+        twin._a, twin._b = np.empty_like(self._a), np.empty_like(self._b)
+        return twin
 
     # -- a rejoin after a death (docs/faults.md) ---------------------------------------------
     def snapshot(self) -> dict[str, np.ndarray]:

@@ -108,3 +108,66 @@ def test_thresholds_cached_equal_the_trigger_per_step() -> None:
         for k in (0, 1, 5, THRESHOLD_CHUNK - 1, THRESHOLD_CHUNK, 3 * THRESHOLD_CHUNK + 7, 2,
                   10**6):
             assert _same(np.float64(o.threshold(k)), np.float64(tr.threshold(k * 0.0137)))
+
+
+def _clone(o: FollowerObserver) -> FollowerObserver:
+    import copy
+
+    c = copy.copy(o)
+    c.eta, c.pred, c.pred_step = o.eta.copy(), o.pred.copy(), o.pred_step.copy()
+    c._a, c._b = o._a.copy(), o._b.copy()
+    return c
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_batch_of_quiet_steps_is_stepping_every_tick(seed: int) -> None:
+    """lookahead + commit = decide/update per tick while nothing arrives: the same decisions
+    (none, then the broadcast where the run stops), the same eta row by row (the trace), the
+    same state afterwards, also when messages arrive after the commit."""
+    obs, E, v = _network(seed, FollowerObserver, keepalive=0 if seed % 2 else 150)
+    rng = np.random.default_rng(seed)
+    for o in obs:
+        for _ in range(int(rng.integers(0, 40))):   # somewhere along its way
+            o.decide()
+            o.update()
+        run = o.lookahead(400)
+        assert run.start == o.k
+        tick = _clone(o)
+        upto = int(rng.integers(0, run.quiet + 1))
+        for j in range(run.quiet):
+            assert tick.decide() is None
+            tick.update()
+            assert _same(tick.eta, run.etas[j]) and _same(tick.pred, run.preds[j])
+            if j + 1 == upto:
+                stepped = _clone(tick)
+        if upto == 0:
+            stepped = _clone(o)
+        if run.quiet < 400:
+            assert tick.decide() is not None      # the step where the batch had to stop
+        o.commit(run, upto)
+        assert o.k == stepped.k == run.start + upto
+        # the committed observer and the one stepped per tick go on identically
+        for k in range(60):
+            out = [x.decide() for x in (o, stepped)]
+            assert (out[0] is None) == (out[1] is None)
+            if out[0] is not None:
+                assert _same(out[0].eta, out[1].eta) and out[0].index == out[1].index
+            for x in (o, stepped):
+                for j in x.neighbours:
+                    if (k + j) % 7 == 0:
+                        x.receive(Broadcast(j, x.k, x.k, np.full(len(x.eta), 0.1 * j)))
+                x.update()
+            assert _same(o.eta, stepped.eta) and _same(o.pred, stepped.pred)
+            assert o.events == stepped.events
+
+
+def test_commit_refuses_another_state() -> None:
+    obs, _, _ = _network(1, FollowerObserver, keepalive=0)
+    o = obs[0]
+    run = o.lookahead(5)
+    o.decide()
+    o.update()
+    with pytest.raises(RuntimeError, match="does not start at this state"):
+        o.commit(run, 1)
+    with pytest.raises(ValueError, match="can commit"):
+        o.commit(o.lookahead(2), 3)
