@@ -207,6 +207,15 @@ def _misses(run: Any) -> tuple[int, int, np.ndarray, np.ndarray]:
     return late, rx, np.concatenate(lat), ticks
 
 
+def cpu_per_step_us(run: Any) -> tuple[float, float]:
+    """µs of process CPU per step over the run (``cpu_s - cpu_start_s`` of each trace's meta:
+    the running phase, telemetry and Zenoh's threads included): followers' mean, leader."""
+    per = {i: (t["meta"]["cpu_s"] - t["meta"]["cpu_start_s"]) / max(1, t["meta"]["steps"]) * 1e6
+           for i, t in run.traces.items() if "cpu_start_s" in t["meta"] and "cpu_s" in t["meta"]}
+    fol = [v for i, v in per.items() if i > 0]
+    return (float(np.mean(fol)) if fol else float("nan")), per.get(0, float("nan"))
+
+
 def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None,
                            lowlatency: bool = False) -> list[dict[str, Any]]:
     import os
@@ -241,6 +250,10 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None,
         {"name": f"{tag}: tick jitter p99", "value": float(np.percentile(ticks, 99)),
          "unit": "us"},
         {"name": f"{tag}: matches reference", "value": float(ok), "unit": "bool"},
+        {"name": f"{tag}: follower process CPU per step", "value": cpu_per_step_us(run)[0],
+         "unit": "us"},
+        {"name": f"{tag}: leader process CPU per step", "value": cpu_per_step_us(run)[1],
+         "unit": "us"},
     ]
 
 
@@ -271,12 +284,15 @@ def fifty_rows(steps: int = 500) -> list[dict[str, Any]]:
          "unit": "us"},
         {"name": "50 followers: tick jitter p99", "value": float(np.percentile(ticks, 99)),
          "unit": "us"},
+        {"name": "50 followers: follower process CPU per step", "value": cpu_per_step_us(run)[0],
+         "unit": "us"},
     ]
 
 
 def run() -> list[dict[str, Any]]:
-    return [*latency_rows(), *example3_realtime_rows(), *example3_realtime_rows(rt_priority=10),
-            *fifty_rows()]
+    return [*latency_rows(), *example3_realtime_rows(),
+            *example3_realtime_rows(lowlatency=True),
+            *example3_realtime_rows(rt_priority=10), *fifty_rows()]
 
 
 if __name__ == "__main__":

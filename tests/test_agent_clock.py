@@ -10,6 +10,7 @@ from etswarm.agents.clock import (
     StepSchedule,
     TimerfdClock,
     VirtualTimeLoop,
+    real_clock,
     timerfd_available,
 )
 
@@ -82,3 +83,25 @@ def test_timerfd_unix_mapping():
 
     ahead = asyncio.run(main())
     assert 40_000_000 < ahead < 60_000_000
+
+
+def test_real_clock_freezes_the_set_up_heap():
+    import gc
+
+    async def main():
+        c = real_clock()
+        c.close()
+
+    before = gc.get_freeze_count()
+    try:
+        asyncio.run(main())
+        assert gc.get_freeze_count() > before > -1
+    finally:
+        gc.unfreeze()
+
+
+@pytest.mark.skipif(not timerfd_available(), reason="timerfd is Linux only")
+def test_libc_is_loaded_by_name_not_by_ldconfig():
+    from etswarm.agents import clock
+
+    assert clock._LIBC is not None and clock._LIBC._name == "libc.so.6"
