@@ -247,7 +247,8 @@ class FollowerObserver:
             raise RuntimeError(f"follower {self.id}: lookahead() after decide() at step "
                                f"{self.k}")
         twin = self._twin()
-        etas, preds = [], []
+        etas: list[np.ndarray] = []
+        preds: list[np.ndarray] = []
         while len(etas) < limit and twin._due() is None:   # decide(): no broadcast
             twin._advance()                                  # update()
             etas.append(twin.eta)
