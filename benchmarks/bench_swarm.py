@@ -6,8 +6,14 @@ Rows (``run()``), each measured in this one run so ratios compare like with like
   settings (express, REAL_TIME, BLOCK) and receive path (the Zenoh callback timestamps and
   appends to the inbox) — vs a raw asyncio UDP datagram, both between two processes on
   loopback, paced at 1 ms by the agents' timerfd clock; goal: p50 ratio <= 1.5;
-* Example 3 in real time (h = 1 ms, time scale 1): deadline misses <= 0.1 % of the messages;
-* 50 followers (random digraph) at 10 ms per step: misses <= 1 %, all ready <= 5 s after launch.
+* Example 3 in real time (h = 1 ms, time scale 1): deadline misses <= 0.1 % of the messages,
+  with the default and with the lowlatency transport (and under ``SCHED_FIFO`` when root);
+* 50 followers (random digraph) at 10 ms per step: misses <= 1 %, all ready <= 5 s after launch;
+* with each run, the CPU time per step of its agent processes (``cpu_s - cpu_start_s`` of each
+  trace's meta: the whole process, Zenoh's threads included), followers' mean and leader.
+
+The latency rows run the agents' own :class:`~etswarm.agents.zenoh_transport.ZenohTransport`
+(its publisher and subscriber), not a copy of their settings.
 
 ``python -m benchmarks.bench_swarm zrecv|zsend|urecv|usend ...`` are the helper processes.
 """
