@@ -138,7 +138,10 @@ class VectorMessage:
         return cls(kind, int(b.sender), int(b.step), int(b.index), values)
 
     def to_broadcast(self) -> Broadcast:
-        return Broadcast(self.sender, self.step, self.index, np.array(self.values, dtype=float))
+        b = object.__new__(Broadcast)     # Broadcast(...) with fields that are already checked
+        b.__dict__.update(sender=self.sender, step=self.step, index=self.index,
+                          eta=np.array(self.values, dtype=float), forced=False)
+        return b
 
     def encode(self) -> bytes:
         n = len(self.values)
