@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import time
 from collections.abc import Callable
 from typing import Any
@@ -19,7 +20,7 @@ import zenoh
 
 from .transport import PresenceSink, Query, Reply, Sink
 
-__all__ = ["ZenohTransport"]
+__all__ = ["ZenohTransport", "lowlatency_of"]
 
 
 def _bytes(z: Any) -> bytes | None:
@@ -63,16 +64,29 @@ class _Query:
         self._q.drop()
 
 
-class ZenohTransport:
-    """A :class:`~etswarm.agents.transport.Transport` that owns ``session`` (closes it)."""
+def lowlatency_of(conf: zenoh.Config) -> bool:
+    """Does ``conf`` use the lowlatency transport (``transport/unicast/lowlatency``)?"""
+    try:
+        return bool(json.loads(conf.get_json("transport/unicast/lowlatency")))
+    except (zenoh.ZError, ValueError):
+        return False
 
-    def __init__(self, session: zenoh.Session):
+
+class ZenohTransport:
+    """A :class:`~etswarm.agents.transport.Transport` that owns ``session`` (closes it).
+
+    ``direct``: subscribers' sinks run on Zenoh's own thread (see :meth:`subscribe`), the
+    default of a session on the lowlatency transport (:meth:`open` reads it from the config).
+    """
+
+    def __init__(self, session: zenoh.Session, *, direct: bool = False):
         self.session = session
+        self.direct = direct
         self._decls: list[Any] = []
 
     @classmethod
     def open(cls, conf: zenoh.Config) -> ZenohTransport:
-        return cls(zenoh.open(conf))
+        return cls(zenoh.open(conf), direct=lowlatency_of(conf))
 
     def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
                   ) -> _Publisher:
@@ -96,16 +110,19 @@ class ZenohTransport:
         self.session.put(key, payload)
 
     def subscribe(self, key_expr: str, sink: Sink) -> None:
-        """``sink`` runs on Zenoh's own I/O thread (``indirect=False``: no hand-off to a
-        Python callback thread, which cost one thread wake-up per sample — with the lowlatency
-        transport the p50 one-way latency went from 130–155 to 95 µs); a sink only appends or
-        hands on (:class:`~etswarm.agents.agent.Inbox`, :class:`~.bridge.LoopBridge`)."""
+        """``sink`` runs on a Python callback thread of the subscriber, or, ``direct``, on
+        Zenoh's own I/O thread (``Callback(indirect=False)``: one thread wake-up less per
+        sample). Measured here (p50 one-way, two processes, UDP 83–93 µs): on the lowlatency
+        transport direct sinks cut 114–138 µs to 78–120 µs at the same receiver CPU; on the
+        default transport they gained nothing and cost ~30 µs more CPU per sample. A sink only
+        appends or hands on (:class:`~etswarm.agents.agent.Inbox`, :class:`~.bridge.LoopBridge`)."""
         def on_sample(s: zenoh.Sample) -> None:   # Zenoh's thread: copy out, hand on
             t = time.time_ns()
             sink(s.payload.to_bytes(), _bytes(s.attachment), t)
 
-        self._decls.append(self.session.declare_subscriber(
-            key_expr, zenoh.handlers.Callback(on_sample, indirect=False)))
+        handler = zenoh.handlers.Callback(on_sample, indirect=False) if self.direct \
+            else on_sample
+        self._decls.append(self.session.declare_subscriber(key_expr, handler))
 
     def token(self, key: str) -> None:
         self._decls.append(self.session.liveliness().declare_token(key))
