@@ -201,14 +201,14 @@ import zenoh
 p = load_any_plan({plan!r})
 p.follower(1)
 zenoh.open(make_config()).close()
-u = resource.getrusage(resource.RUSAGE_SELF)
-print(u.ru_utime + u.ru_stime, len(sys.modules))
+u, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+print(u.ru_utime + u.ru_stime + c.ru_utime + c.ru_stime, len(sys.modules))
 """
 
 
 def startup_cpu(tree: Path) -> tuple[float, int]:
-    """CPU s (best of 3) of a fresh interpreter doing an agent's start-up, and its module
-    count."""
+    """CPU s (best of 5; its child processes included) of a fresh interpreter doing an
+    agent's start-up, and its module count."""
     import tempfile
 
     from etswarm.protocol.problem import Problem
@@ -220,7 +220,7 @@ def startup_cpu(tree: Path) -> tuple[float, int]:
                                             "paper-example-3.toml")).save(plan)
         code = _use_tree_code(tree) + _STARTUP.format(plan=str(plan))
         runs = []
-        for _ in range(3):
+        for _ in range(5):
             out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                                  check=True, cwd=d)
             cpu, mods = out.stdout.split()[-2:]
