@@ -155,15 +155,6 @@ def _vec_layout(n: int) -> struct.Struct:
     return struct.Struct(f"<BBBHQQH{n}d")
 
 
-def _trusted_vector(kind: Kind, sender: int, step: int, index: int,
-                    values: tuple[float, ...]) -> VectorMessage:
-    """A :class:`VectorMessage` whose fields the caller has checked (the decoder's fast path):
-    the same object the constructor makes, without repeating its checks."""
-    msg = object.__new__(VectorMessage)
-    msg.__dict__.update(kind=kind, sender=sender, step=step, index=index, values=values)
-    return msg
-
-
 @dataclass(frozen=True)
 class StartMessage:
     """The runner's start: step k begins at ``epoch_ns + k * period_ns`` (Unix time, ns).
@@ -337,7 +328,9 @@ def _fast_vector(buf: bytes, n: int, max_sender: int | None, kinds: tuple[Kind, 
     for x in values:
         if not -max_magnitude <= x <= max_magnitude:
             return None
-    return _trusted_vector(kind, sender, step, index, values)
+    msg = object.__new__(VectorMessage)   # what the constructor makes, its checks done above
+    msg.__dict__.update(kind=kind, sender=sender, step=step, index=index, values=values)
+    return msg
 
 
 def _check_dimension(what: str, dim: int, n: int | None, *, empty_ok: bool = False) -> None:
