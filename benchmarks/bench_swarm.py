@@ -6,8 +6,14 @@ Rows (``run()``), each measured in this one run so ratios compare like with like
   settings (express, REAL_TIME, BLOCK) and receive path (the Zenoh callback timestamps and
   appends to the inbox) — vs a raw asyncio UDP datagram, both between two processes on
   loopback, paced at 1 ms by the agents' timerfd clock; goal: p50 ratio <= 1.5;
-* Example 3 in real time (h = 1 ms, time scale 1): deadline misses <= 0.1 % of the messages;
-* 50 followers (random digraph) at 10 ms per step: misses <= 1 %, all ready <= 5 s after launch.
+* Example 3 in real time (h = 1 ms, time scale 1): deadline misses <= 0.1 % of the messages,
+  with the default and with the lowlatency transport (and under ``SCHED_FIFO`` when root);
+* 50 followers (random digraph) at 10 ms per step: misses <= 1 %, all ready <= 5 s after launch;
+* with each run, the CPU time per step of its agent processes (``cpu_s - cpu_start_s`` of each
+  trace's meta: the whole process, Zenoh's threads included), followers' mean and leader.
+
+The latency rows run the agents' own :class:`~etswarm.agents.zenoh_transport.ZenohTransport`
+(its publisher and subscriber), not a copy of their settings.
 
 ``python -m benchmarks.bench_swarm zrecv|zsend|urecv|usend ...`` are the helper processes.
 """
@@ -35,7 +41,7 @@ async def _paced_send(send: Any, count: int) -> None:
     from etswarm.agents.clock import real_clock
     from etswarm.protocol.messages import Kind, VectorMessage
 
-    clock = real_clock()
+    clock = real_clock(steady=False)
     t0 = clock.now_ns() + 200_000_000
     try:
         for k in range(count):
@@ -49,56 +55,56 @@ async def _paced_send(send: Any, count: int) -> None:
 def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = False) -> None:
     import threading
 
-    import zenoh
-
     from etswarm.agents.agent import Inbox
     from etswarm.agents.zenoh_config import make_config
+    from etswarm.agents.zenoh_transport import ZenohTransport
 
     inbox = Inbox()
     done = threading.Event()
     got = [0]
+    sink = inbox.sink_for(1)
 
-    def cb(s: zenoh.Sample) -> None:  # exactly the agents' receive path (ZenohTransport)
-        att = s.attachment
-        inbox.put(s.payload.to_bytes(), None if att is None else att.to_bytes(), time.time_ns())
+    def counted(payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
+        sink(payload, attachment, recv_ns)
         got[0] += 1
         if got[0] >= count:
             done.set()
 
-    with zenoh.open(make_config(listen=[endpoint], lowlatency=lowlatency)) as session:
-        sub = session.declare_subscriber("bench/eta", cb)
-        token = session.liveliness().declare_token("bench/ready")
+    # exactly the agents' receive path: ZenohTransport.subscribe -> the inbox's sink
+    t = ZenohTransport.open(make_config(listen=[endpoint], lowlatency=lowlatency))
+    try:
+        t.subscribe("bench/eta", counted)
+        t.token("bench/ready")
         print("ready", flush=True)
         done.wait(timeout)
         lat = [(r - s) / 1e3 for _, s, r in inbox.drain()]
-        del sub, token
+    finally:
+        t.close()
     print(json.dumps(lat), flush=True)
 
 
 def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
-    import zenoh
-
     from etswarm.agents.zenoh_config import make_config
+    from etswarm.agents.zenoh_transport import ZenohTransport
     from etswarm.protocol.messages import encode_send_time
 
-    with zenoh.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
-                                lowlatency=lowlatency)) as session:
-        ready = asyncio.Event()
-        pub = session.declare_publisher(
-            "bench/eta", congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME, express=True,
-            reliability=zenoh.Reliability.RELIABLE)
+    t = ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
+                                        lowlatency=lowlatency))
+    try:
+        pub = t.publisher("bench/eta", realtime=True)    # the agents' data publisher
 
         async def main() -> None:
             loop = asyncio.get_running_loop()
-            sub = session.liveliness().declare_subscriber(
-                "bench/ready", lambda s: loop.call_soon_threadsafe(ready.set), history=True)
+            ready = asyncio.Event()
+            t.watch_presence("bench/ready",
+                             lambda k, alive: alive and loop.call_soon_threadsafe(ready.set))
             async with asyncio.timeout(20):
                 await ready.wait()
-            await _paced_send(lambda p, t: pub.put(p, attachment=encode_send_time(t)), count)
-            del sub
+            await _paced_send(lambda p, s: pub.put(p, encode_send_time(s)), count)
 
         asyncio.run(main())
+    finally:
+        t.close()
 
 
 def _udp_recv(port: int, count: int, timeout: float) -> None:
@@ -207,8 +213,17 @@ def _misses(run: Any) -> tuple[int, int, np.ndarray, np.ndarray]:
     return late, rx, np.concatenate(lat), ticks
 
 
-def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
-                           ) -> list[dict[str, Any]]:
+def cpu_per_step_us(run: Any) -> tuple[float, float]:
+    """µs of process CPU per step over the run (``cpu_s - cpu_start_s`` of each trace's meta:
+    the running phase, telemetry and Zenoh's threads included): followers' mean, leader."""
+    per = {i: (t["meta"]["cpu_s"] - t["meta"]["cpu_start_s"]) / max(1, t["meta"]["steps"]) * 1e6
+           for i, t in run.traces.items() if "cpu_start_s" in t["meta"] and "cpu_s" in t["meta"]}
+    fol = [v for i, v in per.items() if i > 0]
+    return (float(np.mean(fol)) if fol else float("nan")), per.get(0, float("nan"))
+
+
+def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None,
+                           lowlatency: bool = False) -> list[dict[str, Any]]:
     import os
 
     from etswarm.agents.runner import RunConfig
@@ -223,11 +238,13 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
     sc = load_scenario(ROOT / "scenarios" / "library" / "paper-example-3.toml")
     with tempfile.TemporaryDirectory() as d:
         run = run_swarm(Problem.from_scenario(sc, steps=steps),
-                        RunConfig(time_scale=1.0, out=Path(d) / "run", rt_priority=rt_priority))
+                        RunConfig(time_scale=1.0, out=Path(d) / "run", rt_priority=rt_priority,
+                                  lowlatency=lowlatency))
     late, rx, lat, ticks = _misses(run)
     ok, _, _ = reference_check(run, simulate(run.problem))
     frac = 100.0 * late / max(1, rx)
-    tag = "Example 3 real time" + (f" SCHED_FIFO {rt_priority}" if rt_priority else "")
+    tag = "Example 3 real time" + (f" SCHED_FIFO {rt_priority}" if rt_priority else "") + \
+        (" lowlatency" if lowlatency else "")
     return [
         {"name": f"{tag} (h=1 ms, {steps} steps): deadline misses", "value": frac,
          "unit": "%", "target": "<= 0.1 %", "ok": bool(frac <= 0.1)},
@@ -239,6 +256,10 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None
         {"name": f"{tag}: tick jitter p99", "value": float(np.percentile(ticks, 99)),
          "unit": "us"},
         {"name": f"{tag}: matches reference", "value": float(ok), "unit": "bool"},
+        {"name": f"{tag}: follower process CPU per step", "value": cpu_per_step_us(run)[0],
+         "unit": "us"},
+        {"name": f"{tag}: leader process CPU per step", "value": cpu_per_step_us(run)[1],
+         "unit": "us"},
     ]
 
 
@@ -269,12 +290,15 @@ def fifty_rows(steps: int = 500) -> list[dict[str, Any]]:
          "unit": "us"},
         {"name": "50 followers: tick jitter p99", "value": float(np.percentile(ticks, 99)),
          "unit": "us"},
+        {"name": "50 followers: follower process CPU per step", "value": cpu_per_step_us(run)[0],
+         "unit": "us"},
     ]
 
 
 def run() -> list[dict[str, Any]]:
-    return [*latency_rows(), *example3_realtime_rows(), *example3_realtime_rows(rt_priority=10),
-            *fifty_rows()]
+    return [*latency_rows(), *example3_realtime_rows(),
+            *example3_realtime_rows(lowlatency=True),
+            *example3_realtime_rows(rt_priority=10), *fifty_rows()]
 
 
 if __name__ == "__main__":
