@@ -1,8 +1,10 @@
 """CPU per follower-step, in process: the agents' own step code without the network.
 
 K :class:`~etswarm.agents.agent.FollowerAgent` s (each with its observer, trace recorder and
-inbound filter) run their real ``run()`` coroutines in lockstep on a minimal virtual clock: a
-driver resumes every coroutine once per tick, so what is timed is exactly a follower's step —
+inbound filter) are stepped in lockstep on a minimal virtual clock through the step functions a
+packed host's :class:`~etswarm.agents.steps.StepLoop` calls (``at_tick``, ``at_deadline``; an
+older tree's ``run()`` coroutines are resumed once per tick), so what is timed is exactly a
+follower's step —
 inbox drain, :class:`~etswarm.protocol.inbound.InboundFilter`, observer decide / receive /
 update, trigger check, broadcast encode, trace recording — and none of an event loop's or a
 timer's wake-up (in a packed host one timer wakes K agents; that cost is measured apart, per
@@ -101,19 +103,38 @@ def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
     from etswarm.agents.clock import StepSchedule
 
     sched = StepSchedule(period, period, 1.0)
-    coros = [a.run(sched, steps) for a in agents.values()]
-    t0 = time.process_time()
-    for k in range(steps + 1):
-        clock.t = sched.tick(k)
-        payload, att = samples[k]
-        for s in sinks:
-            s(payload, att, clock.t)
+    followers = list(agents.values())
+    if hasattr(FollowerAgent, "at_tick"):     # step functions, as a packed host's StepLoop
+        for a in followers:
+            a.begin(sched, steps)
+        t0 = time.process_time()
+        for k in range(steps + 1):
+            clock.t = sched.tick(k)
+            payload, att = samples[k]
+            for s in sinks:
+                s(payload, att, clock.t)
+            for a in followers:
+                a.at_tick(k, clock.t)
+            if k < steps:
+                for a in followers:
+                    a.at_deadline(k)
+        cpu = time.process_time() - t0
+        for a in followers:
+            a.complete()
+    else:                                      # an older tree: each agent its own coroutine
+        coros = [a.run(sched, steps) for a in followers]
+        t0 = time.process_time()
+        for k in range(steps + 1):
+            clock.t = sched.tick(k)
+            payload, att = samples[k]
+            for s in sinks:
+                s(payload, att, clock.t)
+            for c in coros:
+                with contextlib.suppress(StopIteration):
+                    c.send(None)
+        cpu = time.process_time() - t0
         for c in coros:
-            with contextlib.suppress(StopIteration):
-                c.send(None)
-    cpu = time.process_time() - t0
-    for c in coros:
-        c.close()
+            c.close()
     events = sum(len(a.trace.tx) for a in agents.values())
     return cpu, problem.N * steps, events
 
