@@ -15,7 +15,10 @@ named measures, :func:`write_run_files` writes the run directory's tables, and
   tolerance :math:`|a-b|\\le` ``RTOL`` :math:`\\max(|a|,|b|)+` ``ATOL``, see :func:`close`)
   and
   ``first_difference`` (``null`` or where the swarm and
-  :func:`etswarm.protocol.sim.simulator.simulate` first differ);
+  :func:`etswarm.protocol.sim.simulator.simulate` first differ); when messages were late,
+  ``matches_replay`` and ``replay_first_difference``: the same comparison against the
+  per-agent reference fed the deliveries the agents observed (:func:`replay_check`; ``null``
+  when nothing was late or no replay can be made);
 * ``followers`` (per follower: events, inter-event steps min/mean/max, smallest margin over the
   bound :math:`s(k,h)`, violations, late-time minimum step vs :math:`s^*(h)`), ``bound``,
   ``broadcasts`` (sent vs periodic, count and bytes, saving), ``error`` (over time), ``run``;
@@ -100,6 +103,34 @@ def reference_for(run: SwarmRun, steps: int | None = None) -> tuple[SimulationRe
         return sim(p), kind
     except NonFiniteStateError as exc:
         return sim(p.with_steps(max(0, exc.step - 1))), f"{kind}, until step {exc.step - 1}"
+
+
+def observed_deliveries(run: SwarmRun) -> dict[int, dict[tuple[int, int], int]]:
+    """What each follower applied and when, from its trace (``rx_sender``, ``rx_step``,
+    ``rx_applied_step``): the schedule :func:`simulate_agents` replays."""
+    out: dict[int, dict[tuple[int, int], int]] = {}
+    for i in range(1, run.problem.N + 1):
+        t = run.traces[i]
+        out[i] = {(int(j), int(m)): int(a) for j, m, a in
+                  zip(t["rx_sender"], t["rx_step"], t["rx_applied_step"], strict=True)}
+    return out
+
+
+def replay_check(run: SwarmRun, upto: int) -> tuple[bool | None, dict[str, Any] | None]:
+    """``matches_replay`` and ``replay_first_difference``: the swarm against the per-agent
+    reference fed the deliveries the agents observed (late ones at the step that applied them).
+    ``None`` when there is nothing to replay (no message was late), or no replay to make (a
+    killed agent, a divergent or too large run)."""
+    p = reference_problem(run)
+    if p.faults.kills or p.N * p.steps > PER_AGENT_BUDGET:
+        return None, None
+    try:
+        ref = simulate_agents(p.with_steps(upto) if upto < p.steps else p,
+                              deliveries=observed_deliveries(run))
+    except NonFiniteStateError:
+        return None, None
+    ok, first, _ = reference_check(run, ref, upto)
+    return ok, first
 
 
 def swarm_events(run: SwarmRun) -> list[np.ndarray]:
@@ -257,6 +288,7 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     periodic = N * K
     err = res.error
     idx = np.unique(np.linspace(0, K, min(K + 1, 11)).round().astype(int))
+    replay = replay_check(run, upto) if late else (None, None)
     report.update({
         "deadline_misses": late,
         "latency_us": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
@@ -266,6 +298,8 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
         "agents": N + 1,
         "matches_reference": bool(matches),
         "first_difference": first,
+        "matches_replay": replay[0],
+        "replay_first_difference": replay[1],
         "broadcasts": {
             "sent": total, "initial": N, "periodic": periodic,
             "bytes_sent": total * msg, "bytes_periodic": periodic * msg,

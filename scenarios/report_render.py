@@ -33,6 +33,11 @@ def render_report(report: dict[str, Any]) -> Any:
     head.add_row("steps, h, time scale", f"{r['steps']}, {r['h']:g}, "
                  f"{r['run']['time_scale']:g} ({r['run']['period_ms']:.3g} ms per step)")
     head.add_row("matches reference simulator", ok + where)
+    if r.get("matches_replay") is not None:
+        rep = "[green]yes[/]" if r["matches_replay"] else "[red]NO[/]"
+        if r.get("replay_first_difference") is not None:
+            rep += f" — first difference: {r['replay_first_difference']}"
+        head.add_row("… with the late messages as they came", rep)
     if r.get("forced"):
         head.add_row("[red]forced[/] (--force)", "; ".join(r.get("forced_reasons", [])))
     saving = 100 * b["saving"] if b["saving"] is not None else None

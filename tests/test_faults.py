@@ -213,3 +213,43 @@ def test_twenty_percent_loss_example3_converges_with_keepalive_and_is_worse_with
     assert np.nanmax(kept.error[late]) < 1e-3 * e0                 # converges with keepalive
     assert np.nanmax(lossy.error[late]) > 10 * np.nanmax(kept.error[late])
     assert np.nanmax(lossy.error[late]) > np.nanmax(clean.error[late])   # loss costs without
+
+
+# -- replaying observed deliveries ---------------------------------------------------------------
+def _fate_schedule(p: Problem, res) -> dict[int, dict[tuple[int, int], int]]:
+    """The deliveries the fault plan's fate makes of ``res``'s broadcasts and the leader's
+    samples, written out as a swarm's traces would record them (applied step, or < 0)."""
+    out: dict[int, dict[tuple[int, int], int]] = {i: {} for i in range(1, p.N + 1)}
+    sent = {0: range(p.steps + 1), **{j + 1: e for j, e in enumerate(res.event_steps)}}
+    for j, steps in sent.items():
+        for i in p.out_neighbours(j):
+            for m in steps:
+                d = p.faults.fate(j, i, int(m))
+                at = -2 if d == DROPPED else int(m) + d
+                out[i][(j, int(m))] = at if at <= p.steps else -1
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_replayed_deliveries_reproduce_the_faulted_reference_exactly(seed: int) -> None:
+    """Feeding the reference the schedule that the link faults made (late messages at the step
+    that applied them, dropped ones never) gives the faulted run bit for bit — the replay that
+    checks a swarm whose messages came late (``matches_replay`` of the report)."""
+    p = with_(ex3(1500), faults=FaultPlan(links=(LinkFault(drop=0.1, delay=(0, 3)),),
+                                          seed=seed))
+    faulted = simulate_agents(p)
+    clean = with_(p, faults=FaultPlan())
+    replay = simulate_agents(clean, deliveries=_fate_schedule(p, faulted))
+    assert all(np.array_equal(x, y) for x, y in
+               zip(faulted.event_steps, replay.event_steps, strict=True))
+    assert faulted.error is not None and replay.error is not None
+    assert np.array_equal(faulted.error, replay.error)
+    assert np.array_equal(faulted.eta, replay.eta)
+    # and it differs from the run without faults: the schedule is what made the difference
+    assert not np.array_equal(simulate_agents(clean).error, replay.error)
+
+
+def test_replay_refuses_killed_agents() -> None:
+    p = with_(ex3(100), faults=FaultPlan(kills=(AgentKill(2, 50),)))
+    with pytest.raises(ValueError, match="killed"):
+        simulate_agents(p, deliveries={})

@@ -158,10 +158,10 @@ def test_100_followers_in_4_packed_hosts_match_the_simulator(tmp_path):
     hosts = sorted(p.name for p in (out / "agents").glob("host-*.log"))
     assert hosts == ["host-0-25.log", "host-26-51.log", "host-52-77.log", "host-78-100.log"]
     assert report["incidents"] == [] and report["compared_steps"] == 300
-    if report["deadline_misses"]:
-        pytest.skip(f"{report['deadline_misses']} late messages on this loaded machine; the "
-                    "trajectories legitimately differ")
-    assert code == 0 and report["matches_reference"] is True, report.get("first_difference")
+    if report["deadline_misses"]:      # a loaded machine: late messages, as they came
+        assert report["matches_replay"] is True, report["replay_first_difference"]
+    else:
+        assert code == 0 and report["matches_reference"] is True, report["first_difference"]
 
 
 def _host_pid(runner_pid: int, ids: str, timeout: float = 60.0) -> int:
@@ -252,6 +252,7 @@ def test_two_hosts_runner_and_etswarm_host(tmp_path, two_hosts):
         ["host-0-5.log", "host-6-10.log"]
     assert {f"agent-{i}.npz" for i in range(11, 21)} <= {p.name for p in
                                                          (tmp_path / "b").iterdir()}
-    if report["deadline_misses"]:
-        pytest.skip(f"{report['deadline_misses']} late messages on this loaded machine")
-    assert code == 0 and report["matches_reference"] is True, report["first_difference"]
+    if report["deadline_misses"]:      # a loaded machine: late messages, as they came
+        assert report["matches_replay"] is True, report["replay_first_difference"]
+    else:
+        assert code == 0 and report["matches_reference"] is True, report["first_difference"]

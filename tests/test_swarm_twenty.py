@@ -42,9 +42,9 @@ def test_report_shows_the_bound_check(twenty):
         report["total_events"] + 20 + 1
 
 
-def test_matches_reference_unless_events_were_late(twenty):
+def test_matches_reference_or_the_replay_of_its_late_messages(twenty):
     run, report = twenty
-    if report["broadcasts"]["deadline_misses_events"]:
-        pytest.skip(f"{report['broadcasts']['deadline_misses_events']} event broadcasts were "
-                    "late on this loaded machine; the trajectories legitimately differ")
-    assert report["matches_reference"] is True, report["first_difference"]
+    if report["deadline_misses"]:      # a loaded machine: late messages, as they came
+        assert report["matches_replay"] is True, report["replay_first_difference"]
+    else:
+        assert report["matches_reference"] is True, report["first_difference"]

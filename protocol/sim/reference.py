@@ -24,6 +24,7 @@ checked against it.
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -32,7 +33,11 @@ from ..observer import Broadcast
 from ..problem import Problem
 from .result import NonFiniteStateError, SimulationResult
 
-__all__ = ["simulate_agents"]
+__all__ = ["simulate_agents", "Deliveries"]
+
+#: what each follower applied, as observed: receiver -> {(sender, step): the step whose update
+#: applied it; < 0 if none did (it came after the last update, or a fault dropped it)}
+Deliveries = Mapping[int, Mapping[tuple[int, int], int]]
 
 
 def _norm(x: np.ndarray) -> float:
@@ -44,7 +49,8 @@ def _norm(x: np.ndarray) -> float:
     return r
 
 
-def simulate_agents(problem: Problem) -> SimulationResult:
+def simulate_agents(problem: Problem, *, deliveries: Deliveries | None = None
+                    ) -> SimulationResult:
     r"""Step N :class:`FollowerObserver` s and a :class:`LeaderGenerator` for ``problem.steps``.
 
     Same conventions and result as :func:`etswarm.protocol.sim.simulator.simulate` (errors are
@@ -53,6 +59,12 @@ def simulate_agents(problem: Problem) -> SimulationResult:
     follower ``i`` is ``problem.follower(i)`` (gain :math:`\mu d_i`, its in-neighbours). Raises
     :class:`NonFiniteStateError` at the first step where :math:`v(t_k)` or some live
     :math:`\eta_i(t_k) - v(t_k)` is not finite.
+
+    ``deliveries`` replaces the schedule of step 2 (and the link faults' fate) by the one a
+    swarm observed (:data:`Deliveries`: a late message is applied at the step that applied it,
+    one never applied is dropped, one not listed for its receiver never arrived): with it, the
+    reference replays a run whose messages were late, and a correct run still matches it to
+    rounding. Not with kills (a restart's catch-up is not a delivery).
     """
     p = problem
     N, faults = p.N, p.faults
@@ -61,6 +73,8 @@ def simulate_agents(problem: Problem) -> SimulationResult:
     leader = p.leader()
     kills = {k.agent: k for k in faults.kills}
     lossy = faults.has_link_faults
+    if deliveries is not None and kills:
+        raise ValueError("a replay of observed deliveries does not cover killed agents")
     held: defaultdict[int, list[tuple[int, Broadcast]]] = defaultdict(list)
     error = np.empty((p.steps + 1, N))
     alive = np.ones((p.steps + 1, N + 1), dtype=bool)
@@ -91,7 +105,11 @@ def simulate_agents(problem: Problem) -> SimulationResult:
             now = held.pop(k, [])
             for b in ([leader.sample()] if live[0] else []) + sent:
                 for i in listeners[b.sender]:
-                    d = faults.fate(b.sender, i, k) if lossy else 0
+                    if deliveries is not None:
+                        at = deliveries.get(i, {}).get((b.sender, k), -1)
+                        d = DROPPED if at < k else at - k
+                    else:
+                        d = faults.fate(b.sender, i, k) if lossy else 0
                     if d != DROPPED:
                         (now if d == 0 else held[k + d]).append((i, b))
             now.sort(key=lambda m: (m[1].step, m[1].sender))
