@@ -9,10 +9,11 @@ from __future__ import annotations
 import math
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 from .errors import SpecError
 from .graph import Topology, topology_from_edges, topology_from_H
+from .graph_gen import GENERATORS, generate_topology
 from .spec_errors import InsideError
 from .triggers import TRIGGER_KINDS
 from .validate import as_matrix
@@ -67,11 +68,13 @@ class SystemSpec(BaseModel):
 
 
 class GraphSpec(BaseModel):
-    """``[graph]``: followers ``1..N`` and edges ``[from, to(, weight)]`` (0 = leader), or ``H``.
+    """``[graph]``: followers ``1..N`` and edges ``[from, to(, weight)]`` (0 = leader), or ``H``,
+    or ``generate`` (a generated digraph, :mod:`~etswarm.protocol.graph_gen`).
 
-    Exactly one of ``edges`` and ``H`` is given; with ``edges``, ``followers`` is required, with
-    ``H`` it is optional but must equal the size of ``H``. Assumption 1 (a spanning tree rooted
-    at the leader) is checked either way.
+    Exactly one of ``edges``, ``H`` and ``generate`` is given; with ``edges`` or ``generate``,
+    ``followers`` is required, with ``H`` it is optional but must equal the size of ``H``.
+    ``p`` (random), ``branching`` (tree), ``leader_links``, ``weights`` and ``seed`` go with
+    ``generate`` only. Assumption 1 (a spanning tree rooted at the leader) is checked every way.
     """
 
     model_config = CONFIG
@@ -79,6 +82,42 @@ class GraphSpec(BaseModel):
     followers: Annotated[int, Field(ge=1)] | None = Field(default=None, examples=[4])
     edges: list[list[int | float]] | None = Field(default=None, examples=[[[0, 1], [1, 2]]])
     H: list[list[float]] | None = Field(default=None, examples=[[[1.0, 0.0], [-1.0, 1.0]]])
+    generate: str | None = Field(default=None, examples=["random"])
+    p: float | None = Field(default=None, examples=[0.01])
+    branching: Annotated[int, Field(ge=1)] | None = Field(default=None, examples=[2])
+    leader_links: Annotated[int, Field(ge=1)] | list[int] | None = Field(default=None,
+                                                                          examples=[[1, 2]])
+    weights: float | list[float] | None = Field(default=None, examples=[[0.5, 1.5]])
+    seed: Annotated[int, Field(ge=0)] | None = Field(default=None, examples=[0])
+
+    _topology: Topology | None = PrivateAttr(default=None)
+
+    @field_validator("generate")
+    @classmethod
+    def _check_generate(cls, kind: str | None) -> str | None:
+        if kind is not None and kind not in GENERATORS:
+            raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(GENERATORS)}")
+        return kind
+
+    @field_validator("p")
+    @classmethod
+    def _check_p(cls, p: float | None) -> float | None:
+        if p is not None and not 0 < p <= 1:
+            raise ValueError(f"is {p!r} but must be a probability in (0, 1]; e.g. p = 0.01")
+        return p
+
+    @field_validator("weights")
+    @classmethod
+    def _check_weights(cls, w: float | list[float] | None) -> float | list[float] | None:
+        if w is None:
+            return w
+        if isinstance(w, list):
+            if len(w) != 2 or not 0 < w[0] <= w[1]:
+                raise ValueError(f"expected one weight > 0 or a range [lo, hi] with "
+                                 f"0 < lo <= hi, got {w!r}")
+        elif not w > 0:
+            raise ValueError(f"must be > 0, got {w!r}; give one weight > 0 or [lo, hi]")
+        return w
 
     @field_validator("edges", mode="before")
     @classmethod
@@ -108,14 +147,41 @@ class GraphSpec(BaseModel):
     def _check_H(cls, H: list[list[float]] | None) -> list[list[float]] | None:
         return None if H is None else square_matrix(H, "graph.H")
 
+    def _check_generated(self) -> None:
+        """The keys that go with ``generate`` (and only with it)."""
+        extra = [k for k in ("p", "branching", "leader_links", "weights", "seed")
+                 if getattr(self, k) is not None]
+        if self.generate is None:
+            if extra:
+                raise SpecError(f"goes with 'generate' only (a generated graph); remove it or "
+                                "add generate = \"random\" (or ring, line, star, tree, "
+                                "complete)", field=f"graph.{extra[0]}")
+            return
+        if self.followers is None:
+            raise SpecError("required when the graph is generated; add 'followers = N'",
+                            field="graph.followers")
+        if self.generate == "random" and self.p is None:
+            raise SpecError("required for generate = \"random\": each directed edge's "
+                            "probability; add e.g. p = 0.01", field="graph.p")
+        if self.generate != "random" and self.p is not None:
+            raise SpecError(f"goes with generate = \"random\" only, not {self.generate!r}; "
+                            "remove it", field="graph.p")
+        if self.generate != "tree" and self.branching is not None:
+            raise SpecError(f"goes with generate = \"tree\" only, not {self.generate!r}; "
+                            "remove it", field="graph.branching")
+
     @model_validator(mode="after")
     def _check_graph(self) -> GraphSpec:
-        if self.edges is not None and self.H is not None:
-            raise SpecError("give either 'edges' (with 'followers') or 'H', not both; remove one",
+        given = [k for k in ("edges", "H", "generate") if getattr(self, k) is not None]
+        if len(given) > 1:
+            both = "not both " + " and ".join(given) if len(given) == 2 else "not all three"
+            raise SpecError(f"give one of 'edges' (with 'followers'), 'H' or 'generate', {both}; "
+                            "remove the others", field="graph")
+        if not given:
+            raise SpecError("no graph given; add 'edges = [[0, 1], ...]' (with 'followers'), "
+                            "'H = [[...]]' or 'generate = \"random\"' (with 'followers')",
                             field="graph")
-        if self.edges is None and self.H is None:
-            raise SpecError("no graph given; add 'edges = [[0, 1], ...]' (with 'followers') or "
-                            "'H = [[...]]'", field="graph")
+        self._check_generated()
         if self.H is not None and self.followers is not None and self.followers != len(self.H):
             raise SpecError(f"is {self.followers} but graph.H is {len(self.H)}×{len(self.H)}; "
                             "make them agree or drop 'followers'", field="graph.followers")
@@ -135,7 +201,18 @@ class GraphSpec(BaseModel):
         return self.followers if self.followers is not None else len(self.H or ())
 
     def topology(self) -> Topology:
-        """The :class:`~etswarm.protocol.graph.Topology` (``A``, ``a0``, ``H``) of this graph."""
+        """The :class:`~etswarm.protocol.graph.Topology` (``A``, ``a0``, ``H``) of this graph
+        (built once: a generated graph is drawn once per validated scenario)."""
+        if self._topology is None:
+            self._topology = self._build()
+        return self._topology
+
+    def _build(self) -> Topology:
+        if self.generate is not None:
+            assert self.followers is not None
+            return generate_topology(self.generate, self.followers, p=self.p,
+                                     branching=self.branching, leader_links=self.leader_links,
+                                     weights=self.weights, seed=self.seed or 0)
         if self.edges is not None:
             if self.followers is None:
                 raise SpecError("required when the graph is given by 'edges'; add "
