@@ -173,10 +173,12 @@ class GraphSpec(BaseModel):
     @model_validator(mode="after")
     def _check_graph(self) -> GraphSpec:
         given = [k for k in ("edges", "H", "generate") if getattr(self, k) is not None]
+        if given == ["edges", "H"]:
+            raise SpecError("give either 'edges' (with 'followers') or 'H', not both; remove one",
+                            field="graph")
         if len(given) > 1:
-            both = "not both " + " and ".join(given) if len(given) == 2 else "not all three"
-            raise SpecError(f"give one of 'edges' (with 'followers'), 'H' or 'generate', {both}; "
-                            "remove the others", field="graph")
+            raise SpecError(f"give one of 'edges', 'H' or 'generate', not {' and '.join(given)};"
+                            " remove all but one", field="graph")
         if not given:
             raise SpecError("no graph given; add 'edges = [[0, 1], ...]' (with 'followers'), "
                             "'H = [[...]]' or 'generate = \"random\"' (with 'followers')",
