@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from .errors import SpecError
 
 __all__ = ["Limits", "Cost", "BudgetError", "refuse_unless_fits", "fmt_bytes", "fmt_seconds",
-           "dense_theory", "beta_scan", "spectra", "fisher_fuller", "sweep", "simulation",
+           "dense_theory", "beta_scan", "spectra", "similarity_bound", "structured_theory",
+           "fisher_fuller", "sweep", "simulation",
            "figure", "swarm_processes", "traces", "run_duration", "listing",
            "MEMORY_ENV", "TIME_ENV", "DEFAULT_SECONDS", "MEMORY_FRACTION", "RUN_SECONDS_MAX"]
 
@@ -48,6 +49,12 @@ _SCAN_S = 6e-10               # seconds per d^3 and power of the beta scan
 _EIG_BYTES = 128.0            # bytes per entry of an eigen-decomposed block (complex copies)
 _EIG_S3 = 3e-8                # seconds per b^3 of a block's eig with left and right vectors
 _EIG_S4 = 1e-9                # seconds per b^4: one spectral projector's 2-norm per eigenvalue
+_EIG_BIG_S3 = 1.5e-9          # seconds per b^3 of a block above spectra.LARGE_BLOCK (rank-one
+                              # projector norms: 1.0 s for b = 1000 measured)
+_LARGE_BLOCK = 64             # = spectra.LARGE_BLOCK (budget imports nothing numeric)
+_SPARSE_BYTES = 200.0         # bytes per stored entry of a sparse H and its copies
+_V_S3 = 1.6e-9                # similarity bound: eig with right vectors and an SVD of V, per N^3
+_V_BYTES = 112.0              # ... bytes per N^2: dense H_d, complex V, the SVD's work arrays
 _FF_S2, _FF_S4 = 1e-3, 8e-8   # Fisher-Fuller search: seconds per N^2 and per N^4
 _SWEEP_BYTES = 250.0          # bytes per (grid point x eigen-pair)
 _SWEEP_S = 6e-6               # seconds per (grid point x eigen-pair)
@@ -224,15 +231,41 @@ def beta_scan(N: int, n: int, k_max: int) -> Cost:
                 "(--no-bound)", scale=float(k_max))
 
 
-def spectra(N: int, blocks: Iterable[int], *, what: str = "H") -> Cost:
+def spectra(N: int, blocks: Iterable[int], *, what: str = "H", nnz: int | None = None
+            ) -> Cost:
     """Eigenvalues of an N x N matrix whose strongly connected blocks have the given sizes
-    (:func:`etswarm.protocol.spectra.robust_eigenvalues`)."""
+    (:func:`etswarm.protocol.spectra.robust_eigenvalues`); ``nnz``: the matrix is sparse with
+    that many entries (the structured path), else dense."""
     b = [float(x) for x in blocks]
     big = max(b, default=0.0)
+    held = 32.0 * N * N if nnz is None else _SPARSE_BYTES * (nnz + N)
     return Cost(f"the spectrum of the {N}x{N} {what} (Theorem 1; largest strongly connected "
-                f"block {int(big)})", 32.0 * N * N + _EIG_BYTES * big * big,
-                sum(_EIG_S3 * x ** 3 + _EIG_S4 * x ** 4 for x in b),
+                f"block {int(big)})", held + _EIG_BYTES * big * big,
+                sum(_EIG_S3 * x ** 3 + _EIG_S4 * x ** 4 if x <= _LARGE_BLOCK else
+                    _EIG_BIG_S3 * x ** 3 for x in b),
                 "check Theorem 1 elsewhere and skip the check (--force)")
+
+
+def similarity_bound(N: int) -> Cost:
+    r"""The similarity bound :math:`\beta\le\kappa_2(V)\max_j\kappa_2(W_j)` of a large graph
+    (``theory/structured.py``): the dense eigenvectors :math:`V` of :math:`H_d` and their SVD."""
+    n = float(N)
+    return Cost(f"the eigenvectors and SVD of the {N}x{N} H for Theorem 3's beta (similarity "
+                "bound)", _V_BYTES * n * n, _V_S3 * n ** 3, "skip the bound (--no-bound)")
+
+
+def structured_theory(N: int, n: int, nnz: int, *, seconds_max: float, bytes_max: float,
+                      way_out: str = "skip the bound (--no-bound)") -> Cost:
+    r"""Theorem 3 on the structured path: the N blocks :math:`E - \mu\lambda_j\Phi`, the
+    sparse :math:`\|H_d\|_2`, and the similarity bound when it is within ``seconds_max`` and
+    ``bytes_max`` (else it is skipped, and costs nothing)."""
+    v = similarity_bound(N)
+    fits = v.seconds <= seconds_max and v.bytes <= bytes_max
+    per = 2e-5 * N * max(n, 1) ** 2 + 1e-6 * nnz * 50
+    return Cost(f"Theorem 3's constants from the {N} blocks of F (structured)"
+                + (" and the similarity bound" if fits else ""),
+                (v.bytes if fits else 0.0) + _SPARSE_BYTES * (nnz + N) + 200.0 * N * n * n,
+                (v.seconds if fits else 0.0) + per, way_out)
 
 
 def fisher_fuller(N: int) -> Cost:

@@ -46,7 +46,11 @@ from .validate import as_matrix, as_vector
 if TYPE_CHECKING:
     from .spectra import Spectra
 
-__all__ = ["Problem", "PLAN_FORMAT"]
+__all__ = ["Problem", "PLAN_FORMAT", "STRUCTURED_MIN_N"]
+
+#: from this many followers on, the theory takes the sparse, structured path (``structured``):
+#: no dense N x N or Nn x Nn matrix (docs/scale.md); below it, the dense path, unchanged
+STRUCTURED_MIN_N = 100
 
 #: the ``format`` entry of a plan file
 PLAN_FORMAT = "etswarm-plan-2"
@@ -221,6 +225,18 @@ class Problem:
         """:math:`DH` (eq. (26); :math:`H` itself when every :math:`d_i = 1`), dense."""
         return _frozen(self.d[:, None] * self.H)
 
+    @property
+    def structured(self) -> bool:
+        """Whether the theory takes the sparse, structured path (``N >= STRUCTURED_MIN_N``)."""
+        return self.N >= STRUCTURED_MIN_N
+
+    @cached_property
+    def Hd_sparse(self) -> Any:
+        """:math:`DH` as a ``scipy.sparse.csr_array``."""
+        from scipy import sparse
+
+        return sparse.csr_array(sparse.diags_array(self.d) @ self.H_sparse)
+
     @cached_property
     def F(self) -> np.ndarray:
         r""":math:`F(\mu) = I_N\otimes E - \mu H_d\otimes\Phi` (eqs. (10), (26)), dense."""
@@ -233,9 +249,13 @@ class Problem:
 
     @cached_property
     def spectra(self) -> Spectra:
-        """Eigenvalues of :math:`S` and :math:`H_d` for Theorem 1 / Corollary 3."""
+        """Eigenvalues of :math:`S` and :math:`H_d` for Theorem 1 / Corollary 3 (from the
+        sparse :math:`H_d` when ``structured``: the same numbers, at the cost of the largest
+        strongly connected block)."""
         from .spectra import Spectra
 
+        if self.structured:
+            return Spectra.of(self.S, self.Hd_sparse, keep_vectors=True)
         return Spectra.of(self.S, self.Hd)
 
     @cached_property

@@ -153,7 +153,7 @@ class GraphSpec(BaseModel):
                  if getattr(self, k) is not None]
         if self.generate is None:
             if extra:
-                raise SpecError(f"goes with 'generate' only (a generated graph); remove it or "
+                raise SpecError("goes with 'generate' only (a generated graph); remove it or "
                                 "add generate = \"random\" (or ring, line, star, tree, "
                                 "complete)", field=f"graph.{extra[0]}")
             return

@@ -18,11 +18,21 @@ enough to invent a graph phase :math:`\theta_i \ne 0` and change the feasible sa
    point, and the mean of the cluster is accurate to :math:`O(\varepsilon)` (it is a trace);
 3. sets real or imaginary parts below their error bound to exactly zero, so that the partition
    :math:`\mathcal Q_1..\mathcal Q_4` of the paper (eq. (5)) is decided correctly.
+
+The matrix may be dense or ``scipy.sparse`` (a large graph's :math:`H`): the blocks are found on
+the sparsity pattern and only they are made dense, so the cost is that of the largest strongly
+connected block, not of :math:`N`. Blocks larger than :data:`LARGE_BLOCK` take two shortcuts that
+are exact in exact arithmetic: a simple eigenvalue's projector norm is
+:math:`\|x\|\|y\|/|y^*x|` (its rank-one 2-norm) instead of an SVD, and the scale
+:math:`\|B\|_2` of the error bounds is replaced by its upper bound
+:math:`\min(\|B\|_F, \sqrt{\|B\|_1\|B\|_\infty})` (thresholds a little wider).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg import eig
@@ -31,13 +41,15 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import SpecError
 
-__all__ = ["robust_eigenvalues", "Spectra", "EIG_SAFETY", "MAX_MERGE"]
+__all__ = ["robust_eigenvalues", "Spectra", "EIG_SAFETY", "MAX_MERGE", "LARGE_BLOCK"]
 
 #: multiple of the first-order error bound within which computed eigenvalues are merged
 EIG_SAFETY = 16.0
 #: eigenvalues farther apart than this (relative to the norm) are never merged
 MAX_MERGE = 1e-4
 _EPS = np.finfo(float).eps
+#: blocks above this size take the O(b^3) shortcuts of the module docstring
+LARGE_BLOCK = 64
 
 
 def _union_find(n: int, edges: np.ndarray) -> np.ndarray:
@@ -56,18 +68,35 @@ def _union_find(n: int, edges: np.ndarray) -> np.ndarray:
     return np.array([find(i) for i in range(n)])
 
 
-def _block_eigenvalues(B: np.ndarray) -> np.ndarray:
+def _block_eigenvalues(B: np.ndarray, keep: list[Any] | None = None) -> np.ndarray:
     if B.shape[0] == 1:
         return B[0].astype(complex)
     w, vl, vr = eig(B, left=True, right=True)
+    if keep is not None:
+        keep.append((w, vl, vr))
     n = w.shape[0]
-    scale = max(float(np.linalg.norm(B, 2)), np.finfo(float).tiny)
+    large = n > LARGE_BLOCK
+    if large:
+        norm = min(float(np.linalg.norm(B)), math.sqrt(float(np.abs(B).sum(axis=0).max())
+                                                       * float(np.abs(B).sum(axis=1).max())))
+    else:
+        norm = float(np.linalg.norm(B, 2))
+    scale = max(norm, np.finfo(float).tiny)
     dist = np.abs(w[:, None] - w[None, :])
     # (a) numerically equal eigenvalues (semisimple repeats come out equal to rounding); their
     #     individual condition numbers are meaningless, use the group's spectral projector
     groups = _union_find(n, np.argwhere(np.triu(dist <= 1e3 * _EPS * scale, 1)))
     kappa = np.empty(n)
-    for g in np.unique(groups):
+    gs, sizes = np.unique(groups, return_counts=True)
+    if large:                      # simple eigenvalues: the rank-one projector's 2-norm
+        single = np.isin(groups, gs[sizes == 1])
+        dots = np.abs(np.einsum("ij,ij->j", vl[:, single].conj(), vr[:, single]))
+        with np.errstate(divide="ignore"):
+            kappa[single] = (np.linalg.norm(vl[:, single], axis=0)
+                             * np.linalg.norm(vr[:, single], axis=0) / dots)
+        kappa[single] = np.where(np.isfinite(kappa[single]), kappa[single], 1.0 / _EPS)
+        gs = gs[sizes > 1]
+    for g in gs:
         C = groups == g
         M = vl[:, C].conj().T @ vr[:, C]
         try:
@@ -94,15 +123,37 @@ def _block_eigenvalues(B: np.ndarray) -> np.ndarray:
     return re + 1j * im
 
 
-def robust_eigenvalues(A: np.ndarray) -> np.ndarray:
-    """All eigenvalues of the real square matrix ``A`` with multiplicity, sorted by (Re, Im).
+def robust_eigenvalues(A: Any, *, keep: list[Any] | None = None) -> np.ndarray:
+    """All eigenvalues of the real square matrix ``A`` (dense or ``scipy.sparse``) with
+    multiplicity, sorted by (Re, Im).
 
     See the module docstring for the three steps. The result is exactly conjugate-symmetric.
+    ``keep``: when ``A`` is one strongly connected block of more than one row, LAPACK's
+    ``(w, vl, vr)`` of ``A`` itself is appended to it (for reuse, e.g. Theorem 3's
+    similarity bound).
     """
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    ncomp, labels = connected_components(csr_matrix(A != 0), directed=True, connection="strong")
-    parts = [_block_eigenvalues(A[np.ix_(labels == c, labels == c)]) for c in range(ncomp)]
+    if hasattr(A, "tocsr"):
+        C = csr_matrix(A, dtype=float)
+        C.eliminate_zeros()
+        n = C.shape[0]
+        ncomp, labels = connected_components(C, directed=True, connection="strong")
+        order = np.argsort(labels, kind="stable")
+        bounds = np.searchsorted(labels[order], np.arange(ncomp + 1))
+        P = C[order][:, order]
+        diag = P.diagonal()
+        sizes = np.diff(bounds)
+        kept = keep if ncomp == 1 else None
+        parts = [np.array([complex(diag[bounds[c]])]) if sizes[c] == 1 else
+                 _block_eigenvalues(P[bounds[c]:bounds[c + 1], bounds[c]:bounds[c + 1]]
+                                    .toarray(), kept) for c in range(ncomp)]
+    else:
+        A = np.asarray(A, dtype=float)
+        n = A.shape[0]
+        ncomp, labels = connected_components(csr_matrix(A != 0), directed=True,
+                                             connection="strong")
+        kept = keep if ncomp == 1 else None
+        parts = [_block_eigenvalues(A[np.ix_(labels == c, labels == c)], kept)
+                 for c in range(ncomp)]
     w = np.concatenate(parts) if parts else np.zeros(0, complex)
     assert w.shape[0] == n
     # enforce exact conjugate symmetry (real input): pair each Im>0 with its conjugate
@@ -128,19 +179,32 @@ class Spectra:
     lam_S: np.ndarray
     mult_S: np.ndarray
     pairs: np.ndarray  # (P, 2) int: (index into lam_H, index into lam_S)
+    #: LAPACK's (w, vl, vr) of H when it is one strongly connected block (``keep_vectors``)
+    decomposition: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(
+        default=None, compare=False, repr=False)
 
     @classmethod
-    def of(cls, S: np.ndarray, H: np.ndarray) -> Spectra:
-        """The spectra of ``S`` and ``H`` (by :func:`robust_eigenvalues`), checked against
-        Assumption 1 (every eigenvalue of ``H`` in the open right half-plane)."""
-        lH, mH = np.unique(robust_eigenvalues(H), return_counts=True)
+    def of(cls, S: np.ndarray, H: Any, *, keep_vectors: bool = False) -> Spectra:
+        """The spectra of ``S`` and ``H`` (dense or ``scipy.sparse``; by
+        :func:`robust_eigenvalues`), checked against Assumption 1 (every eigenvalue of ``H``
+        in the open right half-plane); ``keep_vectors`` keeps :attr:`decomposition`."""
+        keep: list[Any] = []
+        lH, mH = np.unique(robust_eigenvalues(H, keep=keep if keep_vectors else None),
+                           return_counts=True)
         lS, mS = np.unique(robust_eigenvalues(S), return_counts=True)
         if np.any(lH.real <= 0):
             raise SpecError("every eigenvalue of H must have a positive real part (Assumption 1); "
                             f"got {lH[lH.real <= 0]}", field="graph")
         pairs = [(i, q) for i, li in enumerate(lH) for q, lq in enumerate(lS)
                  if lq.imag > 0 or (lq.imag == 0 and li.imag >= 0)]
-        return cls(lH, mH, lS, mS, np.array(pairs, dtype=np.int64).reshape(-1, 2))
+        return cls(lH, mH, lS, mS, np.array(pairs, dtype=np.int64).reshape(-1, 2),
+                   keep[0] if keep else None)
+
+    @property
+    def eig_H(self) -> np.ndarray:
+        """Every eigenvalue of ``H`` with multiplicity, sorted by (Re, Im): what
+        :func:`robust_eigenvalues` returned."""
+        return np.repeat(self.lam_H, self.mult_H)
 
     @property
     def pair_lam_H(self) -> np.ndarray:

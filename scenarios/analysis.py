@@ -12,7 +12,7 @@ import numpy as np
 
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.spectra import Spectra, robust_eigenvalues
-from etswarm.protocol.theory.bounds import theorem3_bound
+from etswarm.protocol.theory.bounds import beta_certified, theorem3_bound
 from etswarm.protocol.theory.gains import optimal_gain, property1_bound, rho_at
 from etswarm.protocol.theory.sampling import (
     SamplingReport,
@@ -23,8 +23,10 @@ from etswarm.protocol.theory.sampling import (
     sinusoidal_feasible_periods,
 )
 from etswarm.protocol.theory.scaling import fisher_fuller_scaling
+from etswarm.protocol.theory.structured import beta_is_upper_bound
 from etswarm.protocol.theory.sweep import sweep_periods
 
+from .costs import scaling_skipped
 from .jsonout import json_safe
 
 __all__ = ["analyze", "sweep", "pairs_table", "theorem1_at", "theorem1_gains",
@@ -69,12 +71,13 @@ def theorem1_gains(spectra: Spectra, h: float, mu: float) -> tuple[SamplingRepor
     }
 
 
-def theorem1_at(spectra: Spectra, S: np.ndarray, Hd: np.ndarray, h: float, mu: float
+def theorem1_at(spectra: Spectra, S: np.ndarray, Hd: np.ndarray | None, h: float, mu: float
                 ) -> dict[str, Any]:
     """Theorem 1 (Corollary 3 with :math:`DH`), Properties 1-2 and :math:`\\rho(F(\\mu))` at
-    one ``h``, for the spectra of ``S`` and ``Hd``."""
+    one ``h``, for the spectra of ``S`` and ``Hd`` (``Hd = None``: its eigenvalues are those
+    of ``spectra``, for a large graph whose dense ``Hd`` is never formed)."""
     rep, out = theorem1_gains(spectra, h, mu)
-    out["eig_H"] = _pairs(robust_eigenvalues(Hd))
+    out["eig_H"] = _pairs(robust_eigenvalues(Hd) if Hd is not None else spectra.eig_H)
     out["eig_S"] = _pairs(robust_eigenvalues(S))
     out["reasons"] = rep.reasons
     out["pairs"] = pairs_table(rep)
@@ -92,10 +95,13 @@ def analyze(problem: Problem, *, bound: bool = True, scaling: bool = True,
             beta_max_steps: int | None = None) -> dict[str, Any]:
     """Theorem 1 (Corollary 3 when the problem has ``D``), Properties 1-2, Corollaries 1-2,
     the same analysis with and without a diagonal scaling ``D``, and Theorems 3-4."""
-    S, H, h, mu = problem.S, problem.H, problem.h, problem.mu
+    S, h, mu = problem.S, problem.h, problem.mu
+    big = problem.structured
     has_D = not np.all(problem.d == 1.0)
+    skipped = scaling_skipped(problem) if scaling else None
+    scaling = scaling and skipped is None
     spectra = problem.spectra
-    out = theorem1_at(spectra, S, problem.Hd, h, mu)
+    out = theorem1_at(spectra, S, None if big else problem.Hd, h, mu)
     out["observer"] = "modified (Corollary 3, D H)" if has_D else "plain (Theorem 1, H)"
     out["property2_holds"] = out["optimum_kind"] == "intersection"
     out["corollary1"] = continuous_time_gain_limit(spectra)
@@ -108,11 +114,12 @@ def analyze(problem: Problem, *, bound: bool = True, scaling: bool = True,
     if has_D or scaling:
         d, source = _scaling(problem)
         if has_D:
-            without = theorem1_at(Spectra.of(S, H), S, H, h, mu)
+            H = problem.H_sparse if big else problem.H
+            without = theorem1_at(Spectra.of(S, H), S, None if big else H, h, mu)
             with_d = out
         else:
             without = out
-            DH = d[:, None] * H
+            DH = d[:, None] * problem.H
             with_d = theorem1_at(Spectra.of(S, DH), S, DH, h, mu)
         out["compare_D"] = {
             "D": [float(x) for x in d],
@@ -121,9 +128,11 @@ def analyze(problem: Problem, *, bound: bool = True, scaling: bool = True,
             "without_D": {k: without[k] for k in keep},
         }
     else:
-        out["compare_D"] = {"D": None, "D_source": "not computed (--no-scaling)",
+        why = skipped or "not computed (--no-scaling)"
+        out["compare_D"] = {"D": None, "D_source": why,
                             "with_D": None, "without_D": {k: out[k] for k in keep}}
-        out["notes"].append("no Fisher-Fuller D compared (--no-scaling)")
+        out["notes"].append(f"no Fisher-Fuller D compared: {why}" if skipped else
+                            "no Fisher-Fuller D compared (--no-scaling)")
     if bound:
         out["inter_event"] = inter_event_summary(problem, beta_max_steps=beta_max_steps)
     else:
@@ -142,6 +151,9 @@ def inter_event_summary(problem: Problem, *, beta_max_steps: int | None = None
             "beta": b.beta, "beta_method": b.beta_info.method if b.beta_info else None,
             "gamma_e_alpha_h": b.x, "chi1": b.chi1, "chi2": b.chi2, "s_star": b.s_star,
             "tau_d_star": b.tau_d_star,
+            "beta_certified": beta_certified(b),
+            "beta_is_upper_bound": beta_is_upper_bound(b),
+            "theory_path": "structured" if problem.structured else "dense",
             "s_at_k": {str(k): float(b.s(k)) for k in (1, 10, 100, 1000, 10000)},
             "corollary4": b.skew}
 
@@ -150,7 +162,9 @@ def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = Tru
           ) -> dict[str, Any]:
     """Theorem 1 over ``n`` values of ``h`` in ``[h0, h1]``, the exact boundaries of the feasible
     set, the per-``h`` gain interval and optimal gain, and the same with a scaling ``D``."""
-    S, H = problem.S, problem.H
+    S = problem.S
+    skipped = scaling_skipped(problem) if scaling else None
+    scaling = scaling and skipped is None
     spectra = problem.spectra
     sw = sweep_periods(spectra, h0, h1, n)
     geo = pair_geometry(spectra, sw.h)
@@ -160,9 +174,10 @@ def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = Tru
     if scaling or not np.all(problem.d == 1.0):
         d, source = _scaling(problem)
         if source == "scenario":
+            H = problem.H_sparse if problem.structured else problem.H
             other, label = Spectra.of(S, H), "without_D"
         else:
-            other, label = Spectra.of(S, d[:, None] * H), "with_D"
+            other, label = Spectra.of(S, d[:, None] * problem.H), "with_D"
         sw2 = sweep_periods(other, h0, h1, n)
         compare: dict[str, Any] = {
             "D": [float(x) for x in d],
@@ -172,8 +187,9 @@ def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = Tru
                     "feasible_fraction": float(np.mean(sw2.feasible))},
         }
     else:
-        compare = {"D": None, "D_source": "not computed (--no-scaling)"}
-        notes.append("no Fisher-Fuller D compared (--no-scaling)")
+        compare = {"D": None, "D_source": skipped or "not computed (--no-scaling)"}
+        notes.append(f"no Fisher-Fuller D compared: {skipped}" if skipped else
+                     "no Fisher-Fuller D compared (--no-scaling)")
     return json_safe({
         "h": [float(x) for x in sw.h],
         "feasible": [bool(x) for x in sw.feasible],

@@ -15,10 +15,12 @@ import numpy as np
 from etswarm.protocol import budget
 from etswarm.protocol.budget import Cost
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.theory.structured import BETA_BYTES_MAX, BETA_SECONDS_MAX
 from etswarm.protocol.theory.sweep import grid_points
 from etswarm.protocol.theory.transient import default_scan_steps
 
-__all__ = ["CHECK_WAY_OUT", "NO_WAY_OUT", "block_sizes", "spectra_costs", "bound_costs",
+__all__ = ["CHECK_WAY_OUT", "NO_WAY_OUT", "FF_SECONDS_MAX", "scaling_skipped", "block_sizes",
+           "spectra_costs", "bound_costs",
            "analyze_costs", "sweep_costs", "simulate_costs", "run_costs", "pairs_estimate"]
 
 
@@ -27,7 +29,23 @@ CHECK_WAY_OUT = ("skip the check of Theorem 1 (--force: the report then says it 
                  "checked)")
 #: when Theorem 1 itself is the work (analyze, plot)
 NO_WAY_OUT = (f"raise the budget to wait for it ({budget.TIME_ENV}=SECONDS, "
-              f"{budget.MEMORY_ENV}=SIZE); a sparse path for large swarms is planned")
+              f"{budget.MEMORY_ENV}=SIZE)")
+#: the Fisher-Fuller comparison (Corollary 3) is skipped, with its reason, above this estimate
+FF_SECONDS_MAX = 10.0
+
+
+def scaling_skipped(problem: Problem) -> str | None:
+    """Why the Fisher-Fuller ``D`` is not searched for this problem (its O(N^4) search would
+    take more than :data:`FF_SECONDS_MAX`), or ``None``; never when the scenario has its own
+    ``D`` (nothing to search)."""
+    if not np.all(problem.d == 1.0):
+        return None
+    c = budget.fisher_fuller(problem.N)
+    if c.seconds <= FF_SECONDS_MAX:
+        return None
+    return (f"not computed: the Fisher-Fuller search for D over {problem.N} followers costs "
+            f"O(N^4), about {budget.fmt_seconds(c.seconds)} (more than {FF_SECONDS_MAX:g} s); "
+            "give a D of your own in observer.D to compare")
 
 
 def block_sizes(problem: Problem) -> list[int]:
@@ -42,7 +60,8 @@ def block_sizes(problem: Problem) -> list[int]:
 
 def spectra_costs(problem: Problem, *, way_out: str | None = None) -> list[Cost]:
     """The spectra of ``H`` (or ``DH``) and ``S`` of Theorem 1."""
-    c = budget.spectra(problem.N, block_sizes(problem))
+    nnz = int(problem.topology.indices.shape[0]) if problem.structured else None
+    c = budget.spectra(problem.N, block_sizes(problem), nnz=nnz)
     if way_out is not None:
         c = Cost(c.what, c.bytes, c.seconds, way_out)
     return [c, budget.spectra(problem.n, [problem.n], what="S")]
@@ -61,6 +80,13 @@ def bound_costs(problem: Problem, beta_max_steps: int | None, *, scan: bool = Tr
     if problem.envelope is None:
         return []
     N, n = problem.N, problem.n
+    if problem.structured:
+        c = budget.structured_theory(N, n, int(problem.topology.indices.shape[0]),
+                                     seconds_max=BETA_SECONDS_MAX, bytes_max=BETA_BYTES_MAX)
+        out = [c if way_out is None else dataclasses.replace(c, way_out=way_out)]
+        if "spectra" not in problem.__dict__:     # gamma needs every eigenvalue of H_d
+            out += spectra_costs(problem, way_out=out[0].way_out)[:1]
+        return out
     k = beta_max_steps if beta_max_steps is not None else default_scan_steps(N * n)
     out = [budget.dense_theory(N, n) if way_out is None else
            budget.dense_theory(N, n, way_out=way_out)]
@@ -86,6 +112,7 @@ def analyze_costs(problem: Problem, *, bound: bool, scaling: bool,
     """``etswarm analyze`` at one h: spectra (with and without D), the Fisher-Fuller D,
     Theorem 3, Corollary 2's listing."""
     # the spectra of H (Theorem 1) and again for the listing of eig(H), and the same for DH
+    scaling = scaling and scaling_skipped(problem) is None
     twice = scaling or not np.all(problem.d == 1.0)
     out = spectra_costs(problem, way_out=NO_WAY_OUT) * (4 if twice else 2)
     if scaling and np.all(problem.d == 1.0):
@@ -100,7 +127,7 @@ def sweep_costs(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool
     them): the grids with and without D, the user's points in the report."""
     m, _ = grid_points(problem.spectra, h0, h1, n)
     out = [dataclasses.replace(budget.sweep(m, n, pairs_estimate(problem)), field="--sweep")]
-    if scaling and np.all(problem.d == 1.0):
+    if scaling and np.all(problem.d == 1.0) and scaling_skipped(problem) is None:
         out.append(budget.fisher_fuller(problem.N))
     return out
 

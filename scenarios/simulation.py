@@ -18,6 +18,7 @@ from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bound_check import BoundCheck, check_inter_event_steps
 from etswarm.protocol.theory.bounds import InterEventBound, beta_certified, theorem3_bound
+from etswarm.protocol.theory.structured import beta_is_upper_bound
 
 from .jsonout import json_safe
 
@@ -122,6 +123,8 @@ def simulation_report(run: SimulationRun) -> dict[str, Any]:
             "gamma_e_alpha_h": bound.x,
             "beta_method": bound.beta_info.method if bound.beta_info else None,
             "beta_certified": beta_certified(bound),
+            "beta_is_upper_bound": beta_is_upper_bound(bound),
+            "theory_path": "structured" if p.structured else "dense",
             "norm_G": bound.norm_G, "norm_H": bound.norm_H, "norm_S": bound.norm_S,
         }
     return json_safe(out)

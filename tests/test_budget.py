@@ -149,7 +149,8 @@ def ten_thousand(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (["simulate"], "--force"),
     (["simulate", "--force"], "--no-bound"),
     (["run", "--json"], "10001 agent processes"),
-    (["plot", "steps"], "96 GB of it for Theorem 3's dense 20000x20000 F(mu)"),
+    # the structured path needs no dense F (it was 96 GB); gamma still needs every eigenvalue
+    (["plot", "steps"], "the spectrum of the 10000x10000 H"),
 ])
 def test_ten_thousand_followers_end_in_one_line(argv: list[str], says: str,
                                                 ten_thousand: Path) -> None:

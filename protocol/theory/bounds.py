@@ -52,6 +52,8 @@ from ..errors import SpecError
 from ..problem import Problem
 from ..triggers import ExponentialEnvelope
 from ..validate import as_matrix
+from .logmath import log_expm1_over
+from .structured import structured_constants
 from .transient import TransientConstant, transient_constant
 
 __all__ = ["InterEventBound", "theorem3_bound", "beta_certified"]
@@ -62,20 +64,6 @@ _SKEW_RTOL = 1e-12          # ||S + S^T|| <= _SKEW_RTOL ||S||  ->  Corollary 4 a
 # --------------------------------------------------------------------------------------------
 # Theorems 3 and 4, Corollary 4
 # --------------------------------------------------------------------------------------------
-
-def _log_expm1_over(z: np.ndarray) -> np.ndarray:
-    r""":math:`\ln(\mathrm{expm1}(z)/z)` for :math:`z\ge0`, without overflow or cancellation."""
-    z = np.asarray(z, dtype=float)
-    small = z < 1e-8
-    big = z > 700.0
-    mid = np.clip(z, 1e-8, 700.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.log(np.expm1(mid) / mid)
-        out = np.where(small, 0.5 * z, out)
-        zb = np.maximum(z, 700.0)
-        out = np.where(big, zb + np.log1p(-np.exp(-zb)) - np.log(zb), out)
-    return out
-
 
 @dataclass(frozen=True)
 class InterEventBound:
@@ -213,7 +201,7 @@ class InterEventBound:
             dpsi = np.ones_like(u)
         else:
             z = self.norm_S * self.h * s
-            log_psi = u + math.log(self.h) + _log_expm1_over(z)
+            log_psi = u + math.log(self.h) + log_expm1_over(z)
             with np.errstate(divide="ignore", invalid="ignore"):
                 dpsi = np.where(z > 1e-300, z / -np.expm1(-np.maximum(z, 1e-300)), 1.0)
         a1 = -s * lg + log_c3
@@ -297,18 +285,13 @@ class InterEventBound:
                     beta: TransientConstant | None = None, *,
                     corollary4: bool | None = None,
                     beta_max_steps: int | None = None) -> InterEventBound:
-        r"""Build the bound from the leader matrix ``S``, effective ``Hd``, ``h``, ``mu``.
-
-        :math:`F = I_N\otimes E - \mu H_d\otimes\Phi`, :math:`G = \mu H_d\otimes\Phi` (``np.kron``,
-        exact ZOH), :math:`\beta,\gamma` from :func:`transient_constant` unless ``beta`` is given.
-        ``beta_max_steps`` caps the scan for ``beta`` at that many powers (default
-        :func:`~etswarm.protocol.theory.transient.default_scan_steps`; when it stops the scan,
-        ``beta_info.method`` says ``CAP`` and the value is a lower bound of the sup).
-        ``corollary4``: ``None`` (default) uses Corollary 4 iff
-        :math:`\|S+S^T\|\le10^{-12}\|S\|` (covers :math:`S = 0`); ``False`` always uses
-        Theorem 3's :math:`(e^{\|S\|sh}-1)/\|S\|`; ``True`` forces :math:`sh`, which the proof
-        allows whenever :math:`\|e^{St}\|\le1` for :math:`t\ge0`, i.e.
-        :math:`\lambda_{max}(S+S^T)\le0` (checked to :math:`10^{-12}\|S\|`, else ``SpecError``).
+        r"""Build the bound from ``S``, the effective ``Hd``, ``h``, ``mu``: dense
+        :math:`F, G` (``np.kron``, exact ZOH), :math:`\beta,\gamma` from
+        :func:`transient_constant` unless ``beta`` is given; ``beta_max_steps`` caps its scan
+        (``method`` then says ``CAP``: a lower bound of the sup). ``corollary4``: ``None`` uses
+        Corollary 4 iff :math:`\|S+S^T\|\le10^{-12}\|S\|`; ``False`` always Theorem 3's
+        :math:`(e^{\|S\|sh}-1)/\|S\|`; ``True`` forces :math:`sh` (valid iff
+        :math:`\lambda_{max}(S+S^T)\le0`, checked to :math:`10^{-12}\|S\|`, else ``SpecError``).
         """
         S = as_matrix(S, name="S", square=True)
         Hd = as_matrix(Hd, name="Hd", square=True)
@@ -328,14 +311,29 @@ class InterEventBound:
                   beta: TransientConstant | None, *, corollary4: bool | None,
                   beta_max_steps: int | None) -> InterEventBound:
         """The section's constants from the matrices of eq. (10) (shared by both builders)."""
-        if not (math.isfinite(eta_tilde0_norm) and eta_tilde0_norm >= 0):
-            raise SpecError(f"must be a finite number >= 0, got {eta_tilde0_norm!r}",
-                            field="eta_tilde0_norm")
-        if not (envelope.sigma_m > 0 and envelope.sigma_M >= envelope.sigma_m
-                and envelope.alpha >= 0):
-            raise SpecError("needs 0 < sigma_m <= sigma_M and alpha >= 0, got "
-                            f"{envelope!r}", field="envelope")
-        N = Hd.shape[0]
+        _check_inputs(envelope, eta_tilde0_norm)
+        rho = float(np.max(np.abs(np.linalg.eigvals(F))))
+        if beta is None:
+            if rho >= 1:  # F is not Schur: Theorem 3 does not apply, no need to scan for beta
+                beta = TransientConstant(math.inf, rho, f"not computed: gamma = rho(F) = {rho!r} "
+                                         ">= 1 (F is not Schur)", 0, False, None)
+            else:
+                beta = transient_constant(F, k_max=beta_max_steps)
+        elif beta.gamma < rho * (1 - 1e-9) and math.isfinite(beta.value):
+            raise SpecError(f"gamma = {beta.gamma!r} < rho(F) = {rho!r}: this beta was "
+                            "computed for another F", field="beta")
+        return cls._from_constants(S, Hd.shape[0], h, mu, envelope, eta_tilde0_norm, beta,
+                                   float(np.linalg.norm(Hd, 2)), float(np.linalg.norm(G, 2)),
+                                   corollary4=corollary4)
+
+    @classmethod
+    def _from_constants(cls, S: np.ndarray, N: int, h: float, mu: float,
+                        envelope: ExponentialEnvelope, eta_tilde0_norm: float,
+                        beta: TransientConstant, norm_H: float, norm_G: float, *,  # noqa: N803
+                        corollary4: bool | None) -> InterEventBound:
+        r"""The bound from :math:`\beta,\gamma` (``beta``), :math:`\|H_d\|`, :math:`\|G\|`
+        however they were obtained (dense here, structured in :mod:`.structured`)."""
+        _check_inputs(envelope, eta_tilde0_norm)
         norm_S = float(np.linalg.norm(S, 2))
         sym = S + S.T
         if corollary4 is None:
@@ -348,18 +346,6 @@ class InterEventBound:
             skew = True
         else:
             skew = False
-        rho = float(np.max(np.abs(np.linalg.eigvals(F))))
-        if beta is None:
-            if rho >= 1:  # F is not Schur: Theorem 3 does not apply, no need to scan for beta
-                beta = TransientConstant(math.inf, rho, f"not computed: gamma = rho(F) = {rho!r} "
-                                         ">= 1 (F is not Schur)", 0, False, None)
-            else:
-                beta = transient_constant(F, k_max=beta_max_steps)
-        elif beta.gamma < rho * (1 - 1e-9) and math.isfinite(beta.value):
-            raise SpecError(f"gamma = {beta.gamma!r} < rho(F) = {rho!r}: this beta was "
-                            "computed for another F", field="beta")
-        norm_H = float(np.linalg.norm(Hd, 2))
-        norm_G = float(np.linalg.norm(G, 2))
         sigma_M = float(envelope.sigma_M)
         chi1 = mu * norm_H * math.sqrt(N) * sigma_M
         g = float(beta.gamma)
@@ -376,6 +362,16 @@ class InterEventBound:
                    valid_until=float(envelope.valid_until), beta_info=beta)
 
 
+def _check_inputs(envelope: ExponentialEnvelope, eta_tilde0_norm: float) -> None:
+    if not (math.isfinite(eta_tilde0_norm) and eta_tilde0_norm >= 0):
+        raise SpecError(f"must be a finite number >= 0, got {eta_tilde0_norm!r}",
+                        field="eta_tilde0_norm")
+    if not (envelope.sigma_m > 0 and envelope.sigma_M >= envelope.sigma_m
+            and envelope.alpha >= 0):
+        raise SpecError("needs 0 < sigma_m <= sigma_M and alpha >= 0, got "
+                        f"{envelope!r}", field="envelope")
+
+
 def theorem3_bound(problem: Problem, *, beta_max_steps: int | None = None,
                    corollary4: bool | None = None) -> InterEventBound | None:
     r"""Theorem 3's bound for a run: its :math:`F`, :math:`G`, :math:`H_d` and envelope (30).
@@ -383,11 +379,18 @@ def theorem3_bound(problem: Problem, *, beta_max_steps: int | None = None,
     ``None`` when the triggers have no exponential envelope (``periodic``: :math:`f_i` is not
     positive, Theorems 3-4 do not apply). ``beta_max_steps`` caps the scan for :math:`\beta`
     (a number of powers, so the result is the same on every machine; default
-    :func:`~etswarm.protocol.theory.transient.default_scan_steps`).
+    :func:`~etswarm.protocol.theory.transient.default_scan_steps`). A large graph
+    (``problem.structured``) takes the structured path of :mod:`.structured` (no dense F).
     """
     env = problem.envelope
     if env is None:
         return None
+    if problem.structured:
+        c = structured_constants(problem.spectra, problem.Hd_sparse, problem.E, problem.Phi,
+                                 problem.mu)
+        return InterEventBound._from_constants(problem.S, problem.N, problem.h, problem.mu, env,
+                                               problem.eta_tilde0_norm, c.beta, c.norm_H,
+                                               c.norm_G, corollary4=corollary4)
     return InterEventBound._assemble(problem.S, problem.Hd, problem.F, problem.G, problem.h,
                                      problem.mu, env, problem.eta_tilde0_norm, None,
                                      corollary4=corollary4, beta_max_steps=beta_max_steps)
