@@ -157,21 +157,19 @@ def generate_topology(kind: str, followers: int, *, p: float | None = None,
         a0 = np.zeros(N)
         a0[a0_ids] = 1.0
         t = Topology.from_csr(indptr, cols, np.ones(cols.shape[0]), a0)
-        if not unreachable_followers(t, a0):
+        missing = unreachable_followers(t, a0)
+        if not missing:
             break
-    else:
+    if missing and kind != "random":
+        raise SpecError(f"the leader cannot reach follower(s) {missing[:10]} of the {kind} "
+                        "(no spanning tree rooted at the leader, Assumption 1); add follower 1 "
+                        "to the leader's links (leader_links = [1])", field="graph.leader_links")
+    if missing:
         hint = math.log(max(N, 2)) / max(N - 1, 1)
         raise SpecError(f"no spanning tree rooted at the leader (Assumption 1) in "
                         f"{MAX_ATTEMPTS} random draws with p = {p:g}; raise graph.p (about "
                         f"{hint:.3g} or more lets the leader reach every follower) or add "
                         "leader_links", field="graph.p")
-    if kind != "random":
-        missing = unreachable_followers(t, a0)
-        if missing:
-            raise SpecError(f"the leader cannot reach follower(s) {missing[:10]} of the {kind} "
-                            "(no spanning tree rooted at the leader, Assumption 1); link the "
-                            "leader to follower 1 (leader_links = [1])",
-                            field="graph.leader_links")
     w = _weights(weights, cols.shape[0] + a0_ids.shape[0], rng)
     a0 = np.zeros(N)
     a0[a0_ids] = w[cols.shape[0]:]

@@ -42,7 +42,8 @@ __all__ = ["load", "analyze", "sweep", "simulate", "check_bound", "run", "open_r
 def load(scenario: str | Path, *, h: float | None = None, mu: float | None = None,
          steps: int | None = None) -> Problem:
     """The :class:`~etswarm.protocol.problem.Problem` of a scenario file or library name
-    (``"paper-example-1"`` ... ``"paper-example-3-alpha2"``), with overrides."""
+    (``"paper-example-1"`` ... ``"paper-example-3-alpha2"``, ``"random-200"``,
+    ``"random-1000"``), with overrides."""
     return open_problem(str(scenario), h=h, mu=mu, steps=steps, names=API_NAMES)[1]
 
 

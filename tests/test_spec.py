@@ -405,7 +405,8 @@ def test_library_has_the_paper_examples():
 def test_library_file_loads_and_round_trips(path):
     sc = load_scenario(path)
     assert sc.name == path.stem
-    assert path.read_text(encoding="utf-8").startswith("# Paper, Section V")
+    head = "# Paper, Section V" if path.stem.startswith("paper-") else "# "
+    assert path.read_text(encoding="utf-8").startswith(head)
     assert parse_scenario(sc.to_toml()) == sc
 
 
