@@ -142,7 +142,9 @@ def kappa_eigenvectors(spectra: Spectra, Hd_sparse: Any) -> tuple[float, str]:
         except np.linalg.LinAlgError:
             return math.inf, how + "; V is singular"
         how += "; V inverted"
-    return _dense_norm2(vr) * _dense_norm2(Winv), how
+    with np.errstate(all="ignore"):        # a nearly singular V: an overflow is an inf kappa
+        kappa = _dense_norm2(vr) * _dense_norm2(Winv)
+    return (kappa if math.isfinite(kappa) else math.inf), how
 
 
 def structured_constants(spectra: Spectra, Hd_sparse: Any, E: np.ndarray, Phi: np.ndarray,
