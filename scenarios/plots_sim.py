@@ -158,6 +158,10 @@ def errors_table(panels: Sequence[ErrorPanel]) -> Table:
     return Table(tuple(head), tuple(cols))
 
 
+#: followers named one by one in a legend; beyond, one entry stands for the rest
+LEGEND_MAX = 12
+
+
 def _legend_corner(p: ErrorPanel) -> str:
     """Where the curves are not: a growing error leaves the upper left free, a decaying one the
     upper right (an overflow note takes the upper left, so its legend goes lower right)."""
@@ -175,14 +179,18 @@ def _legend_corner(p: ErrorPanel) -> str:
 
 
 def draw_errors(panels: Sequence[ErrorPanel], *, width: float | None = None) -> Figure:
-    r"""One log-scale panel of :math:`\|\eta_i(t_k) - v(t_k)\|` per scenario."""
+    r"""One log-scale panel of :math:`\|\eta_i(t_k) - v(t_k)\|` per scenario (a legend entry
+    per follower up to :data:`LEGEND_MAX` followers, one entry for all of them beyond)."""
     fig, axes = _grid(len(panels), width)
     for ax, p in zip(axes, panels, strict=True):
         t = p.t
+        many = p.error.shape[1] > LEGEND_MAX
         for i in range(p.error.shape[1]):
             e = p.error[:, i]
+            label = (f"followers 1..{p.error.shape[1]}" if i == 0 else None) if many \
+                else f"follower {i + 1}"
             ax.plot(t, np.where(np.isfinite(e) & (e > 0), e, np.nan), lw=0.9,
-                    ls=("-", "--", "-.", ":")[i % 4], label=f"follower {i + 1}")
+                    ls=("-", "--", "-.", ":")[i % 4], label=label)
         e = p.error[np.isfinite(p.error) & (p.error > 0)]
         if e.size:
             _log_limits(ax, float(e.min()), float(e.max()))
@@ -301,7 +309,9 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
     n = max(len(p.event_steps) for p in panels)
     handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=4, mfc="none",
                       mew=0.8, color=f"C{i % 10}", label=f"$s^{{{i + 1}}}_l$ (follower {i + 1})")
-               for i in range(n)]
+               for i in range(n if n <= LEGEND_MAX else 3)]
+    if n > LEGEND_MAX:   # a legend of 1000 mathtext entries took minutes to lay out; one row
+        handles.append(Line2D([], [], ls="none", label=f"... followers 4..{n}"))
     if any(p.curve is not None for p in panels):
         handles.append(Line2D([], [], color="black", lw=1.2,
                               label="$s(k,h)$ (Theorem 3, eq. (34a))"))
