@@ -81,9 +81,12 @@ def test_similarity_bound_holds_for_every_power(name: str, make) -> None:
     c = structured_constants(sp, p.Hd_sparse, p.E, p.Phi, p.mu)
     assert 0 < c.gamma < 1 and np.isfinite(c.beta.value) and "similarity bound" in c.beta.method
     _, V = np.linalg.eig(p.Hd)
-    sv = np.linalg.svd(V / np.linalg.norm(V, axis=0), compute_uv=False)
+    V = V / np.linalg.norm(V, axis=0)
+    W = np.linalg.inv(V)
+    d = np.sqrt(np.linalg.norm(W, axis=1))          # the balanced scaling (unit columns)
+    kappas = [np.linalg.cond(V), np.linalg.cond(V * d[None, :])]
     kappa, _ = kappa_eigenvectors(sp, p.Hd_sparse)
-    assert kappa == pytest.approx(sv[0] / sv[-1], rel=1e-8)
+    assert kappa == pytest.approx(min(kappas), rel=1e-8)
     P = np.eye(p.F.shape[0])
     for k in range(401):
         assert np.linalg.norm(P, 2) <= c.beta.value * c.gamma ** k * (1 + 1e-9), k

@@ -12,6 +12,7 @@ and the same holds with a Schur form of :math:`H_d` (block triangular instead of
   (exact; the eigenvalues come from :class:`~etswarm.protocol.spectra.Spectra`, whose cost is
   that of the largest strongly connected block of the graph);
 - with :math:`B_j = W_jD_jW_j^{-1}` and :math:`X = (V\otimes I)\,\mathrm{blkdiag}(W_j/\|W_j\|)`,
+  (any column scaling of :math:`V` is as valid: the smaller of unit and balanced columns),
   :math:`F = XDX^{-1}` and :math:`\|F^k\|_2\le\kappa_2(X)\gamma^k`, hence the **similarity
   bound** :math:`\beta\le\kappa_2(V)\max_j\kappa_2(W_j)` (an upper bound of the sup, so
   Theorem 3 stays valid with it: a larger :math:`\beta` only lowers :math:`s(k,h)`). It needs
@@ -116,10 +117,12 @@ def _dense_norm2(M: np.ndarray) -> float:
 
 
 def kappa_eigenvectors(spectra: Spectra, Hd_sparse: Any) -> tuple[float, str]:
-    r""":math:`\kappa_2(V) = \|V\|_2\|V^{-1}\|_2` for the unit-norm eigenvectors of
-    :math:`H_d`: LAPACK's ``(w, vl, vr)`` reused from the spectra when the graph is one strongly
-    connected block (else computed once), :math:`V^{-1}` from the left eigenvectors
-    (:math:`y_i^*/(y_i^*x_i)`, simple eigenvalues) or an inverse, both 2-norms by Lanczos."""
+    r""":math:`\kappa_2(V) = \|V\|_2\|V^{-1}\|_2` for eigenvectors of :math:`H_d`, the smaller
+    of unit-norm columns and columns scaled by :math:`d_i = (\|w_i\|/\|x_i\|)^{1/2}`
+    (:math:`w_i` the rows of :math:`V^{-1}`; any scaling is a valid similarity): LAPACK's
+    ``(w, vl, vr)`` reused from the spectra when the graph is one strongly connected block
+    (else computed once), :math:`V^{-1}` from the left eigenvectors
+    (:math:`y_i^*/(y_i^*x_i)`, simple eigenvalues) or an inverse, the 2-norms by Lanczos."""
     from scipy.linalg import eig
 
     dec = spectra.decomposition
@@ -143,7 +146,14 @@ def kappa_eigenvectors(spectra: Spectra, Hd_sparse: Any) -> tuple[float, str]:
             return math.inf, how + "; V is singular"
         how += "; V inverted"
     with np.errstate(all="ignore"):        # a nearly singular V: an overflow is an inf kappa
-        kappa = _dense_norm2(vr) * _dense_norm2(Winv)
+        unit = _dense_norm2(vr) * _dense_norm2(Winv)
+        # any column scaling VD is as valid; D balancing ||x_i d_i|| = ||w_i / d_i|| (the rows
+        # of V^-1) is often 2-3 times better on random digraphs: keep the smaller
+        d = np.sqrt(np.linalg.norm(Winv, axis=1) / np.linalg.norm(vr, axis=0))
+        balanced = _dense_norm2(vr * d[None, :]) * _dense_norm2(Winv / d[:, None]) \
+            if np.all(np.isfinite(d) & (d > 0)) else math.inf
+    kappa = min(unit, balanced)
+    how += "; columns balanced" if balanced < unit else "; unit columns"
     return (kappa if math.isfinite(kappa) else math.inf), how
 
 
