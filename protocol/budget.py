@@ -53,7 +53,7 @@ _EIG_BIG_S3 = 1.5e-9          # seconds per b^3 of a block above spectra.LARGE_B
                               # projector norms: 1.0 s for b = 1000 measured)
 _LARGE_BLOCK = 64             # = spectra.LARGE_BLOCK (budget imports nothing numeric)
 _SPARSE_BYTES = 200.0         # bytes per stored entry of a sparse H and its copies
-_V_S3 = 1.6e-9                # similarity bound: eig with right vectors and an SVD of V, per N^3
+_V_S3 = 1.6e-9                # similarity bound: eig with both vectors of H_d (if not reused)
 _V_BYTES = 112.0              # ... bytes per N^2: dense H_d, complex V, the SVD's work arrays
 _FF_S2, _FF_S4 = 1e-3, 8e-8   # Fisher-Fuller search: seconds per N^2 and per N^4
 _SWEEP_BYTES = 250.0          # bytes per (grid point x eigen-pair)

@@ -16,7 +16,8 @@ and the same holds with a Schur form of :math:`H_d` (block triangular instead of
   :math:`F = XDX^{-1}` and :math:`\|F^k\|_2\le\kappa_2(X)\gamma^k`, hence the **similarity
   bound** :math:`\beta\le\kappa_2(V)\max_j\kappa_2(W_j)` (an upper bound of the sup, so
   Theorem 3 stays valid with it: a larger :math:`\beta` only lowers :math:`s(k,h)`). It needs
-  :math:`V`: one dense :math:`N\times N` eigen-decomposition and SVD (:math:`O(N^3)`); when
+  :math:`V`: one dense :math:`N\times N` eigen-decomposition (:math:`O(N^3)`, reused from the
+  spectra when the graph is one strongly connected block; norms by Lanczos); when
   that does not fit :data:`BETA_SECONDS_MAX` / :data:`BETA_BYTES_MAX`, or :math:`V` is not
   numerically invertible (:math:`\kappa_2(V) > 10^7`, e.g. a repeated, defective eigenvalue of
   a tree with equal weights), :math:`\beta` is not computed (``inf``, the bound is vacuous) and
