@@ -26,6 +26,7 @@ from .argtypes import add_model_options, figure_file, positive_int, sweep_range
 from .costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from .jsonout import dumps
 from .library import open_problem
+from .report_render import rows_shown
 
 __all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep",
            "check_sweep_range"]
@@ -159,17 +160,19 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
     g.add_row(f"rho(F(mu)) at mu = {out['mu']:g}",
               f"{out['rho_at_mu']:.10g}" + ("" if out["mu_in_interval"] else
                                              "  [red](mu outside the interval)[/]"))
-    g.add_row("eig(H)", ", ".join(_c(z) for z in out["eig_H"]))
+    eig_H, more_eig = rows_shown(out["eig_H"], "eigenvalues")
+    g.add_row("eig(H)", ", ".join(_c(z) for z in eig_H) + (f" {more_eig}" if more_eig else ""))
     g.add_row("eig(S)", ", ".join(_c(z) for z in out["eig_S"]))
     p = Table(title="Eigen-pairs (one per conjugate class)")
     for col in ("lambda_i(H)", "lambda_q(S)", "Q", "psi", "I", "II", "III", "(mu_lo, mu_hi)"):
         p.add_column(col)
-    for r in out["pairs"]:
+    shown, more = rows_shown(out["pairs"], "eigen-pairs")
+    for r in shown:
         iv = r["mu_interval"]
         p.add_row(_c(r["lambda_H"]), _c(r["lambda_S"]), f"Q{r['Q']}", f"{r['psi']:.5g}",
                   _ok(r["phase"]), _ok(r["magnitude"]), _ok(r["nonzero_spectral_mapping"]),
                   f"({iv[0]:.6g}, {iv[1]:.6g})" if iv else "—")
-    parts += [t, g, p]
+    parts += [t, g, p] + ([Text(more, style="dim")] if more else [])
     parts += [Text.from_markup(f"[red]•[/] {reason}") for reason in out["reasons"]]
     cd = out["compare_D"]
     w = cd["with_D"]

@@ -33,6 +33,7 @@ from .costs import CHECK_WAY_OUT, simulate_costs, spectra_costs
 from .fault_options import add_fault_arguments, fault_overrides
 from .jsonout import dumps
 from .library import open_problem
+from .report_render import rows_shown
 from .simulation import SimulationRun, run_simulation, simulation_report
 from .verdict import forced_keys, refuse_or_force
 
@@ -147,14 +148,15 @@ def render_simulation(out: dict[str, Any]) -> RenderableType:
     t = Table(title="Per follower (inter-event steps vs Theorem 3)")
     for col in ("follower", "events", "min", "mean", "max", "violations", "min margin"):
         t.add_column(col, justify="right")
-    for r in out["per_follower"]:
+    shown, more = rows_shown(out["per_follower"], "followers")
+    for r in shown:
         mm = r.get("min_margin")
         t.add_row(str(r["follower"]), str(r["events"] - 1), str(r.get("min_step")),
                   f"{r['mean_step']:.2f}" if r.get("mean_step") is not None else "—",
                   str(r.get("max_step")), str(r.get("violations", "—")),
                   f"{mm:.3f}" if isinstance(mm, float) and math.isfinite(mm) else "—")
     saving = 100 * out["broadcast_saving"]
-    lines: list[RenderableType] = [head, t, Text(
+    lines: list[RenderableType] = [head, t] + ([Text(more, style="dim")] if more else []) + [Text(
         f"broadcasts: {out['total_events']} event-triggered vs "
         f"{out['periodic_broadcasts']} periodic ({saving:.2f}% saved)")]
     if out["gamma"] is not None:

@@ -6,7 +6,19 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["render_report"]
+__all__ = ["render_report", "ROWS_MAX", "rows_shown"]
+
+#: a printed table lists at most this many rows (per follower, per eigen-pair); --json has all
+ROWS_MAX = 40
+
+
+def rows_shown(rows: list[Any], what: str) -> tuple[list[Any], str | None]:
+    """The first :data:`ROWS_MAX` ``rows`` and a note on the rest (``None`` if none is left
+    out): printing a thousand rows took seconds and no one reads them."""
+    if len(rows) <= ROWS_MAX:
+        return rows, None
+    return rows[:ROWS_MAX], (f"... and {len(rows) - ROWS_MAX} more {what} (--json lists all "
+                             f"{len(rows)})")
 
 
 def _fmt(x: Any, fmt: str = ".4g") -> str:
