@@ -13,7 +13,7 @@ from pathlib import Path
 
 #: heavy commands, each computing for tens of seconds within the default budget
 HEAVY: dict[str, list[str]] = {
-    "analyze": ["analyze", "{random}", "--json"],                   # Fisher-Fuller D, beta scan
+    "analyze": ["analyze", "{random}", "--json"],     # 80 followers: Fisher-Fuller D, beta scan
     "sweep": ["analyze", "paper-example-1", "--sweep", "0.001:0.5:1000000", "--json"],
     "simulate": ["simulate", "paper-example-3", "--steps", "20000000", "--json"],
     "plot": ["plot", "errors", "paper-example-3", "--steps", "5000000", "--out", "{tmp}/err"],

@@ -15,13 +15,13 @@ from swarmkit import random_scenario_toml
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("interrupt")
-    (d / "r100.toml").write_text(random_scenario_toml(100, seed=1, steps=1000))
+    (d / "r80.toml").write_text(random_scenario_toml(80, seed=1, steps=1000))
     return d
 
 
 @pytest.mark.parametrize("name", sorted(HEAVY))
 def test_sigint_ends_a_computing_command_with_one_line(name: str, workdir: Path) -> None:
-    argv = [a.replace("{random}", str(workdir / "r100.toml")).replace("{tmp}", str(workdir))
+    argv = [a.replace("{random}", str(workdir / "r80.toml")).replace("{tmp}", str(workdir))
             for a in HEAVY[name]]
     code, err, _, workers = interrupt(argv, cwd=workdir)
     assert code == 130, err

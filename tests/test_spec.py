@@ -427,6 +427,7 @@ def test_library_parameters_match_the_paper():
         "paper-example-2-pathological", "paper-example-3")] == [
         (0.2, 25.0), (0.0265, 25.0), (0.035, 17.0), (0.04, 17.0), (0.001, 1.5)]
     np.testing.assert_array_equal(p["paper-example-2"].S(), PAPER_H["paper-example-2"])
-    assert {t.kind for k in p for t in p[k].triggers() if "example-3" not in k} == {"periodic"}
+    assert {t.kind for k in p for t in p[k].triggers()
+            if k.startswith("paper-") and "example-3" not in k} == {"periodic"}
     assert p["paper-example-3-alpha2"].triggers()[0] == Trigger("exponential", 1.0, 2.0)
     assert parse_scenario(BASE) == p["paper-example-3"].model_copy(update={"description": ""})
