@@ -105,12 +105,12 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
     s_star = bound.s_star
 
     per: list[dict[str, Any]] = []
-    for i, a in enumerate(arrs):
-        m = who == i + 1
-        mv = m & valid
-        ml = m & late
-        st = steps[m]
-        late_min = int(steps[ml].min()) if ml.any() else None
+    off = np.concatenate([[0], np.cumsum([a.size - 1 for a in arrs])])
+    for i, a in enumerate(arrs):     # follower i's intervals are the slice off[i]:off[i + 1]
+        sl = slice(int(off[i]), int(off[i + 1]))
+        mv, ml = valid[sl], late[sl]
+        st = steps[sl]
+        late_min = int(st[ml].min()) if ml.any() else None
         per.append({
             "follower": i + 1,
             "events": int(a.size),
@@ -118,8 +118,8 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
             "min_step": int(st.min()) if st.size else None,
             "mean_step": float(st.mean()) if st.size else None,
             "max_step": int(st.max()) if st.size else None,
-            "violations": int(viol[m].sum()),
-            "min_margin": float(margin[mv].min()) if mv.any() else math.inf,
+            "violations": int(viol[sl].sum()),
+            "min_margin": float(margin[sl][mv].min()) if mv.any() else math.inf,
             "late_min_step": late_min,
             "s_star": s_star,
             "late_minus_s_star": (late_min - s_star

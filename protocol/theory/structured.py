@@ -111,7 +111,7 @@ def _dense_norm2(M: np.ndarray) -> float:
         return float(np.linalg.norm(M, 2))
     Mh = M.conj().T
     op = LinearOperator((n, n), matvec=lambda x: Mh @ (M @ x), dtype=complex)
-    theta, x = eigsh(op, k=1, which="LA", tol=0.0, v0=np.ones(n, complex))
+    theta, x = eigsh(op, k=1, which="LA", tol=1e-10, v0=np.ones(n, complex))
     x = x[:, 0]
     r = float(np.linalg.norm(Mh @ (M @ x) - theta[0] * x))
     return math.sqrt(max(float(theta[0]), 0.0) + r)
