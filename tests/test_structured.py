@@ -136,3 +136,25 @@ def test_random_1000_analyze_and_simulate_in_process() -> None:
     E, Phi = zoh(S, 0.05)
     assert s["bound"]["norm_G"] == pytest.approx(1.7 * s["bound"]["norm_H"]
                                                  * np.linalg.norm(Phi, 2), rel=1e-12)
+
+
+def test_budgets_of_the_structured_path() -> None:
+    """1000 followers (one block of 1000) and a 10^4-follower tree fit the default budget; a
+    10^4-follower random digraph (one block of 10^4) is refused for its spectrum, at once."""
+    from etswarm.protocol import budget
+    from etswarm.scenarios.costs import analyze_costs, simulate_costs, spectra_costs
+    from etswarm.scenarios.library import open_problem
+
+    limits = budget.Limits(memory_bytes=16e9, seconds=budget.DEFAULT_SECONDS)
+    _, p = open_problem("random-1000")
+    costs = analyze_costs(p, bound=True, scaling=True)
+    assert not any("dense" in c.what or "Fisher-Fuller" in c.what for c in costs)
+    fits = budget.refuse_unless_fits(costs, limits)
+    assert 0.5 < sum(c.seconds for c in fits) < 20
+    tree = generate_topology("tree", 10_000, branching=3, weights=[0.5, 1.5], seed=1)
+    pt = _problem(tree).with_steps(1000)
+    budget.refuse_unless_fits(spectra_costs(pt) + simulate_costs(
+        pt, bound=True, beta_max_steps=None, figure=False), limits)
+    rnd = generate_topology("random", 10_000, p=0.0012, leader_links=20, seed=1)
+    with pytest.raises(budget.BudgetError, match="spectrum of the 10000x10000 H"):
+        budget.refuse_unless_fits(spectra_costs(_problem(rnd)), limits)
