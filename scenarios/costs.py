@@ -74,7 +74,7 @@ def pairs_estimate(problem: Problem) -> int:
 
 
 def bound_costs(problem: Problem, beta_max_steps: int | None, *, scan: bool = True,
-                way_out: str | None = None) -> list[Cost]:
+                way_out: str | None = None, spectra_counted: bool = False) -> list[Cost]:
     """Theorem 3's bound: nothing for a periodic trigger, else the dense F, G and (``scan``:
     F may be Schur) the beta scan; ``way_out`` of the dense part (default ``--no-bound``)."""
     if problem.envelope is None:
@@ -84,7 +84,7 @@ def bound_costs(problem: Problem, beta_max_steps: int | None, *, scan: bool = Tr
         c = budget.structured_theory(N, n, int(problem.topology.indices.shape[0]),
                                      seconds_max=BETA_SECONDS_MAX, bytes_max=BETA_BYTES_MAX)
         out = [c if way_out is None else dataclasses.replace(c, way_out=way_out)]
-        if "spectra" not in problem.__dict__:     # gamma needs every eigenvalue of H_d
+        if "spectra" not in problem.__dict__ and not spectra_counted:   # gamma needs them
             out += spectra_costs(problem, way_out=out[0].way_out)[:1]
         return out
     k = beta_max_steps if beta_max_steps is not None else default_scan_steps(N * n)
@@ -114,11 +114,13 @@ def analyze_costs(problem: Problem, *, bound: bool, scaling: bool,
     # the spectra of H (Theorem 1) and again for the listing of eig(H), and the same for DH
     scaling = scaling and scaling_skipped(problem) is None
     twice = scaling or not np.all(problem.d == 1.0)
-    out = spectra_costs(problem, way_out=NO_WAY_OUT) * (4 if twice else 2)
+    # dense: eig(H) is computed again for its listing; structured: listed from the spectra
+    per = 1 if problem.structured else 2
+    out = spectra_costs(problem, way_out=NO_WAY_OUT) * (2 * per if twice else per)
     if scaling and np.all(problem.d == 1.0):
         out.append(budget.fisher_fuller(problem.N))
     if bound:
-        out += bound_costs(problem, beta_max_steps)
+        out += bound_costs(problem, beta_max_steps, spectra_counted=True)
     return out + _corollary2(problem)
 
 
