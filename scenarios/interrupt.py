@@ -17,6 +17,7 @@ in this process.
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import signal
 import sys
@@ -73,6 +74,7 @@ def run_supervised(work: Callable[[], int]) -> int:
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     pid, parent = 0, os.getpid()
+    gc.freeze()   # the imported modules' objects leave the collector: fewer copy-on-write faults
     try:
         try:
             pid = os.fork()
@@ -89,6 +91,7 @@ def run_supervised(work: Callable[[], int]) -> int:
             print(INTERRUPTED, file=sys.stderr, flush=True)
             return 130
     finally:
+        gc.unfreeze()
         for s, h in old.items():
             signal.signal(s, h)
     code = os.waitstatus_to_exitcode(status)
