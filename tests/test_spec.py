@@ -405,7 +405,8 @@ def test_library_has_the_paper_examples():
 def test_library_file_loads_and_round_trips(path):
     sc = load_scenario(path)
     assert sc.name == path.stem
-    assert path.read_text(encoding="utf-8").startswith("# Paper, Section V")
+    head = "# Paper, Section V" if path.stem.startswith("paper-") else "# "
+    assert path.read_text(encoding="utf-8").startswith(head)
     assert parse_scenario(sc.to_toml()) == sc
 
 
@@ -426,6 +427,7 @@ def test_library_parameters_match_the_paper():
         "paper-example-2-pathological", "paper-example-3")] == [
         (0.2, 25.0), (0.0265, 25.0), (0.035, 17.0), (0.04, 17.0), (0.001, 1.5)]
     np.testing.assert_array_equal(p["paper-example-2"].S(), PAPER_H["paper-example-2"])
-    assert {t.kind for k in p for t in p[k].triggers() if "example-3" not in k} == {"periodic"}
+    assert {t.kind for k in p for t in p[k].triggers()
+            if k.startswith("paper-") and "example-3" not in k} == {"periodic"}
     assert p["paper-example-3-alpha2"].triggers()[0] == Trigger("exponential", 1.0, 2.0)
     assert parse_scenario(BASE) == p["paper-example-3"].model_copy(update={"description": ""})
