@@ -215,3 +215,15 @@ def test_default_cap_is_a_count_of_powers():
     assert default_scan_steps(100) == 4096                          # a few seconds' worth
     assert 4096 < default_scan_steps(40) < SCAN_STEPS_MAX
     assert default_scan_steps(40) == default_scan_steps(40)
+
+
+def test_large_non_normal_matrix_is_not_taken_for_nilpotent():
+    """(F/||F||)^n vanishes to working precision for n = 240 although rho(F) = 0.3 ~ ||F||/3:
+    F is not nilpotent (the power test alone said it was: gamma = 0, beta = inf)."""
+    n = 240
+    F = np.diag(np.linspace(0.05, 0.3, n)) + 0.5 * np.diag(np.ones(n - 1), 1)
+    eps = np.finfo(float).eps
+    assert np.linalg.norm(np.linalg.matrix_power(F / np.linalg.norm(F, 2), n), 2) <= 1e3 * n * eps
+    tc = transient_constant(F, k_max=64)
+    assert tc.gamma == pytest.approx(0.3, rel=1e-12)
+    assert "nilpotent" not in tc.method

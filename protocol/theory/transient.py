@@ -22,6 +22,7 @@ __all__ = ["TransientConstant", "transient_constant", "default_scan_steps", "SCA
 
 _EPS = float(np.finfo(float).eps)
 _CLUSTER_RTOL = 1e-5        # dominant eigenvalues closer than this (relative): one cluster
+_NILPOTENT_RHO = 1e-2       # rho(F) <= this * ||F||: F may be nilpotent (then the power test)
 _SQUARINGS = 20             # growth test on the dominant block up to k = 2**20
 _UPPER_MAX_COND = 1e7       # cond(V) above this: diagonalisability not certified, upper = None
 #: the default cap of the power scan is about this many floating-point operations (one power
@@ -213,9 +214,12 @@ def transient_constant(F: np.ndarray, gamma: float | None = None, *, k_max: int 
     normF = float(np.linalg.norm(F, 2))
 
     if gamma is None:
-        # F^n vanishes to working precision (scaled by ||F||^n, so nothing overflows).
-        nilpotent = rho == 0.0 or (
-            float(np.linalg.norm(np.linalg.matrix_power(F / normF, n), 2)) <= 1e3 * n * _EPS)
+        # F^n vanishes to working precision (scaled by ||F||^n, so nothing overflows), and the
+        # computed eigenvalues are as small as a rounded nilpotent matrix's (~eps^(1/n) ||F||):
+        # for large n, (rho/||F||)^n alone underflows for any rho < ||F|| (rho/||F|| = 0.9 at
+        # n = 240 already passes the power test)
+        nilpotent = rho == 0.0 or (rho <= _NILPOTENT_RHO * normF and float(
+            np.linalg.norm(np.linalg.matrix_power(F / normF, n), 2)) <= 1e3 * n * _EPS)
         if nilpotent:
             return TransientConstant(
                 math.inf, 0.0,
