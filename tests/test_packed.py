@@ -39,9 +39,48 @@ from etswarm.scenarios.report import build_report
 CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
+GENERATED = """name = "generated-{N}"
+description = "{N} followers on a generated random digraph (p = {p}, seed {seed})"
+
+[system]
+S = [[0.0, 1.0], [-1.0, 0.0]]
+
+[graph]
+followers = {N}
+generate = "random"
+p = {p}
+leader_links = [1, 2, 3]
+seed = {seed}
+
+[observer]
+h = 0.01
+mu = {mu}
+
+[trigger]
+kind = "exponential"
+sigma = 1.0
+alpha = 0.05
+
+[initial]
+v = [1.0, 0.0]
+eta = "random"
+
+[run]
+steps = {steps}
+seed = {seed}
+"""
+
+
+def _generated_problem(tmp_path: Path, N: int, seed: int, steps: int, p: float, mu: float
+                       ) -> Path:
+    """A scenario whose graph the scenario file generates (``[graph] generate = "random"``)."""
+    path = tmp_path / f"generated-{N}.toml"
+    path.write_text(GENERATED.format(N=N, seed=seed, steps=steps, p=p, mu=mu))
+    return path
+
+
 def _random_problem(tmp_path: Path, N: int, seed: int, steps: int) -> Path:
-    # TODO(issue 9): switch to a generated graph ([graph] generate = "random") once the
-    # scenario format has it; until then tests/swarmkit.py writes the random digraph's edges
+    """A random digraph written out edge by edge (tests/swarmkit.py), h = 1 ms."""
     path = tmp_path / f"random-{N}.toml"
     path.write_text(random_scenario_toml(N, seed, steps=steps))
     return path
@@ -150,9 +189,10 @@ def _finish(proc: subprocess.Popen, timeout: float = 240.0) -> tuple[int, dict, 
 
 
 def test_100_followers_in_4_packed_hosts_match_the_simulator(tmp_path):
-    sc = _random_problem(tmp_path, 100, 11, 300)
+    # 100 x 99 edges drawn with p = 0.05 from seed 11; mu = 17 is 0.9 of its mu* = 18.74
+    sc = _generated_problem(tmp_path, 100, 11, 300, p=0.05, mu=17.0)
     out = tmp_path / "run"
-    proc = _run_cli("run", str(sc), "--agents-per-process", "26", "--time-scale", "50",
+    proc = _run_cli("run", str(sc), "--agents-per-process", "26", "--time-scale", "5",
                     "--json", "--no-bound", "--out", str(out), "--ready-timeout", "60")
     code, report, err = _finish(proc)
     hosts = sorted(p.name for p in (out / "agents").glob("host-*.log"))
