@@ -1,7 +1,8 @@
 """Packed agent hosts at swarm scale (issue 9): hundreds of followers on two cores.
 
-Rows (``run()``), every swarm in this one run, real Zenoh on loopback, random digraphs of
-``tests/swarmkit.py`` (h = 1 ms in the file, paced by the time scale to the period named):
+Rows (``run()``), every swarm in this one run, real Zenoh on loopback: the library scenarios
+``random-200`` (h = 10 ms) and ``random-1000`` (h = 50 ms) in real time, and a random digraph of
+``tests/swarmkit.py`` for 50 followers (h = 1 ms in the file, paced to 10 ms per step):
 
 * 200 followers at 10 ms per step, 1000 steps, packed (``auto``): deadline misses <= 1 %, every
   agent ready <= 3 s after launch, the report matches the reference simulator when no event
@@ -17,8 +18,8 @@ Rows (``run()``), every swarm in this one run, real Zenoh on loopback, random di
   step: imports, session, declarations, readiness), packed and unpacked.
 
 The figures are noisy when other work runs on the machine; the bench says nothing about which.
-Until the scenario library has ``random-200`` and ``random-1000`` (``[graph] generate``), the
-scenarios are generated here.
+Where messages came late, the run is also compared with the replay of its observed deliveries
+(``matches_replay`` of the report).
 """
 
 from __future__ import annotations
@@ -81,19 +82,23 @@ class _RssSampler:
         self._t.join(5)
 
 
-def _swarm(N: int, period_ms: float, steps: int, per_process: int | str, seed: int = 11,
+def _swarm(N: int | str, period_ms: float, steps: int, per_process: int | str, seed: int = 11,
            lead: float = 0.5) -> tuple[Any, int]:
-    """One real run; the run and the peak resident memory of the process tree."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from swarmkit import random_scenario_toml
-
+    """One real run (a library scenario by name, or a random digraph of N followers); the run
+    and the peak resident memory of the process tree."""
     from etswarm.agents.runner import RunConfig
     from etswarm.agents.swarm import run_swarm
     from etswarm.protocol.problem import Problem
     from etswarm.protocol.spec import parse_scenario
 
-    sc = parse_scenario(random_scenario_toml(N, seed=seed, steps=steps))
-    problem = Problem.from_scenario(sc)
+    if isinstance(N, str):
+        from etswarm.scenarios.library import open_problem
+        problem = open_problem(N, steps=steps)[1]
+    else:
+        sys.path.insert(0, str(ROOT / "tests"))
+        from swarmkit import random_scenario_toml
+        problem = Problem.from_scenario(parse_scenario(random_scenario_toml(N, seed=seed,
+                                                                            steps=steps)))
     with tempfile.TemporaryDirectory() as d, _RssSampler() as rss:
         run = run_swarm(problem, RunConfig(time_scale=period_ms / (problem.h * 1e3),
                                            out=Path(d) / "run", ready_timeout=120,
@@ -104,7 +109,7 @@ def _swarm(N: int, period_ms: float, steps: int, per_process: int | str, seed: i
 def _figures(run: Any) -> dict[str, float]:
     """Misses, t0 burst, CPU per follower-step and start-up CPU of one run."""
     from etswarm.protocol.sim.simulator import simulate
-    from etswarm.scenarios.report import reference_check
+    from etswarm.scenarios.report import reference_check, replay_check
 
     late = rx = late0 = 0
     lat0: list[np.ndarray] = []
@@ -125,9 +130,11 @@ def _figures(run: Any) -> dict[str, float]:
     run_cpu = sum(max(c for _, c in v) - min(s for s, _ in v) for v in per_pid.values())
     start_cpu = [min(s for s, _ in v) for v in per_pid.values()]
     ok = reference_check(run, simulate(run.problem))[0]
+    replay = replay_check(run, run.problem.steps)[0] if late else None
     lat0_all = np.concatenate(lat0) if lat0 else np.zeros(1)
     return {"miss_pct": 100.0 * late / max(1, rx), "late": float(late), "rx": float(rx),
             "ready_s": float(run.timings["ready_s"]), "matches": float(ok),
+            "replay": np.nan if replay is None else float(replay),
             "cpu_us": 1e6 * run_cpu / max(1, N * steps), "processes": float(len(per_pid)),
             "startup_cpu_s": float(np.mean(start_cpu)), "tick0_ms": tick0,
             "late0": float(late0), "lat0_p99_us": float(np.percentile(lat0_all, 99))}
@@ -147,6 +154,10 @@ def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | N
     rows.append({"name": f"{tag}: matches reference (if no late broadcast)",
                  "value": f["matches"], "unit": "bool", "target": "1 when 0 late",
                  "ok": bool(f["matches"] or f["late"] > 0)})
+    if f["late"] > 0:
+        rows.append({"name": f"{tag}: matches the replay of its late messages",
+                     "value": f["replay"], "unit": "bool", "target": "1",
+                     "ok": bool(f["replay"] == 1.0)})
     if cpu:
         rows.append({"name": f"{tag}: CPU per follower-step (host processes)",
                      "value": f["cpu_us"], "unit": "us", "target": "<= 30 us",
@@ -164,11 +175,11 @@ def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | N
 
 def run() -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
-    r200, _ = _swarm(200, 10.0, 1000, "auto", lead=1.0)
+    r200, _ = _swarm("random-200", 10.0, 1000, "auto", lead=1.0)
     out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=1.0,
                  ready=3.0, cpu=True)
     del r200
-    r1000, peak = _swarm(1000, 50.0, 400, "auto", lead=2.0)
+    r1000, peak = _swarm("random-1000", 50.0, 400, "auto", lead=2.0)
     out += _rows("1000 followers, 50 ms, 400 steps, packed", _figures(r1000), miss=1.0,
                  ready=10.0, cpu=True)
     out.append({"name": "1000 followers: resident memory of all processes (peak)",
