@@ -23,7 +23,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -293,3 +293,22 @@ async def fetch_start(transport: Transport, run_id: str, *,
         if isinstance(msg, StartMessage):
             return msg
     return None
+
+
+def status_problems(got: dict[int, list[StatusRecord]], ids: Iterable[int], digest: int
+                    ) -> str | None:
+    """What is wrong with the agents' status replies before a start, as one message (``None``:
+    nothing): an agent run by two processes, a different scenario, no reply."""
+    twice = [f"{i} (pids {', '.join(str(st.pid) for st in sts)})"
+             for i, sts in sorted(got.items()) if len({(st.host, st.pid) for st in sts}) > 1]
+    if twice:   # e.g. 'etswarm host --ids' overlapping the runner's own agents
+        return (f"agents run twice: {', '.join(twice)}; give each agent to one process "
+                "(remote hosts only the runner's --remote ids)")
+    wrong = [f"{i} ({sts[0].host}: {sts[0].digest:016x})" for i, sts in sorted(got.items())
+             if not any(st.digest == digest for st in sts)]
+    if wrong:
+        return (f"agents run a different scenario than the runner (digest {digest:016x}): "
+                f"{', '.join(wrong)}; start them with the same scenario or the run directory's "
+                "plan.npz")
+    missing = sorted(set(ids) - set(got))
+    return f"no status from agents {', '.join(map(str, missing))}" if missing else None

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from etswarm.protocol.control import new_control_key, sign_control
+from etswarm.protocol.idranges import format_ids
 from etswarm.protocol.keys import RUNNER, key
 from etswarm.protocol.messages import (
     StartMessage,
@@ -50,7 +51,7 @@ from .clock import Clock
 from .collect import assemble_traces, trace_npz
 from .control import key_reply
 from .lifecycle import wait_first
-from .monitor import SwarmMonitor, query_candidates, status_of, trace_of
+from .monitor import SwarmMonitor, query_candidates, status_of, status_problems, trace_of
 from .records import RunDirectory
 from .supervise import Launcher
 from .transport import Query, Transport
@@ -69,6 +70,10 @@ PLAN_CHUNK = 32 * 1024
 #: agents wait this much longer than the runner for readiness: the runner, which sees the
 #: whole swarm, is the one that gives up first and names who is missing
 AGENT_GRACE_S = 5.0
+
+
+class _Overdue(Exception):
+    """Agents still running well after the run's end: it ends partial."""
 
 
 class SwarmError(RuntimeError):
@@ -228,21 +233,9 @@ class Runner:
 
     async def _check_digests(self) -> None:
         got = await self._query("status", 5.0, self.ids, status_of)
-        mine = self.problem.digest
-        twice = [f"{i} (pids {', '.join(str(st.pid) for st in sts)})"
-                 for i, sts in sorted(got.items()) if len({(st.host, st.pid) for st in sts}) > 1]
-        if twice:   # e.g. 'etswarm host --ids' overlapping the runner's own agents
-            raise SwarmError(f"agents run twice: {', '.join(twice)}; give each agent to one "
-                             "process (remote hosts only the runner's --remote ids)")
-        wrong = [f"{i} ({sts[0].host}: {sts[0].digest:016x})" for i, sts in sorted(got.items())
-                 if not any(st.digest == mine for st in sts)]
+        wrong = status_problems(got, self.ids, self.problem.digest)
         if wrong:
-            raise SwarmError(f"agents run a different scenario than the runner (digest "
-                             f"{mine:016x}): {', '.join(wrong)}; start them with the same "
-                             "scenario or the run directory's plan.npz")
-        missing = sorted(set(self.ids) - set(got))
-        if missing:
-            raise SwarmError(f"no status from agents {', '.join(map(str, missing))}")
+            raise SwarmError(wrong)
 
     async def _watch_run(self, watch: SwarmMonitor, start: StartMessage) -> None:
         """Until every agent still alive is done: deaths are recorded (and planned restarts
@@ -266,10 +259,10 @@ class Runner:
                         t = watch.telemetry.get(i)
                         watch.telemetry[i] = TelemetryMessage(
                             i, steps, t.events if t else 0, t.late if t else 0, True)
-                if now > limit:
-                    slow = sorted(cas.waiting_for(watch))
-                    raise SwarmError(f"agents {', '.join(map(str, slow))} did not finish within "
-                                     f"{self.cfg.finish_timeout:g} s of the expected end")
+                if now > limit:    # the record so far is kept: the run ends partial
+                    raise _Overdue(f"agents {format_ids(cas.waiting_for(watch))} did not "
+                                   f"finish within {self.cfg.finish_timeout:g} s of the "
+                                   "expected end (the machine could not keep the pace)")
             self._emit("running", watch)
             watch.changed.clear()
             with contextlib.suppress(TimeoutError):
@@ -340,10 +333,12 @@ class Runner:
             t_run = self._now()
             try:
                 await self._watch_run(watch, start)
-            except asyncio.CancelledError:
+            except (asyncio.CancelledError, _Overdue) as exc:
                 self.timings["run_s"] = self._now() - t_run
                 stopped = True
-                return await self._collect_partial(watch, start)
+                why = str(exc) if isinstance(exc, _Overdue) else "interrupted"
+                log.warning("the run ends partial: %s", why)
+                return await self._collect_partial(watch, start, why)
             self.timings["run_s"] = self._now() - t_run
             self._emit("collecting", watch)
             alive = [i for i in self.ids if i not in self.casualties.dead]
@@ -398,11 +393,12 @@ class Runner:
                         trace_sources=sources, partial=partial,
                         rejects=self.rejects.as_dict())
 
-    async def _collect_partial(self, watch: SwarmMonitor, start: StartMessage) -> SwarmRun:
-        """The runner was interrupted: stop the agents (each writes its trace as it ends), take
-        what they recorded, and return it marked partial. A second interrupt ends this too."""
+    async def _collect_partial(self, watch: SwarmMonitor, start: StartMessage,
+                               why: str) -> SwarmRun:
+        """The runner was interrupted (or agents overran): stop the agents (each writes its
+        trace as it ends), take what they recorded, return it marked partial (``why``)."""
         self._emit("stopping", watch)
         with contextlib.suppress(Exception):
             self._ctl.put(*self._signed(StopMessage(1)))
         await self.launcher.wait_all(AGENT_GRACE_S)
-        return self._result(watch, start, {}, partial="interrupted")
+        return self._result(watch, start, {}, partial=why)
