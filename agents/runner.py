@@ -72,7 +72,7 @@ PLAN_CHUNK = 32 * 1024
 AGENT_GRACE_S = 5.0
 
 
-class _Overdue(Exception):
+class _OverdueError(Exception):
     """Agents still running well after the run's end: it ends partial."""
 
 
@@ -260,7 +260,7 @@ class Runner:
                         watch.telemetry[i] = TelemetryMessage(
                             i, steps, t.events if t else 0, t.late if t else 0, True)
                 if now > limit:    # the record so far is kept: the run ends partial
-                    raise _Overdue(f"agents {format_ids(cas.waiting_for(watch))} did not "
+                    raise _OverdueError(f"agents {format_ids(cas.waiting_for(watch))} did not "
                                    f"finish within {self.cfg.finish_timeout:g} s of the "
                                    "expected end (the machine could not keep the pace)")
             self._emit("running", watch)
@@ -333,10 +333,10 @@ class Runner:
             t_run = self._now()
             try:
                 await self._watch_run(watch, start)
-            except (asyncio.CancelledError, _Overdue) as exc:
+            except (asyncio.CancelledError, _OverdueError) as exc:
                 self.timings["run_s"] = self._now() - t_run
                 stopped = True
-                why = str(exc) if isinstance(exc, _Overdue) else "interrupted"
+                why = str(exc) if isinstance(exc, _OverdueError) else "interrupted"
                 log.warning("the run ends partial: %s", why)
                 return await self._collect_partial(watch, start, why)
             self.timings["run_s"] = self._now() - t_run
