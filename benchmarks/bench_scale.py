@@ -66,22 +66,31 @@ print(time.perf_counter() - t0, b.gamma, b.beta)
 """
 
 
+#: a minimal first image for the measured command: it enters ``cwd`` and execs the command, so
+#: the process's peak RSS (kept across exec) is the command's, not a copy of this bench's heap
+_EXEC_IN = "import os, sys; os.chdir(sys.argv[1]); os.execv(sys.argv[2], sys.argv[2:])"
+
+
 def _measure(argv: list[str], cwd: Path, timeout: float = 300.0) -> tuple[int, float, float]:
-    """(exit code, wall seconds, peak RSS in MB) of one process (and its waited children)."""
+    """(exit code, wall seconds, peak RSS in MB) of one process (and its waited children).
+
+    Started with ``posix_spawn`` (no fork of this process: a forked child starts with this
+    bench's whole resident heap, which ``ru_maxrss`` would then report for every command)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    null = [(os.POSIX_SPAWN_OPEN, fd, os.devnull, os.O_WRONLY, 0) for fd in (1, 2)]
+    pid = os.posix_spawn(sys.executable, [sys.executable, "-S", "-c", _EXEC_IN, str(cwd), *argv],
+                         os.environ, file_actions=null)
     deadline = t0 + timeout
     while True:
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-        if pid:
+        done, status, usage = os.wait4(pid, os.WNOHANG)
+        if done:
             break
         if time.perf_counter() > deadline:
-            proc.kill()
-            pid, status, usage = os.wait4(proc.pid, 0)
+            os.kill(pid, 9)
+            done, status, usage = os.wait4(pid, 0)
             break
         time.sleep(0.01)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    return proc.returncode, time.perf_counter() - t0, usage.ru_maxrss / 1024.0
+    return os.waitstatus_to_exitcode(status), time.perf_counter() - t0, usage.ru_maxrss / 1024.0
 
 
 def _library_file(name: str, followers: int, d: Path) -> Path:
