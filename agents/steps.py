@@ -15,8 +15,11 @@ start) catches up at once, as a lone agent that woke late would. What one agent 
 (:class:`~etswarm.agents.agent.AgentKilledError`: an injected kill) ends only that agent's
 ``run``; an agent whose ``run`` is cancelled (its run was aborted) leaves the loop, the others go
 on. ``PRE_ROLL`` ticks before the first step the loop wakes on the schedule and warms its agents
-up (``warm(full)``, sending nothing; ``full`` for one agent per tick, round robin): at
-:math:`t_0` every follower broadcasts at once, and a process woken from a long idle is slow.
+up (``warm(full)``; ``full`` for one agent per tick, round robin): a process woken from a long
+idle is slow. At :math:`t_0` every follower broadcasts (the paper's first event, its initial
+estimate): the loop spreads that burst over the pre-roll, a 1/``PRE_ROLL`` share of its agents
+deciding step 0 at each pre-roll tick (the decision depends on the initial state only, so it is
+the same; the broadcast of step 0 is applied at step 0's deadline as before).
 """
 
 from __future__ import annotations
@@ -103,7 +106,7 @@ class _Group:
                 if m.k < self.steps:
                     a.at_deadline(m.k)
                 m.k += 1
-            if a.first_step <= k:
+            if a.first_step <= k and m.k == k:     # (step 0 may be decided in the pre-roll)
                 a.at_tick(k, max(woke, self.clock.now_ns()))
                 m.k = k + 1
         except Exception as exc:  # noqa: BLE001 - an injected kill (or a bug) ends that agent
@@ -116,11 +119,16 @@ class _Group:
         await asyncio.sleep(0)       # the agents that start together have all joined
         first = min((m.k for m in self.members), default=0)
         for j in range(self.pre_roll, 0, -1):
-            await clock.wait_until(sch.tick(first - j))
+            woke = await clock.wait_until(sch.tick(first - j))
             ms = list(self.members)
             for idx, m in enumerate(ms):
                 if m.warm is not None:
                     m.warm(idx == (self.pre_roll - j) % len(ms))
+                # the t0 burst, spread: every follower broadcasts at t0, and what it sends
+                # there depends on its initial state only, so a 1/pre_roll share of the agents
+                # makes step 0's decision at each pre-roll tick (its tick is not late)
+                if m.k == 0 == m.agent.first_step and idx % self.pre_roll == self.pre_roll - j:
+                    self._tick(m, 0, max(woke, sch.tick(0)))
         for k in range(first, steps + 1):
             woke = await clock.wait_until(sch.tick(k))
             ticked = [m for m in list(self.members) if self._tick(m, k, woke)]

@@ -68,17 +68,20 @@ def test_late_broadcasts_are_counted_as_misses(tmp_path):
 
     run = _run(example3_problem(700), tmp_path, delay=delay)
     report, _ = build_report(run)
-    assert report["broadcasts"]["deadline_misses_events"] == 2       # t0 and step 578, at f2
+    # step 578's, at follower 2; its t0 broadcast is made in the pre-roll (agents.steps), 5
+    # steps ahead, so it arrives 2.5 steps early instead of 2.5 steps late
+    assert report["broadcasts"]["deadline_misses_events"] == 1
     assert report["matches_reference"] is False                      # a late event matters
 
 
 def test_late_t0_broadcasts_change_nothing(tmp_path):
-    # the t0 burst: every follower broadcasts at once, and here every t0 message (and leader
-    # sample) arrives 2.5 steps late. The predictors hold the plan's t0 values already, so the
-    # run still matches the simulator event for event; the misses are counted.
+    # the t0 burst: every follower broadcasts at once (made in the pre-roll, 5 steps ahead),
+    # and here every t0 message (and leader sample) arrives 7.5 steps after it was sent: 2.5
+    # steps late. The predictors hold the plan's t0 values already, so the run still matches the
+    # simulator event for event; the misses are counted.
     def delay(k: str, payload: bytes) -> float:
         data = "/obs/" in k and decode(payload)
-        return 2.5e-3 if data and data.step == 0 else 0.0        # type: ignore[union-attr]
+        return 7.5e-3 if data and data.step == 0 else 0.0        # type: ignore[union-attr]
 
     run = _run(example3_problem(STEPS), tmp_path, delay=delay)
     report, _ = build_report(run)
