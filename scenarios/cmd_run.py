@@ -329,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
     if result.partial is not None:
         print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
               "steps every agent made (partial)", file=sys.stderr)
-        return 130 if result.partial == "interrupted" else 1
+        return 130 if result.partial.startswith("interrupted") else 1   # else: overran
     if any(not x["planned"] for x in report["incidents"]):
         return 1                # an agent died that the scenario did not kill
     return 0 if report["matches_reference"] or report["deadline_misses"] else 1
