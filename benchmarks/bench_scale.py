@@ -66,31 +66,34 @@ print(time.perf_counter() - t0, b.gamma, b.beta)
 """
 
 
-#: a minimal first image for the measured command: it enters ``cwd`` and execs the command, so
-#: the process's peak RSS (kept across exec) is the command's, not a copy of this bench's heap
-_EXEC_IN = "import os, sys; os.chdir(sys.argv[1]); os.execv(sys.argv[2], sys.argv[2:])"
+#: a small parent for the measured command: it spawns the command (stdout, stderr to
+#: /dev/null) in ``cwd``, waits, and prints its exit code and peak RSS (KiB). A child started
+#: from this bench directly would report the bench's own high-water RSS: with fork, and also
+#: with posix_spawn (vfork shares this process's memory until exec, whose peak the kernel then
+#: keeps), so the command's parent is this small process instead
+_WRAP = """import os, sys
+os.chdir(sys.argv[1])
+null = [(os.POSIX_SPAWN_OPEN, fd, os.devnull, os.O_WRONLY, 0) for fd in (1, 2)]
+pid = os.posix_spawn(sys.argv[2], sys.argv[2:], os.environ, file_actions=null)
+_, status, usage = os.wait4(pid, 0)
+print(os.waitstatus_to_exitcode(status), usage.ru_maxrss)
+"""
 
 
 def _measure(argv: list[str], cwd: Path, timeout: float = 300.0) -> tuple[int, float, float]:
-    """(exit code, wall seconds, peak RSS in MB) of one process (and its waited children).
-
-    Started with ``posix_spawn`` (no fork of this process: a forked child starts with this
-    bench's whole resident heap, which ``ru_maxrss`` would then report for every command)."""
+    """(exit code, wall seconds, peak RSS in MB) of one process (and its waited children)."""
     t0 = time.perf_counter()
-    null = [(os.POSIX_SPAWN_OPEN, fd, os.devnull, os.O_WRONLY, 0) for fd in (1, 2)]
-    pid = os.posix_spawn(sys.executable, [sys.executable, "-S", "-c", _EXEC_IN, str(cwd), *argv],
-                         os.environ, file_actions=null)
-    deadline = t0 + timeout
-    while True:
-        done, status, usage = os.wait4(pid, os.WNOHANG)
-        if done:
-            break
-        if time.perf_counter() > deadline:
-            os.kill(pid, 9)
-            done, status, usage = os.wait4(pid, 0)
-            break
-        time.sleep(0.01)
-    return os.waitstatus_to_exitcode(status), time.perf_counter() - t0, usage.ru_maxrss / 1024.0
+    proc = subprocess.Popen([sys.executable, "-S", "-c", _WRAP, str(cwd), *argv],
+                            stdout=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 9)
+        proc.communicate()
+        return -9, time.perf_counter() - t0, math.nan
+    wall = time.perf_counter() - t0
+    code, kib = out.split()
+    return int(code), wall, int(kib) / 1024.0
 
 
 def _library_file(name: str, followers: int, d: Path) -> Path:
