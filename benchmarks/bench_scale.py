@@ -24,28 +24,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 ETSWARM = [str(Path(sys.executable).parent / "etswarm")]
 
-BIG = """\
-name = "{name}"
-[system]
-S = [[0.0, 1.0], [-1.0, 0.0]]
-[graph]
-followers = 10000
-{graph}
-seed = 1
-[observer]
-h = 0.01
-mu = {mu}
-[trigger]
-kind = "exponential"
-sigma = 1.0
-alpha = 0.05
-[initial]
-v = [1.0, 0.0]
-eta = "random"
-[run]
-steps = 1000
-seed = 1
-"""
 TREE = 'generate = "tree"\nbranching = 3\nweights = [0.5, 1.5]\nleader_links = 3'
 RANDOM = 'generate = "random"\np = 0.0012\nleader_links = 20'
 
@@ -107,11 +85,15 @@ def _library_file(name: str, followers: int, d: Path) -> Path:
 
 
 def run() -> list[dict]:
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from swarmkit import generated_scenario_toml
+
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        (d / "tree.toml").write_text(BIG.format(name="tree-10k", graph=TREE, mu=1.5))
-        (d / "random.toml").write_text(BIG.format(name="random-10k", graph=RANDOM, mu=0.5))
+        for name, graph, mu in (("tree", TREE, 1.5), ("random", RANDOM, 0.5)):
+            (d / f"{name}.toml").write_text(generated_scenario_toml(
+                10_000, graph=graph, seed=1, steps=1000, mu=mu, name=f"{name}-10k"))
         cases = [
             ("analyze random-1000 (1000 followers)", ["analyze", "random-1000", "--json"],
              2.0, None),

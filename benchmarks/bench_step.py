@@ -104,15 +104,19 @@ def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
 
     sched = StepSchedule(period, period, 1.0)
     followers = list(agents.values())
+
+    def tick(k: int) -> None:                 # t_k: the leader's sample reaches its listeners
+        clock.t = sched.tick(k)
+        payload, att = samples[k]
+        for s in sinks:
+            s(payload, att, clock.t)
+
     if hasattr(FollowerAgent, "at_tick"):     # step functions, as a packed host's StepLoop
         for a in followers:
             a.begin(sched, steps)
         t0 = time.process_time()
         for k in range(steps + 1):
-            clock.t = sched.tick(k)
-            payload, att = samples[k]
-            for s in sinks:
-                s(payload, att, clock.t)
+            tick(k)
             for a in followers:
                 a.at_tick(k, clock.t)
             if k < steps:
@@ -125,10 +129,7 @@ def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
         coros = [a.run(sched, steps) for a in followers]
         t0 = time.process_time()
         for k in range(steps + 1):
-            clock.t = sched.tick(k)
-            payload, att = samples[k]
-            for s in sinks:
-                s(payload, att, clock.t)
+            tick(k)
             for c in coros:
                 with contextlib.suppress(StopIteration):
                     c.send(None)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import asyncio
 import os
+import signal
+import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
@@ -121,6 +123,53 @@ eta = "random"
 steps = {steps}
 seed = {seed}
 '''
+
+
+def generated_scenario_toml(N: int, *, graph: str, seed: int, steps: int, mu: float,
+                            name: str | None = None) -> str:
+    """A scenario whose ``[graph]`` the file generates (``graph``: its ``generate = ...`` lines,
+    e.g. ``'generate = "random"\\np = 0.05\\nleader_links = [1, 2, 3]'``): Example 3's leader,
+    h = 10 ms, a slow exponential trigger (sigma = 1, alpha = 0.05), random initial estimates."""
+    return f"""name = "{name or f'generated-{N}'}"
+
+[system]
+S = [[0.0, 1.0], [-1.0, 0.0]]
+
+[graph]
+followers = {N}
+{graph}
+seed = {seed}
+
+[observer]
+h = 0.01
+mu = {mu}
+
+[trigger]
+kind = "exponential"
+sigma = 1.0
+alpha = 0.05
+
+[initial]
+v = [1.0, 0.0]
+eta = "random"
+
+[run]
+steps = {steps}
+seed = {seed}
+"""
+
+
+def stop_all(procs: list) -> None:
+    """End the processes this test started (``subprocess.Popen``), by PID: SIGTERM, then
+    SIGKILL after 10 s; each wait bounded."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
 
 
 def children_of(pid: int) -> list[int]:

@@ -24,7 +24,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from netnskit import A_IP, B_IP
-from swarmkit import ROOT, alive, children_of, example3_problem, random_scenario_toml
+from swarmkit import (
+    ROOT,
+    alive,
+    children_of,
+    example3_problem,
+    generated_scenario_toml,
+    random_scenario_toml,
+    stop_all,
+)
 
 from etswarm.agents.clock import LoopClock, VirtualTimeLoop
 from etswarm.agents.inprocess import run_in_process, run_in_process_async
@@ -39,43 +47,13 @@ from etswarm.scenarios.report import build_report
 CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
-GENERATED = """name = "generated-{N}"
-description = "{N} followers on a generated random digraph (p = {p}, seed {seed})"
-
-[system]
-S = [[0.0, 1.0], [-1.0, 0.0]]
-
-[graph]
-followers = {N}
-generate = "random"
-p = {p}
-leader_links = [1, 2, 3]
-seed = {seed}
-
-[observer]
-h = 0.01
-mu = {mu}
-
-[trigger]
-kind = "exponential"
-sigma = 1.0
-alpha = 0.05
-
-[initial]
-v = [1.0, 0.0]
-eta = "random"
-
-[run]
-steps = {steps}
-seed = {seed}
-"""
-
-
 def _generated_problem(tmp_path: Path, N: int, seed: int, steps: int, p: float, mu: float
                        ) -> Path:
     """A scenario whose graph the scenario file generates (``[graph] generate = "random"``)."""
     path = tmp_path / f"generated-{N}.toml"
-    path.write_text(GENERATED.format(N=N, seed=seed, steps=steps, p=p, mu=mu))
+    path.write_text(generated_scenario_toml(
+        N, graph=f'generate = "random"\np = {p}\nleader_links = [1, 2, 3]', seed=seed,
+        steps=steps, mu=mu))
     return path
 
 
@@ -277,14 +255,7 @@ def test_two_hosts_runner_and_etswarm_host(tmp_path, two_hosts):
         code, report, err = _finish(runner, timeout=120)
         assert host.wait(timeout=30) == 0, (tmp_path / "host.log").read_text()[-2000:]
     finally:
-        for p in (runner, host):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(timeout=10)
+        stop_all([runner, host])
     assert report["agents"] == 21 and report["incidents"] == []
     assert sorted(p.name for p in (tmp_path / "b").glob("host-*.log")) == \
         ["host-11-15.log", "host-16-20.log"]

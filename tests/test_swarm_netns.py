@@ -9,12 +9,11 @@ iproute2; skipped with the reason otherwise. Everything is removed in ``finally`
 
 import json
 import os
-import signal
 import subprocess
 import sys
 
 from netnskit import A_IP, B_IP
-from swarmkit import LIBRARY, ROOT, alive
+from swarmkit import LIBRARY, ROOT, alive, stop_all
 
 CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
 STEPS, TIME_SCALE, PORT = 1200, 8, 7447
@@ -50,12 +49,5 @@ def test_agents_on_two_hosts(tmp_path, two_hosts):
         assert report["total_events"] == 4
         assert (tmp_path / "remote-3.npz").is_file()  # --trace-out written by the agent
     finally:
-        for p in [runner, *remote]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(timeout=10)
+        stop_all([runner, *remote])
         assert not any(alive(p.pid) for p in [runner, *remote])
