@@ -291,7 +291,7 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
                         xycoords=("axes fraction", "data"), xytext=(-3, -3),
                         textcoords="offset points", ha="right", va="top", fontsize=6.5)
         ax.set_yscale("log")
-        ax.set_ylim(0.5, top * 3)
+        ax.set_ylim(0.5, top * 40)
         ax.set_xlim(0, p.steps * p.h)
         ax.set_xlabel(r"event time $t = k_{l+1}h$ (s)")
         ax.set_ylabel(r"inter-event steps $s^i_l$ (steps of $h$)")
@@ -318,6 +318,8 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
     if any(p.s_star is not None for p in panels):
         handles.append(Line2D([], [], color="0.3", lw=0.9, ls=(0, (4, 2)),
                               label="$s^*(h)$ (eq. (34b))"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 6),
-               frameon=False, columnspacing=1.2)
+    # inside the first panel, above the points (the y range leaves a decade free at the top):
+    # a legend outside the panels overlapped the x axis and was clipped at single width
+    axes[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2), fontsize=5.5,
+                   framealpha=0.85, columnspacing=1.0, handletextpad=0.4)
     return fig
