@@ -268,8 +268,9 @@ def steps_table(panels: Sequence[StepsPanel]) -> Table:
 
 def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> Figure:
     r"""Scatter of :math:`s^i_l` at :math:`t = k_{l+1}h` with :math:`s(k,h)` and
-    :math:`s^*(h)` over it, log scale; one legend for all panels, below them."""
+    :math:`s^*(h)` over it, log scale; one legend for all panels, in the first."""
     fig, axes = _grid(len(panels), width)
+    fig.set_figheight(fig.get_figheight() + 0.45)   # the two-line titles and the axis labels
     for ax, p in zip(axes, panels, strict=True):
         total = sum(max(e.size - 1, 0) for e in p.event_steps)
         top = 1.0
