@@ -28,11 +28,17 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks
 
 structure: $(STAMP)
-	$(BIN)/python tests/importgraph.py
+	$(BIN)/python tests/kits/importgraph.py
 
+# mypy reads the layers under their installed names (etswarm.protocol, ...) from a tree of links,
+# so every import between them is followed (an editable install's import hook is not)
+TYPECHECK := build/typecheck
 lint: $(STAMP)
 	$(BIN)/ruff check protocol agents scenarios etswarm tests benchmarks
-	$(BIN)/mypy protocol agents
+	rm -rf $(TYPECHECK) && mkdir -p $(TYPECHECK)/etswarm
+	ln -s $(CURDIR)/etswarm/*.py $(TYPECHECK)/etswarm/
+	for d in protocol agents scenarios; do ln -s $(CURDIR)/$$d $(TYPECHECK)/etswarm/$$d; done
+	cd $(TYPECHECK) && $(CURDIR)/$(BIN)/mypy -p etswarm.protocol -p etswarm.agents
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,7 +1,7 @@
 """``python -m agents SCENARIO --id I ...``: one agent process (see :mod:`etswarm.agents.cli`).
 
 Starts fast: ``protocol``'s names are imported lazily, so an agent that loads ``plan.npz``
-imports numpy and Zenoh only (a TOML scenario still imports ``etswarm.protocol.spec``).
+imports numpy and Zenoh only (a TOML scenario still imports ``etswarm.protocol.spec.scenario``).
 """
 
 import sys

@@ -25,11 +25,7 @@ import signal
 import sys
 from pathlib import Path
 
-from etswarm.protocol.acl import agent_identity, host_identity
-from etswarm.protocol.errors import SpecError
-from etswarm.protocol.idranges import format_ids, parse_agent_ids
-from etswarm.protocol.problem import Problem
-from etswarm.protocol.spec_args import (
+from etswarm.agents.argchecks import (
     argtype,
     check_connect_endpoint,
     check_int,
@@ -37,17 +33,20 @@ from etswarm.protocol.spec_args import (
     check_number,
     check_run_id,
 )
-
-from .clock import real_clock
-from .control import CONTROL_KEY_FILE, ControlKeyError, read_control_key_file
-from .credentials import Credentials
-from .credentials import load as load_credentials
-from .lifecycle import run_until_signal
-from .options import AgentOptions
-from .oshooks import set_parent_death_signal, set_realtime_priority
-from .packed import run_agents_over
-from .process import run_agent_over
-from .zenoh_config import LOOPBACK_ANY_PORT, make_config
+from etswarm.agents.runtime.clock import real_clock
+from etswarm.agents.runtime.control import CONTROL_KEY_FILE, ControlKeyError, read_control_key_file
+from etswarm.agents.runtime.lifecycle import run_until_signal
+from etswarm.agents.runtime.options import AgentOptions
+from etswarm.agents.runtime.oshooks import set_parent_death_signal, set_realtime_priority
+from etswarm.agents.runtime.packed import run_agents_over
+from etswarm.agents.runtime.process import run_agent_over
+from etswarm.agents.transport.credentials import Credentials
+from etswarm.agents.transport.credentials import load as load_credentials
+from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT, make_config
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.acl import agent_identity, host_identity
+from etswarm.protocol.wire.idranges import format_ids, parse_agent_ids
 
 __all__ = ["add_arguments", "options_from_args", "load_any_plan", "run_agent", "agent_main",
            "check_agent_id", "check_agent_ids", "main"]
@@ -166,7 +165,8 @@ def _die_now() -> None:
 
 
 def load_any_plan(path: str | Path) -> Problem:
-    """A ``plan.npz`` (fast: numpy only) or a scenario TOML (via :mod:`etswarm.protocol.spec`)."""
+    """A ``plan.npz`` (fast: numpy only) or a scenario TOML (via
+    :mod:`etswarm.protocol.spec.scenario`)."""
     p = Path(path)
     if p.suffix == ".npz":
         import zipfile
@@ -179,7 +179,7 @@ def load_any_plan(path: str | Path) -> Problem:
         except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             raise SpecError(f"is not a readable etswarm plan ({exc}); give RUN/plan.npz of a "
                             "run directory, or the scenario's TOML", source=str(path)) from None
-    from etswarm.protocol.spec import load_scenario
+    from etswarm.protocol.spec.scenario import load_scenario
 
     sc = load_scenario(p)
     try:
@@ -215,7 +215,7 @@ def agent_credentials(problem: Problem, opts: AgentOptions) -> Credentials | Non
 
 async def run_agent(problem: Problem, opts: AgentOptions) -> int:
     """Run one agent over a Zenoh session built from ``opts``; the session is always closed."""
-    from .zenoh_transport import ZenohTransport
+    from etswarm.agents.transport.zenoh_session import ZenohTransport
 
     cred = agent_credentials(problem, opts)
     # a usrpwd run is a star (only its runner holds the passwords): its agents are clients

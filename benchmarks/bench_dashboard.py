@@ -26,10 +26,10 @@ ROOT = Path(__file__).resolve().parent.parent
 def _frame_rows() -> list[dict[str, Any]]:
     from rich.console import Console
 
-    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT / "tests" / "kits"))
     from test_dashboard import _synthetic
 
-    from etswarm.scenarios.dashboard import render
+    from etswarm.scenarios.dashboard.render import render
 
     rows = []
     for N in (4, 200, 1000):
@@ -75,11 +75,11 @@ def _swarm(dashboard: bool, steps: int) -> tuple[float, float, float]:
     """(runner CPU s, dashboard process CPU s, deadline misses %) of one real run."""
     import os
 
-    from etswarm.agents.runner import RunConfig
-    from etswarm.agents.swarm import run_swarm
+    from etswarm.agents.runner.runner import RunConfig
+    from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
-    from etswarm.protocol.spec import load_scenario
-    from etswarm.scenarios.cmd_run import spawn_dashboard
+    from etswarm.protocol.spec.scenario import load_scenario
+    from etswarm.scenarios.commands.run import spawn_dashboard
 
     sc = load_scenario(ROOT / "scenarios" / "library" / "paper-example-3.toml")
     problem = Problem.from_scenario(sc, steps=steps)

@@ -23,11 +23,11 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-CLI = "import sys; from etswarm.scenarios.cli import main; sys.exit(main(sys.argv[1:]))"
+CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def _micro() -> list[dict[str, Any]]:
-    from etswarm.agents.trace import TraceRecorder, npz_bytes
+    from etswarm.agents.records.trace import TraceRecorder, npz_bytes
     from etswarm.protocol.faults import FaultPlan, LinkFault
 
     plan = FaultPlan(links=(LinkFault(drop=0.2, delay=(0, 2)),), seed=1)
@@ -69,7 +69,7 @@ def _run(out: Path, *extra: str) -> subprocess.Popen[str]:
 
 
 def _pid_of(out: Path, i: int, timeout: float = 60.0) -> int:
-    from etswarm.agents.journal import read_journal
+    from etswarm.agents.records.journal import read_journal
 
     path = out / "agents" / f"agent-{i}.npz.journal"
     deadline = time.monotonic() + timeout

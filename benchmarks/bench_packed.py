@@ -1,7 +1,7 @@
 """Packed agent hosts at swarm scale (issue 9): hundreds of followers on two cores.
 
 Rows (``run()``), every swarm in this one run, real Zenoh on loopback, random digraphs of
-``tests/swarmkit.py`` (Example 3's parameters, h = 1 ms in the file, paced by the time scale to
+``tests/kits/swarmkit.py`` (Example 3's parameters, h = 1 ms in the file, paced by the time scale to
 the period named: about 1 % of the steps are events). The library's ``random-200`` and
 ``random-1000`` fire at 30-35 % of their steps (h = 10 and 50 ms: a step is long against the
 trigger's time scale); the receptions per second they need in real time are rows of their
@@ -89,16 +89,16 @@ def _swarm(N: int | str, period_ms: float, steps: int, per_process: int | str, s
            lead: float = 0.5) -> tuple[Any, int]:
     """One real run (a library scenario by name, or a random digraph of N followers); the run
     and the peak resident memory of the process tree."""
-    from etswarm.agents.runner import RunConfig
-    from etswarm.agents.swarm import run_swarm
+    from etswarm.agents.runner.runner import RunConfig
+    from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
-    from etswarm.protocol.spec import parse_scenario
+    from etswarm.protocol.spec.scenario import parse_scenario
 
     if isinstance(N, str):
         from etswarm.scenarios.library import open_problem
         problem = open_problem(N, steps=steps)[1]
     else:
-        sys.path.insert(0, str(ROOT / "tests"))
+        sys.path.insert(0, str(ROOT / "tests" / "kits"))
         from swarmkit import random_scenario_toml
         problem = Problem.from_scenario(parse_scenario(random_scenario_toml(N, seed=seed,
                                                                             steps=steps)))
@@ -129,7 +129,7 @@ def _library_load(name: str) -> dict[str, Any]:
 def _figures(run: Any) -> dict[str, float]:
     """Misses, t0 burst, CPU per follower-step and start-up CPU of one run."""
     from etswarm.protocol.sim.simulator import simulate
-    from etswarm.scenarios.report import reference_check, replay_check
+    from etswarm.scenarios.report.build import reference_check, replay_check
 
     late = rx = late0 = 0
     lat0: list[np.ndarray] = []

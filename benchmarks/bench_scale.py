@@ -30,10 +30,10 @@ RANDOM = 'generate = "random"\np = 0.0012\nleader_links = 20'
 DENSE_VS_STRUCTURED = """
 import sys, time
 from etswarm.protocol import problem as pm
-from etswarm.protocol.spec import load_scenario
+from etswarm.protocol.spec.scenario import load_scenario
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bounds import theorem3_bound
-from etswarm.scenarios.analysis import theorem1_gains
+from etswarm.scenarios.results.analysis import theorem1_gains
 pm.STRUCTURED_MIN_N = 10**9 if sys.argv[2] == "dense" else 1
 sc = load_scenario(sys.argv[1])
 p = Problem.from_scenario(sc)
@@ -85,7 +85,7 @@ def _library_file(name: str, followers: int, d: Path) -> Path:
 
 
 def run() -> list[dict]:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "kits"))
     from swarmkit import generated_scenario_toml
 
     rows: list[dict] = []

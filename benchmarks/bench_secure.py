@@ -47,12 +47,12 @@ MODES: dict[str, dict[str, Any]] = {
 
 
 def _one(mode: str, time_scale: float) -> dict[str, float]:
-    from etswarm.agents.runner import RunConfig
-    from etswarm.agents.swarm import run_swarm
+    from etswarm.agents.runner.runner import RunConfig
+    from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
     from etswarm.protocol.sim.simulator import simulate
-    from etswarm.protocol.spec import load_scenario
-    from etswarm.scenarios.report import reference_check
+    from etswarm.protocol.spec.scenario import load_scenario
+    from etswarm.scenarios.report.build import reference_check
 
     sc = load_scenario(ROOT / "scenarios" / "library" / "paper-example-3.toml")
     with tempfile.TemporaryDirectory() as d:
@@ -74,9 +74,9 @@ PAIRS = {"plain": (("agent-2", "peer"), ("agent-1", "peer")),
 
 
 def _transport(kind: str, side: int, endpoint: str, secure_dir: str) -> Any:
-    from etswarm.agents.credentials import load
-    from etswarm.agents.zenoh_config import make_config
-    from etswarm.agents.zenoh_transport import ZenohTransport
+    from etswarm.agents.transport.credentials import load
+    from etswarm.agents.transport.zenoh_config import make_config
+    from etswarm.agents.transport.zenoh_session import ZenohTransport
 
     who, mode = PAIRS[kind][side]
     cred = load(Path(secure_dir) / kind, who) if kind != "plain" else None
@@ -87,8 +87,8 @@ def _transport(kind: str, side: int, endpoint: str, secure_dir: str) -> Any:
 
 
 def _recv(kind: str, endpoint: str, secure_dir: str) -> None:
-    from etswarm.agents.agent import Inbox
-    from etswarm.protocol.keys import key
+    from etswarm.agents.runtime.agent import Inbox
+    from etswarm.protocol.wire.keys import key
 
     inbox = Inbox()
     t = _transport(kind, 0, endpoint, secure_dir)
@@ -107,9 +107,9 @@ def _recv(kind: str, endpoint: str, secure_dir: str) -> None:
 
 
 def _send(kind: str, endpoint: str, secure_dir: str) -> None:
-    from etswarm.agents.bridge import LoopBridge
-    from etswarm.protocol.keys import key
-    from etswarm.protocol.messages import encode_send_time
+    from etswarm.agents.runtime.bridge import LoopBridge
+    from etswarm.protocol.wire.keys import key
+    from etswarm.protocol.wire.messages import encode_send_time
 
     t = _transport(kind, 1, endpoint, secure_dir)
 
@@ -130,8 +130,8 @@ def _send(kind: str, endpoint: str, secure_dir: str) -> None:
 
 
 def _latency(kind: str, secure_dir: str) -> np.ndarray:
-    from etswarm.agents.swarm import free_tcp_port
-    from etswarm.agents.zenoh_config import secure_endpoint
+    from etswarm.agents.runner.swarm import free_tcp_port
+    from etswarm.agents.transport.zenoh_config import secure_endpoint
 
     ep = secure_endpoint(f"tcp/127.0.0.1:{free_tcp_port()}", kind)
     me = [sys.executable, "-m", "benchmarks.bench_secure"]
@@ -154,7 +154,7 @@ def _latency(kind: str, secure_dir: str) -> np.ndarray:
 
 
 def _message_rows() -> list[dict[str, Any]]:
-    from etswarm.agents.credentials import generate
+    from etswarm.agents.transport.credentials import generate
 
     with tempfile.TemporaryDirectory() as d:
         for kind in ("mtls", "usrpwd"):
@@ -176,7 +176,7 @@ def _message_rows() -> list[dict[str, Any]]:
 
 
 def _credential_rows() -> list[dict[str, Any]]:
-    from etswarm.agents.credentials import generate
+    from etswarm.agents.transport.credentials import generate
 
     rows = []
     for kind in ("mtls", "usrpwd"):

@@ -1,11 +1,11 @@
 """CPU per follower-step, in process: the agents' own step code without the network.
 
-K :class:`~etswarm.agents.agent.FollowerAgent` s (each with its observer, trace recorder and
+K :class:`~etswarm.agents.runtime.agent.FollowerAgent` s (each with its observer, trace recorder and
 inbound filter) are stepped in lockstep on a minimal virtual clock through the step functions a
-packed host's :class:`~etswarm.agents.steps.StepLoop` calls (``at_tick``, ``at_deadline``; an
-older tree's ``run()`` coroutines are resumed once per tick), so what is timed is exactly a
+packed host's :class:`~etswarm.agents.runtime.steps.StepLoop` calls (``at_tick``, ``at_deadline``;
+an older tree's ``run()`` coroutines are resumed once per tick), so what is timed is exactly a
 follower's step —
-inbox drain, :class:`~etswarm.protocol.inbound.InboundFilter`, observer decide / receive /
+inbox drain, :class:`~etswarm.protocol.wire.inbound.InboundFilter`, observer decide / receive /
 update, trigger check, broadcast encode, trace recording — and none of an event loop's or a
 timer's wake-up (in a packed host one timer wakes K agents; that cost is measured apart, per
 wake, on a real ``timerfd``). Publications go straight into the listeners' inboxes (what the
@@ -73,9 +73,9 @@ class LockstepClock:
 
 def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
     """Step every follower of ``problem`` for ``steps`` steps; (CPU s, follower-steps, events)."""
-    from etswarm.agents.agent import FollowerAgent
-    from etswarm.agents.trace import TraceRecorder
-    from etswarm.protocol.messages import VectorMessage, encode_send_time
+    from etswarm.agents.records.trace import TraceRecorder
+    from etswarm.agents.runtime.agent import FollowerAgent
+    from etswarm.protocol.wire.messages import VectorMessage, encode_send_time
 
     period = 1_000_000
     clock = LockstepClock()
@@ -100,7 +100,7 @@ def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
         samples.append((VectorMessage.from_broadcast(gen.sample()).encode(),
                         encode_send_time(1)))
         gen.advance()
-    from etswarm.agents.clock import StepSchedule
+    from etswarm.agents.runtime.clock import StepSchedule
 
     sched = StepSchedule(period, period, 1.0)
     followers = list(agents.values())
@@ -182,7 +182,7 @@ def batch_cpu(problem: Any, steps: int) -> tuple[float, float] | None:
 
 def wake_cpu(ticks: int = 2000, period_ns: int = 200_000) -> float:
     """µs of CPU per wake-up of an asyncio loop on the agents' clock (``real_clock``)."""
-    from etswarm.agents.clock import real_clock
+    from etswarm.agents.runtime.clock import real_clock
 
     async def main() -> float:
         clock = real_clock()
@@ -199,8 +199,8 @@ def wake_cpu(ticks: int = 2000, period_ns: int = 200_000) -> float:
 
 
 def telemetry_cpu(problem: Any, count: int = 2000) -> float:
-    from etswarm.agents.agent import FollowerAgent
-    from etswarm.agents.trace import TraceRecorder
+    from etswarm.agents.records.trace import TraceRecorder
+    from etswarm.agents.runtime.agent import FollowerAgent
 
     a = FollowerAgent(problem.follower(1), max_sender=problem.N, publish=lambda p, t: None,
                       clock=LockstepClock(), trace=TraceRecorder(1, steps=10, n=problem.n))
@@ -217,8 +217,8 @@ def telemetry_cpu(problem: Any, count: int = 2000) -> float:
 _STARTUP = """
 import resource, sys
 from etswarm.agents.cli import load_any_plan
-import etswarm.agents.process, etswarm.agents.zenoh_transport
-from etswarm.agents.zenoh_config import make_config
+import etswarm.agents.runtime.process, etswarm.agents.transport.zenoh_session
+from etswarm.agents.transport.zenoh_config import make_config
 import zenoh
 p = load_any_plan({plan!r})
 p.follower(1)
@@ -234,7 +234,7 @@ def startup_cpu(tree: Path) -> tuple[float, int]:
     import tempfile
 
     from etswarm.protocol.problem import Problem
-    from etswarm.protocol.spec import load_scenario
+    from etswarm.protocol.spec.scenario import load_scenario
 
     with tempfile.TemporaryDirectory() as d:
         plan = Path(d) / "plan.npz"
@@ -265,9 +265,9 @@ def use_tree(tree: Path) -> None:
 
 def run(tree: Path = ROOT) -> list[dict[str, Any]]:
     from etswarm.protocol.problem import Problem
-    from etswarm.protocol.spec import load_scenario, parse_scenario
+    from etswarm.protocol.spec.scenario import load_scenario, parse_scenario
 
-    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT / "tests" / "kits"))
     from swarmkit import random_scenario_toml
 
     ex3 = Problem.from_scenario(load_scenario(ROOT / "scenarios" / "library" /
@@ -310,7 +310,7 @@ if __name__ == "__main__":
     if args[:1] == ["--tree"]:
         where = Path(args[1]).resolve()
         use_tree(where)
-    import etswarm.agents.agent as _agent
+    import etswarm.agents.runtime.agent as _agent
 
     print(f"# etswarm from {Path(_agent.__file__).parent.parent}")
     for r in run(where):

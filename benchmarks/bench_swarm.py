@@ -12,7 +12,7 @@ Rows (``run()``), each measured in this one run so ratios compare like with like
 * with each run, the CPU time per step of its agent processes (``cpu_s - cpu_start_s`` of each
   trace's meta: the whole process, Zenoh's threads included), followers' mean and leader.
 
-The latency rows run the agents' own :class:`~etswarm.agents.zenoh_transport.ZenohTransport`
+The latency rows run the agents' own :class:`~etswarm.agents.transport.zenoh_session.ZenohTransport`
 (its publisher and subscriber), not a copy of their settings.
 
 ``python -m benchmarks.bench_swarm zrecv|zsend|urecv|usend ...`` are the helper processes.
@@ -38,8 +38,8 @@ PERIOD_NS = 1_000_000
 
 # -- helper processes --------------------------------------------------------------------------
 async def _paced_send(send: Any, count: int) -> None:
-    from etswarm.agents.clock import real_clock
-    from etswarm.protocol.messages import Kind, VectorMessage
+    from etswarm.agents.runtime.clock import real_clock
+    from etswarm.protocol.wire.messages import Kind, VectorMessage
 
     clock = real_clock(steady=False)
     t0 = clock.now_ns() + 200_000_000
@@ -55,9 +55,9 @@ async def _paced_send(send: Any, count: int) -> None:
 def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = False) -> None:
     import threading
 
-    from etswarm.agents.agent import Inbox
-    from etswarm.agents.zenoh_config import make_config
-    from etswarm.agents.zenoh_transport import ZenohTransport
+    from etswarm.agents.runtime.agent import Inbox
+    from etswarm.agents.transport.zenoh_config import make_config
+    from etswarm.agents.transport.zenoh_session import ZenohTransport
 
     inbox = Inbox()
     done = threading.Event()
@@ -84,9 +84,9 @@ def _zenoh_recv(endpoint: str, count: int, timeout: float, lowlatency: bool = Fa
 
 
 def _zenoh_send(endpoint: str, count: int, lowlatency: bool = False) -> None:
-    from etswarm.agents.zenoh_config import make_config
-    from etswarm.agents.zenoh_transport import ZenohTransport
-    from etswarm.protocol.messages import encode_send_time
+    from etswarm.agents.transport.zenoh_config import make_config
+    from etswarm.agents.transport.zenoh_session import ZenohTransport
+    from etswarm.protocol.wire.messages import encode_send_time
 
     t = ZenohTransport.open(make_config(listen=["tcp/127.0.0.1:0"], connect=[endpoint],
                                         lowlatency=lowlatency))
@@ -169,7 +169,7 @@ def _pair(recv_args: list[str], send_args: list[str], timeout: float = 60.0) -> 
 
 
 def latency_rows() -> list[dict[str, Any]]:
-    from etswarm.agents.swarm import free_tcp_port
+    from etswarm.agents.runner.swarm import free_tcp_port
 
     port = free_tcp_port()
     z = _pair(["zrecv", f"tcp/127.0.0.1:{port}", str(MESSAGES)],
@@ -226,12 +226,12 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None,
                            lowlatency: bool = False) -> list[dict[str, Any]]:
     import os
 
-    from etswarm.agents.runner import RunConfig
-    from etswarm.agents.swarm import run_swarm
+    from etswarm.agents.runner.runner import RunConfig
+    from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
     from etswarm.protocol.sim.simulator import simulate
-    from etswarm.protocol.spec import load_scenario
-    from etswarm.scenarios.report import reference_check
+    from etswarm.protocol.spec.scenario import load_scenario
+    from etswarm.scenarios.report.build import reference_check
 
     if rt_priority and os.geteuid() != 0:
         return []
@@ -264,13 +264,13 @@ def example3_realtime_rows(steps: int = 8000, rt_priority: int | None = None,
 
 
 def fifty_rows(steps: int = 500) -> list[dict[str, Any]]:
-    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT / "tests" / "kits"))
     from swarmkit import random_scenario_toml
 
-    from etswarm.agents.runner import RunConfig
-    from etswarm.agents.swarm import run_swarm
+    from etswarm.agents.runner.runner import RunConfig
+    from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
-    from etswarm.protocol.spec import parse_scenario
+    from etswarm.protocol.spec.scenario import parse_scenario
 
     sc = parse_scenario(random_scenario_toml(50, seed=11, steps=steps))
     with tempfile.TemporaryDirectory() as d:

@@ -1,7 +1,7 @@
 """What the inbound filter costs per received message, side by side with decoding alone.
 
-A follower's receive path used to be :func:`~etswarm.protocol.messages.decode` of each payload
-(with n and N); now it is :meth:`~etswarm.protocol.inbound.InboundFilter.data` (the same
+A follower's receive path used to be :func:`~etswarm.protocol.wire.messages.decode` of each payload
+(with n and N); now it is :meth:`~etswarm.protocol.wire.inbound.InboundFilter.data` (the same
 decode, with the magnitude check, then attachment, sender/key, step and order checks). Both
 are timed here interleaved, on the same valid Example 3 event broadcasts (n = 2, 39 bytes), in
 rounds (the median of the rounds is reported), plus a refused message (bad magic: the cheapest
@@ -15,9 +15,9 @@ import statistics
 import time
 from typing import Any
 
-from etswarm.protocol.control import control_tag
-from etswarm.protocol.inbound import InboundFilter
-from etswarm.protocol.messages import (
+from etswarm.protocol.wire.control import control_tag
+from etswarm.protocol.wire.inbound import InboundFilter
+from etswarm.protocol.wire.messages import (
     Kind,
     StopMessage,
     VectorMessage,

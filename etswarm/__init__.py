@@ -40,10 +40,10 @@ _EXPORTS = {
     "Analysis": "etswarm.scenarios.api",
     "RunRecord": "etswarm.scenarios.api",
     "Problem": "etswarm.protocol.problem",
-    "Scenario": "etswarm.protocol.spec",
+    "Scenario": "etswarm.protocol.spec.scenario",
     "SimulationResult": "etswarm.protocol.sim.result",
     "SpecError": "etswarm.protocol.errors",
-    "SwarmRun": "etswarm.agents.runner",
+    "SwarmRun": "etswarm.agents.runner.runner",
 }
 
 __all__ = sorted(_EXPORTS)

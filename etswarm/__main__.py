@@ -1,5 +1,5 @@
 """``python -m etswarm`` is the ``etswarm`` command."""
 
-from etswarm.scenarios.cli import entry
+from etswarm.scenarios.commands.cli import entry
 
 entry()

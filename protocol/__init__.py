@@ -3,15 +3,16 @@
 The system spec, graph to H, discretisation, the per-agent observer and trigger state machine,
 triggering functions, the theory (sampling feasibility, gains, inter-event bounds), the exact
 reference simulator, and the wire messages and key expressions. No sockets, no processes, no
-printing, no asyncio, no Zenoh (``tests/test_cli.py`` checks).
+printing, no asyncio, no Zenoh (``tests/scenarios/test_cli.py`` checks).
 
 Names are imported lazily (PEP 562): an agent process that needs only
-``etswarm.protocol.observer`` and ``etswarm.protocol.messages`` does not pay for scipy and pydantic.
+``etswarm.protocol.observer`` and ``etswarm.protocol.wire.messages`` does not pay for scipy and
+pydantic.
 """
 
 from __future__ import annotations
 
-from .lazy import lazy_exports
+from etswarm.protocol.lazy import lazy_exports
 
 #: public name -> submodule that defines it
 _EXPORTS: dict[str, str] = {
@@ -29,7 +30,7 @@ _EXPORTS: dict[str, str] = {
     "PeriodSweep": "theory.sweep",
     "SamplingReport": "theory.sampling",
     "ScalingResult": "theory.scaling",
-    "Scenario": "spec",
+    "Scenario": "spec.scenario",
     "SimulationResult": "sim.result",
     "SpecError": "errors",
     "Spectra": "spectra",
@@ -43,10 +44,10 @@ _EXPORTS: dict[str, str] = {
     "feasible_mask": "theory.sampling",
     "fisher_fuller_scaling": "theory.scaling",
     "gain_interval": "theory.sampling",
-    "load_scenario": "spec",
+    "load_scenario": "spec.scenario",
     "optimal_gain": "theory.gains",
     "pair_geometry": "theory.sampling",
-    "parse_scenario": "spec",
+    "parse_scenario": "spec.scenario",
     "phi1": "discretize",
     "property1_bound": "theory.gains",
     "rho_at": "theory.gains",

@@ -24,7 +24,7 @@ import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
-from .errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 __all__ = ["Limits", "Cost", "BudgetError", "refuse_unless_fits", "fmt_bytes", "fmt_seconds",
            "dense_theory", "beta_scan", "spectra", "similarity_bound", "structured_theory",

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from .errors import SpecError
-from .validate import as_matrix
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.validate import as_matrix
 
 __all__ = ["zoh", "phi1"]
 

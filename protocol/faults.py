@@ -23,7 +23,7 @@ import json
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from .errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 __all__ = ["LinkFault", "AgentKill", "FaultPlan", "DROPPED"]
 

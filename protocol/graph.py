@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import AssumptionError, SpecError
-from .validate import as_matrix
+from etswarm.protocol.errors import AssumptionError, SpecError
+from etswarm.protocol.validate import as_matrix
 
 __all__ = ["Topology", "topology_from_edges", "topology_from_H", "unreachable_followers"]
 

@@ -33,8 +33,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import SpecError
-from .graph import Topology, unreachable_followers
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.graph import Topology, unreachable_followers
 
 __all__ = ["GENERATORS", "MAX_ATTEMPTS", "MAX_EDGES", "generate_topology", "leader_ids"]
 

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .triggers import Trigger
+from etswarm.protocol.triggers import Trigger
 
 __all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator", "QuietRun", "THRESHOLD_CHUNK"]
 

@@ -36,15 +36,20 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import SpecError
-from .faults import FaultPlan
-from .graph import Topology
-from .observer import FollowerObserver, LeaderGenerator
-from .triggers import TRIGGER_KINDS, ExponentialEnvelope, Trigger, exponential_envelope
-from .validate import as_matrix, as_vector
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.faults import FaultPlan
+from etswarm.protocol.graph import Topology
+from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
+from etswarm.protocol.triggers import (
+    TRIGGER_KINDS,
+    ExponentialEnvelope,
+    Trigger,
+    exponential_envelope,
+)
+from etswarm.protocol.validate import as_matrix, as_vector
 
 if TYPE_CHECKING:
-    from .spectra import Spectra
+    from etswarm.protocol.spectra import Spectra
 
 __all__ = ["Problem", "PLAN_FORMAT", "STRUCTURED_MIN_N"]
 
@@ -100,7 +105,9 @@ class Problem:
         run's keepalive and injected faults (``docs/faults.md``). Raises :class:`SpecError`
         naming the argument.
         """
-        from .discretize import zoh  # scipy: only where a problem is built, not loaded
+        from etswarm.protocol.discretize import (
+            zoh,  # scipy: only where a problem is built, not loaded
+        )
 
         E, Phi = zoh(S, h)
         S = as_matrix(S, name="S", square=True)
@@ -147,7 +154,7 @@ class Problem:
     @classmethod
     def from_scenario(cls, scenario: Any, *, h: float | None = None, mu: float | None = None,
                       steps: int | None = None) -> Problem:
-        """The problem of a validated :class:`~etswarm.protocol.spec.Scenario`, with the
+        """The problem of a validated :class:`~etswarm.protocol.spec.scenario.Scenario`, with the
         overrides applied (and validated, errors naming the field) where given."""
         if h is not None or mu is not None or steps is not None:
             scenario = scenario.with_overrides(h=h, mu=mu, steps=steps)
@@ -252,7 +259,7 @@ class Problem:
         """Eigenvalues of :math:`S` and :math:`H_d` for Theorem 1 / Corollary 3 (from the
         sparse :math:`H_d` when ``structured``: the same numbers, at the cost of the largest
         strongly connected block)."""
-        from .spectra import Spectra
+        from etswarm.protocol.spectra import Spectra
 
         if self.structured:
             return Spectra.of(self.S, self.Hd_sparse, keep_vectors=True)

@@ -39,7 +39,7 @@ from scipy.linalg import eig
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 __all__ = ["robust_eigenvalues", "Spectra", "EIG_SAFETY", "MAX_MERGE", "LARGE_BLOCK"]
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 __all__ = ["TRIGGER_KINDS", "Trigger", "ExponentialEnvelope", "exponential_envelope"]
 

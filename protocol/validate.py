@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import DimensionError, SpecError
+from etswarm.protocol.errors import DimensionError, SpecError
 
 __all__ = ["as_matrix", "as_vector"]
 

@@ -11,7 +11,7 @@
 
 Every function returns typed results — :class:`~etswarm.protocol.problem.Problem`,
 :class:`Analysis`, :class:`~etswarm.protocol.sim.result.SimulationResult`,
-:class:`~etswarm.agents.runner.SwarmRun`, :class:`RunRecord` — with numpy arrays inside; the
+:class:`~etswarm.agents.runner.runner.SwarmRun`, :class:`RunRecord` — with numpy arrays inside; the
 ``--json`` dicts of the command line are one method away (``Analysis.to_dict``).
 """
 
@@ -22,18 +22,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from etswarm.agents.records import RunDirectory
-from etswarm.agents.runner import RunConfig, SwarmRun
+from etswarm.agents.records.rundir import RunDirectory
+from etswarm.agents.runner.runner import RunConfig, SwarmRun
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.sim.simulator import simulate as _simulate
 from etswarm.protocol.theory.bound_check import BoundCheck, check_inter_event_steps
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 from etswarm.protocol.theory.sampling import SamplingReport, analyze_sampling
-
-from . import analysis
-from .library import API_NAMES, open_problem
-from .verdict import RefusalError, refuse_or_force
+from etswarm.scenarios.library import API_NAMES, open_problem
+from etswarm.scenarios.results import analysis
+from etswarm.scenarios.results.verdict import RefusalError, refuse_or_force
 
 __all__ = ["load", "analyze", "sweep", "simulate", "check_bound", "run", "open_run",
            "Analysis", "RunRecord", "RefusalError"]
@@ -124,7 +123,7 @@ def run(problem: Problem, *, out: str | Path, in_process: bool = False, force: b
         **config: Any) -> SwarmRun:
     """Run ``problem`` as a swarm: real processes over Zenoh, or (``in_process=True``) the same
     runtime in this process over the in-memory network in virtual time. ``config`` takes the
-    fields of :class:`~etswarm.agents.runner.RunConfig` (``time_scale``, ``window``...).
+    fields of :class:`~etswarm.agents.runner.runner.RunConfig` (``time_scale``, ``window``...).
     Like :func:`simulate`, a pathological ``h`` or an infeasible ``mu`` raises
     :class:`RefusalError` unless ``force=True``."""
     refuse_or_force(problem, force=force, action="run", source=problem.name,
@@ -132,10 +131,10 @@ def run(problem: Problem, *, out: str | Path, in_process: bool = False, force: b
                     overridden={"observer.h": True, "observer.mu": True})
     cfg = RunConfig(out=Path(out), **config)
     if in_process:
-        from etswarm.agents.inprocess import run_in_process
+        from etswarm.agents.runner.inprocess import run_in_process
 
         return run_in_process(problem, cfg, out=out)
-    from etswarm.agents.swarm import run_swarm
+    from etswarm.agents.runner.swarm import run_swarm
 
     return run_swarm(problem, cfg)
 

@@ -2,6 +2,11 @@
 processes), set before numpy is first imported so that it also holds for child processes."""
 
 import os
+import sys
+from pathlib import Path
+
+# the shared test kits (swarmkit, wirekit, importgraph, ...) are imported by their bare names
+sys.path.insert(0, str(Path(__file__).resolve().parent / "kits"))
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -13,5 +18,5 @@ from hypothesis import settings  # noqa: E402
 settings.register_profile("etswarm", derandomize=True, deadline=None)
 settings.load_profile("etswarm")
 
-# two network namespaces for the two-host tests (tests/netnskit.py; skipped unless root)
+# two network namespaces for the two-host tests (tests/kits/netnskit.py; skipped unless root)
 from netnskit import two_hosts  # noqa: E402, F401

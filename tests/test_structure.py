@@ -1,5 +1,6 @@
-"""The structure holds: layers, no import circle, no private names across modules, small
-modules, one installed top-level name, and the small public API (the graph: importgraph.py)."""
+"""The structure holds: layers, no import circle (type-checking imports counted), no private names
+across modules, no folder of more than 15 modules, one installed top-level name, and the small
+public API (the graph: importgraph.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from importgraph import MAX_LINES, MODULES, ROOT, circles, edges, imports, layer
+from importgraph import (
+    MAX_MODULES_PER_FOLDER,
+    MODULES,
+    circles,
+    edges,
+    folders,
+    imports,
+    layer,
+)
 
 
 def test_no_upward_import_and_no_bare_package_names() -> None:
@@ -35,10 +44,9 @@ def test_no_private_name_taken_from_another_module() -> None:
     assert bad == []
 
 
-def test_modules_are_small() -> None:
-    sizes = {str(f.relative_to(ROOT)): len(f.read_text().splitlines())
-             for f in MODULES.values()}
-    assert {f: n for f, n in sizes.items() if n > MAX_LINES} == {}
+def test_no_folder_is_one_big_room() -> None:
+    # a folder of more than MAX_MODULES_PER_FOLDER modules wants wings (fold by topic)
+    assert {f: n for f, n in folders().items() if n > MAX_MODULES_PER_FOLDER} == {}
 
 
 def _python(code: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -63,8 +71,8 @@ def test_importing_an_agent_does_not_import_the_face(tmp_path: Path) -> None:
     assert r.stdout.strip() == "[]"
 
 
-@pytest.mark.parametrize("module", ["etswarm.scenarios.api", "etswarm.protocol.spec",
-                                    "etswarm.protocol.keys"])
+@pytest.mark.parametrize("module", ["etswarm.scenarios.api", "etswarm.protocol.spec.scenario",
+                                    "etswarm.protocol.wire.keys"])
 def test_documented_examples_run(module: str) -> None:
     import importlib
 

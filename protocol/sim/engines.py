@@ -19,9 +19,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..problem import Problem
-from ..triggers import Trigger
-from .result import NonFiniteStateError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.result import NonFiniteStateError
+from etswarm.protocol.triggers import Trigger
 
 __all__ = ["Thresholds", "Recorder", "run_pattern", "run_quiet"]
 

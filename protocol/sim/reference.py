@@ -28,10 +28,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..faults import DROPPED
-from ..observer import Broadcast
-from ..problem import Problem
-from .result import NonFiniteStateError, SimulationResult
+from etswarm.protocol.faults import DROPPED
+from etswarm.protocol.observer import Broadcast
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 
 __all__ = ["simulate_agents", "Deliveries"]
 

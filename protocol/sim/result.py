@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import SpecError
+from etswarm.protocol.errors import SpecError
 
 __all__ = ["SimulationResult", "NonFiniteStateError"]
 

@@ -58,10 +58,10 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import SpecError
-from ..problem import Problem
-from .engines import Recorder, Thresholds, run_pattern, run_quiet
-from .result import NonFiniteStateError, SimulationResult
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.engines import Recorder, Thresholds, run_pattern, run_quiet
+from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 
 __all__ = ["SimulationResult", "NonFiniteStateError", "simulate", "Method"]
 
@@ -121,7 +121,7 @@ def simulate(problem: Problem, *, record_errors: bool = True, method: Method = "
         raise SpecError(f"unknown method {method!r}; expected 'auto', 'pattern' or 'quiet'",
                         field="method")
     if p.faults:
-        from .reference import simulate_agents
+        from etswarm.protocol.sim.reference import simulate_agents
 
         return simulate_agents(p)
     if p.keepalive and method == "pattern":

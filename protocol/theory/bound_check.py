@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DimensionError, SpecError
-from .bounds import InterEventBound
+from etswarm.protocol.errors import DimensionError, SpecError
+from etswarm.protocol.theory.bounds import InterEventBound
 
 __all__ = ["BoundCheck", "check_inter_event_steps"]
 

@@ -10,8 +10,8 @@ import dataclasses
 import math
 from typing import Any
 
-from .bounds import InterEventBound
-from .transient import TransientConstant
+from etswarm.protocol.theory.bounds import InterEventBound
+from etswarm.protocol.theory.transient import TransientConstant
 
 __all__ = ["bound_to_dict", "bound_from_dict"]
 

@@ -47,14 +47,14 @@ from typing import Any
 
 import numpy as np
 
-from ..discretize import zoh
-from ..errors import SpecError
-from ..problem import Problem
-from ..triggers import ExponentialEnvelope
-from ..validate import as_matrix
-from .logmath import log_expm1_over
-from .structured import structured_constants
-from .transient import TransientConstant, transient_constant
+from etswarm.protocol.discretize import zoh
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.theory.logmath import log_expm1_over
+from etswarm.protocol.theory.structured import structured_constants
+from etswarm.protocol.theory.transient import TransientConstant, transient_constant
+from etswarm.protocol.triggers import ExponentialEnvelope
+from etswarm.protocol.validate import as_matrix
 
 __all__ = ["InterEventBound", "theorem3_bound", "beta_certified"]
 

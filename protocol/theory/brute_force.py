@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from ..discretize import zoh
+from etswarm.protocol.discretize import zoh
 
 __all__ = ["build_F", "spectral_radius", "brute_force_gain_interval", "brute_force_optimal_gain"]
 

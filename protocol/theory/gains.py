@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sampling import PairGeometry
+from etswarm.protocol.theory.sampling import PairGeometry
 
 __all__ = ["OptimalGain", "optimal_gain", "rho_at", "property1_bound", "parabolas"]
 

@@ -43,9 +43,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..discretize import phi1
-from ..errors import SpecError
-from ..spectra import Spectra
+from etswarm.protocol.discretize import phi1
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.spectra import Spectra
 
 __all__ = [
     "PairGeometry", "pair_geometry", "q_set", "feasible_mask", "gain_interval",

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import AssumptionError
-from ..validate import as_matrix
-from .spectral_measures import (
+from etswarm.protocol.errors import AssumptionError
+from etswarm.protocol.theory.spectral_measures import (
     REAL_TOL,
     Objective,
     kappas,
@@ -29,7 +28,10 @@ from .spectral_measures import (
     spectral_robustness,
     spectral_separation,
 )
-from .spectral_measures import has_real_simple_spectrum as has_real_simple_spectrum
+from etswarm.protocol.theory.spectral_measures import (
+    has_real_simple_spectrum as has_real_simple_spectrum,
+)
+from etswarm.protocol.validate import as_matrix
 
 __all__ = [
     "IDENTITY_GAP",

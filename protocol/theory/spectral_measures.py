@@ -9,7 +9,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
-from ..validate import as_matrix
+from etswarm.protocol.validate import as_matrix
 
 __all__ = ["REAL_TOL", "Objective", "spectral_separation", "spectral_robustness",
            "has_real_simple_spectrum", "relative_gap", "admissible_eig", "kappas", "score"]

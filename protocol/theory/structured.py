@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import budget
-from ..spectra import Spectra
-from .transient import TransientConstant
+from etswarm.protocol import budget
+from etswarm.protocol.spectra import Spectra
+from etswarm.protocol.theory.transient import TransientConstant
 
 __all__ = ["StructuredConstants", "structured_constants", "beta_is_upper_bound", "SIMILARITY",
            "kappa_eigenvectors", "block_radii", "sparse_norm2",

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SpecError
-from ..spectra import Spectra
-from .gains import optimal_gain
-from .sampling import analyze_sampling, feasible_mask, pair_geometry
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.spectra import Spectra
+from etswarm.protocol.theory.gains import optimal_gain
+from etswarm.protocol.theory.sampling import analyze_sampling, feasible_mask, pair_geometry
 
 __all__ = ["Boundary", "PeriodSweep", "sweep_periods", "grid_points", "POINTS_PER_TURN"]
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import schur, solve_sylvester, svd
 
-from ..errors import SpecError
-from ..validate import as_matrix
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.validate import as_matrix
 
 __all__ = ["TransientConstant", "transient_constant", "default_scan_steps", "SCAN_FLOPS",
            "SCAN_STEPS_MAX"]

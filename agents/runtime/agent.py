@@ -1,0 +1,332 @@
+"""The steps of the leader and of a follower, over an injected clock and transport.
+
+These wrap :mod:`etswarm.protocol.observer` — the one per-agent update rule — and add only time and
+messages. A step is two calls, made by the process's one timer
+(:class:`~etswarm.agents.runtime.steps.StepLoop`, for all the agents of a packed host at once):
+:meth:`FollowerAgent.at_tick` (1.) and :meth:`FollowerAgent.at_deadline` (2. and 3.); ``run`` is
+that loop for one agent alone. A follower's step :math:`k` (schedule
+:class:`~etswarm.agents.runtime.clock.StepSchedule`):
+
+Decisions are made at :math:`t_0..t_K` and updates up to :math:`t_K`, as in
+:func:`etswarm.protocol.sim.simulator.simulate`.
+
+1. at ``tick(k)``: :meth:`FollowerObserver.decide` evaluates the trigger at :math:`t_k`
+   and, on an event, the broadcast :math:`(i, k, l, \\eta_i(t_k))` is published — the only thing
+   a follower ever puts on the data path;
+2. at ``deadline(k)`` (the receive window; with ``window = 1`` it is the next tick, so a
+   step costs one wake-up): apply every neighbour broadcast and leader sample received for
+   steps :math:`\\le k` (:meth:`FollowerObserver.receive`; one of an earlier step is late: the
+   observer rolls it forward with :math:`e^{Sh(k-m)}` and the trace counts a deadline miss),
+   keeping those of later steps for later;
+3. :meth:`FollowerObserver.update` to :math:`t_{k+1}`.
+
+Injected link faults (:attr:`Problem.faults`, ``docs/faults.md``) act in step 2: a message is
+dropped, or held until the update of step :math:`k + d`, by the same pure rule as the per-agent
+reference simulator (:meth:`FaultPlan.fate`). An agent whose kill is planned at step :math:`k`
+raises :class:`AgentKilledError` at the start of that step; a restarted one runs from its rejoin
+step.
+
+The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
+the sink :meth:`Inbox.sink_for` bound to the neighbour whose key they came on (an append to a
+deque: no wake-up of the loop per message); the loop drains it once per step and passes every
+payload through the :class:`~etswarm.protocol.wire.inbound.InboundFilter` — what it refuses is
+counted by reason (the trace's ``rejects``) and never reaches the observer, so no input can make
+an agent raise. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts
+the send time in the publication's attachment).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+from collections.abc import Callable
+
+import numpy as np
+
+from etswarm.agents.records.trace import TraceRecorder
+from etswarm.agents.runtime.clock import Clock, StepSchedule
+from etswarm.agents.runtime.steps import StepLoop
+from etswarm.protocol.faults import DROPPED, AgentKill, FaultPlan
+from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
+from etswarm.protocol.wire.inbound import InboundFilter
+from etswarm.protocol.wire.messages import TelemetryMessage, VectorMessage, decode_send_time
+from etswarm.protocol.wire.rejects import MAX_MAGNITUDE, RejectCounts
+
+__all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED",
+           "log_reject"]
+
+log = logging.getLogger(__name__)
+
+#: ``publish(payload, send_unix_ns)``
+Publish = Callable[[bytes, int], None]
+#: ``(sender the key says, payload, attachment, recv_ns)``; sender ``None``: key unknown
+Received = tuple[int | None, bytes, bytes | None, int]
+
+
+class Inbox:
+    """Publications handed over from transport threads; the sinks are :meth:`sink_for` (bound
+    to the agent whose key a subscription is on) and :meth:`put` (key unknown).
+
+    A sink only appends (``deque.append`` is thread-safe and wakes nobody); the loop drains
+    once per step (:meth:`drain_raw`), and decodes and filters there, off the receive path.
+    """
+
+    def __init__(self) -> None:
+        self._q: collections.deque[Received] = collections.deque()
+
+    def sink_for(self, sender: int) -> Callable[[bytes, bytes | None, int], None]:
+        """The sink of the subscription to agent ``sender``'s key."""
+        append = self._q.append
+        return lambda payload, attachment, recv_ns: append((sender, payload, attachment,
+                                                            recv_ns))
+
+    def put(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
+        self._q.append((None, payload, attachment, recv_ns))
+
+    def drain_raw(self) -> list[Received]:
+        """Everything received so far, oldest first."""
+        out = []
+        q = self._q
+        while q:
+            out.append(q.popleft())
+        return out
+
+    def drain(self) -> list[tuple[bytes, int, int]]:
+        """Everything received so far as ``(payload, send_ns, recv_ns)``, oldest first."""
+        return [(p, decode_send_time(a), r) for _, p, a, r in self.drain_raw()]
+
+
+def log_reject(who: str, counts: RejectCounts, inbound: InboundFilter) -> None:
+    """Log a reject: the first of each reason, and the 10th, 100th, ... at warning level."""
+    exc = inbound.last_error
+    if exc is None:
+        return
+    c = counts[str(exc.reason)]
+    level = logging.WARNING if c > 0 and 10 ** int(len(str(c)) - 1) == c else logging.DEBUG
+    log.log(level, "%s: refused a message (%s, %d so far): %s", who, exc.reason, c, exc)
+
+
+#: the latency percentiles of telemetry are over the last this many received messages
+LATENCY_WINDOW = 512
+#: ``rx_applied_step`` of a message an injected link fault dropped
+RX_DROPPED = -2
+
+
+class AgentKilledError(Exception):
+    """An injected kill (:class:`~etswarm.protocol.faults.AgentKill`) is due at ``step``."""
+
+    def __init__(self, step: int):
+        super().__init__(f"killed by an injected fault at step {step}")
+        self.step = step
+
+
+class _Agent:
+    def __init__(self, agent_id: int, *, publish: Publish, clock: Clock, trace: TraceRecorder,
+                 kill: AgentKill | None = None):
+        self.id = agent_id
+        self.kill = kill
+        self._publish = publish
+        self.clock = clock
+        self.trace = trace
+        self.step = 0          # steps completed
+        self.done = False
+        self.min_inter = 0     # smallest inter-event step so far (0: none)
+        self.latencies: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._schedule: StepSchedule | None = None
+        self._end = 0
+
+    first_step: int          # its first decision (> 0 for a restarted agent)
+    needs_deadline: bool     # whether its step has a part at the deadline
+
+    def begin(self, schedule: StepSchedule, steps: int) -> None:
+        raise NotImplementedError
+
+    def at_tick(self, k: int, woke_ns: int) -> None:
+        raise NotImplementedError
+
+    def at_deadline(self, k: int) -> None:
+        raise NotImplementedError
+
+    def _tick(self, k: int, woke: int) -> None:
+        assert self._schedule is not None
+        self.trace.tick_late_ns[k] = max(0, woke - self._schedule.tick(k))
+
+    async def run(self, schedule: StepSchedule, steps: int) -> None:
+        """Every step to ``steps`` on ``schedule``, alone on its own
+        :class:`~etswarm.agents.runtime.steps.StepLoop` (a process steps its agents on one loop:
+        :meth:`AgentProcess.run_steps <etswarm.agents.runtime.process.AgentProcess.run_steps>`)."""
+        await StepLoop(self.clock).run(self, schedule, steps)
+
+    def complete(self) -> None:
+        """The last step is done."""
+        self.trace.steps_done = self.step
+        self.trace.completed = True
+
+    def _check_kill(self, k: int) -> None:
+        if self.kill is not None and k == self.kill.step:
+            raise AgentKilledError(k)
+
+    def _send(self, msg: VectorMessage, forced: bool = False) -> None:
+        t = self.clock.unix_now_ns()
+        self._publish(msg.encode(), t)
+        tx = self.trace.tx
+        if tx and self.id > 0:
+            s = msg.step - tx[-1][0]
+            self.min_inter = s if not self.min_inter else min(self.min_inter, s)
+        self.trace.record_tx(msg.step, msg.index, t, forced=forced)
+
+    def _state(self) -> np.ndarray:
+        return self.trace.states[self.step]
+
+    def finish(self, steps: int) -> None:
+        """The run is over for this agent (after the last window): telemetry says ``done``."""
+        self.done = True
+
+    def telemetry(self) -> TelemetryMessage:
+        """What a live view shows of this agent (built off the step loop, a few times a
+        second): progress, broadcasts, misses, latency percentiles, the current state."""
+        tx = self.trace.tx
+        lat = np.asarray(self.latencies, dtype=float) / 1e3
+        lat = lat[lat >= 0]
+        p50, p99 = (float(v) for v in np.percentile(lat, [50, 99])) if lat.size else (-1.0, -1.0)
+        x = self._state()
+        return TelemetryMessage(self.id, self.step, len(tx), self.trace.late, self.done,
+                                tx[-1][0] if tx else 0, self.min_inter, p50, p99,
+                                tuple(float(v) for v in x) if np.all(np.isfinite(x)) else (),
+                                self.trace.rejects.total())
+
+
+class LeaderAgent(_Agent):
+    """Agent 0: :math:`v(t_k) = e^{Sh} v(t_{k-1})`, published at every tick."""
+
+    def __init__(self, generator: LeaderGenerator, *, publish: Publish, clock: Clock,
+                 trace: TraceRecorder, kill: AgentKill | None = None):
+        super().__init__(0, publish=publish, clock=clock, trace=trace, kill=kill)
+        self.gen = generator
+        self.step = self.first_step = generator.k
+        trace.states[generator.k] = generator.v
+
+    needs_deadline = False
+
+    def begin(self, schedule: StepSchedule, steps: int) -> None:
+        self._schedule, self._end = schedule, steps
+
+    def at_tick(self, k: int, woke_ns: int) -> None:
+        """Step ``k`` (all of it, at :math:`t_k`): publish :math:`v(t_k)`, advance."""
+        if k >= self._end:
+            return
+        self._check_kill(k)
+        self._tick(k, woke_ns)
+        sample = self.gen.sample()
+        if np.all(np.abs(sample.eta) <= MAX_MAGNITUDE):   # an unstable S over a long run
+            self._send(VectorMessage.from_broadcast(sample))
+        elif "diverged_at_step" not in self.trace.meta:
+            self.trace.meta["diverged_at_step"] = k
+        self.gen.advance()
+        self.trace.states[k + 1] = self.gen.v
+        self.step = self.trace.steps_done = k + 1
+
+    def at_deadline(self, k: int) -> None:
+        pass
+
+
+class FollowerAgent(_Agent):
+    """Follower ``i``: the :class:`~etswarm.protocol.observer.FollowerObserver` on a schedule."""
+
+    def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
+                 clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None,
+                 faults: FaultPlan | None = None, kill: AgentKill | None = None,
+                 inbound: InboundFilter | None = None):
+        super().__init__(observer.id, publish=publish, clock=clock, trace=trace, kill=kill)
+        self.obs = observer
+        self.n = observer.E.shape[0]
+        self.max_sender = max_sender
+        self.inbox = inbox if inbox is not None else Inbox()
+        self.inbound = inbound if inbound is not None else InboundFilter(
+            n=self.n, max_sender=max_sender, counts=trace.rejects)
+        self.faults = faults if faults is not None and faults.has_link_faults else None
+        # accepted, not yet applied: (message, step of the update that applies it, send, recv)
+        self._pending: list[tuple[VectorMessage, int, int, int]] = []
+        self.step = observer.k
+        self.first_step = observer.k   # > 0 for a restarted follower (its rejoin step)
+        trace.states[observer.k] = observer.eta
+
+    def _collect(self) -> None:
+        inbound = self.inbound
+        for sender, payload, att, recv_ns in self.inbox.drain_raw():
+            msg = inbound.data(payload, att, sender)
+            if msg is None:
+                log_reject(f"follower {self.id}", inbound.counts, inbound)
+                continue
+            send_ns = decode_send_time(att)
+            due = msg.step
+            if self.faults is not None:
+                d = self.faults.fate(msg.sender, self.id, msg.step)
+                if d == DROPPED:
+                    self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns,
+                                         RX_DROPPED, late=False)
+                    continue
+                due += d
+            self._pending.append((msg, due, send_ns, recv_ns))
+
+    def _apply(self, k: int) -> None:
+        """Apply every collected message due by step ``k`` (oldest step first, then by sender),
+        keep the rest; one applied after the step it was due at is late (a deadline miss)."""
+        self._collect()
+        now: list[tuple[VectorMessage, int, int, int]] = []
+        later: list[tuple[VectorMessage, int, int, int]] = []
+        for item in self._pending:
+            (now if item[1] <= k else later).append(item)
+        self._pending = later
+        now.sort(key=lambda it: (it[0].step, it[0].sender))
+        for msg, due, send_ns, recv_ns in now:
+            self.obs.receive(msg.to_broadcast())
+            # what a restarted follower catches up on at its rejoin step is not late
+            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k,
+                                 late=k > max(due, self.first_step))
+            if send_ns:
+                self.latencies.append(recv_ns - send_ns)
+
+    needs_deadline = True
+
+    def begin(self, schedule: StepSchedule, steps: int) -> None:
+        self._schedule, self._end = schedule, steps
+        self.inbound.steps = steps   # from now on a step beyond K is refused
+
+    def at_tick(self, k: int, woke_ns: int) -> None:
+        """Step ``k`` at :math:`t_k`: evaluate the trigger, publish the broadcast on an event
+        (at :math:`t_K` only the decision: updates go up to :math:`t_K`, as
+        protocol.simulator)."""
+        self._check_kill(k)
+        self._tick(k, woke_ns)
+        obs = self.obs
+        b = obs.decide()
+        if b is not None:
+            if np.all(np.abs(b.eta) <= MAX_MAGNITUDE):   # also False for NaN / inf
+                self._send(VectorMessage.from_broadcast(b), forced=b.forced)
+            elif "diverged_at_step" not in self.trace.meta:
+                # a divergent run (a pathological h or mu, forced): nothing valid to send
+                self.trace.meta["diverged_at_step"] = k
+                log.warning("follower %d: its estimate is beyond %g at step %d; it sends "
+                            "nothing more", self.id, MAX_MAGNITUDE, k)
+        if k == self._end:
+            self.trace.extra["eta_hat"] = obs.own_prediction
+
+    def at_deadline(self, k: int) -> None:
+        """The receive window of step ``k`` closed: apply what is due, update to
+        :math:`t_{k+1}`."""
+        self._apply(k)
+        self.obs.update()
+        self.trace.states[k + 1] = self.obs.eta
+        self.step = self.trace.steps_done = k + 1
+
+    def finish(self, steps: int) -> None:
+        """Record what was never applied (call after a grace period): a message of a step
+        ``< steps`` arrived after the last update (a deadline miss); later ones (the decisions at
+        :math:`t_K`) have no update to feed and are recorded as unused, not late."""
+        self.done = True
+        self._collect()
+        for msg, due, send_ns, recv_ns in self._pending:
+            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, -1,
+                                 late=due < steps)
+        self._pending = []

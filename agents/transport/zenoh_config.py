@@ -1,0 +1,121 @@
+"""The one function that builds every Zenoh configuration (agents, runner, tests, benchmarks).
+
+A swarm is a peer mesh: every session listens on an explicit endpoint and connects to the
+runner's rendezvous endpoint; gossip then links the peers directly (``/work/shared/ZENOH_NOTES``:
+peers that do not listen get nothing from each other). Multicast scouting is OFF unless asked
+for (``multicast=True``, optionally on one interface): explicit endpoints are the default on a
+LAN as on localhost.
+
+A secured session (``credentials``, see :mod:`.credentials` and ``docs/security.md``) adds
+Zenoh's own mechanisms:
+
+* ``mtls``: every ``tcp/`` endpoint becomes ``tls/``; the run's CA, this identity's certificate
+  and key go inline (``transport/link/tls/*_base64``), ``enable_mtls`` (both sides must set it),
+  ``verify_name_on_connect`` off: identity is the certificate's common name, checked by the
+  access rules, not the host name;
+* ``usrpwd``: ``transport/auth/usrpwd/{user, password}``, and the ``dictionary_file`` on the
+  node that accepts connections (the runner);
+* ``access_control``: the run's rules (:func:`etswarm.protocol.wire.acl.access_control`), default
+  deny — except on a ``usrpwd`` client, which cannot tell its router's name (user/password
+  authenticates the connecting side only); its router enforces the rules for it.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import zenoh
+
+from etswarm.protocol.wire.acl import access_control
+
+if TYPE_CHECKING:
+    from etswarm.agents.transport.credentials import Credentials
+
+__all__ = ["LOOPBACK_ANY_PORT", "RUN_LEASE_MS", "make_config", "secure_endpoint"]
+
+#: listen on loopback, any free port (the default for agents of a localhost run)
+LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+#: the link lease of a run's sessions (ms): a frozen process is taken for dead after this long
+#: without keep-alives (4 per lease), so the runner notices a dead agent within a second; a
+#: killed process closes its links at once (Zenoh's default lease is 10 s)
+RUN_LEASE_MS = 800
+_TLS = "transport/link/tls/"
+
+
+def secure_endpoint(endpoint: str, kind: str | None) -> str:
+    """``endpoint`` as a session with ``kind`` of security uses it: ``tcp/`` -> ``tls/`` for
+    ``mtls``, unchanged otherwise."""
+    if kind == "mtls" and endpoint.startswith("tcp/"):
+        return "tls/" + endpoint[len("tcp/"):]
+    return endpoint
+
+
+def _b64(pem: bytes | None) -> str:
+    assert pem is not None
+    return json.dumps(base64.b64encode(pem).decode())
+
+
+def _secure(conf: zenoh.Config, cred: Credentials, mode: str) -> None:
+    if cred.kind == "mtls":
+        conf.insert_json5(_TLS + "root_ca_certificate_base64", _b64(cred.ca_pem))
+        for side in ("listen", "connect"):
+            conf.insert_json5(_TLS + f"{side}_private_key_base64", _b64(cred.key_pem))
+            conf.insert_json5(_TLS + f"{side}_certificate_base64", _b64(cred.cert_pem))
+        conf.insert_json5(_TLS + "enable_mtls", "true")
+        conf.insert_json5(_TLS + "verify_name_on_connect", "false")
+    elif cred.kind == "usrpwd":
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(cred.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(cred.password))
+        if cred.dictionary is not None:
+            conf.insert_json5("transport/auth/usrpwd/dictionary_file",
+                              json.dumps(str(cred.dictionary)))
+    else:
+        raise ValueError(f"credentials kind must be mtls or usrpwd, got {cred.kind!r}")
+    behind_router = mode == "client"
+    if cred.kind == "usrpwd" and behind_router:
+        return
+    conf.insert_json5("access_control", json.dumps(access_control(
+        cred.run_id, cred.followers, auth=cred.kind, behind_router=behind_router,
+        hosts=cred.hosts)))
+
+
+def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequence[str] = (),
+                mode: str = "peer", multicast: bool = False,
+                multicast_interface: str | None = None,
+                lowlatency: bool = False, lease_ms: int | None = RUN_LEASE_MS,
+                credentials: Credentials | None = None) -> zenoh.Config:
+    """Return a :class:`zenoh.Config` for one swarm session.
+
+    ``listen``/``connect``: Zenoh endpoints such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer``
+    (default), ``router`` or ``client``; ``multicast``: enable multicast scouting (off by
+    default; ``multicast_interface`` pins it, e.g. ``"lo"`` or ``"eth0"``); ``lowlatency``: the
+    ``transport/unicast/lowlatency`` transport (which needs QoS off); ``lease_ms``: the link
+    lease this session announces (``None``: Zenoh's default); ``credentials``: a secured
+    session (module docstring), its identity and run from the credentials.
+
+    Raises ``ValueError`` for an unknown mode; Zenoh raises ``ZError`` for a bad endpoint.
+    """
+    if mode not in ("peer", "router", "client"):
+        raise ValueError(f"zenoh mode must be peer, router or client, got {mode!r}")
+    kind = credentials.kind if credentials is not None else None
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints",
+                      json.dumps([secure_endpoint(e, kind) for e in listen]))
+    conf.insert_json5("connect/endpoints",
+                      json.dumps([secure_endpoint(e, kind) for e in connect]))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
+    if multicast and multicast_interface:
+        conf.insert_json5("scouting/multicast/interface", json.dumps(multicast_interface))
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", json.dumps(int(lease_ms)))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
+    if lowlatency:
+        conf.insert_json5("transport/unicast/qos/enabled", "false")
+        conf.insert_json5("transport/unicast/lowlatency", "true")
+    if credentials is not None:
+        _secure(conf, credentials, mode)
+    return conf

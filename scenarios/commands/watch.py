@@ -1,0 +1,291 @@
+"""``etswarm watch``: the live dashboard of a run started elsewhere, or a finished run replayed.
+
+* ``etswarm watch --run-id ID --connect ENDPOINT`` joins the run as a passive Zenoh subscriber
+  (its broadcasts, telemetry and liveliness; the plan and the start asked once from the runner)
+  — from another terminal or another host, late or early — and leaves the run undisturbed: it
+  declares no token and publishes nothing. A secured run (``etswarm run --secure``) needs
+  ``--credentials RUN/secure/watcher.json`` (or that directory): a watcher may only read.
+* ``etswarm watch RUN_DIR [--speed X]`` replays a run directory through the same dashboard
+  (``p`` pause, ``+``/``-`` speed, ``←``/``→`` seek 5 %).
+
+With ``--no-dashboard`` (or when stdout is not a terminal) a live watch waits for the end of the
+run and prints what it saw (``--json``: one object: events heard per follower, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import sys
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from etswarm.agents.runner.monitor import SwarmMonitor, join_run
+from etswarm.agents.runtime.lifecycle import run_until_signal, wait_first
+from etswarm.agents.transport.credentials import Credentials
+from etswarm.agents.transport.credentials import load as load_credentials
+from etswarm.agents.transport.queries import fetch_start
+from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT, make_config
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.theory.bound_io import bound_from_dict
+from etswarm.protocol.wire.acl import WATCHER_IDENTITY
+from etswarm.protocol.wire.keys import RUNNER, valid_run_id
+from etswarm.scenarios.commands import argtypes as at
+from etswarm.scenarios.dashboard.state import Snapshot
+from etswarm.scenarios.results.jsonout import dumps
+
+__all__ = ["add_parser", "run", "WatchOptions", "watch_summary", "check_run_dir"]
+
+
+@dataclass(frozen=True)
+class WatchOptions:
+    run_dir: Path | None
+    run_id: str | None
+    connect: list[str]
+    listen: list[str]
+    mode: str
+    speed: float
+    timeout: float
+    dashboard: bool
+    json: bool
+    ascii: bool
+    until_done: bool = False
+    background: bool = False
+    bound_file: Path | None = None
+    ready_fd: int | None = None
+    credentials: Path | None = None
+
+    @classmethod
+    def from_args(cls, a: argparse.Namespace) -> WatchOptions:
+        if a.run_dir is None:
+            if not a.run_id or not a.connect:
+                raise SpecError("give a run directory to replay, or --run-id ID and --connect "
+                                "ENDPOINT to watch a live run", field="watch")
+        else:
+            check_run_dir(a.run_dir)
+            if a.run_id or a.connect:
+                raise SpecError("give a run directory to replay, or --run-id and --connect to "
+                                "watch a live run, not both", field="--run-id" if a.run_id
+                                else "--connect")
+            if not valid_run_id(a.run_id):
+                raise SpecError(f"must be 1-64 characters of [A-Za-z0-9_-], got {a.run_id!r}",
+                                field="--run-id")
+        return cls(Path(a.run_dir) if a.run_dir else None, a.run_id, list(a.connect or []),
+                   list(a.listen or [LOOPBACK_ANY_PORT]), a.mode, a.speed, a.timeout,
+                   not a.json and not a.no_dashboard and sys.stdout.isatty(), a.json, a.ascii,
+                   a.until_done, a.background, Path(a.bound_file) if a.bound_file else None,
+                   a.ready_fd, a.credentials)
+
+
+def check_run_dir(text: str) -> Path:
+    """A run directory of 'etswarm run' (it has the plan the agents ran), or SpecError."""
+    p = Path(text)
+    if not text or not p.exists():
+        raise SpecError("no such run directory; give the directory 'etswarm run' wrote",
+                        source=text or "RUN_DIR")
+    if not p.is_dir():
+        raise SpecError("is not a directory; give the run directory 'etswarm run' wrote",
+                        source=text)
+    if not (p / "plan.npz").is_file():
+        raise SpecError("is not a run directory (no plan.npz); give the directory 'etswarm run' "
+                        "wrote", source=text)
+    try:
+        Problem.load((p / "plan.npz").read_bytes())
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise SpecError(f"its plan.npz is unreadable ({exc}); the run directory is damaged: "
+                        "give another one", source=text) from None
+    return p
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("watch", help="the live dashboard of a running swarm, or a replay",
+                       description=__doc__.split("\n\n")[0] if __doc__ else None,
+                       allow_abbrev=False)
+    p.add_argument("run_dir", nargs="?", metavar="RUN_DIR",
+                   help="a finished run's directory to replay (else --run-id and --connect)")
+    p.add_argument("--run-id", type=at.run_id, default=None, help="the run to watch live")
+    p.add_argument("--connect", action="append", type=at.connect_endpoint, default=None,
+                   metavar="EP",
+                   help="a Zenoh endpoint of the run (the runner's rendezvous endpoint, e.g. "
+                        "tcp/10.0.0.5:7447)")
+    p.add_argument("--listen", action="append", type=at.listen_endpoint, default=None,
+                   metavar="EP",
+                   help=f"where this watcher listens (default {LOOPBACK_ANY_PORT}; from another "
+                        "host: an address of this host, e.g. tcp/10.0.0.7:0)")
+    p.add_argument("--mode", choices=("peer", "client"), default="peer",
+                   help="peer (a mesh run, the default) or client (a star run, via its router)")
+    p.add_argument("--speed", type=at.positive_float, default=1.0, metavar="X",
+                   help="replay speed (default 1: as fast as it ran)")
+    p.add_argument("--timeout", type=at.timeout_seconds, default=30.0, metavar="S",
+                   help="seconds to wait for the run's runner to answer")
+    p.add_argument("--credentials", type=Path, default=None, metavar="FILE",
+                   help="a secured run: the watcher's credentials (RUN/secure/watcher.json "
+                        "from 'etswarm run --secure', or the directory holding it)")
+    p.add_argument("--no-dashboard", action="store_true", help="no live view: print a summary")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--ascii", action="store_true", help="draw with ASCII only")
+    # set by 'etswarm run' when it shows its dashboard through a watcher process
+    p.add_argument("--until-done", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--background", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--bound-file", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--ready-fd", type=at.file_descriptor, default=None, help=argparse.SUPPRESS)
+    p.set_defaults(func=run)
+
+
+def watch_summary(monitor: SwarmMonitor, N: int) -> dict[str, Any]:
+    """What a watcher saw: the event broadcasts heard per follower, the steps reached."""
+    monitor.poll()
+    heard: dict[str, list[int]] = {str(i): [] for i in range(1, N + 1)}
+    for e in monitor.events:
+        heard.setdefault(str(e.sender), []).append(e.step)
+    return {"run_id": monitor.run_id, "events_heard": {k: sorted(v) for k, v in heard.items()},
+            "broadcasts_heard": len(monitor.events), "telemetry_messages":
+            len(monitor.telemetry_log), "invalid": monitor.invalid,
+            "steps": {str(i): t.step for i, t in sorted(monitor.telemetry.items())},
+            "done": {str(i): t.done for i, t in sorted(monitor.telemetry.items())}}
+
+
+async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
+    from etswarm.agents.transport.zenoh_session import ZenohTransport
+
+    cred = _watcher_credentials(opts)
+    # a usrpwd run is a star: its watchers are clients of the runner (the router)
+    mode = "client" if cred is not None and cred.kind == "usrpwd" else opts.mode
+    listen = [] if mode == "client" else opts.listen
+    transport = ZenohTransport.open(make_config(listen=listen, connect=opts.connect,
+                                                mode=mode, credentials=cred))
+    try:
+        assert opts.run_id is not None
+        monitor, problem, _ = await join_run(transport, opts.run_id, timeout=opts.timeout)
+        ended = monitor.presence.gone("alive", RUNNER)
+        if opts.ready_fd is not None:          # 'etswarm run' waits for its dashboard
+            with contextlib.suppress(OSError):
+                os.write(opts.ready_fd, b"1")
+                os.close(opts.ready_fd)
+
+        async def learn_start() -> None:
+            while monitor.start is None and not ended.is_set():
+                await asyncio.sleep(0.5)
+                monitor.start = await fetch_start(transport, opts.run_id)  # type: ignore[arg-type]
+
+        starter = asyncio.ensure_future(learn_start())
+        try:
+            if opts.dashboard:
+                from etswarm.scenarios.dashboard.live import LiveDashboard
+
+                dash = LiveDashboard(problem, source="live" if opts.until_done else "watch",
+                                     ascii=opts.ascii, bound=_read_bound(opts.bound_file))
+                view = asyncio.ensure_future(dash.run(monitor))
+                stop = (dash.quit, view, ended) if opts.until_done else (dash.quit, view)
+                await wait_first(*stop)  # type: ignore[arg-type]
+                if ended.is_set():
+                    await asyncio.sleep(0.5)        # the final frame, then give the terminal back
+                view.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await view
+            else:
+                await wait_first(ended)
+                await asyncio.sleep(0.2)   # the last telemetry and broadcasts in flight
+        finally:
+            starter.cancel()
+        return watch_summary(monitor, problem.N)
+    finally:
+        transport.close()
+
+
+def _watcher_credentials(opts: WatchOptions) -> Credentials | None:
+    if opts.credentials is None:
+        return None
+    cred = load_credentials(opts.credentials, WATCHER_IDENTITY)
+    assert opts.run_id is not None
+    cred.check(run_id=opts.run_id, identity=WATCHER_IDENTITY)
+    return cred
+
+
+async def _replay(opts: WatchOptions) -> None:
+    from etswarm.scenarios.dashboard.live import LiveDashboard
+    from etswarm.scenarios.dashboard.replay import load_replay
+
+    assert opts.run_dir is not None
+    rep = load_replay(opts.run_dir)
+    dash = LiveDashboard(rep.problem, source="replay", ascii=opts.ascii, save_dir=opts.run_dir)
+    state = {"t": float(rep.t_first), "speed": opts.speed, "wall": time.monotonic()}
+
+    def now_ns() -> int:
+        wall = time.monotonic()
+        if not dash.view.paused:
+            state["t"] = min(state["t"] + (wall - state["wall"]) * 1e9 * state["speed"],
+                             float(rep.t_last))
+        state["wall"] = wall
+        return int(state["t"])
+
+    def seek(frac: float) -> None:
+        state["t"] = min(max(state["t"] + frac * rep.duration_ns, rep.t_first), rep.t_last)
+
+    def faster(f: float) -> None:
+        state["speed"] *= f
+
+    dash.handlers.update({"right": lambda: seek(0.05), "left": lambda: seek(-0.05),
+                          "+": lambda: faster(2.0), "-": lambda: faster(0.5)})
+    def snap() -> Snapshot:
+        frame = rep.snapshot_at(now_ns(), f"replay x{state['speed']:g}")
+        dash.model = rep.model         # a seek back starts a new model
+        return frame
+
+    await dash.run(rep.monitor, model=rep.model, snap=snap)
+
+
+def _read_bound(path: Path | None) -> Any:
+    """The bound handed over by 'etswarm run' (the file is removed), or "compute"."""
+    if path is None:
+        return "compute"
+    try:
+        data = json.loads(path.read_text())
+        path.unlink()
+        return None if data is None else bound_from_dict(data)   # null: 'run --no-bound'
+
+    except (OSError, ValueError, TypeError):
+        return "compute"
+
+
+def _background() -> None:
+    """Yield the CPU to the swarm: the lowest priority there is (a live view must never make an
+    agent miss a deadline)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.nice(19)
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+
+
+def run(args: argparse.Namespace) -> int:
+    opts = WatchOptions.from_args(args)
+    if opts.background:
+        _background()
+    if opts.credentials is not None and opts.run_dir is None:
+        _watcher_credentials(opts)        # bad credentials: one line, before any session
+    if opts.run_dir is not None:
+        if not sys.stdout.isatty():
+            raise SpecError("a replay needs a terminal (stdout is not one)", field="watch")
+        run_until_signal(lambda: _replay(opts))
+        return 0
+    try:
+        out, sig = run_until_signal(lambda: _watch_live(opts))
+    except TimeoutError as exc:
+        print(f"etswarm: error: {exc}", file=sys.stderr)
+        return 1
+    if sig is not None:
+        return 130
+    if opts.json:
+        print(dumps(out))
+    elif not opts.dashboard:
+        heard = out["broadcasts_heard"]
+        print(f"watched run {out['run_id']}: {heard} event broadcasts heard, "
+              f"{out['telemetry_messages']} telemetry messages")
+    return 0

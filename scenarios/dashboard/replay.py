@@ -1,0 +1,125 @@
+"""A finished run played back through the live dashboard: :class:`Replay`.
+
+The run directory holds what the live view was made of: every follower's broadcasts (its
+trace: step, index and send time of each), the agents' telemetry with its receive times
+(``telemetry.csv``), and the start (each trace's ``meta``). :class:`Replay` puts them on one
+time line and feeds a :class:`~etswarm.agents.runner.monitor.SwarmMonitor` up to a chosen instant,
+so the same :class:`~etswarm.scenarios.dashboard.state.DashboardModel` and
+:func:`~etswarm.scenarios.dashboard.render.render` show it, at any speed, paused, or after a seek.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+from pathlib import Path
+
+from etswarm.agents.records.rundir import RunDirectory
+from etswarm.agents.runner.monitor import EventRecord, SwarmMonitor
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.keys import key
+from etswarm.protocol.wire.messages import StartMessage, TelemetryMessage, vector_size
+from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot
+
+__all__ = ["Replay", "load_replay"]
+
+
+@dataclass(frozen=True)
+class _Item:
+    t_ns: int
+    event: EventRecord | None = None
+    telemetry: TelemetryMessage | None = None
+
+
+class _ReplayMonitor(SwarmMonitor):
+    """A monitor whose broadcasts come decoded from the records (``poll`` hands them over)."""
+
+    def __init__(self, run_id: str):
+        super().__init__(run_id)
+        self.pending: list[EventRecord] = []
+
+    def poll(self) -> list[EventRecord]:
+        new, self.pending = self.pending, []
+        self.events += new
+        return new
+
+
+class Replay:
+    """The time line of a recorded run; :meth:`snapshot_at` is the dashboard at ``t_ns``."""
+
+    def __init__(self, run_id: str, problem: Problem, start: StartMessage | None,
+                 items: list[_Item], completed: dict[int, bool]):
+        self.run_id, self.problem, self.start = run_id, problem, start
+        self.items = sorted(items, key=lambda it: it.t_ns)
+        self._times = [it.t_ns for it in self.items]
+        self.completed = completed
+        self.t_first = self._times[0] if self._times else 0
+        self.t_last = self._times[-1] if self._times else 0
+        self.reset()
+
+    @property
+    def duration_ns(self) -> int:
+        return self.t_last - self.t_first
+
+    def reset(self) -> None:
+        """Back to the beginning (a new monitor and model)."""
+        self.monitor = _ReplayMonitor(self.run_id)
+        self.monitor.start = self.start
+        for i in range(self.problem.N + 1):
+            self.monitor.presence.on_change(key(self.run_id, "alive", i), True)
+            self.monitor.presence.on_change(key(self.run_id, "ready", i), True)
+        self.model = DashboardModel(self.problem, self.monitor, source="replay")
+        self._fed = 0
+
+    def feed_to(self, t_ns: int) -> None:
+        """Hand the monitor everything recorded up to ``t_ns`` (seeking back replays from the
+        beginning)."""
+        stop = bisect.bisect_right(self._times, t_ns)
+        if stop < self._fed:
+            self.reset()
+        mon = self.monitor
+        for it in self.items[self._fed:stop]:
+            if it.event is not None:
+                mon.pending.append(it.event)
+            elif it.telemetry is not None:
+                mon.telemetry[it.telemetry.sender] = it.telemetry
+                mon.telemetry_log.append((it.t_ns, it.telemetry))
+        self._fed = max(self._fed, stop)
+        if t_ns >= self.t_last:
+            for i, ok in self.completed.items():
+                if not ok:
+                    mon.presence.on_change(key(self.run_id, "alive", i), False)
+
+    def snapshot_at(self, t_ns: int, source: str = "replay") -> Snapshot:
+        self.feed_to(t_ns)
+        self.model.source = source
+        return self.model.snapshot(t_ns)
+
+
+def load_replay(path: str | Path) -> Replay:
+    """The time line of the run directory at ``path``."""
+    d = RunDirectory(path)
+    if not d.plan.is_file():
+        raise SpecError("not a run directory (no plan.npz); give the directory 'etswarm run' "
+                        "wrote (e.g. runs/<run-id>-<time>)", source=str(path))
+    problem = d.load_problem()
+    traces = d.load_traces()
+    if not traces:
+        raise SpecError("the run directory holds no agent trace to replay", source=str(path))
+    meta = next(iter(traces.values()))["meta"]
+    start = StartMessage(int(meta["epoch_ns"]), int(meta["steps"]), float(meta["period_ns"]),
+                         float(meta["window"]), int(meta["digest"], 16)) \
+        if "period_ns" in meta else None
+    items: list[_Item] = []
+    size = vector_size(problem.n)
+    for i, t in traces.items():
+        if i == 0:
+            continue
+        for step, index, send in zip(t["tx_step"], t["tx_index"], t["tx_send_ns"], strict=True):
+            items.append(_Item(int(send), event=EventRecord(i, int(step), int(index), int(send),
+                                                            int(send), size)))
+    for recv, msg in d.load_telemetry():
+        items.append(_Item(int(recv), telemetry=msg))
+    completed = {i: bool(t["meta"].get("completed")) for i, t in traces.items()}
+    return Replay(str(meta.get("run_id", "replay")), problem, start, items, completed)

@@ -1,0 +1,325 @@
+r"""Simulation figures: the estimation errors (paper Figs. 4, 7, 9) and the inter-event steps
+against Theorem 3's :math:`s(k,h)` (Fig. 10), one panel per scenario.
+
+The data come from the exact simulator
+(:func:`~etswarm.protocol.sim.simulator.simulate`, eqs. (25), (3), (4)); a run whose state
+overflows (a pathological ``h`` or a gain outside the interval (13), over a long horizon) is
+simulated again up to the last finite step and the panel says so. Inter-event steps follow
+``docs/conventions.md``: :math:`s^i_l = k_{l+1} - k_l` is compared with
+:math:`s(k_{l+1}, h)` (eq. (32)).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import FixedLocator, NullLocator
+
+from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
+from etswarm.protocol.sim.simulator import simulate
+from etswarm.protocol.theory.bounds import theorem3_bound
+from etswarm.protocol.theory.sampling import analyze_sampling
+from etswarm.scenarios.plots.style import DOUBLE, SINGLE, Column, Table, fmt_num, new_figure
+
+__all__ = ["ErrorPanel", "error_panel", "errors_table", "draw_errors", "StepsPanel",
+           "steps_panel", "steps_table", "draw_steps", "simulate_finite", "panel_labels"]
+
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")
+_RASTER_POINTS = 4000    # scatter plots with more points are rasterized inside the SVG
+
+
+def simulate_finite(problem: Problem, *, record_errors: bool = True
+                    ) -> tuple[Problem, SimulationResult, int | None]:
+    """Simulate; if the state overflows at step ``k``, simulate again up to ``k - 1``.
+
+    Returns the problem actually simulated, its result and the overflow step (``None`` if the
+    whole horizon is finite).
+    """
+    first: int | None = None
+    p = problem
+    while True:
+        try:
+            return p, simulate(p, record_errors=record_errors), first
+        except NonFiniteStateError as exc:
+            first = exc.step if first is None else first
+            if exc.step <= 1:
+                raise
+            p = p.with_steps(exc.step - 1)
+
+
+def _grid(n: int, width: float | None) -> tuple[Figure, list]:
+    ncols = n if n <= 3 else 2
+    if width is not None and width < 5:
+        ncols = 1
+    nrows = math.ceil(n / ncols)
+    width = width or (SINGLE if n == 1 else DOUBLE)
+    fig, axes = new_figure(width, 2.35 * nrows + 0.1, nrows, ncols)
+    flat = list(axes.flat)
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:n]
+
+
+def panel_labels(names: Sequence[str]) -> list[str]:
+    """Unique column prefixes: the scenario names, ``#2``, ``#3`` appended to repeats."""
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if seen[n] == 1 else f"{n}#{seen[n]}")
+    return out
+
+
+def _overflow_note(step: int | None, h: float) -> str | None:
+    if step is None:
+        return None
+    return (f"overflow at step {step} (t = {fmt_num(step * h, 3)} s):\n"
+            f"plotted up to step {step - 1}")
+
+
+def _log_limits(ax: Axes, lo: float, hi: float) -> None:
+    """A log axis with decade ticks that stay finite up to 1e308 (matplotlib's autoscaling
+    and locator step past the largest float and fail on a run that nearly overflows)."""
+    a = math.floor(math.log10(lo)) if lo > 0 else -300
+    b = min(math.ceil(math.log10(hi)), 307)
+    ax.set_ylim(10.0 ** a, 10.0 ** b)   # before the log scale: no autoscaling past 1e308
+    ax.set_yscale("log")
+    stride = next(s for s in (1, 2, 5, 10, 20, 25, 50, 100) if (b - a) / s <= 8)
+    first = math.ceil(a / stride) * stride
+    ax.yaxis.set_major_locator(FixedLocator([10.0 ** d for d in range(first, b + 1, stride)]))
+    if stride > 1:
+        ax.yaxis.set_minor_locator(NullLocator())
+
+
+# ------------------------------------------------------------------------------ errors
+@dataclass(frozen=True)
+class ErrorPanel:
+    r""":math:`\|\eta_i(t_k) - v(t_k)\|` of every follower and Theorem 1's verdict at ``h``."""
+
+    name: str
+    h: float
+    mu: float
+    feasible: bool
+    interval: tuple[float, float] | None
+    steps: int                 # the horizon asked for
+    error: np.ndarray          # (K + 1, N), K <= steps (less after an overflow)
+    overflow_step: int | None
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(self.error.shape[0]) * self.h
+
+    @property
+    def verdict(self) -> str:
+        """Theorem 1 at ``h`` and whether ``mu`` lies in the interval (13)."""
+        if not self.feasible:
+            return "h pathological, no μ > 0 (Thm. 1)"
+        lo, hi = self.interval or (math.nan, math.nan)
+        iv = f"({fmt_num(lo)}, {fmt_num(hi)})"
+        if lo < self.mu < hi:
+            return f"h feasible, μ ∈ {iv} (Thm. 1)"
+        return f"h feasible, μ ∉ {iv} (Thm. 1)"
+
+    @property
+    def note(self) -> str | None:
+        return _overflow_note(self.overflow_step, self.h)
+
+
+def error_panel(problem: Problem) -> ErrorPanel:
+    """Simulate ``problem`` (up to its last finite step) and judge ``h`` by Theorem 1."""
+    rep = analyze_sampling(problem.spectra, problem.h)
+    _, res, over = simulate_finite(problem)
+    error = np.asarray(res.error if res.error is not None else np.zeros((0, problem.N)))
+    return ErrorPanel(problem.name, problem.h, problem.mu, rep.feasible, rep.mu_interval,
+                      problem.steps, error, over)
+
+
+def errors_table(panels: Sequence[ErrorPanel]) -> Table:
+    """``step``, then per panel ``<scenario>:t`` and ``<scenario>:e1..eN`` (empty past its
+    end)."""
+    rows = max(p.error.shape[0] for p in panels)
+    head: list[str] = ["step"]
+    cols: list[Column] = [np.arange(rows)]
+    for lab, p in zip(panel_labels([p.name for p in panels]), panels, strict=True):
+        pad = np.full(rows - p.error.shape[0], np.nan)
+        head.append(f"{lab}:t")
+        cols.append(np.concatenate([p.t, pad]))
+        for i in range(p.error.shape[1]):
+            head.append(f"{lab}:e{i + 1}")
+            cols.append(np.concatenate([p.error[:, i], pad]))
+    return Table(tuple(head), tuple(cols))
+
+
+#: followers named one by one in a legend; beyond, one entry stands for the rest
+LEGEND_MAX = 12
+
+
+def _legend_corner(p: ErrorPanel) -> str:
+    """Where the curves are not: a growing error leaves the upper left free, a decaying one the
+    upper right (an overflow note takes the upper left, so its legend goes lower right)."""
+    if p.note:
+        return "lower right"
+    e = p.error[np.isfinite(p.error).all(axis=1)]
+    if e.shape[0] < 2:
+        return "best"
+    first, last = float(e[0].max()), float(e[-1].max())
+    if last > 10 * first:
+        return "upper left"
+    if last < first / 10:
+        return "upper right"
+    return "best"
+
+
+def draw_errors(panels: Sequence[ErrorPanel], *, width: float | None = None) -> Figure:
+    r"""One log-scale panel of :math:`\|\eta_i(t_k) - v(t_k)\|` per scenario (a legend entry
+    per follower up to :data:`LEGEND_MAX` followers, one entry for all of them beyond)."""
+    fig, axes = _grid(len(panels), width)
+    for ax, p in zip(axes, panels, strict=True):
+        t = p.t
+        many = p.error.shape[1] > LEGEND_MAX
+        for i in range(p.error.shape[1]):
+            e = p.error[:, i]
+            label = (f"followers 1..{p.error.shape[1]}" if i == 0 else None) if many \
+                else f"follower {i + 1}"
+            ax.plot(t, np.where(np.isfinite(e) & (e > 0), e, np.nan), lw=0.9,
+                    ls=("-", "--", "-.", ":")[i % 4], label=label)
+        e = p.error[np.isfinite(p.error) & (p.error > 0)]
+        if e.size:
+            _log_limits(ax, float(e.min()), float(e.max()))
+        else:
+            ax.set_yscale("log")
+        ax.set_xlim(0, t[-1] if t.size > 1 else p.h)
+        ax.set_xlabel("time $t_k = kh$ (s)")
+        ax.set_ylabel(r"$\|\eta_i(t_k) - v(t_k)\|$")
+        ax.set_title(f"{p.name}\nh = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)}\n{p.verdict}",
+                     fontsize=7)
+        ax.legend(ncol=1 if p.note or p.error.shape[1] < 3 else 2, loc=_legend_corner(p))
+        if p.note:  # only a divergent run overflows: its upper left corner is empty
+            ax.text(0.03, 0.97, p.note, transform=ax.transAxes, fontsize=6.5, va="top",
+                    color="#a00000",
+                    bbox={"facecolor": "white", "edgecolor": "#a00000", "lw": 0.5, "pad": 2})
+    return fig
+
+
+# ------------------------------------------------------------------------------ inter-event steps
+@dataclass(frozen=True)
+class StepsPanel:
+    r"""Each follower's inter-event steps :math:`s^i_l` at the steps :math:`k_{l+1}` that end
+    them, and Theorem 3's :math:`s(k,h)` (eq. (34a)) and :math:`s^*(h)` (eq. (34b))."""
+
+    name: str
+    h: float
+    mu: float
+    steps: int                           # simulated horizon
+    event_steps: tuple[np.ndarray, ...]  # per follower, starting with 0
+    bound_at_events: tuple[np.ndarray, ...] | None   # s(k_{l+1}, h), per follower
+    curve: np.ndarray | None             # s(k, h) for k = 0..steps
+    s_star: float | None
+    alpha: float | None
+    x: float | None                      # gamma e^{alpha h}
+    reason: str
+    overflow_step: int | None
+
+    @property
+    def note(self) -> str | None:
+        return _overflow_note(self.overflow_step, self.h)
+
+
+def steps_panel(problem: Problem, *, beta_max_steps: int | None = None) -> StepsPanel:
+    """Simulate (up to the last finite step) and evaluate Theorem 3 for the run."""
+    p, res, over = simulate_finite(problem, record_errors=False)
+    bound = theorem3_bound(p, beta_max_steps=beta_max_steps)
+    ev = tuple(np.asarray(e) for e in res.event_steps)
+    if bound is None:
+        return StepsPanel(p.name, p.h, p.mu, p.steps, ev, None, None, None, None, None,
+                          "periodic trigger: f_i is not positive, Theorem 3 does not apply",
+                          over)
+    at = tuple(np.asarray(bound.s(e[1:]), dtype=float) for e in ev)
+    curve = np.asarray(bound.s(np.arange(p.steps + 1)), dtype=float) if bound.applicable \
+        else None
+    return StepsPanel(p.name, p.h, p.mu, p.steps, ev, at, curve, bound.s_star, bound.alpha,
+                      bound.x, bound.reason, over)
+
+
+def steps_table(panels: Sequence[StepsPanel]) -> Table:
+    """One row per interval: ``scenario, follower, l, step`` (:math:`k_{l+1}`), ``t``,
+    ``inter_event_steps`` (:math:`s^i_l`), ``bound_s`` (:math:`s(k_{l+1},h)`), ``s_star``."""
+    cols: list[list[object]] = [[] for _ in range(8)]
+    for lab, p in zip(panel_labels([p.name for p in panels]), panels, strict=True):
+        for i, ev in enumerate(p.event_steps):
+            s = np.diff(ev)
+            b = p.bound_at_events[i] if p.bound_at_events is not None \
+                else np.full(s.size, np.nan)
+            for l in range(s.size):
+                for c, x in zip(cols, (lab, i + 1, l + 1, int(ev[l + 1]), ev[l + 1] * p.h,
+                                       int(s[l]), float(b[l]), p.s_star), strict=True):
+                    c.append(x)
+    return Table(("scenario", "follower", "l", "step", "t", "inter_event_steps", "bound_s",
+                  "s_star"), tuple(cols))
+
+
+def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> Figure:
+    r"""Scatter of :math:`s^i_l` at :math:`t = k_{l+1}h` with :math:`s(k,h)` and
+    :math:`s^*(h)` over it, log scale; one legend for all panels, in the first."""
+    fig, axes = _grid(len(panels), width)
+    fig.set_figheight(fig.get_figheight() + 0.45)   # the two-line titles and the axis labels
+    for ax, p in zip(axes, panels, strict=True):
+        total = sum(max(e.size - 1, 0) for e in p.event_steps)
+        top = 1.0
+        for i, ev in enumerate(p.event_steps):
+            s = np.diff(ev)
+            if s.size:
+                top = max(top, float(s.max()))
+            ax.plot(ev[1:] * p.h, s, ls="none", marker=MARKERS[i % len(MARKERS)],
+                    ms=3.2 if total < 500 else 1.6, mfc="none", mew=0.7, alpha=0.85,
+                    color=f"C{i % 10}", rasterized=total > _RASTER_POINTS)
+        if p.curve is not None:
+            k = np.arange(p.curve.size)
+            ax.plot(k * p.h, np.where(p.curve > 0, p.curve, np.nan), color="black", lw=1.2,
+                    zorder=4)
+            top = max(top, float(np.nanmax(p.curve)))
+        if p.s_star is not None:
+            ax.axhline(p.s_star, color="0.3", lw=0.9, ls=(0, (4, 2)), zorder=3)
+            ax.annotate(f"$s^*(h)$ = {fmt_num(p.s_star)}", (1.0, p.s_star),
+                        xycoords=("axes fraction", "data"), xytext=(-3, -3),
+                        textcoords="offset points", ha="right", va="top", fontsize=6.5)
+        ax.set_yscale("log")
+        ax.set_ylim(0.5, top * 40)
+        ax.set_xlim(0, p.steps * p.h)
+        ax.set_xlabel(r"event time $t = k_{l+1}h$ (s)")
+        ax.set_ylabel(r"inter-event steps $s^i_l$ (steps of $h$)")
+        if p.x is not None:
+            rel = "<" if p.x < 1 else r"\geq"
+            sub = (f"α = {fmt_num(p.alpha or 0.0)}, $\\gamma e^{{\\alpha h}}$ = {p.x:.6f} "
+                   f"${rel}$ 1" + ("" if p.s_star is not None else ": $s(k,h) \\to 0$"))
+        else:
+            sub = "Theorem 3 does not apply (f_i has no envelope (30))"
+        ax.set_title(f"{p.name} (h = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)})\n{sub}",
+                     fontsize=7.5)
+        if p.note:
+            ax.text(0.02, 0.03, p.note, transform=ax.transAxes, fontsize=6.5, va="bottom",
+                    color="#a00000")
+    n = max(len(p.event_steps) for p in panels)
+    handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=4, mfc="none",
+                      mew=0.8, color=f"C{i % 10}", label=f"$s^{{{i + 1}}}_l$ (follower {i + 1})")
+               for i in range(n if n <= LEGEND_MAX else 3)]
+    if n > LEGEND_MAX:   # a legend of 1000 mathtext entries took minutes to lay out; one row
+        handles.append(Line2D([], [], ls="none", label=f"... followers 4..{n}"))
+    if any(p.curve is not None for p in panels):
+        handles.append(Line2D([], [], color="black", lw=1.2,
+                              label="$s(k,h)$ (Theorem 3, eq. (34a))"))
+    if any(p.s_star is not None for p in panels):
+        handles.append(Line2D([], [], color="0.3", lw=0.9, ls=(0, (4, 2)),
+                              label="$s^*(h)$ (eq. (34b))"))
+    # inside the first panel, above the points (the y range leaves a decade free at the top):
+    # a legend outside the panels overlapped the x axis and was clipped at single width
+    axes[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2), fontsize=5.5,
+                   framealpha=0.85, columnspacing=1.0, handletextpad=0.4)
+    return fig

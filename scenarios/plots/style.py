@@ -1,0 +1,177 @@
+"""What every ``etswarm plot`` figure shares: the paper style, the sidecar table and the writer.
+
+A figure is made in three steps, kept apart so that each can be tested on its own: a pure
+function computes a dataclass of the data (``plots_theory``, ``plots_sim``, ``plots_swarm``),
+another draws it (``draw_*``, returning a :class:`matplotlib.figure.Figure`), and
+:func:`write_figure` writes ``PREFIX.png`` (300 dpi), ``PREFIX.svg`` and ``PREFIX.csv`` — the
+data exactly as plotted, one :class:`Table` — each atomically.
+
+Sizes are those of a two-column paper (IEEEtran): :data:`SINGLE` = 3.5 in, :data:`DOUBLE` =
+7.2 in wide, 8 pt text; figures use matplotlib's constrained layout, so nothing is clipped
+and the width stays exact (no tight bounding box that would change it).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.patheffects as pe  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from etswarm.agents.records.rundir import atomic_write  # noqa: E402
+
+__all__ = ["SINGLE", "DOUBLE", "PNG_DPI", "STYLE", "Column", "Table", "FigureFiles", "paper_style",
+           "new_figure", "halo", "write_figure", "fmt_num", "fmt_rho", "prefix_path"]
+
+SINGLE = 3.5    # in, one column of a two-column paper
+DOUBLE = 7.2    # in, the full text width
+PNG_DPI = 300
+
+#: rcParams of every figure: 8 pt text, thin lines, light grid, reproducible SVG
+STYLE: dict[str, Any] = {
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 6.5,
+    "xtick.labelsize": 7, "ytick.labelsize": 7, "figure.titlesize": 8.5,
+    "lines.linewidth": 1.0, "lines.markersize": 3, "axes.linewidth": 0.6,
+    "grid.linewidth": 0.4, "grid.alpha": 0.35, "axes.grid": True,
+    "legend.framealpha": 0.85, "legend.borderpad": 0.3, "legend.handlelength": 1.8,
+    "legend.labelspacing": 0.25, "savefig.dpi": PNG_DPI, "figure.dpi": 100,
+    "svg.hashsalt": "etswarm", "mathtext.fontset": "dejavusans",
+    "figure.constrained_layout.h_pad": 0.03, "figure.constrained_layout.w_pad": 0.03,
+}
+
+
+#: a column of a :class:`Table`: a numpy array or any sequence
+Column = Sequence[Any] | np.ndarray
+
+
+@contextmanager
+def paper_style() -> Iterator[None]:
+    """Draw and save inside this context (some rcParams are read at draw time)."""
+    with plt.rc_context(STYLE):  # type: ignore[arg-type]
+        yield
+
+
+def new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
+               **kw: Any) -> tuple[Figure, Any]:
+    """A constrained-layout figure of ``width`` x ``height`` inches and its axes."""
+    fig, axes = plt.subplots(nrows, ncols, figsize=(width, height), layout="constrained",
+                             squeeze=False, **kw)
+    return fig, axes
+
+
+def halo(width: float = 2.6) -> list[Any]:
+    """A white outline under a line, so it stays visible over a colour map."""
+    return [pe.Stroke(linewidth=width, foreground="white"), pe.Normal()]
+
+
+def fmt_num(x: float, digits: int = 4) -> str:
+    """A short number for titles and legends (``4.597``, ``0.0116``, ``1.2e+04``)."""
+    if x is None or not math.isfinite(x):
+        return "—"
+    return f"{x:.{digits}g}"
+
+
+def fmt_rho(x: float) -> str:
+    """A spectral radius: 6 digits, or ``1 − 3.8e-07`` when that would print as 1."""
+    if math.isfinite(x) and x != 1 and abs(x - 1) < 5e-6:
+        return f"1 {'−' if x < 1 else '+'} {abs(x - 1):.2g}"
+    return fmt_num(x, 6)
+
+
+@dataclass(frozen=True)
+class Table:
+    """The sidecar CSV: named columns of equal length (numbers, bools, strings).
+
+    Floats are written with :func:`repr` (shortest round-trip: reading the file back gives the
+    plotted values bit for bit), NaN and ``None`` as empty fields, bools as ``1``/``0``.
+    """
+
+    header: tuple[str, ...]
+    columns: tuple[Column, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.header) != len(self.columns):
+            raise ValueError(f"{len(self.header)} names for {len(self.columns)} columns")
+        lengths = {len(c) for c in self.columns}
+        if len(lengths) > 1:
+            raise ValueError(f"columns of different lengths {sorted(lengths)}")
+
+    @staticmethod
+    def cell(x: Any) -> str:
+        if x is None:
+            return ""
+        if isinstance(x, bool | np.bool_):
+            return "1" if x else "0"
+        if isinstance(x, int | np.integer):
+            return str(int(x))
+        if isinstance(x, float | np.floating):
+            return repr(float(x)) if math.isfinite(x) else ("" if math.isnan(x) else
+                                                           ("inf" if x > 0 else "-inf"))
+        return str(x)
+
+    @classmethod
+    def concat(cls, tables: Sequence[Table]) -> Table:
+        """Rows of several tables with the same header, one after the other."""
+        head = tables[0].header
+        if any(t.header != head for t in tables):
+            raise ValueError("tables with different headers")
+        cols = tuple([x for t in tables for x in t.columns[j]] for j in range(len(head)))
+        return cls(head, cols)
+
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(self.header)
+        n = len(self.columns[0]) if self.columns else 0
+        cols = [list(c) for c in self.columns]
+        for r in range(n):
+            w.writerow([self.cell(c[r]) for c in cols])
+        return buf.getvalue()
+
+
+@dataclass(frozen=True)
+class FigureFiles:
+    """The three files of one figure."""
+
+    png: Path
+    svg: Path
+    csv: Path
+
+    def as_dict(self) -> dict[str, str]:
+        return {"png": str(self.png), "svg": str(self.svg), "csv": str(self.csv)}
+
+
+def prefix_path(prefix: str | Path, suffix: str) -> Path:
+    """``PREFIX`` + ``suffix`` (``run.v2`` + ``.png`` is ``run.v2.png``: no suffix replaced)."""
+    return Path(f"{prefix}{suffix}")
+
+
+def write_figure(prefix: str | Path, draw: Callable[[], Figure], table: Table) -> FigureFiles:
+    """Draw (in :func:`paper_style`) and write ``PREFIX.png``, ``.svg`` and ``.csv`` atomically."""
+    files = FigureFiles(prefix_path(prefix, ".png"), prefix_path(prefix, ".svg"),
+                        prefix_path(prefix, ".csv"))
+    files.png.parent.mkdir(parents=True, exist_ok=True)
+    with paper_style():
+        fig = draw()
+        try:
+            for path, fmt, meta in ((files.png, "png", {"Software": None}),
+                                    (files.svg, "svg", {"Date": None})):
+                buf = io.BytesIO()
+                fig.savefig(buf, format=fmt, dpi=PNG_DPI, metadata=meta)
+                atomic_write(path, buf.getvalue())
+        finally:
+            plt.close(fig)
+    atomic_write(files.csv, table.to_csv())
+    return files

@@ -1,0 +1,267 @@
+r"""Swarm figures from a run directory: broadcasts (event-triggered against periodic) and the
+delivery latency, deadline misses and tick lateness that the agents' traces recorded.
+
+Read from ``RUN/plan.npz`` and ``RUN/agents/agent-<i>.npz`` (keys in
+:mod:`etswarm.agents.records.trace`). Broadcasts count every follower publication ``tx_step``,
+including the :math:`t_0` event (``docs/conventions.md``), against periodic broadcasting, which
+sends :math:`N` messages at every :math:`t_k` (eq. (11): the ``periodic`` trigger). Latency is
+``rx_recv_ns - rx_send_ns`` of every message a follower received (as ``report.json``'s
+``latency_us``); a deadline miss is a message applied after its step (``rx_late``).
+"""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from etswarm.agents.records.rundir import RunDirectory
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
+from etswarm.scenarios.plots.style import DOUBLE, SINGLE, Column, Table, fmt_num, new_figure
+
+__all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
+           "LatencyData", "latency_data", "draw_latency"]
+
+
+@dataclass(frozen=True)
+class SwarmRecord:
+    """A run directory's plan and the followers' (and, if present, the leader's) traces."""
+
+    path: Path
+    problem: Problem
+    traces: dict[int, dict[str, Any]]
+
+    @property
+    def followers(self) -> list[dict[str, Any]]:
+        return [self.traces[i] for i in range(1, self.problem.N + 1)]
+
+
+def open_run(path: str | Path) -> SwarmRecord:
+    """Load a run directory, or explain in one line why ``path`` is not one."""
+    p = Path(path)
+    hint = ("give the directory 'etswarm run' wrote (RUN/plan.npz, "
+            "RUN/agents/agent-<i>.npz); scenarios are plotted by 'etswarm plot errors|steps|"
+            "map|rho'")
+    if not p.exists():
+        raise SpecError(f"no such run directory; {hint}", source=str(path))
+    if not p.is_dir() or not (p / "plan.npz").is_file():
+        raise SpecError(f"not a run directory (no plan.npz); {hint}", source=str(path))
+    rd = RunDirectory(p)
+    try:
+        problem = rd.load_problem()
+        traces = rd.load_traces()
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise SpecError(f"cannot read the plan or the traces ({exc}); the run directory is "
+                        "damaged: give another one", source=str(rd.plan)) from None
+    missing = [i for i in range(1, problem.N + 1) if i not in traces]
+    if missing:
+        raise SpecError(f"no readable trace for follower(s) {', '.join(map(str, missing))} "
+                        "(the run did not finish?); give a finished run's directory",
+                        source=str(rd.agents))
+    return SwarmRecord(p, problem, traces)
+
+
+# ------------------------------------------------------------------------------ broadcasts
+@dataclass(frozen=True)
+class BroadcastData:
+    """Cumulative broadcasts up to each step ``k = 0..K``, per follower, and periodic ones."""
+
+    name: str
+    h: float
+    cumulative: np.ndarray      # (K + 1, N), follower i's broadcasts at steps <= k
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.arange(self.cumulative.shape[0])
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.cumulative.sum(axis=1)
+
+    @property
+    def periodic(self) -> np.ndarray:
+        """:math:`N(k+1)`: every follower at every :math:`t_0..t_k`."""
+        return self.cumulative.shape[1] * (self.steps + 1)
+
+    def table(self) -> Table:
+        N = self.cumulative.shape[1]
+        return Table(("step", "t", "periodic", "event_total", *[f"f{i}" for i in range(1, N + 1)]),
+                     (self.steps, self.steps * self.h, self.periodic, self.total,
+                      *[self.cumulative[:, i] for i in range(N)]))
+
+
+def broadcast_data(rec: SwarmRecord) -> BroadcastData:
+    """Count each follower's ``tx_step`` up to every step of the plan's horizon."""
+    K = rec.problem.steps
+    cols = []
+    for t in rec.followers:
+        tx = np.asarray(t["tx_step"], dtype=np.int64)
+        tx = tx[(tx >= 0) & (tx <= K)]
+        cols.append(np.cumsum(np.bincount(tx, minlength=K + 1)))
+    return BroadcastData(rec.problem.name, rec.problem.h, np.stack(cols, axis=1))
+
+
+def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
+    """Cumulative broadcasts over model time, log scale: periodic, all followers, each one."""
+    fig, ax = new_figure(width, 0.75 * width + 0.2)
+    ax = ax[0, 0]
+    t = d.steps * d.h
+    ax.plot(t, d.periodic, color="black", ls=(0, (4, 2)), lw=1.1,
+            label=f"periodic, N = {d.cumulative.shape[1]} per step")
+    ax.plot(t, d.total, color="#c8102e", lw=1.6, drawstyle="steps-post",
+            label="event-triggered, all followers")
+    for i in range(d.cumulative.shape[1]):
+        ax.plot(t, d.cumulative[:, i], lw=0.8, drawstyle="steps-post", color=f"C{i % 10}",
+                ls=("-", "--", "-.", ":")[i % 4], label=f"follower {i + 1}")
+    ax.set_yscale("log")
+    ax.set_xlim(0, t[-1] if t.size > 1 else d.h)
+    ax.set_ylim(0.7, 2 * float(d.periodic[-1]))
+    ax.set_xlabel("model time $t_k = kh$ (s)")
+    ax.set_ylabel(r"broadcasts sent at $t_0 \ldots t_k$")
+    sent, per = int(d.total[-1]), int(d.periodic[-1])
+    ax.set_title(f"{d.name}\n{sent} broadcasts vs {per} periodic "
+                 f"({100 * (1 - sent / per):.2f} % saved)", fontsize=7.5)
+    fig.legend(loc="outside lower center", ncol=2, frameon=False)
+    return fig
+
+
+# ------------------------------------------------------------------------------ latency
+@dataclass(frozen=True)
+class LatencyData:
+    """Delivery latencies (µs), deadline misses per follower and tick lateness (µs)."""
+
+    name: str
+    h: float
+    receiver: np.ndarray        # per received message (follower id)
+    sender: np.ndarray
+    rx_step: np.ndarray
+    latency_us: np.ndarray
+    late_events: np.ndarray     # (N,) broadcasts of followers applied late, per receiver
+    late_samples: np.ndarray    # (N,) leader samples applied late, per receiver
+    tick_agent: np.ndarray
+    tick_step: np.ndarray
+    tick_late_us: np.ndarray
+    period_us: float            # wall-clock length of a step (h times the time scale)
+
+    @property
+    def p50(self) -> float:
+        return float(np.percentile(self.latency_us, 50)) if self.latency_us.size else np.nan
+
+    @property
+    def p99(self) -> float:
+        return float(np.percentile(self.latency_us, 99)) if self.latency_us.size else np.nan
+
+    def table(self) -> Table:
+        """Long format: ``quantity, agent, sender, step, value``."""
+        N = self.late_events.size
+        ids = np.arange(1, N + 1)
+        none = [None] * N
+        parts: list[tuple[str, Column, Column, Column, Column]] = [
+            ("latency_us", self.receiver, self.sender, self.rx_step, self.latency_us),
+            ("late_events", ids, none, none, self.late_events),
+            ("late_samples", ids, none, none, self.late_samples),
+            ("tick_late_us", self.tick_agent, [None] * self.tick_step.size, self.tick_step,
+             self.tick_late_us),
+            ("latency_p50_us", [None], [None], [None], [self.p50]),
+            ("latency_p99_us", [None], [None], [None], [self.p99]),
+        ]
+        cols: list[list[Any]] = [[] for _ in range(5)]
+        for q, a, s, k, v in parts:
+            cols[0] += [q] * len(v)
+            for c, x in zip(cols[1:], (a, s, k, v), strict=True):
+                c += list(x)
+        return Table(("quantity", "agent", "sender", "step", "value"), tuple(cols))
+
+
+def latency_data(rec: SwarmRecord) -> LatencyData:
+    """Every follower's received messages, misses and ticks (the leader's ticks too)."""
+    rcv, snd, stp, lat = [], [], [], []
+    late_e, late_s = [], []
+    for i, t in enumerate(rec.followers, start=1):
+        d = (np.asarray(t["rx_recv_ns"], dtype=np.int64)
+             - np.asarray(t["rx_send_ns"], dtype=np.int64)) / 1e3
+        ok = np.isfinite(d) & (d >= 0)           # clock skew across hosts: as report.json
+        rcv.append(np.full(int(ok.sum()), i))
+        snd.append(np.asarray(t["rx_sender"])[ok])
+        stp.append(np.asarray(t["rx_step"])[ok])
+        lat.append(d[ok])
+        late = np.asarray(t["rx_late"], dtype=bool)
+        sender = np.asarray(t["rx_sender"])
+        late_e.append(int(np.sum(late & (sender > 0))))
+        late_s.append(int(np.sum(late & (sender == 0))))
+    ta, ts, tl = [], [], []
+    for a in sorted(rec.traces):
+        tick = np.asarray(rec.traces[a]["tick_late_ns"], dtype=np.int64)
+        k = np.flatnonzero(tick >= 0)
+        ta.append(np.full(k.size, a))
+        ts.append(k)
+        tl.append(tick[k] / 1e3)
+    cat = np.concatenate
+    return LatencyData(rec.problem.name, rec.problem.h, cat(rcv), cat(snd), cat(stp), cat(lat),
+                       np.array(late_e), np.array(late_s), cat(ta), cat(ts), cat(tl),
+                       float(rec.followers[0]["meta"].get("period_ns", np.nan)) / 1e3)
+
+
+def _log_hist(ax: Axes, x: np.ndarray, color: str, what: str) -> None:
+    """Histogram on log axes; zeros (not on them) counted in a note."""
+    pos = x[x > 0]
+    zeros = int(x.size - pos.size)
+    ax.set_ylabel(f"{what} (count)")
+    if not pos.size:
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.text(0.5, 0.5, f"all {x.size} {what} at 0 µs" if x.size else f"no {what}",
+                transform=ax.transAxes, ha="center", va="center")
+        return
+    lo, hi = float(pos.min()), float(pos.max())
+    bins = np.geomspace(lo / 1.05, hi * 1.05, 41) if hi > lo else \
+        np.geomspace(lo / 1.5, lo * 1.5, 3)
+    counts, _, _ = ax.hist(pos, bins=list(bins), color=color, alpha=0.8, lw=0)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_ylim(0.7, 3 * float(np.max(counts)))
+    if zeros:
+        ax.text(0.97, 0.95, f"{zeros} of {x.size} at 0 µs\n(not on the log axis)",
+                transform=ax.transAxes, ha="right", va="top", fontsize=6.5,
+                bbox={"facecolor": "white", "edgecolor": "0.6", "lw": 0.5, "pad": 2})
+
+
+def draw_latency(d: LatencyData, *, width: float = DOUBLE) -> Figure:
+    """Three panels: latency histogram with p50/p99, misses per follower, tick lateness."""
+    row = width > 5
+    fig, axes = new_figure(width, 2.6 if row else 6.8, 1 if row else 3, 3 if row else 1)
+    a1, a2, a3 = axes.flat
+    _log_hist(a1, d.latency_us, "C0", "messages")
+    for q, v, ls, c in (("p50", d.p50, "--", "C1"), ("p99", d.p99, "-.", "#c8102e")):
+        if np.isfinite(v) and v > 0:
+            a1.axvline(v, color=c, ls=ls, lw=1.0, label=f"{q} = {fmt_num(v, 3)} µs")
+        elif np.isfinite(v):
+            a1.plot([], [], color=c, ls=ls, lw=1.0, label=f"{q} = 0 µs")
+    a1.legend(loc="upper left")
+    a1.set_xlabel("delivery latency (µs)")
+    a1.set_title(f"(a) publish to receive: {d.latency_us.size} messages")
+    ids = np.arange(1, d.late_events.size + 1)
+    a2.bar(ids, d.late_events, color="C0", label="follower broadcasts")
+    a2.bar(ids, d.late_samples, bottom=d.late_events, color="C1", label="leader samples")
+    a2.set_xticks(ids)
+    a2.set_xlabel("receiving follower")
+    a2.set_ylabel("messages applied late (count)")
+    total = int(d.late_events.sum() + d.late_samples.sum())
+    a2.set_title(f"(b) deadline misses (rx_late): {total}")
+    a2.legend(loc="upper right")
+    a2.set_ylim(0, max(1.0, 1.35 * float((d.late_events + d.late_samples).max(initial=0))))
+    a2.grid(axis="x", visible=False)
+    _log_hist(a3, d.tick_late_us, "C2", "ticks")
+    a3.set_xlabel("tick lateness after $t_k$ (µs)")
+    a3.set_title(f"(c) step timer: {d.tick_late_us.size} ticks")
+    if np.isfinite(d.period_us):
+        a3.text(0.03, 0.95, f"a step is {fmt_num(d.period_us)} µs", transform=a3.transAxes,
+                ha="left", va="top", fontsize=6.5)
+    fig.suptitle(f"{d.name}: swarm delivery and timing", fontsize=8.5)
+    return fig
