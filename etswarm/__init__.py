@@ -26,10 +26,9 @@ from __future__ import annotations
 
 from etswarm.protocol.lazy import lazy_exports
 
-__version__ = "0.2.0"
-
-#: public name -> module that defines it
+#: public name -> module that defines it (``__version__``: pyproject.toml's, from the metadata)
 _EXPORTS = {
+    "__version__": "etswarm.scenarios.version",
     "load": "etswarm.scenarios.api",
     "analyze": "etswarm.scenarios.api",
     "sweep": "etswarm.scenarios.api",
@@ -46,7 +45,7 @@ _EXPORTS = {
     "SwarmRun": "etswarm.agents.runner.runner",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = sorted(n for n in _EXPORTS if not n.startswith("__"))
 
 
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())

@@ -40,6 +40,21 @@ COMMAND_MODULES = [
 SUPERVISED = frozenset({"analyze", "simulate", "plot", "report"})
 
 
+class _Version(argparse.Action):
+    """``--version``: print ``etswarm VERSION`` and exit (the metadata is read only then)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        from etswarm.scenarios.version import installed_version
+
+        print(f"{parser.prog} {installed_version()}")
+        parser.exit()
+
+
 class UsageError(SpecError):
     """A malformed command line (the field is the option or argument as typed)."""
 
@@ -90,6 +105,7 @@ def build_parser() -> Parser:
         prog="etswarm",
         description="Distributed mixed time- and event-triggered observers: analyse, simulate, "
                     "and run a swarm.")
+    parser.add_argument("--version", action=_Version, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).add_parser(sub)
