@@ -5,22 +5,22 @@ Theorem 3 (:math:`F = I_N\otimes E - \mu DH\otimes\Phi`, eq. (26)) and the scan 
 :math:`\beta` (``theory/transient.py``), the spectra of :math:`H` (Theorem 1), the Fisher-Fuller
 search for :math:`D` (Corollary 3), the grid of a sweep, the simulator's ``steps × N`` arrays,
 a swarm's processes and traces — and :func:`refuse_unless_fits` compares the sum with the
-:class:`Limits`: the memory this machine has free (``MemAvailable`` of ``/proc/meminfo``) and a
-time budget. What does not fit is refused with a :class:`BudgetError` that gives the estimate
-and a way out (fewer steps, a smaller sweep, ``--beta-steps``, ``--no-bound`` ...); the limits
-are arguments, so tests use small artificial ones.
+:class:`Limits`: a share of the memory this machine has free and a time budget. What does not
+fit is refused with a :class:`BudgetError` that gives the estimate and a way out (fewer steps,
+a smaller sweep, ``--beta-steps``, ``--no-bound`` ...); the limits are arguments, so tests use
+small artificial ones.
 
 The constants are measured on the development machine (2 vCPUs, one BLAS thread; see
 ``docs/cli-errors.md``) and are meant to be right within a factor of about two: an estimate
 decides what is hopeless, not what is fast. A size limit is always a function of the estimated
-bytes and seconds, never a fixed cap on ``N``. Pure: sizes in, estimates out (reading the
-machine's free memory and the two environment overrides is the only input).
+bytes and seconds, never a fixed cap on ``N``. Pure: sizes in, estimates out; the memory the
+machine has and the environment's two overrides are given (:meth:`Limits.of_machine`: the
+commands read them: ``etswarm.scenarios.results.limits``).
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -78,20 +78,6 @@ def _parse_size(text: str) -> float:
     return x
 
 
-def _available_memory() -> tuple[float, str]:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024.0, "MemAvailable"
-    except OSError:
-        pass
-    try:
-        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")), "free pages"
-    except (ValueError, OSError, AttributeError):
-        return 8e9, "an assumed 8 GB"
-
-
 @dataclass(frozen=True)
 class Limits:
     """What one command may use: ``memory_bytes``, ``seconds`` (the time budget) and the
@@ -104,10 +90,11 @@ class Limits:
     time_origin: str = "given"
 
     @classmethod
-    def of_machine(cls, env: Mapping[str, str] | None = None) -> Limits:
-        """80 % of the available memory and a 120 s budget, or ``ETSWARM_MEMORY_BUDGET``
-        (bytes, or with K/M/G/T) and ``ETSWARM_TIME_BUDGET`` (seconds) when set."""
-        env = os.environ if env is None else env
+    def of_machine(cls, available: tuple[float, str], env: Mapping[str, str]) -> Limits:
+        """80 % of the ``available`` memory (bytes, and what the number is, e.g.
+        ``"MemAvailable"``: the caller reads the machine) and a 120 s budget, or
+        ``ETSWARM_MEMORY_BUDGET`` (bytes, or with K/M/G/T) and ``ETSWARM_TIME_BUDGET`` (seconds)
+        when set in ``env``."""
         if env.get(MEMORY_ENV):
             try:
                 mem = _parse_size(env[MEMORY_ENV])
@@ -116,7 +103,7 @@ class Limits:
                                 field=MEMORY_ENV) from None
             mem_origin = f"set by {MEMORY_ENV}"
         else:
-            avail, what = _available_memory()
+            avail, what = available
             mem = MEMORY_FRACTION * avail
             mem_origin = f"{MEMORY_FRACTION:.0%} of {what}; {MEMORY_ENV} overrides"
         if env.get(TIME_ENV):
@@ -186,28 +173,26 @@ def _fit(c: Cost, used: float, limit: float) -> str:
     return c.way_out.replace("{fit}", f"{fit:d}")
 
 
-def refuse_unless_fits(costs: Iterable[Cost], limits: Limits | None = None, *,
-                       field: str | None = None, source: str | None = None) -> list[Cost]:
-    """Raise :class:`BudgetError` unless the costs together fit in ``limits`` (default: this
-    machine's); returns the costs. The error names the costliest step, its estimate, the limit
-    and the way out."""
+def refuse_unless_fits(costs: Iterable[Cost], limits: Limits, *, field: str | None = None,
+                       source: str | None = None) -> list[Cost]:
+    """Raise :class:`BudgetError` unless the costs together fit in ``limits``; returns the
+    costs. The error names the costliest step, its estimate, the limit and the way out."""
     costs = [c for c in costs if c.bytes or c.seconds]
-    lim = Limits.of_machine() if limits is None else limits
     mem = sum(c.bytes for c in costs)
     sec = sum(c.seconds for c in costs)
-    if mem > lim.memory_bytes:
+    if mem > limits.memory_bytes:
         worst = max(costs, key=lambda c: c.bytes)
         raise BudgetError(
             f"needs about {fmt_bytes(mem)} of memory, {fmt_bytes(worst.bytes)} of it for "
-            f"{worst.what}, more than the {fmt_bytes(lim.memory_bytes)} allowed "
-            f"({lim.memory_origin}); {_fit(worst, mem, lim.memory_bytes)}",
+            f"{worst.what}, more than the {fmt_bytes(limits.memory_bytes)} allowed "
+            f"({limits.memory_origin}); {_fit(worst, mem, limits.memory_bytes)}",
             cost=worst, field=worst.field or field, source=source)
-    if sec > lim.seconds:
+    if sec > limits.seconds:
         worst = max(costs, key=lambda c: c.seconds)
         raise BudgetError(
             f"would take about {fmt_seconds(sec)}, {fmt_seconds(worst.seconds)} of it for "
-            f"{worst.what}, more than the time budget of {fmt_seconds(lim.seconds)} "
-            f"({lim.time_origin}); {_fit(worst, sec, lim.seconds)}",
+            f"{worst.what}, more than the time budget of {fmt_seconds(limits.seconds)} "
+            f"({limits.time_origin}); {_fit(worst, sec, limits.seconds)}",
             cost=worst, field=worst.field or field, source=source)
     return costs
 
@@ -318,18 +303,16 @@ def traces(N: int, n: int, steps: int) -> Cost:
                 scale=float(steps))
 
 
-def run_duration(steps: int, h: float, time_scale: float, agents: int,
-                 limits: Limits | None = None, *, field: str | None = None,
-                 source: str | None = None) -> float:
+def run_duration(steps: int, h: float, time_scale: float, agents: int, limits: Limits, *,
+                 field: str | None = None, source: str | None = None) -> float:
     """The wall-clock length of a swarm run; refused beyond ``limits.run_seconds``."""
-    lim = Limits.of_machine() if limits is None else limits
     wall = float(steps) * h * time_scale + _AGENT_START_S * agents
-    if not wall <= lim.run_seconds:
-        fit = max(1, int(steps * lim.run_seconds / max(wall, 1e-300) * 0.9))
+    if not wall <= limits.run_seconds:
+        fit = max(1, int(steps * limits.run_seconds / max(wall, 1e-300) * 0.9))
         raise BudgetError(f"the run would last about {fmt_seconds(wall)} ({steps} steps of "
                           f"h = {h:g} s x time scale {time_scale:g}), longer than "
-                          f"{fmt_seconds(lim.run_seconds)}; use fewer steps (--steps {fit}) or a "
-                          "smaller --time-scale", field=field, source=source)
+                          f"{fmt_seconds(limits.run_seconds)}; use fewer steps (--steps {fit}) "
+                          "or a smaller --time-scale", field=field, source=source)
     return wall
 
 

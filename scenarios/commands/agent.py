@@ -14,6 +14,7 @@ from etswarm.agents.cli import (
 )
 from etswarm.protocol import budget
 from etswarm.scenarios.library import open_problem, resolve_scenario
+from etswarm.scenarios.results.limits import machine_limits
 
 __all__ = ["add_parser", "run"]
 
@@ -41,5 +42,6 @@ def run(args: argparse.Namespace) -> int:
     tr = budget.traces(0, problem.n, problem.steps)
     budget.refuse_unless_fits([budget.Cost(tr.what, tr.bytes, 0.0, "fewer steps in the "
                                            "scenario: run.steps {fit}", tr.scale)],
-                              source=args.scenario, field="run.steps")
+                              limits=machine_limits(), source=args.scenario,
+                              field="run.steps")
     return agent_main(plan, opts, problem)

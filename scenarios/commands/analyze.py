@@ -31,6 +31,7 @@ from etswarm.scenarios.report.render import rows_shown
 from etswarm.scenarios.results.analysis import analyze, sweep
 from etswarm.scenarios.results.costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.limits import machine_limits
 
 __all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep",
            "check_sweep_range"]
@@ -96,9 +97,10 @@ def run(args: argparse.Namespace) -> int:
     opts = AnalyzeOptions.from_args(args)
     sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu)
     src = opts.scenario
+    limits = machine_limits()
     if opts.sweep is not None:
         check_sweep_range(problem, opts.sweep[0], opts.sweep[1])
-    budget.refuse_unless_fits(spectra_costs(problem, way_out=NO_WAY_OUT), source=src)
+    budget.refuse_unless_fits(spectra_costs(problem, way_out=NO_WAY_OUT), limits, source=src)
     plot_costs = []
     if opts.plot is not None:
         lo_h, hi_h = opts.sweep[:2] if opts.sweep else (problem.h * 0.05, problem.h * 2)
@@ -106,14 +108,14 @@ def run(args: argparse.Namespace) -> int:
     if opts.sweep is not None:
         h0, h1, n = opts.sweep
         budget.refuse_unless_fits(sweep_costs(problem, h0, h1, n, scaling=opts.scaling)
-                                  + plot_costs, source=src, field="--sweep")
+                                  + plot_costs, limits, source=src, field="--sweep")
         out = sweep(problem, h0, h1, n, scaling=opts.scaling)
         lo_h, hi_h = h0, h1
         renderable = render_sweep(problem.name, out)
     else:
         budget.refuse_unless_fits(analyze_costs(problem, bound=opts.bound, scaling=opts.scaling,
                                                 beta_max_steps=opts.beta_steps) + plot_costs,
-                                  source=src)
+                                  limits, source=src)
         out = analyze(problem, bound=opts.bound, scaling=opts.scaling,
                       beta_max_steps=opts.beta_steps)
         lo_h, hi_h = problem.h * 0.05, problem.h * 2

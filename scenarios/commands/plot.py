@@ -32,6 +32,7 @@ from etswarm.scenarios.results.costs import (
     sweep_costs,
 )
 from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.limits import machine_limits
 
 if TYPE_CHECKING:  # matplotlib is imported only when a figure is made, not for --help
     from matplotlib.figure import Figure
@@ -146,9 +147,11 @@ def _map(o: PlotOptions, width: float) -> Made:
     from etswarm.scenarios.commands.analyze import check_sweep_range
 
     check_sweep_range(p, h0, h1)
-    budget.refuse_unless_fits(spectra_costs(p, way_out=NO_WAY_OUT), source=o.sources[0])
+    budget.refuse_unless_fits(spectra_costs(p, way_out=NO_WAY_OUT), machine_limits(),
+                              source=o.sources[0])
     budget.refuse_unless_fits(sweep_costs(p, h0, h1, 600, scaling=False)
-                              + [budget.figure(600 * 400)], source=o.sources[0])
+                              + [budget.figure(600 * 400)], machine_limits(),
+                              source=o.sources[0])
     d = map_data(p.spectra, h0, h1, name=p.name, mark=(p.h, p.mu), mu_scale=o.mu_scale)
     return p.name, lambda: draw_map(d, width=width), d.table(), []
 
@@ -157,7 +160,8 @@ def _rho(o: PlotOptions, width: float) -> Made:
     from etswarm.scenarios.plots.theory import draw_rho, rho_data
 
     _, p = open_problem(o.sources[0], h=o.h, mu=o.mu)
-    budget.refuse_unless_fits(spectra_costs(p, way_out=NO_WAY_OUT), source=o.sources[0])
+    budget.refuse_unless_fits(spectra_costs(p, way_out=NO_WAY_OUT), machine_limits(),
+                              source=o.sources[0])
     d = rho_data(p.spectra, p.h, name=p.name, mu=p.mu, mu_scale=o.mu_scale)
     notes = [] if d.interval else [f"h = {p.h:g} is pathological: no mu > 0 (Theorem 1)"]
     return p.name, lambda: draw_rho(d, width=width), d.table(), notes
@@ -175,7 +179,7 @@ def _problems(o: PlotOptions, *, bound: bool) -> list[Problem]:
         if bound:
             costs += bound_costs(p, o.beta_steps, way_out="this figure needs Theorem 3's "
                                  "bound: draw 'plot errors' instead, which needs none")
-        budget.refuse_unless_fits(costs, source=s)
+        budget.refuse_unless_fits(costs, machine_limits(), source=s)
         out.append(p)
     return out
 

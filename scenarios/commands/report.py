@@ -30,6 +30,7 @@ from etswarm.scenarios.report.build import build_report
 from etswarm.scenarios.report.render import render_report
 from etswarm.scenarios.results.costs import simulate_costs
 from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.limits import machine_limits
 
 __all__ = ["add_parser", "run", "load_report", "swarm_run_from_dir", "compare_reports",
            "render_compare", "COMPARED", "REPORT_KEYS"]
@@ -139,7 +140,8 @@ def load_report(path: Path) -> dict[str, Any]:
         raise SpecError(f"cannot read the run's plan or traces ({exc}); the run directory is "
                         "damaged: give another one", source=str(path)) from None
     budget.refuse_unless_fits(simulate_costs(run.problem, bound=True, beta_max_steps=None,
-                                             figure=False), source=str(path))
+                                             figure=False), machine_limits(),
+                              source=str(path))
     report = build_report(run)[0]
     RunDirectory(path).write("report.json", dumps(report, indent=2) + "\n")
     print(f"etswarm: no report.json in {path}: rebuilt from the agents' traces and saved"

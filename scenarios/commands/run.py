@@ -45,6 +45,7 @@ from etswarm.scenarios.report.build import build_report, write_run_files
 from etswarm.scenarios.report.render import render_report
 from etswarm.scenarios.results.costs import bound_costs, run_costs
 from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.limits import machine_limits
 from etswarm.scenarios.results.simulation import NO_BOUND
 from etswarm.scenarios.results.verdict import forced_keys, refuse_or_force
 
@@ -246,7 +247,8 @@ def check_run(opts: RunOptions, problem: Problem) -> None:
         raise SpecError(f"agent {bad[0]} does not exist: the scenario has the leader 0 and "
                         f"followers 1..{problem.N}; give ids in 0..{problem.N}", field="--remote")
     field = "--steps" if opts.steps is not None else "run.steps"
-    budget.run_duration(problem.steps, problem.h, opts.config.time_scale, problem.N + 1,
+    limits = machine_limits()
+    budget.run_duration(problem.steps, problem.h, opts.config.time_scale, problem.N + 1, limits,
                         field="--time-scale" if opts.config.time_scale != 1.0 else field,
                         source=opts.scenario)
     local = problem.N + 1 - len(opts.config.remote)
@@ -254,7 +256,7 @@ def check_run(opts: RunOptions, problem: Problem) -> None:
     budget.refuse_unless_fits(run_costs(problem, bound=opts.bound,
                                         beta_max_steps=opts.beta_steps, local_agents=processes,
                                         steps_field=field, check=not opts.force),
-                              source=opts.scenario)
+                              limits, source=opts.scenario)
 
 
 def run(args: argparse.Namespace) -> int:

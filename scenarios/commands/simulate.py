@@ -33,6 +33,7 @@ from etswarm.scenarios.library import open_problem
 from etswarm.scenarios.report.render import rows_shown
 from etswarm.scenarios.results.costs import CHECK_WAY_OUT, simulate_costs, spectra_costs
 from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.limits import machine_limits
 from etswarm.scenarios.results.simulation import SimulationRun, run_simulation, simulation_report
 from etswarm.scenarios.results.verdict import forced_keys, refuse_or_force
 
@@ -103,18 +104,20 @@ def run(args: argparse.Namespace) -> int:
     sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps,
                                keepalive=opts.keepalive, faults=opts.faults)
     steps_field = "--steps" if opts.steps is not None else "run.steps"
+    limits = machine_limits()
     check = [] if opts.force else spectra_costs(problem, way_out=CHECK_WAY_OUT)
     budget.refuse_unless_fits(check + simulate_costs(problem, bound=False, beta_max_steps=None,
                                                      figure=False, steps_field=steps_field),
-                              source=opts.scenario)
+                              limits, source=opts.scenario)
     forced = refuse_or_force(problem, force=opts.force, action="simulate",
-                             source=opts.scenario,
+                             source=opts.scenario, limits=limits,
                              overridden={"observer.h": opts.h is not None,
                                          "observer.mu": opts.mu is not None})
     budget.refuse_unless_fits(simulate_costs(problem, bound=opts.bound,
                                              beta_max_steps=opts.beta_steps,
                                              figure=opts.plot is not None or opts.out is not None,
-                                             steps_field=steps_field), source=opts.scenario)
+                                             steps_field=steps_field), limits,
+                              source=opts.scenario)
     sim = run_simulation(problem, beta_max_steps=opts.beta_steps, bound=opts.bound)
     out = simulation_report(sim)
     out.update(forced_keys(forced))

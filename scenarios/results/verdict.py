@@ -22,6 +22,7 @@ from etswarm.protocol.theory.sweep import grid_points, sweep_periods
 from etswarm.scenarios.library import CLI_NAMES
 from etswarm.scenarios.results.analysis import theorem1_gains
 from etswarm.scenarios.results.costs import spectra_costs
+from etswarm.scenarios.results.limits import machine_limits
 
 __all__ = ["Verdict", "RefusalError", "theorem1_verdict", "nearest_feasible_h", "refuse_or_force",
            "forced_keys", "SEARCH_FACTORS"]
@@ -72,7 +73,7 @@ def nearest_feasible_h(spectra: Spectra, h: float, *, limits: budget.Limits | No
     to a pathological ``h`` in ``[h/2, 2h]``, then ``[h/16, 16h]``; ``isolated`` when ``h``
     lies inside a feasible interval (an isolated pathological point, condition III). A search
     that would not fit in a tenth of the time budget is skipped (``note`` says so)."""
-    lim = budget.Limits.of_machine() if limits is None else limits
+    lim = machine_limits() if limits is None else limits
     below = above = None
     window = None
     for f in SEARCH_FACTORS:
@@ -145,7 +146,7 @@ def refuse_or_force(problem: Problem, *, force: bool, action: str, source: str |
     def name(key: str) -> str:
         return names.get(key, key) if overridden.get(key) else key
 
-    lim = budget.Limits.of_machine() if limits is None else limits
+    lim = machine_limits() if limits is None else limits
     check = spectra_costs(problem)
     need, take = sum(c.bytes for c in check), sum(c.seconds for c in check)
     if force and (need > lim.memory_bytes or take > lim.seconds):

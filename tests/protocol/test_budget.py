@@ -13,6 +13,7 @@ from swarmkit import random_scenario_toml
 
 from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
+from etswarm.scenarios.results import limits
 
 
 @pytest.fixture(autouse=True)
@@ -60,14 +61,17 @@ def test_refusal_names_the_costliest_step_the_limit_and_the_count_that_fits() ->
 
 
 def test_limits_come_from_the_machine_or_the_environment() -> None:
-    mine = budget.Limits.of_machine({})
+    mine = limits.machine_limits({})
     assert mine.memory_bytes > 0 and mine.seconds == budget.DEFAULT_SECONDS
     assert "MemAvailable" in mine.memory_origin or "pages" in mine.memory_origin
-    set_ = budget.Limits.of_machine({budget.MEMORY_ENV: "2G", budget.TIME_ENV: "5"})
+    given = budget.Limits.of_machine((1e9, "MemAvailable"), {})      # the pure part: given
+    assert given.memory_bytes == budget.MEMORY_FRACTION * 1e9
+    assert given.memory_origin == f"80% of MemAvailable; {budget.MEMORY_ENV} overrides"
+    set_ = limits.machine_limits({budget.MEMORY_ENV: "2G", budget.TIME_ENV: "5"})
     assert set_.memory_bytes == 2 * 1024**3 and set_.seconds == 5.0
     for env in ({budget.MEMORY_ENV: "lots"}, {budget.TIME_ENV: "-1"}):
         with pytest.raises(SpecError, match=next(iter(env))):
-            budget.Limits.of_machine(env)
+            limits.machine_limits(env)
 
 
 def test_a_run_longer_than_a_day_is_refused() -> None:

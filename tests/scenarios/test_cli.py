@@ -80,6 +80,7 @@ def _scenario_text() -> str:
             / "paper-example-3.toml").read_text()
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_scenario_exits_2_without_traceback(case: str, tmp_path: Path) -> None:
     replacement, field = BAD[case]
@@ -96,6 +97,7 @@ def test_bad_scenario_exits_2_without_traceback(case: str, tmp_path: Path) -> No
     assert str(p) in r.stderr and field in r.stderr
 
 
+@pytest.mark.swarm
 def test_unreachable_follower_is_named(tmp_path: Path) -> None:
     text = _scenario_text().replace("edges = [[0,1],[0,2],[4,1],[1,2],[4,3],[3,4],[3,2],[2,3],"
                                     "[2,4]]", "edges = [[0,1],[1,2],[4,3],[3,4]]")
@@ -107,9 +109,11 @@ def test_unreachable_follower_is_named(tmp_path: Path) -> None:
     assert "follower(s) 3, 4" in r.stderr
 
 
+@pytest.mark.swarm
 def test_protocol_imports_no_transport() -> None:
     """protocol/ is pure: importing all of it pulls in no zenoh and no asyncio, and its own
-    source imports no socket, subprocess, threading, zenoh, asyncio, rich, and never prints."""
+    source imports no socket, subprocess, threading, zenoh, asyncio, rich, never prints and
+    names no file of /proc (the commands read the machine: ``scenarios/results/limits.py``)."""
     import ast
 
     code = ("import sys, pkgutil, importlib\nimport etswarm.protocol as protocol\n"
@@ -134,6 +138,8 @@ def test_protocol_imports_no_transport() -> None:
             assert not names & forbidden, f"{f.name} imports {names & forbidden}"
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
                 assert node.func.id != "print", f"{f.name} prints"
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                assert not node.value.startswith("/proc"), f"{f.name} reads {node.value}"
 
 
 def test_simulate_beta_steps_marks_a_capped_beta(capsys: pytest.CaptureFixture[str]) -> None:
