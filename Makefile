@@ -18,8 +18,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# everything, in two passes: what starts no process on both cores (pytest-xdist), then what
+# starts processes or real Zenoh sessions (marker swarm) alone, as its timing needs; both run
+# even when the first fails, and either failing fails the target
 test: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 -m "not swarm"; first=$$?; \
+	$(BIN)/pytest -q -m swarm; second=$$?; \
+	test $$first -eq 0 && test $$second -eq 0
 
 run: $(STAMP)
 	$(BIN)/etswarm run paper-example-3 --steps 10000 --time-scale 2

@@ -5,6 +5,8 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
+
 # the shared test kits (swarmkit, wirekit, importgraph, ...) are imported by their bare names
 sys.path.insert(0, str(Path(__file__).resolve().parent / "kits"))
 
@@ -20,3 +22,12 @@ settings.load_profile("etswarm")
 
 # two network namespaces for the two-host tests (tests/kits/netnskit.py; skipped unless root)
 from netnskit import two_hosts  # noqa: E402, F401
+
+BATTERIES = Path(__file__).resolve().parent / "batteries"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Every test of ``tests/batteries/`` is a ``battery`` (the markers: ``pyproject.toml``)."""
+    for item in items:
+        if BATTERIES in item.path.parents:
+            item.add_marker(pytest.mark.battery)

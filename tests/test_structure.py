@@ -54,6 +54,7 @@ def _python(code: str, cwd: Path) -> subprocess.CompletedProcess[str]:
                           cwd=cwd, timeout=120)
 
 
+@pytest.mark.swarm
 def test_one_top_level_name_is_installed(tmp_path: Path) -> None:
     r = _python("import etswarm; print(etswarm.simulate(etswarm.load('paper-example-3'))"
                 ".total_events)", tmp_path)
@@ -64,6 +65,7 @@ def test_one_top_level_name_is_installed(tmp_path: Path) -> None:
         assert r.returncode != 0 and "ModuleNotFoundError" in r.stderr, bare
 
 
+@pytest.mark.swarm
 def test_importing_an_agent_does_not_import_the_face(tmp_path: Path) -> None:
     r = _python("import sys, etswarm.agents.cli\n"
                 "print([m for m in sys.modules if m.startswith('etswarm.scenarios')])", tmp_path)

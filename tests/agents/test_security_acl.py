@@ -168,17 +168,20 @@ def _probe(ids, acl, *, acl_at="listener", publisher="connector", listener="runn
     return _deliver(lst, con, publisher, keys, sub_expr)
 
 
+@pytest.mark.swarm
 def test_default_deny_lets_through_what_an_allow_rule_includes(ids):
     acl = _acl("deny", [EGRESS, SUBSCRIBE, _rule("p", "allow", ["put"], [f"{P}/obs/1/eta"])])
     assert _probe(ids, acl) == {f"{P}/obs/1/eta"}
 
 
+@pytest.mark.swarm
 def test_deny_wins_over_a_wider_allow(ids):
     acl = _acl("deny", [EGRESS, SUBSCRIBE, _rule("all", "allow", ["put"], [f"{P}/**"]),
                         _rule("no", "deny", ["put"], [f"{P}/ctl"])])
     assert _probe(ids, acl) == {f"{P}/obs/1/eta", f"{P}/obs/2/eta"}
 
 
+@pytest.mark.swarm
 def test_deny_wins_over_a_narrower_allow_and_the_default(ids):
     acl = _acl("deny", [EGRESS, SUBSCRIBE, _rule("one", "allow", ["put"], [f"{P}/obs/1/eta"]),
                         _rule("no", "deny", ["put"], [f"{P}/obs/*/eta"])])
@@ -188,6 +191,7 @@ def test_deny_wins_over_a_narrower_allow_and_the_default(ids):
     assert _probe(ids, acl) == {f"{P}/obs/1/eta", f"{P}/obs/2/eta"}
 
 
+@pytest.mark.swarm
 def test_an_allow_on_one_key_does_not_admit_a_wildcard_subscription(ids):
     one = _acl("deny", [_rule("egress", "allow", ["put"], ["**"], flows=("egress",)),
                         _rule("sub1", "allow", ["declare_subscriber"], [f"{P}/obs/1/eta"])],
@@ -199,6 +203,7 @@ def test_an_allow_on_one_key_does_not_admit_a_wildcard_subscription(ids):
     assert _probe(ids, one, sub_expr=f"{P}/obs/1/eta", **kw) == {f"{P}/obs/1/eta"}
 
 
+@pytest.mark.swarm
 def test_the_connecting_side_knows_the_listener_by_its_common_name(ids):
     acl = _acl("deny", [EGRESS, SUBSCRIBE, _rule("p", "allow", ["put"], [f"{P}/obs/1/eta"])])
     # the rules sit on the runner, which connects; agent-1 listens and publishes
@@ -206,6 +211,7 @@ def test_the_connecting_side_knows_the_listener_by_its_common_name(ids):
                   connector="runner") == {f"{P}/obs/1/eta"}
 
 
+@pytest.mark.swarm
 def test_the_runs_rules_end_to_end(ids):
     """Two nodes with the run's own rules (make_config): agent-3 may put its key, not agent
     2's nor ctl; the runner may put ctl."""
@@ -221,6 +227,7 @@ def test_the_runs_rules_end_to_end(ids):
     assert got == {f"{P}/ctl"}
 
 
+@pytest.mark.swarm
 def test_a_packed_host_sends_only_for_its_own_agents(tmp_path):
     """A packed host's identity (host-<ids>) may put exactly its agents' keys: host-3-4 not
     agent 2's (another host's), nor ctl; every node knows the hosts from the credentials."""
@@ -242,6 +249,7 @@ def test_a_packed_host_sends_only_for_its_own_agents(tmp_path):
     assert got == {f"{P}/obs/3/eta", f"{P}/obs/4/eta", f"{P}/telemetry/4"}
 
 
+@pytest.mark.swarm
 def test_a_usrpwd_client_cannot_tell_its_router(tmp_path):
     """Why make_config gives a usrpwd client no rules: with them it would accept nothing."""
     files = creds.generate(tmp_path / "u", RUN, N, "usrpwd")

@@ -125,6 +125,7 @@ def test_load_refuses(tmp_path):
         creds.generate(tmp_path / "k", RUN, 1, "tls")
 
 
+@pytest.mark.swarm
 def test_agent_refuses_bad_credentials_in_one_line(tmp_path):
     files = creds.generate(tmp_path / "s", RUN, 4, "mtls")
     for argv, expect in [

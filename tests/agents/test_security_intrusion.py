@@ -51,6 +51,9 @@ from etswarm.protocol.wire.messages import (
     encode_send_time,
 )
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
+
 STEPS = 800           # events: followers 1, 2 at t0 and step 578; 3, 4 at t0
 TIME_SCALE = 8        # 8 ms per step
 VICTIMS = (3, 4)      # they listen to follower 2

@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 from swarmkit import ROOT, example3_problem, reference
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
+
 STEPS = 1200          # events: followers 1, 2 at step 578, followers 3, 4 at 1155
 TIME_SCALE = 8        # 8 ms of wall time per step: ~10 s
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"

@@ -14,6 +14,9 @@ from swarmkit import ROOT, alive, children_of
 
 from etswarm.agents.records.trace import load_trace
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
+
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 
 

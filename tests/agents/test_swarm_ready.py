@@ -3,7 +3,11 @@
 import subprocess
 import sys
 
+import pytest
 from swarmkit import ROOT
+
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
 
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 

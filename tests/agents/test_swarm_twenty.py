@@ -9,6 +9,9 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec.scenario import parse_scenario
 from etswarm.scenarios.report.build import build_report, write_run_files
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
+
 STEPS = 250
 TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits
 

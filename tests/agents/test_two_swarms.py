@@ -62,6 +62,7 @@ def test_foreign_finds_a_message_of_another_run(tmp_path):
     assert np.asarray(traces(run)[1]["rx_send_ns"]).tolist() == [100, 999]
 
 
+@pytest.mark.swarm
 def test_two_swarms_with_their_own_rendezvous(tmp_path):
     runs = {name: tmp_path / name for name in ("alpha", "beta")}
     procs = {name: start_run(out, "--run-id", f"twin-{name}", steps=STEPS,
@@ -75,6 +76,7 @@ def test_two_swarms_with_their_own_rendezvous(tmp_path):
     assert abs(epochs["alpha"] - epochs["beta"]) < STEPS * TIME_SCALE * 1e6
 
 
+@pytest.mark.swarm
 def test_two_swarms_sharing_one_rendezvous(tmp_path):
     """All twelve sessions meet at one Zenoh node: one network, two runs, no mixing."""
     hub_ep = f"tcp/127.0.0.1:{free_port()}"
@@ -105,6 +107,7 @@ def test_two_swarms_sharing_one_rendezvous(tmp_path):
     (["--rendezvous", "tcp/127.0.0.1:9", "--secure"], "--rendezvous"),
     (["--secure", "usrpwd", "--topology", "mesh"], "--topology"),
 ])
+@pytest.mark.swarm
 def test_refused_combinations(tmp_path, extra, field):
     rc, report, err = finish(start_run(tmp_path / "r", *extra, steps=10, time_scale=1),
                              timeout=60)

@@ -64,6 +64,7 @@ def test_key_file_is_private_and_checked(tmp_path, caplog):
     assert "chmod 600" in caplog.text
 
 
+@pytest.mark.swarm
 def test_agent_cli_refuses_a_bad_key_file_in_one_line(tmp_path):
     (tmp_path / "k").write_text("not a key\n")
     proc = subprocess.run(

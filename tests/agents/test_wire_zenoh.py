@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 import zenoh
 from swarmkit import ROOT
 from wirekit import stop, vector
@@ -20,6 +21,9 @@ from etswarm.agents.runner.swarm import free_tcp_port
 from etswarm.agents.transport.zenoh_config import make_config
 from etswarm.protocol.wire.keys import key
 from etswarm.protocol.wire.messages import encode_send_time
+
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
 
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 AGENTS = 5          # Example 3: the leader and followers 1..4

@@ -14,6 +14,9 @@ from etswarm.agents.transport.zenoh_config import make_config
 from etswarm.agents.transport.zenoh_session import ZenohTransport, lowlatency_of
 from etswarm.protocol.wire.messages import decode_send_time, encode_send_time
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
+
 COUNT = 200
 
 

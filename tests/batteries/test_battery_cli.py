@@ -65,6 +65,7 @@ SUBPROCESS = [
 ]
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize(("argv", "field"), SUBPROCESS, ids=[" ".join(a) for a, _ in SUBPROCESS])
 def test_malformed_command_line_in_a_real_process(argv: list[str], field: str,
                                                   tmp_path: Path) -> None:
@@ -75,6 +76,7 @@ def test_malformed_command_line_in_a_real_process(argv: list[str], field: str,
     assert field in line and r.stdout == ""
 
 
+@pytest.mark.swarm
 @pytest.mark.parametrize("argv", [["watch", "--run-id", "x", "--connect", "tcp/127.0.0.1:1",
                                    "--json", "--timeout", "2"],
                                   ["agent", "paper-example-3", "--id", "1", "--ready-timeout",

@@ -90,6 +90,7 @@ def _modules_after(code: str) -> set[str]:
     return set(out.stdout.split())
 
 
+@pytest.mark.swarm
 def test_protocol_stays_pure():
     # the wire modules on their own (protocol/__init__ imports its re-exports lazily)
     mods = _modules_after("import etswarm.protocol.wire.keys, etswarm.protocol.wire.messages, "
@@ -99,6 +100,7 @@ def test_protocol_stays_pure():
     assert not any(m.startswith(("etswarm.scenarios", "etswarm.agents")) for m in mods)
 
 
+@pytest.mark.swarm
 def test_agents_import_protocol_only():
     mods = _modules_after("import etswarm.agents.runtime.process, etswarm.agents.runtime.agent, "
                           "etswarm.agents.runner.runner, etswarm.agents.runner.inprocess, "
@@ -106,6 +108,7 @@ def test_agents_import_protocol_only():
     assert not any(m.startswith("etswarm.scenarios") for m in mods)
 
 
+@pytest.mark.swarm
 def test_agent_entry_point_starts_light(tmp_path):
     # what `python -m etswarm.agents plan.npz` imports up to its plan: no scipy, no pydantic
     plan_from_scenario(example3(20)).save(tmp_path / "plan.npz")

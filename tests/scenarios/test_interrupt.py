@@ -11,6 +11,9 @@ import pytest
 from interruptkit import HEAVY, alive, interrupt
 from swarmkit import random_scenario_toml
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = pytest.mark.swarm
+
 
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:

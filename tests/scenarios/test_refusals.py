@@ -115,6 +115,7 @@ def test_a_divergent_swarm_matches_the_reference_relatively(tmp_path: Path) -> N
     assert not close(ref.error[-1], ref.error[-1] * (1 + 1e-6)).any()
 
 
+@pytest.mark.swarm
 def test_run_force_over_zenoh_reports_forced_and_matches(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.run(

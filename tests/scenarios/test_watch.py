@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 from swarmkit import ROOT, example3_problem
 
 from etswarm.agents.runner.inprocess import run_in_process_async
@@ -70,6 +71,7 @@ def test_a_watcher_changes_nothing_and_hears_everything(tmp_path):
     assert summary["done"] == {str(i): True for i in range(problem.N + 1)}
 
 
+@pytest.mark.swarm
 def test_a_watcher_process_over_zenoh(tmp_path):
     port = free_tcp_port()
     run_id = f"watch-{port}"
