@@ -1,0 +1,229 @@
+"""etswarm as users install it (issue 12): the wheel and the sdist built from this checkout, the
+wheel installed into a fresh virtualenv (its dependencies from pip's cache, no editable install),
+and every command of the README's tour, ``etswarm --version`` and the README's Python example run
+from a folder outside the checkout.
+
+An editable install maps whole folders and so hides a subpackage that a wheel leaves out (the
+bug of issue 12: ``No module named 'etswarm.protocol.theory'``); here every module of
+``etswarm/``, ``protocol/``, ``agents/`` and ``scenarios/`` and every library scenario must be in
+the wheel, and the sdist must hold them too, with README.md and LICENSE. The wheel is built from
+the sdist (``python -m build`` builds the sdist, then the wheel from the unpacked sdist), so a
+file the sdist lacks cannot reach the wheel either. One build, one virtualenv, shared by every
+check (a module fixture). The tour's two swarm runs are the README's command lines with
+``--steps 300`` added (the full runs take 35 s; ``tests/agents/test_swarm_example3.py`` runs the
+full length from the checkout).
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tarfile
+import time
+import tomllib
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+#: checkout folder -> its place in the installed package
+LAYERS = {"etswarm": "etswarm", "protocol": "etswarm/protocol", "agents": "etswarm/agents",
+          "scenarios": "etswarm/scenarios"}
+#: not copied into the build folder: what a build or a test run leaves in a checkout
+LEFT_BEHIND = (".git", ".venv", "build", "dist", "runs", "*.egg-info", "__pycache__", ".*_cache",
+               ".hypothesis")
+VERSION = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+#: the swarm runs of the tour, shortened (see the module's docstring)
+SHORT_RUN = ["--steps", "300"]
+
+
+@dataclass(frozen=True)
+class Installed:
+    """The built files, the fresh virtualenv's bin folder and a folder outside the checkout."""
+
+    wheel: Path
+    sdist: Path
+    bin: Path
+    outside: Path
+    build_log: str
+
+    def env(self) -> dict[str, str]:
+        """A user's environment: nothing of the checkout on the path, the virtualenv's bin first;
+        byte code written (the install compiled nothing: the first command compiles what it
+        imports, once)."""
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONDONTWRITEBYTECODE")}
+        env["PATH"] = f"{self.bin}{os.pathsep}{env.get('PATH', '')}"
+        return env
+
+    def run(self, argv: list[str], timeout: float = 120.0, **kw: str
+            ) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(argv, cwd=self.outside, env=self.env(), capture_output=True,
+                              text=True, timeout=timeout, **kw)
+
+
+def _timed(what: str, times: dict[str, float], argv: list[str], **kw) -> str:
+    t0 = time.monotonic()
+    r = subprocess.run(argv, capture_output=True, text=True, **kw)
+    times[what] = time.monotonic() - t0
+    assert r.returncode == 0, f"{what} failed ({' '.join(argv)}):\n{r.stdout[-3000:]}" \
+                              f"\n{r.stderr[-3000:]}"
+    return r.stdout + r.stderr
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
+    tmp = tmp_path_factory.mktemp("wheel")
+    src, dist, venv, outside = tmp / "src", tmp / "dist", tmp / "venv", tmp / "outside"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(*LEFT_BEHIND))
+    times: dict[str, float] = {}
+    # without build isolation: the backend of the dev extra (setuptools >= 77), no download
+    log = _timed("build", times, [sys.executable, "-m", "build", "--no-isolation",
+                                  "--outdir", str(dist), str(src)], timeout=300)
+    _timed("venv", times, [sys.executable, "-m", "venv", "--without-pip", str(venv)], timeout=120)
+    wheel, = dist.glob("etswarm-*.whl")
+    sdist, = dist.glob("etswarm-*.tar.gz")
+    # --no-compile: what the commands import is compiled when they first import it (a third of
+    # the install's CPU time otherwise goes to byte-compiling all of scipy and matplotlib)
+    _timed("install", times, [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"),
+                              "install", "--quiet", "--no-compile", str(wheel)], timeout=600)
+    outside.mkdir()
+    print("wheel test set-up: " + ", ".join(f"{k} {v:.1f} s" for k, v in times.items()))
+    return Installed(wheel, sdist, venv / "bin", outside, log)
+
+
+def _modules(folder: str) -> list[Path]:
+    return sorted(p.relative_to(ROOT / folder) for p in (ROOT / folder).rglob("*.py")
+                  if "__pycache__" not in p.parts)
+
+
+def _library() -> list[str]:
+    return sorted(p.name for p in (ROOT / "scenarios" / "library").glob("*.toml"))
+
+
+def test_the_build_says_nothing_deprecated(installed: Installed) -> None:
+    assert "Deprecat" not in installed.build_log, installed.build_log[-3000:]
+
+
+def test_the_wheel_holds_every_module_scenario_and_marker(installed: Installed) -> None:
+    names = set(zipfile.ZipFile(installed.wheel).namelist())
+    want = {f"{LAYERS[f]}/{m.as_posix()}" for f in LAYERS for m in _modules(f)}
+    want |= {f"etswarm/scenarios/library/{n}" for n in _library()}
+    want |= {f"{place}/py.typed" for place in LAYERS.values()}          # PEP 561
+    assert len(want) > 130 and sorted(want - names) == []
+    assert {n.split("/")[0] for n in names} == {"etswarm", f"etswarm-{VERSION}.dist-info"}
+    assert f"etswarm-{VERSION}.dist-info/licenses/LICENSE" in names
+
+
+def test_the_metadata_a_package_index_shows(installed: Installed) -> None:
+    with zipfile.ZipFile(installed.wheel) as z:
+        meta = z.read(f"etswarm-{VERSION}.dist-info/METADATA").decode()
+    head = meta.split("\n\n", 1)[0]
+    for line in (f"Version: {VERSION}", "License-Expression: MIT", "License-File: LICENSE",
+                 "Requires-Python: >=3.11", "Description-Content-Type: text/markdown",
+                 "Classifier: Programming Language :: Python :: 3.11",
+                 "Classifier: Typing :: Typed", "Requires-Dist: eclipse-zenoh>=1.0"):
+        assert line in head.splitlines(), line
+    assert re.search(r"^Summary: .*event-triggered observers", head, re.M)
+    assert "Classifier: License ::" not in head          # the SPDX expression says it
+    assert meta.split("\n\n", 1)[1].startswith("# etswarm")  # the README is the description
+
+
+def test_the_sdist_holds_every_module_the_library_readme_and_licence(installed: Installed
+                                                                     ) -> None:
+    top = f"etswarm-{VERSION}"
+    with tarfile.open(installed.sdist) as t:
+        names = {n.removeprefix(f"{top}/") for n in t.getnames()}
+    want = {f"{f}/{m.as_posix()}" for f in LAYERS for m in _modules(f)}
+    want |= {f"scenarios/library/{n}" for n in _library()}
+    want |= {"README.md", "LICENSE", "pyproject.toml", "setup.py", "docs/scenario-format.md"}
+    assert sorted(want - names) == []
+    assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+
+
+def test_version_from_outside_the_checkout(installed: Installed) -> None:
+    for argv in (["etswarm", "--version"], ["python", "-m", "etswarm", "--version"]):
+        r = installed.run(argv)
+        assert (r.returncode, r.stdout.strip()) == (0, f"etswarm {VERSION}"), (argv, r.stderr)
+    r = installed.run(["python", "-c", "import etswarm; print(etswarm.__version__); "
+                                       "print(etswarm.__file__)"])
+    version, where = r.stdout.split()
+    assert version == VERSION
+    assert Path(where).is_relative_to(installed.bin.parent) and not Path(where).is_relative_to(ROOT)
+
+
+def _tour() -> list[str]:
+    """The command lines of the README's tour (``.venv/bin/etswarm ...``), comments dropped."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"## A short tour\n.*?```sh\n(.*?)```", text, re.S)
+    assert block, "README.md has no tour"
+    return [re.sub(r"\s+#.*$", "", line).removeprefix(".venv/bin/")
+            for line in block.group(1).splitlines() if line.startswith(".venv/bin/etswarm ")]
+
+
+TOUR = _tour()
+
+
+def test_the_tour_is_read_from_the_readme() -> None:
+    assert len(TOUR) >= 8 and all(c.startswith("etswarm ") for c in TOUR)
+    assert {c.split()[1] for c in TOUR} >= {"analyze", "simulate", "run", "plot"}
+
+
+@pytest.mark.parametrize("line", TOUR)
+def test_every_command_of_the_readme_tour(line: str, installed: Installed) -> None:
+    command, _, jq = line.partition("|")
+    argv = shlex.split(command)
+    if argv[1] == "run":
+        argv += SHORT_RUN
+    r = installed.run(argv, timeout=180)
+    assert r.returncode == 0, f"{line}: exit {r.returncode}\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
+    assert "Traceback" not in r.stderr
+    if "--json" in argv:
+        out = json.loads(r.stdout)
+        if jq:                                    # `| jq .KEY`: the key, and what it claims
+            assert shlex.split(jq)[0] == "jq"
+            assert out[shlex.split(jq)[1].removeprefix(".")] is True, r.stdout[-2000:]
+
+
+def _python_example() -> str:
+    text = (ROOT / "README.md").read_text()
+    m = re.search(r"From Python.*?```python\n(.*?)```", text, re.S)
+    assert m, "README.md has no Python example"
+    return m.group(1)
+
+
+RUNNER = """
+import ast, sys
+src = sys.stdin.read()
+lines = src.splitlines()
+scope = {}
+for node in ast.parse(src).body:
+    line = lines[node.lineno - 1]
+    try:
+        exec(compile(ast.Module([node], []), "README.md", "exec"), scope)
+    except Exception as exc:            # a line that raises says so in its comment
+        said = line.partition("#")[2]
+        if type(exc).__name__ not in said:
+            raise
+        print("raised as documented:", type(exc).__name__)
+    else:
+        assert "Error" not in line.partition("#")[2], f"documented to raise: {line}"
+"""
+
+
+def test_the_readme_python_example(installed: Installed) -> None:
+    code = _python_example()
+    ast.parse(code)
+    r = installed.run(["python", "-c", RUNNER], input=code, timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "raised as documented: RefusalError" in r.stdout
