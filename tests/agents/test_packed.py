@@ -167,6 +167,7 @@ def _finish(proc: subprocess.Popen, timeout: float = 240.0) -> tuple[int, dict, 
 
 
 @pytest.mark.swarm
+@pytest.mark.slow
 def test_100_followers_in_4_packed_hosts_match_the_simulator(tmp_path):
     # 100 x 99 edges drawn with p = 0.05 from seed 11; mu = 17 is 0.9 of its mu* = 18.74
     sc = _generated_problem(tmp_path, 100, 11, 300, p=0.05, mu=17.0)
@@ -235,6 +236,7 @@ def test_sigkill_of_a_packed_host_takes_down_its_agents_only(tmp_path):
 
 
 @pytest.mark.swarm
+@pytest.mark.slow
 def test_two_hosts_runner_and_etswarm_host(tmp_path, two_hosts):
     """Host A: the runner and agents 0-10 (2 packed processes); host B: ``etswarm host --ids
     11-20`` (2 packed processes); the report matches the reference."""

@@ -52,7 +52,7 @@ from etswarm.protocol.wire.messages import (
 )
 
 #: every test here starts processes or real Zenoh sessions
-pytestmark = pytest.mark.swarm
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
 
 STEPS = 800           # events: followers 1, 2 at t0 and step 578; 3, 4 at t0
 TIME_SCALE = 8        # 8 ms per step

@@ -9,7 +9,7 @@ import pytest
 from swarmkit import ROOT, example3_problem, reference
 
 #: every test here starts processes or real Zenoh sessions
-pytestmark = pytest.mark.swarm
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
 
 STEPS = 1200          # events: followers 1, 2 at step 578, followers 3, 4 at 1155
 TIME_SCALE = 8        # 8 ms of wall time per step: ~10 s

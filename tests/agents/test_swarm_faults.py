@@ -21,7 +21,7 @@ from etswarm.agents.records.journal import read_journal
 from etswarm.agents.records.trace import load_trace
 
 #: every test here starts processes or real Zenoh sessions
-pytestmark = pytest.mark.swarm
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
 
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 

@@ -17,7 +17,7 @@ from netnskit import A_IP, B_IP
 from swarmkit import LIBRARY, ROOT, alive, stop_all
 
 #: every test here starts processes or real Zenoh sessions
-pytestmark = pytest.mark.swarm
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
 
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
 STEPS, TIME_SCALE, PORT = 1200, 8, 7447

@@ -10,7 +10,7 @@ from etswarm.protocol.spec.scenario import parse_scenario
 from etswarm.scenarios.report.build import build_report, write_run_files
 
 #: every test here starts processes or real Zenoh sessions
-pytestmark = pytest.mark.swarm
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
 
 STEPS = 250
 TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits

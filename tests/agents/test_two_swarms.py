@@ -63,6 +63,7 @@ def test_foreign_finds_a_message_of_another_run(tmp_path):
 
 
 @pytest.mark.swarm
+@pytest.mark.slow
 def test_two_swarms_with_their_own_rendezvous(tmp_path):
     runs = {name: tmp_path / name for name in ("alpha", "beta")}
     procs = {name: start_run(out, "--run-id", f"twin-{name}", steps=STEPS,
@@ -77,6 +78,7 @@ def test_two_swarms_with_their_own_rendezvous(tmp_path):
 
 
 @pytest.mark.swarm
+@pytest.mark.slow
 def test_two_swarms_sharing_one_rendezvous(tmp_path):
     """All twelve sessions meet at one Zenoh node: one network, two runs, no mixing."""
     hub_ep = f"tcp/127.0.0.1:{free_port()}"

@@ -36,7 +36,7 @@ SCENARIO_KEYS = CONTRACTS / "scenario_keys.json"
 #: placeholders of the argv below: a fresh folder, a finished run directory (in process)
 TMP, RUN = "{tmp}", "{run}"
 
-#: case -> ``etswarm`` argv; every ``--json`` output of analyze, simulate and plot
+#: case -> ``etswarm`` argv: the ``--json`` outputs of analyze, simulate and plot
 CASES: dict[str, list[str]] = {
     "analyze": ["analyze", "paper-example-1", "--json"],
     "analyze-pathological": ["analyze", "paper-example-1", "--h", "0.05", "--json"],
@@ -52,12 +52,9 @@ CASES: dict[str, list[str]] = {
                           "--json"],
     "simulate-faults": ["simulate", "paper-example-3", "--steps", "2000", "--drop", "0.2",
                         "--keepalive", "200", "--kill", "2@500:900", "--json"],
-    "plot-map": ["plot", "map", "paper-example-1", "--out", f"{TMP}/map", "--json"],
+    # every figure prints the same object (plot.py: ``out.as_dict()``): one of a scenario, one
+    # of a run directory (map, errors and steps take 2-6 s each to draw)
     "plot-rho": ["plot", "rho", "paper-example-2", "--out", f"{TMP}/rho", "--json"],
-    "plot-errors": ["plot", "errors", "paper-example-3", "--out", f"{TMP}/errors", "--json"],
-    "plot-steps": ["plot", "steps", "paper-example-3", "paper-example-3-alpha2", "--out",
-                   f"{TMP}/steps", "--json"],
-    "plot-broadcasts": ["plot", "broadcasts", RUN, "--out", f"{TMP}/broadcasts", "--json"],
     "plot-latency": ["plot", "latency", RUN, "--out", f"{TMP}/latency", "--json"],
 }
 
