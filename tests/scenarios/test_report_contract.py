@@ -32,7 +32,7 @@ def test_the_comparison_sees_a_dropped_key_and_a_changed_value():
     del new["broadcasts"]["saving"]
     new["faults"][0]["effect"].pop("dropped")
     new["events"]["1"] += 1
-    assert missing_keys(golden, new) == ["broadcasts.saving", "faults.0.effect.dropped"]
+    assert sorted(missing_keys(golden, new)) == ["broadcasts.saving", "faults.0.effect.dropped"]
     assert changed_values(golden, new) == [f"events.1: {golden['events']['1']} -> "
                                            f"{golden['events']['1'] + 1}"]
     assert missing_keys(golden, {**golden, "first_difference": None}, measured=True) == []
