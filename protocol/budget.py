@@ -25,6 +25,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.pacing import Pacing
 
 __all__ = ["Limits", "Cost", "BudgetError", "refuse_unless_fits", "fmt_bytes", "fmt_seconds",
            "dense_theory", "beta_scan", "spectra", "similarity_bound", "structured_theory",
@@ -323,7 +324,7 @@ def run_duration(steps: int, h: float, time_scale: float, agents: int,
                  source: str | None = None) -> float:
     """The wall-clock length of a swarm run; refused beyond ``limits.run_seconds``."""
     lim = Limits.of_machine() if limits is None else limits
-    wall = float(steps) * h * time_scale + _AGENT_START_S * agents
+    wall = Pacing(h, time_scale).wall_seconds(steps) + _AGENT_START_S * agents
     if not wall <= lim.run_seconds:
         fit = max(1, int(steps * lim.run_seconds / max(wall, 1e-300) * 0.9))
         raise BudgetError(f"the run would last about {fmt_seconds(wall)} ({steps} steps of "

@@ -45,6 +45,7 @@ from etswarm.agents.runtime.lifecycle import wait_first
 from etswarm.agents.transport.base import Query, Transport
 from etswarm.agents.transport.queries import query_candidates, status_of
 from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT
+from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.control import new_control_key, sign_control
 from etswarm.protocol.wire.idranges import format_ids
@@ -152,6 +153,11 @@ class SwarmRun:
     @property
     def steps(self) -> int:
         return self.problem.steps
+
+    @property
+    def pacing(self) -> Pacing:
+        """``h``, the time scale and the wall period of its steps."""
+        return Pacing(self.problem.h, self.time_scale)
 
 
 class Runner:
@@ -326,7 +332,7 @@ class Runner:
             await self._check_digests()
             start = self.start = StartMessage(
                 self.clock.unix_now_ns() + int(cfg.lead * 1e9), problem.steps,
-                problem.h * cfg.time_scale * 1e9, cfg.window, problem.digest)
+                Pacing(problem.h, cfg.time_scale).period_ns, cfg.window, problem.digest)
             watch.start = start
             ctl.put(*self._signed(start))
             self._emit("running", watch)

@@ -61,6 +61,7 @@ from etswarm.agents.runtime.options import (
 from etswarm.agents.runtime.rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
 from etswarm.agents.runtime.steps import PRE_ROLL
 from etswarm.agents.transport.base import Query, Transport
+from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.keys import RUNNER, key
@@ -243,7 +244,8 @@ class AgentProcess:
         p, steps = self.problem, int(start.steps)
         meta = {"run_id": self.run_id, "pid": os.getpid(), "host": socket.gethostname(),
                 "digest": f"{p.digest:016x}", "steps": steps, "h": p.h,
-                "time_scale": start.period_ns / (p.h * 1e9), "period_ns": start.period_ns,
+                "time_scale": Pacing.of_period(p.h, start.period_ns).time_scale,
+                "period_ns": start.period_ns,
                 "window": start.window, "epoch_ns": start.epoch_ns, "scenario": p.name}
         kill = None if rejoin else p.faults.kill_of(self.id)
         if rejoin is None:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.sim.counts import events_after_t0
 
 __all__ = ["SimulationResult", "NonFiniteStateError"]
 
@@ -62,8 +63,9 @@ class SimulationResult:
 
     @property
     def events_per_follower(self) -> np.ndarray:
-        """Number of events of each follower after :math:`t_0`, shape (N,)."""
-        return np.array([len(s) - 1 for s in self.event_steps], dtype=np.int64)
+        """Number of events of each follower after :math:`t_0`, shape (N,)
+        (:func:`~etswarm.protocol.sim.counts.events_after_t0`)."""
+        return events_after_t0(self.event_steps)
 
     @property
     def total_events(self) -> int:

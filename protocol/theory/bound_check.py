@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from etswarm.protocol.errors import DimensionError, SpecError
+from etswarm.protocol.sim.counts import events_after_t0, events_with_t0
 from etswarm.protocol.theory.bounds import InterEventBound
 
 __all__ = ["BoundCheck", "check_inter_event_steps"]
@@ -43,30 +44,11 @@ class BoundCheck:
     forced: int = 0
 
 
-def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEventBound, *,
-                            late_fraction: float = 0.9,
-                            horizon: int | None = None,
-                            forced: Sequence[np.ndarray] | None = None) -> BoundCheck:
-    r"""Compare measured inter-event steps with Theorem 3's bound :math:`s(k,h)`.
-
-    ``event_steps[i]`` is the strictly increasing integer array of the steps at which follower
-    ``i + 1`` fired, **including step 0** (the :math:`t_0` event). Each consecutive pair
-    :math:`(k_l, k_{l+1})` gives :math:`s^i_l = k_{l+1} - k_l`, compared with
-    :math:`s(k_{l+1}, h)` (``k`` is the step of the event that ends the interval); a violation is
-    NOT :math:`s^i_l > s(k_{l+1},h)`. All intervals are evaluated in one vectorised call.
-    ``forced[i]`` (optional) are the steps of follower ``i + 1``'s forced broadcasts (keepalive,
-    rejoin, ``docs/faults.md``): an interval ending at one is not the trigger's, so it is not
-    checked (but still counted in the step statistics). The bound holds for the intervals that
-    follow one, since every broadcast resets the predictor error to zero.
-
-    ``per_follower[i]`` has ``follower``, ``events``, ``intervals``, ``min_step``,
-    ``mean_step``, ``max_step``, ``violations``, ``min_margin``, and, for the intervals ending at
-    or after ``late_fraction * horizon`` (``horizon`` defaults to the last event step of all
-    followers), ``late_min_step`` (or ``None``), ``s_star`` and ``late_minus_s_star``
-    (``late_min_step - s_star``, ``None`` if either is ``None``).
-    """
-    if len(event_steps) != bound.N:
-        raise DimensionError(f"has {len(event_steps)} followers but the bound has N = {bound.N}",
+def _event_arrays(event_steps: Sequence[np.ndarray], N: int) -> list[np.ndarray]:
+    """The followers' event steps as int64 arrays, each checked: integer, strictly increasing,
+    starting with step 0 (the :math:`t_0` event)."""
+    if len(event_steps) != N:
+        raise DimensionError(f"has {len(event_steps)} followers but the bound has N = {N}",
                              field="event_steps")
     arrs: list[np.ndarray] = []
     for i, ev in enumerate(event_steps):
@@ -83,7 +65,37 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
         if np.any(np.diff(a) <= 0):
             raise SpecError("must be strictly increasing", field=f"event_steps[{i}]")
         arrs.append(a)
+    return arrs
 
+
+@dataclass(frozen=True)
+class _Intervals:
+    r"""Every interval of every follower, concatenated follower by follower: its end step
+    :math:`k_{l+1}`, its length :math:`s^i_l`, its follower and :math:`l`, whether it is checked
+    (``valid``: inside the envelope's validity, ending at a trigger's event), the bound
+    :math:`s(k_{l+1},h)` there (0 where not checked), and whether it is late."""
+
+    ends: np.ndarray
+    steps: np.ndarray
+    who: np.ndarray
+    ell: np.ndarray
+    valid: np.ndarray
+    bound: np.ndarray
+    late: np.ndarray
+    forced: int
+
+    @property
+    def margin(self) -> np.ndarray:
+        return self.steps - self.bound
+
+    @property
+    def violation(self) -> np.ndarray:
+        return self.valid & ~(self.steps > self.bound)
+
+
+def _intervals(arrs: list[np.ndarray], bound: InterEventBound, late_fraction: float,
+               horizon: int | None, forced: Sequence[np.ndarray] | None) -> _Intervals:
+    """All intervals and the bound at their ends, in one vectorised call of ``bound.s``."""
     ends = np.concatenate([a[1:] for a in arrs])
     steps = np.concatenate([np.diff(a) for a in arrs])
     who = np.concatenate([np.full(a.size - 1, i + 1) for i, a in enumerate(arrs)])
@@ -98,22 +110,26 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
     sb = np.zeros(ends.shape)
     if valid.any():
         sb[valid] = bound.s(ends[valid])
-    margin = steps - sb
-    viol = valid & ~(steps > sb)
     hz = int(max(a[-1] for a in arrs)) if horizon is None else int(horizon)
     late = valid & (ends >= late_fraction * hz)
-    s_star = bound.s_star
+    return _Intervals(ends, steps, who, ell, valid, sb, late, n_forced)
 
+
+def _follower_rows(arrs: list[np.ndarray], iv: _Intervals, s_star: float | None
+                   ) -> list[dict[str, Any]]:
+    """``per_follower`` of :class:`BoundCheck` (see :func:`check_inter_event_steps`)."""
     per: list[dict[str, Any]] = []
     off = np.concatenate([[0], np.cumsum([a.size - 1 for a in arrs])])
-    for i, a in enumerate(arrs):     # follower i's intervals are the slice off[i]:off[i + 1]
+    margin, viol = iv.margin, iv.violation
+    after, with_t0 = events_after_t0(arrs), events_with_t0(arrs)
+    for i in range(len(arrs)):     # follower i's intervals are the slice off[i]:off[i + 1]
         sl = slice(int(off[i]), int(off[i + 1]))
-        mv, ml = valid[sl], late[sl]
-        st = steps[sl]
+        mv, ml = iv.valid[sl], iv.late[sl]
+        st = iv.steps[sl]
         late_min = int(st[ml].min()) if ml.any() else None
         per.append({
             "follower": i + 1,
-            "events": int(a.size),
+            "events": int(after[i]),
             "intervals": int(st.size),
             "min_step": int(st.min()) if st.size else None,
             "mean_step": float(st.mean()) if st.size else None,
@@ -124,21 +140,56 @@ def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEvent
             "s_star": s_star,
             "late_minus_s_star": (late_min - s_star
                                   if late_min is not None and s_star is not None else None),
+            "events_after_t0": int(after[i]),
+            "events_with_t0": int(with_t0[i]),
         })
+    return per
 
-    first = None
-    if viol.any():
-        iv = np.flatnonzero(viol)
-        j = iv[np.lexsort((who[iv], ends[iv]))[0]]
-        first = {"follower": int(who[j]), "l": int(ell[j]), "k": int(ends[j]),
-                 "s": int(steps[j]), "bound": float(sb[j])}
+
+def _first_violation(iv: _Intervals) -> dict[str, Any] | None:
+    """The earliest (by ``k``, then follower) violating interval."""
+    viol = iv.violation
+    if not viol.any():
+        return None
+    idx = np.flatnonzero(viol)
+    j = idx[np.lexsort((iv.who[idx], iv.ends[idx]))[0]]
+    return {"follower": int(iv.who[j]), "l": int(iv.ell[j]), "k": int(iv.ends[j]),
+            "s": int(iv.steps[j]), "bound": float(iv.bound[j])}
+
+
+def check_inter_event_steps(event_steps: Sequence[np.ndarray], bound: InterEventBound, *,
+                            late_fraction: float = 0.9,
+                            horizon: int | None = None,
+                            forced: Sequence[np.ndarray] | None = None) -> BoundCheck:
+    r"""Compare measured inter-event steps with Theorem 3's bound :math:`s(k,h)`.
+
+    ``event_steps[i]`` is the strictly increasing integer array of the steps at which follower
+    ``i + 1`` fired, **including step 0** (the :math:`t_0` event). Each consecutive pair
+    :math:`(k_l, k_{l+1})` gives :math:`s^i_l = k_{l+1} - k_l`, compared with
+    :math:`s(k_{l+1}, h)` (``k`` is the step of the event that ends the interval); a violation is
+    NOT :math:`s^i_l > s(k_{l+1},h)`. All intervals are evaluated in one vectorised call.
+    ``forced[i]`` (optional) are the steps of follower ``i + 1``'s forced broadcasts (keepalive,
+    rejoin, ``docs/faults.md``): an interval ending at one is not the trigger's, so it is not
+    checked (but still counted in the step statistics). The bound holds for the intervals that
+    follow one, since every broadcast resets the predictor error to zero.
+
+    ``per_follower[i]`` has ``follower``, ``events`` (after :math:`t_0`, as
+    ``events_after_t0``; ``events_with_t0`` counts the :math:`t_0` event too:
+    :mod:`etswarm.protocol.sim.counts`), ``intervals``, ``min_step``, ``mean_step``,
+    ``max_step``, ``violations``, ``min_margin``, and, for the intervals ending at or after
+    ``late_fraction * horizon`` (``horizon`` defaults to the last event step of all followers),
+    ``late_min_step`` (or ``None``), ``s_star`` and ``late_minus_s_star``
+    (``late_min_step - s_star``, ``None`` if either is ``None``).
+    """
+    arrs = _event_arrays(event_steps, bound.N)
+    iv = _intervals(arrs, bound, late_fraction, horizon, forced)
     return BoundCheck(
-        violations=int(viol.sum()),
-        checked=int(valid.sum()),
-        min_margin=float(margin[valid].min()) if valid.any() else math.inf,
-        per_follower=per,
-        first_violation=first,
-        skipped=int((~valid).sum()) - n_forced,
+        violations=int(iv.violation.sum()),
+        checked=int(iv.valid.sum()),
+        min_margin=float(iv.margin[iv.valid].min()) if iv.valid.any() else math.inf,
+        per_follower=_follower_rows(arrs, iv, bound.s_star),
+        first_violation=_first_violation(iv),
+        skipped=int((~iv.valid).sum()) - iv.forced,
         applicable=bound.applicable,
-        forced=n_forced,
+        forced=iv.forced,
     )

@@ -31,6 +31,7 @@ from etswarm.scenarios.report.render import rows_shown
 from etswarm.scenarios.results.analysis import analyze, sweep
 from etswarm.scenarios.results.costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.numbers import fmt_interval, fmt_number
 
 __all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep",
            "check_sweep_range"]
@@ -155,7 +156,7 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
     g.add_column("quantity")
     g.add_column("value")
     iv = out["mu_interval"]
-    g.add_row("feasible mu interval", f"({iv[0]:.10g}, {iv[1]:.10g})" if iv else "empty")
+    g.add_row("feasible mu interval", fmt_interval(iv, 10))
     g.add_row("optimal mu* (exact minimax)", f"{out['mu_optimal']:.10g}")
     g.add_row("rho(F(mu*))", f"{out['rho_optimal']:.10g}")
     g.add_row("optimum at", out["optimum_kind"] + ("" if out["property2_holds"] else
@@ -175,15 +176,17 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
         iv = r["mu_interval"]
         p.add_row(_c(r["lambda_H"]), _c(r["lambda_S"]), f"Q{r['Q']}", f"{r['psi']:.5g}",
                   _ok(r["phase"]), _ok(r["magnitude"]), _ok(r["nonzero_spectral_mapping"]),
-                  f"({iv[0]:.6g}, {iv[1]:.6g})" if iv else "—")
+                  fmt_interval(iv, 6, empty="—"))
     parts += [t, g, p] + ([Text(more, style="dim")] if more else [])
     parts += [Text.from_markup(f"[red]•[/] {reason}") for reason in out["reasons"]]
     cd = out["compare_D"]
     w = cd["with_D"]
     if w is not None:
-        parts.append(Text(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
+        d = ", ".join(fmt_number(x, 4) for x in cd["D"])
+        parts.append(Text(f"With D = [{d}] ({cd['D_source']}): "
                           f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
-                          f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}"))
+                          f"{fmt_interval(w['mu_interval'], 10)}, rho* = "
+                          f"{fmt_number(w['rho_optimal'], 10)}"))
     parts += [Text(note, style="dim") for note in out.get("notes", [])]
     return Group(*parts)
 
@@ -209,6 +212,6 @@ def render_sweep(name: str, out: dict[str, Any]) -> RenderableType:
         if label in out["compare_D"]:
             ivs = out["compare_D"][label]["intervals"]
             parts.append(Text(f"{label.replace('_', ' ')}: "
-                              + ", ".join(f"({a:.6g}, {b:.6g})" for a, b in ivs)))
+                              + ", ".join(fmt_interval(iv, 6) for iv in ivs)))
     parts += [Text(note, style="dim") for note in out["notes"]]
     return Group(*parts)

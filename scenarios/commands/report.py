@@ -27,6 +27,7 @@ from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.wire.messages import StartMessage
 from etswarm.scenarios.report.build import build_report
+from etswarm.scenarios.report.model import SwarmReport
 from etswarm.scenarios.report.render import render_report
 from etswarm.scenarios.results.costs import simulate_costs
 from etswarm.scenarios.results.jsonout import dumps
@@ -57,6 +58,7 @@ COMPARED: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("tick jitter p99 (µs)", ("tick_jitter_us", "p99")),
     ("final error max |eta - v|", ("final_error",)),
     ("matches the simulator", ("matches_reference",)),
+    ("verdict", ("verdict",)),
 )
 
 
@@ -110,7 +112,7 @@ def swarm_run_from_dir(path: Path) -> SwarmRun:
                     trace_sources=sources, partial=partial)
 
 
-def load_report(path: Path) -> dict[str, Any]:
+def load_report(path: Path) -> SwarmReport:
     """``report.json`` of a run directory, or the report rebuilt from its traces."""
     if not path.is_dir():
         raise SpecError("no such run directory; give the directory 'etswarm run' wrote",
@@ -127,7 +129,10 @@ def load_report(path: Path) -> dict[str, Any]:
             missing = sorted(REPORT_KEYS - out.keys()) if isinstance(out, dict) else ["all"]
             raise SpecError(f"report.json is not a report of a run (it lacks {', '.join(missing)})"
                             f"; {rebuild}", source=str(path))
-        return out
+        try:
+            return SwarmReport.from_json(out, source=str(path))
+        except SpecError as exc:
+            raise SpecError(f"{exc.message}; {rebuild}", source=str(path)) from None
     if not (path / "plan.npz").is_file():
         raise SpecError("not a run directory (no report.json, no plan.npz); give the directory "
                         "'etswarm run' wrote", source=str(path))
@@ -141,9 +146,9 @@ def load_report(path: Path) -> dict[str, Any]:
     budget.refuse_unless_fits(simulate_costs(run.problem, bound=True, beta_max_steps=None,
                                              figure=False), source=str(path))
     report = build_report(run)[0]
-    RunDirectory(path).write("report.json", dumps(report, indent=2) + "\n")
+    RunDirectory(path).write("report.json", dumps(report.to_json(), indent=2) + "\n")
     print(f"etswarm: no report.json in {path}: rebuilt from the agents' traces and saved"
-          + (" (partial)" if report.get("partial") else ""), file=sys.stderr)
+          + (" (partial)" if report.comparison.partial else ""), file=sys.stderr)
     return report
 
 
@@ -195,16 +200,12 @@ def run(args: argparse.Namespace) -> int:
         raise SpecError("is empty; give a run directory", field="RUN_DIR")
     reports = [load_report(p) for p in opts.runs]
     if len(reports) == 1:
-        out: dict[str, Any] = reports[0]
-        try:
-            renderable = render_report(out)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise SpecError(f"report.json is not a report of this version ({exc!r} is wrong); "
-                            "remove it and run 'etswarm report' again to rebuild it",
-                            source=str(opts.runs[0])) from None
+        out: dict[str, Any] = reports[0].to_json()
+        renderable = render_report(reports[0])
     else:
         names = (str(opts.runs[0]), str(opts.runs[1]))
-        out = {"runs": list(names), "measures": compare_reports(*reports)}
+        out = {"runs": list(names),
+               "measures": compare_reports(*(r.to_json() for r in reports))}
         renderable = render_compare(names, out["measures"])
     if opts.json:
         print(dumps(out))

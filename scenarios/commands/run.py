@@ -46,7 +46,7 @@ from etswarm.scenarios.report.render import render_report
 from etswarm.scenarios.results.costs import bound_costs, run_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.simulation import NO_BOUND
-from etswarm.scenarios.results.verdict import forced_keys, refuse_or_force
+from etswarm.scenarios.results.verdict import refuse_or_force
 
 __all__ = ["add_parser", "run", "parse_ids", "RunOptions", "EXIT_CODES"]
 
@@ -311,14 +311,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         _end(dashboards)
-    report, bound = build_report(result, bound=bound)
-    report["run"]["secure"] = opts.config.secure or "off"
-    report.update(forced_keys(forced))
-    if not opts.bound:
-        report["bound_reason"] = NO_BOUND
+    report, bound = build_report(result, bound=bound, secure=opts.config.secure or "off",
+                                 forced=forced, bound_note=None if opts.bound else NO_BOUND)
     write_run_files(result, report, bound)
     if opts.json:
-        print(dumps(report))
+        print(dumps(report.to_json()))
     else:
         from rich.console import Console
 
@@ -326,9 +323,10 @@ def run(args: argparse.Namespace) -> int:
         console.print(render_report(report))
         print(f"run directory: {result.run_dir}")
     if result.partial is not None:
-        print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
-              "steps every agent made (partial)", file=sys.stderr)
+        print(f"etswarm: {result.partial}: the report covers the "
+              f"{report.comparison.compared_steps} steps every agent made (partial)",
+              file=sys.stderr)
         return 130 if result.partial.startswith("interrupted") else 1   # else: overran
-    if any(not x["planned"] for x in report["incidents"]):
+    if any(not x.planned for x in report.records.incidents):
         return 1                # an agent died that the scenario did not kill
-    return 0 if report["matches_reference"] or report["deadline_misses"] else 1
+    return 0 if report.comparison.matches_reference or report.late else 1

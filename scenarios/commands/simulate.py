@@ -8,7 +8,6 @@ not fit (fewer ``--steps``, ``--beta-steps``, ``--no-bound``).
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +32,9 @@ from etswarm.scenarios.library import open_problem
 from etswarm.scenarios.report.render import rows_shown
 from etswarm.scenarios.results.costs import CHECK_WAY_OUT, simulate_costs, spectra_costs
 from etswarm.scenarios.results.jsonout import dumps
-from etswarm.scenarios.results.simulation import SimulationRun, run_simulation, simulation_report
+from etswarm.scenarios.results.numbers import VACUOUS, fmt_number, s_star_text
+from etswarm.scenarios.results.simulation import SimulationRun, run_simulation, run_summary
+from etswarm.scenarios.results.summary import RunSummary, Theorem3Check
 from etswarm.scenarios.results.verdict import forced_keys, refuse_or_force
 
 __all__ = ["add_parser", "SimulateOptions", "render_simulation", "write_simulation"]
@@ -116,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
                                              figure=opts.plot is not None or opts.out is not None,
                                              steps_field=steps_field), source=opts.scenario)
     sim = run_simulation(problem, beta_max_steps=opts.beta_steps, bound=opts.bound)
-    out = simulation_report(sim)
+    summary = run_summary(sim)
+    out = summary.to_json()
     out.update(forced_keys(forced))
     plot = opts.plot
     if opts.out is not None:
@@ -135,42 +137,50 @@ def run(args: argparse.Namespace) -> int:
     if opts.json:
         print(dumps(out))
     else:
-        Console().print(render_simulation(out))
+        Console().print(render_simulation(summary, forced))
     return 0
 
 
-def render_simulation(out: dict[str, Any]) -> RenderableType:
-    """The report of ``etswarm simulate`` as rich renderables."""
-    head = Text.from_markup(
-        f"[bold]{out['scenario']}[/]: {out['steps']} steps of h = {out['h']:g} "
-        f"(mu = {out['mu']:g}) in {out['wall_time_s'] * 1e3:.1f} ms")
-    t = Table(title="Per follower (inter-event steps vs Theorem 3)")
+def _followers_table(summary: RunSummary) -> tuple[Table, str | None]:
+    t = Table(title="Per follower (inter-event steps vs Theorem 3; events after t0)")
     for col in ("follower", "events", "min", "mean", "max", "violations", "min margin"):
         t.add_column(col, justify="right")
-    shown, more = rows_shown(out["per_follower"], "followers")
+    shown, more = rows_shown(summary.per_follower, "followers")
     for r in shown:
-        mm = r.get("min_margin")
-        t.add_row(str(r["follower"]), str(r["events"] - 1), str(r.get("min_step")),
-                  f"{r['mean_step']:.2f}" if r.get("mean_step") is not None else "—",
-                  str(r.get("max_step")), str(r.get("violations", "—")),
-                  f"{mm:.3f}" if isinstance(mm, float) and math.isfinite(mm) else "—")
-    saving = 100 * out["broadcast_saving"]
+        chk = r.check
+        t.add_row(str(r.follower), str(r.events), fmt_number(r.min_step),
+                  fmt_number(r.mean_step), fmt_number(r.max_step),
+                  fmt_number(chk.violations if chk else None),
+                  fmt_number(chk.min_margin if chk else None))
+    return t, more
+
+
+def _theorem3_line(t3: Theorem3Check) -> Text:
+    """gamma, beta and s*(h) at one precision (10 digits), or why there is no bound."""
+    if t3.gamma is None:
+        return Text(t3.bound_reason, style="dim")
+    cert = "" if t3.beta_certified else " (scan capped: a lower bound, see --beta-steps)"
+    vac = f" — {VACUOUS}" if t3.bound_vacuous else ""
+    s_star = s_star_text(t3.s_star, applicable=t3.bound_applicable, x=t3.x, digits=10)
+    return Text(f"gamma = {fmt_number(t3.gamma, 10)}, beta = {fmt_number(t3.beta, 10)}{cert}, "
+                f"s*(h) = {s_star}; bound violations: {t3.bound_violations} of "
+                f"{t3.bound_checked} intervals{vac}")
+
+
+def render_simulation(summary: RunSummary, forced: list[str] | None = None) -> RenderableType:
+    """The report of ``etswarm simulate`` as rich renderables."""
+    head = Text.from_markup(
+        f"[bold]{summary.scenario}[/]: {summary.steps} steps of h = {summary.h:g} "
+        f"(mu = {summary.mu:g}) in {summary.wall_time_s * 1e3:.1f} ms")
+    t, more = _followers_table(summary)
+    c = summary.counts
+    saving = 100 * c.broadcast_saving if c.broadcast_saving is not None else None
     lines: list[RenderableType] = [head, t] + ([Text(more, style="dim")] if more else []) + [Text(
-        f"broadcasts: {out['total_events']} event-triggered vs "
-        f"{out['periodic_broadcasts']} periodic ({saving:.2f}% saved)")]
-    if out["gamma"] is not None:
-        s_star = out["s_star"]
-        cert = "" if out["beta_certified"] else " (scan capped: a lower bound, see --beta-steps)"
-        lines.append(Text(
-            f"gamma = {out['gamma']:.10g}, beta = {out['beta']}{cert}, s*(h) = "
-            f"{s_star if s_star is None else f'{s_star:.6g}'}; bound violations: "
-            f"{out['bound_violations']} of {out['bound_checked']} intervals"))
-    else:
-        lines.append(Text(out["bound_reason"], style="dim"))
-    fe = out["final_error"]
+        f"broadcasts after t0: {c.total_events} event-triggered vs {c.periodic_broadcasts} "
+        f"periodic ({fmt_number(saving, 4)} % saved; plus {summary.followers} at t0)")]
+    lines.append(_theorem3_line(summary.theorem3))
     lines.append(Text("final estimation error max_i ||eta_i - v|| = "
-                      + (f"{fe:.3e}" if fe is not None else "not finite")))
-    if out.get("forced"):
-        lines.append(Text("forced (--force): " + "; ".join(out["forced_reasons"]),
-                          style="bold red"))
+                      + fmt_number(summary.final_error, 4, none="not finite")))
+    if forced:
+        lines.append(Text("forced (--force): " + "; ".join(forced), style="bold red"))
     return Group(*lines)

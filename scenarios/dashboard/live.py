@@ -29,6 +29,7 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bounds import InterEventBound, beta_certified, theorem3_bound
 from etswarm.scenarios.dashboard.render import SORT_KEYS, ViewOptions, render
 from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot
+from etswarm.scenarios.results.numbers import fmt_number, s_star_text
 
 __all__ = ["LiveDashboard", "bound_note", "KeyReader"]
 
@@ -41,9 +42,10 @@ def bound_note(bound: InterEventBound | None) -> str:
         return "Theorem 3: not applicable (periodic trigger)"
     if not bound.applicable:
         return f"Theorem 3: {bound.reason}"
-    s_star = f"{bound.s_star:.4g}" if bound.s_star is not None else "none (x >= 1)"
+    s_star = s_star_text(bound.s_star, applicable=True, x=bound.x)
     cert = "certified" if beta_certified(bound) else "beta scan capped"
-    return f"Theorem 3: gamma = {bound.gamma:.6g}, beta = {bound.beta:.5g} ({cert}), " \
+    return f"Theorem 3: gamma = {fmt_number(bound.gamma, 6)}, beta = " \
+           f"{fmt_number(bound.beta, 6)} ({cert}), " \
            f"s*(h) = {s_star}"
 
 

@@ -22,7 +22,9 @@ from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
+from etswarm.protocol.pacing import Pacing
 from etswarm.scenarios.dashboard.state import FollowerRow, Snapshot
+from etswarm.scenarios.results.numbers import fmt_number
 
 __all__ = ["ViewOptions", "SORT_KEYS", "render", "sparkline", "LEVELS", "HELP", "row_level"]
 
@@ -58,6 +60,8 @@ class ViewOptions:
 
 
 def _fmt(x: float | None, spec: str = ".3g", none: str = "—") -> str:
+    if spec.startswith(".") and spec.endswith("g"):     # the one number formatter
+        return fmt_number(x, int(spec[1:-1]), none=none)
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return none
     return format(x, spec)
@@ -142,7 +146,7 @@ def _header(s: Snapshot, v: ViewOptions, width: int) -> list[RenderableType]:
                   f"   joined at step {s.joined_at}" if s.joined_at else "")
     line1 = _line(f"t_k = {s.step * s.h:.4g} s   step {s.step} / {s.steps}  [{bar}] "
                   f"{100 * frac:4.1f} %   elapsed {_clock(s.elapsed_s)}   ETA {_clock(s.eta_s)}")
-    period = f" ({s.h * s.time_scale * 1e3:.3g} ms per step)" if s.time_scale else ""
+    period = f" ({Pacing(s.h, s.time_scale).period_ms:.3g} ms per step)" if s.time_scale else ""
     saving = s.saving
     refused = f"refused {s.rejects}"
     agents = f"agents {s.ready}/{s.agents} ready, {s.alive} alive   "
@@ -196,7 +200,7 @@ def _cells(r: FollowerRow, none: str) -> dict[str, str]:
 
 def _table(s: Snapshot, rows: list[FollowerRow], hidden: list[FollowerRow], v: ViewOptions,
            width: int) -> Table:
-    period_us = s.h * s.time_scale * 1e6 if s.time_scale else None
+    period_us = Pacing(s.h, s.time_scale).period_us if s.time_scale else None
     t = Table(box=box.ASCII if v.ascii else box.SIMPLE_HEAD, expand=True, pad_edge=False,
               show_edge=False,
               title=f"followers — sorted by {v.sort}{' (reversed)' if v.reverse else ''}"

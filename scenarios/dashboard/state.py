@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from etswarm.agents.runner.monitor import SwarmMonitor
+from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bounds import InterEventBound
 from etswarm.protocol.wire.messages import StartMessage, vector_size
@@ -265,7 +266,7 @@ class DashboardModel:
         return Snapshot(
             scenario=p.name, run_id=mon.run_id, source=self.source, phase=phase, step=step,
             steps=start.steps if start is not None else p.steps, h=p.h,
-            time_scale=(start.period_ns / (p.h * 1e9)) if start is not None else
+            time_scale=Pacing.of_period(p.h, start.period_ns).time_scale if start is not None else
             self.time_scale, elapsed_s=elapsed, eta_s=eta, agents=N + 1,
             ready=len([w for w in pres.members["ready"] if isinstance(w, int)]), alive=alive,
             broadcasts=broadcasts, periodic=N * step, message_bytes=vector_size(p.n),

@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from etswarm.agents.records.rundir import atomic_write  # noqa: E402
+from etswarm.scenarios.results.numbers import fmt_number  # noqa: E402
 
 __all__ = ["SINGLE", "DOUBLE", "PNG_DPI", "STYLE", "Column", "Table", "FigureFiles", "paper_style",
            "new_figure", "halo", "write_figure", "fmt_num", "fmt_rho", "prefix_path"]
@@ -76,11 +77,10 @@ def halo(width: float = 2.6) -> list[Any]:
     return [pe.Stroke(linewidth=width, foreground="white"), pe.Normal()]
 
 
-def fmt_num(x: float, digits: int = 4) -> str:
-    """A short number for titles and legends (``4.597``, ``0.0116``, ``1.2e+04``)."""
-    if x is None or not math.isfinite(x):
-        return "—"
-    return f"{x:.{digits}g}"
+def fmt_num(x: float | None, digits: int = 4) -> str:
+    """A short number for titles and legends (``4.597``, ``0.0116``, ``1.2e+04``): the one
+    formatter, :func:`~etswarm.scenarios.results.numbers.fmt_number`."""
+    return fmt_number(x, digits)
 
 
 def fmt_rho(x: float) -> str:

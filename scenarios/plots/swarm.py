@@ -2,11 +2,13 @@ r"""Swarm figures from a run directory: broadcasts (event-triggered against peri
 delivery latency, deadline misses and tick lateness that the agents' traces recorded.
 
 Read from ``RUN/plan.npz`` and ``RUN/agents/agent-<i>.npz`` (keys in
-:mod:`etswarm.agents.records.trace`). Broadcasts count every follower publication ``tx_step``,
-including the :math:`t_0` event (``docs/conventions.md``), against periodic broadcasting, which
-sends :math:`N` messages at every :math:`t_k` (eq. (11): the ``periodic`` trigger). Latency is
-``rx_recv_ns - rx_send_ns`` of every message a follower received (as ``report.json``'s
-``latency_us``); a deadline miss is a message applied after its step (``rx_late``).
+:mod:`etswarm.agents.records.trace`). The broadcast curves count every follower publication
+``tx_step`` with the :math:`t_0` event, against periodic broadcasting, which sends :math:`N`
+messages at every :math:`t_k` (eq. (11): the ``periodic`` trigger); the title counts them after
+:math:`t_0`, as the report does (:mod:`etswarm.protocol.sim.counts`, ``docs/conventions.md``).
+Latency is ``rx_recv_ns - rx_send_ns`` of every message a follower received (as
+``report.json``'s ``latency_us``); a deadline miss is a message applied after its step
+(``rx_late``).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from matplotlib.figure import Figure
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.counts import broadcast_saving, periodic_after_t0
 from etswarm.scenarios.plots.style import DOUBLE, SINGLE, Column, Table, fmt_num, new_figure
 
 __all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
@@ -124,9 +127,13 @@ def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
     ax.set_ylim(0.7, 2 * float(d.periodic[-1]))
     ax.set_xlabel("model time $t_k = kh$ (s)")
     ax.set_ylabel(r"broadcasts sent at $t_0 \ldots t_k$")
-    sent, per = int(d.total[-1]), int(d.periodic[-1])
-    ax.set_title(f"{d.name}\n{sent} broadcasts vs {per} periodic "
-                 f"({100 * (1 - sent / per):.2f} % saved)", fontsize=7.5)
+    N, K = d.cumulative.shape[1], d.cumulative.shape[0] - 1
+    t0 = int(d.total[0])
+    sent = int(d.total[-1]) - t0                     # after t0, as the report counts them
+    saving = broadcast_saving(sent, N, K)
+    ax.set_title(f"{d.name}\n{sent} broadcasts after t0 vs {periodic_after_t0(N, K)} periodic "
+                 f"({fmt_num(100 * saving if saving is not None else None)} % saved; "
+                 f"plus {t0} at t0)", fontsize=7.5)
     fig.legend(loc="outside lower center", ncol=2, frameon=False)
     return fig
 

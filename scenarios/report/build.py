@@ -1,42 +1,47 @@
-"""The report of a swarm run: theory (Theorem 3) against what the processes measured.
+r"""The report of a swarm run: theory (Theorem 3) against what the processes measured.
 
-:func:`build_report` turns a :class:`~etswarm.agents.runner.runner.SwarmRun` into one JSON-ready
-dict of named measures, :func:`write_run_files` writes the run directory's tables, and
-:func:`~etswarm.scenarios.report.render.render_report` prints it with rich. Keys (``--json``):
+:func:`build_report` turns a :class:`~etswarm.agents.runner.runner.SwarmRun` into the one typed
+report (:class:`~etswarm.scenarios.report.model.SwarmReport`, whose parts and keys
+:mod:`.model` documents), :func:`write_run_files` writes it and the run directory's tables,
+and :func:`~etswarm.scenarios.report.render.render_report` prints it with rich. Keys
+(``--json``):
 
-* as ``etswarm simulate --json``: ``steps``, ``events`` (per follower id, excluding the
-  :math:`t_0` event), ``total_events``, ``periodic_broadcasts`` (:math:`N\\cdot` steps),
-  ``gamma``, ``beta``, ``s_star``, ``bound_violations``, ``min_inter_event_steps``,
-  ``final_error`` (:math:`\\max_i\\|\\eta_i(t_K) - v(t_K)\\|`);
+* as ``etswarm simulate --json``: ``steps``, ``events`` (per follower id, after the
+  :math:`t_0` event; ``events_with_t0`` with it: :mod:`etswarm.protocol.sim.counts`),
+  ``total_events``, ``periodic_broadcasts`` (:math:`N\cdot` steps), ``gamma``, ``beta``,
+  ``s_star``, ``bound_violations``, ``bound_vacuous``, ``min_inter_event_steps``,
+  ``final_error`` (:math:`\max_i\|\eta_i(t_K) - v(t_K)\|`);
 * ``deadline_misses`` (broadcasts and samples applied after their step), ``latency_us``
   (``p50``, ``p99``, ``max``, ``count``: publish to the receiver's Zenoh callback),
   ``tick_jitter_us`` (wake-up lateness of the step timer), ``agents`` (processes),
   ``matches_reference`` (bool: same events, same steps, estimates within the relative
-  tolerance :math:`|a-b|\\le` ``RTOL`` :math:`\\max(|a|,|b|)+` ``ATOL``, see :func:`close`)
-  and
-  ``first_difference`` (``null`` or where the swarm and
+  tolerance :math:`|a-b|\le` ``RTOL`` :math:`\max(|a|,|b|)+` ``ATOL``, see :func:`close`)
+  and ``first_difference`` (``null`` or where the swarm and
   :func:`etswarm.protocol.sim.simulator.simulate` first differ); when messages were late,
   ``matches_replay`` and ``replay_first_difference``: the same comparison against the
   per-agent reference fed the deliveries the agents observed (:func:`replay_check`; ``null``
-  when nothing was late or no replay can be made);
-* ``followers`` (per follower: events, inter-event steps min/mean/max, smallest margin over the
-  bound :math:`s(k,h)`, violations, late-time minimum step vs :math:`s^*(h)`), ``bound``,
+  when nothing was late or no replay can be made); ``verdict`` and ``verdict_reason``: all of
+  it in one word and one sentence (:mod:`.verdict`);
+* ``per_follower`` (events, inter-event steps min/mean/max, smallest margin over the bound
+  :math:`s(k,h)`, violations, late-time minimum step vs :math:`s^*(h)`), ``bound``,
   ``broadcasts`` (sent vs periodic, count and bytes, saving), ``error`` (over time), ``run``;
 * ``partial`` (``null``, or why the run is incomplete: then the comparison covers the
   ``compared_steps`` every live agent reached), ``steps_done`` (per agent), ``incidents`` (the
   deaths the runner saw), ``dead_agents``, ``faults`` (each injected fault next to its effect,
-  :mod:`.report_faults`), ``trace_sources`` (reply, file or wire per agent).
+  :mod:`.faults`), ``trace_sources`` (reply, file or wire per agent);
+* ``rejects``: the messages the agents and the runner refused
+  (:mod:`etswarm.protocol.wire.inbound`): ``total``, ``by_reason`` (every
+  :class:`~etswarm.protocol.wire.rejects.Reason`, zeros included), ``per_agent`` (by agent id:
+  ``total`` and the non-zero ``by_reason``) and ``runner`` (the same for the runner). A trace
+  written before reasons were recorded counts its ``invalid`` as ``unclassified``;
+* ``forced``, ``forced_reasons`` (a run of ``etswarm run``: it ran a refused problem with
+  ``--force``), ``run.secure``.
 
 The reference is the per-agent simulator (:func:`~etswarm.protocol.sim.reference.
 simulate_agents`: the same calls as the agents, so a correct run matches it to rounding) with
 the faults as they happened; the vectorised simulator for swarms too large for it
 (:data:`PER_AGENT_BUDGET`), which rounds differently: over long runs the event-triggered
 dynamics amplify rounding between events (docs/swarm.md).
-* ``rejects``: the messages the agents and the runner refused
-  (:mod:`etswarm.protocol.wire.inbound`): ``total``, ``by_reason`` (every
-  :class:`~etswarm.protocol.wire.rejects.Reason`, zeros included), ``per_agent`` (by agent id:
-  ``total`` and the non-zero ``by_reason``) and ``runner`` (the same for the runner). A trace
-  written before reasons were recorded counts its ``invalid`` as ``unclassified``.
 """
 
 from __future__ import annotations
@@ -52,6 +57,13 @@ import numpy as np
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.agents.runner.runner import SwarmRun
 from etswarm.protocol.faults import FaultPlan
+from etswarm.protocol.sim.counts import (
+    broadcast_saving,
+    events_after_t0,
+    events_with_t0,
+    periodic_after_t0,
+    periodic_with_t0,
+)
 from etswarm.protocol.sim.reference import simulate_agents
 from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 from etswarm.protocol.sim.simulator import simulate
@@ -59,8 +71,23 @@ from etswarm.protocol.theory.bounds import InterEventBound
 from etswarm.protocol.wire.messages import vector_size
 from etswarm.protocol.wire.rejects import Reason
 from etswarm.scenarios.report.faults import compared_steps, fault_effects, reference_problem
-from etswarm.scenarios.results.jsonout import dumps, json_safe
-from etswarm.scenarios.results.simulation import check_against_bound, simulation_report
+from etswarm.scenarios.report.model import SwarmReport
+from etswarm.scenarios.report.parts import (
+    Broadcasts,
+    Comparison,
+    ErrorSeries,
+    Forcing,
+    Jitter,
+    Latency,
+    Records,
+    ReferenceInfo,
+    RunInfo,
+    Security,
+    Timing,
+)
+from etswarm.scenarios.results.jsonout import dumps
+from etswarm.scenarios.results.simulation import check_against_bound, run_summary
+from etswarm.scenarios.results.summary import BoundAtEvents, FollowerRow
 
 __all__ = ["build_report", "write_run_files", "reference_check",
            "swarm_events", "swarm_errors", "swarm_result", "TOLERANCE", "RTOL", "ATOL", "close",
@@ -245,98 +272,141 @@ def rejects_report(run: SwarmRun) -> dict[str, Any]:
             "runner": runner}
 
 
-def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
-                 bound: InterEventBound | None | str = "compute"
-                 ) -> tuple[dict[str, Any], InterEventBound | None]:
-    """All measures of one run as a JSON-ready dict (see the module docstring for the keys),
-    and Theorem 3's bound (reused by :func:`write_run_files`: beta takes a while for large N).
+def _timing(run: SwarmRun) -> Timing:
+    """Deadline misses, delivery latency (publish to the receiver's callback) and tick jitter,
+    from every trace."""
+    rx = [run.traces[i] for i in range(1, run.problem.N + 1)]
+    lat = np.concatenate([(t["rx_recv_ns"] - t["rx_send_ns"]) / 1e3 for t in rx])
+    lat = lat[np.isfinite(lat) & (lat >= 0)]
+    ticks = np.concatenate([t["tick_late_ns"][t["tick_late_ns"] >= 0] / 1e3
+                            for t in run.traces.values()])
+    return Timing(
+        deadline_misses=int(sum(int(np.sum(t["rx_late"])) for t in rx)),
+        latency_us=Latency(p50=_pct(lat, 50), p99=_pct(lat, 99),
+                           max=float(lat.max()) if lat.size else None, count=int(lat.size)),
+        tick_jitter_us=Jitter(p50=_pct(ticks, 50), p99=_pct(ticks, 99),
+                              max=float(ticks.max()) if ticks.size else None))
 
-    ``reference`` is the exact simulation of ``run.problem`` (default: :func:`reference_for`);
-    ``bound`` Theorem 3's bound of ``run.problem`` if already computed.
-    """
-    p = run.problem
-    N, K = p.N, run.steps
-    res = swarm_result(run)
-    checked = check_against_bound(p, res, wall_time_s=float(run.timings.get("run_s", 0.0)),
-                                  bound=bound)
-    bound = checked.bound
-    report = simulation_report(checked)
+
+def _broadcasts(run: SwarmRun, res: SimulationResult, timing: Timing) -> Broadcasts:
+    """Sent against periodic (:mod:`etswarm.protocol.sim.counts`), in messages and bytes."""
+    p, K = run.problem, run.steps
+    rx = [run.traces[i] for i in range(1, p.N + 1)]
+    late_eta = int(sum(int(np.sum(t["rx_late"] & (t["rx_sender"] > 0))) for t in rx))
+    sent = int(events_after_t0(res.event_steps).sum())
+    msg = vector_size(p.n)
+    periodic = periodic_after_t0(p.N, K)
+    return Broadcasts(
+        sent=sent, initial=p.N, periodic=periodic, bytes_sent=sent * msg,
+        bytes_periodic=periodic * msg, message_bytes=msg,
+        saving=broadcast_saving(sent, p.N, K),
+        deadline_misses_events=late_eta,
+        deadline_misses_samples=timing.deadline_misses - late_eta,
+        received=timing.latency_us.count,
+        sent_with_t0=int(events_with_t0(res.event_steps).sum()),
+        periodic_with_t0=periodic_with_t0(p.N, K))
+
+
+def _error_series(run: SwarmRun, err: np.ndarray) -> ErrorSeries:
+    r""":math:`\max_i\|\eta_i - v\|` at about ten steps."""
+    K = run.steps
+    idx = np.unique(np.linspace(0, K, min(K + 1, 11)).round().astype(int))
+    return ErrorSeries(step=idx.tolist(), t=(idx * run.problem.h).tolist(),
+                       max=[float(np.nanmax(r)) if np.isfinite(r).any() else None
+                            for r in err[idx]])
+
+
+def _comparison(run: SwarmRun, reference: SimulationResult | None, late: int) -> Comparison:
+    """The swarm against the exact simulator, and against the replay of its deliveries when
+    messages were late (the verdict is the report's own, :mod:`.verdict`)."""
     kind = "given"
     upto = compared_steps(run)
     if reference is None:
         reference, kind = reference_for(run, upto)
-    ref = reference
-    upto = min(upto, ref.steps)
-    matches, first, d_eta = reference_check(run, ref, upto)
-
-    for row, ev in zip(report["per_follower"], res.event_steps, strict=True):
-        if bound is not None and ev.size > 1:
-            sb = np.asarray(bound.s(ev[1:]), dtype=float)
-            row["bound_at_events"] = {"first": float(sb[0]), "last": float(sb[-1]),
-                                      "max": float(sb.max())}
-
-    rx = [run.traces[i] for i in range(1, N + 1)]
-    lat = np.concatenate([(t["rx_recv_ns"] - t["rx_send_ns"]) / 1e3 for t in rx])
-    lat = lat[np.isfinite(lat) & (lat >= 0)]
-    late = int(sum(int(np.sum(t["rx_late"])) for t in rx))
-    late_eta = int(sum(int(np.sum(t["rx_late"] & (t["rx_sender"] > 0))) for t in rx))
-    ticks = np.concatenate([t["tick_late_ns"][t["tick_late_ns"] >= 0] / 1e3
-                            for t in run.traces.values()])
-    total = res.total_events
-    msg = vector_size(p.n)
-    periodic = N * K
-    err = res.error
-    idx = np.unique(np.linspace(0, K, min(K + 1, 11)).round().astype(int))
+    upto = min(upto, reference.steps)
+    matches, first, d_eta = reference_check(run, reference, upto)
     replay = replay_check(run, upto) if late else (None, None)
-    report.update({
-        "deadline_misses": late,
-        "latency_us": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
-                       "max": float(lat.max()) if lat.size else None, "count": int(lat.size)},
-        "tick_jitter_us": {"p50": _pct(ticks, 50), "p99": _pct(ticks, 99),
-                           "max": float(ticks.max()) if ticks.size else None},
-        "agents": N + 1,
-        "matches_reference": bool(matches),
-        "first_difference": first,
-        "matches_replay": replay[0],
-        "replay_first_difference": replay[1],
-        "broadcasts": {
-            "sent": total, "initial": N, "periodic": periodic,
-            "bytes_sent": total * msg, "bytes_periodic": periodic * msg,
-            "message_bytes": msg,
-            "saving": (1.0 - total / periodic) if periodic else None,
-            "deadline_misses_events": late_eta, "deadline_misses_samples": late - late_eta,
-            "received": int(lat.size),
-        },
-        "error": {"step": idx.tolist(), "t": (idx * p.h).tolist(),
-                  "max": [float(np.nanmax(r)) if np.isfinite(r).any() else None
-                          for r in err[idx]]},
-        "reference": {"max_final_eta_difference": d_eta, "tolerance": TOLERANCE,
-                      "events": {str(i + 1): int(len(e) - 1)
-                                 for i, e in enumerate(ref.event_steps)},
-                      "simulator": kind, "compared_steps": upto},
-        "partial": run.partial,
-        "diverged_at_step": min((int(t["meta"]["diverged_at_step"]) for t in
-                                 run.traces.values() if "diverged_at_step" in t["meta"]),
-                                default=None),
-        "compared_steps": upto,
-        "steps_done": {str(i): int(t["meta"].get("steps_done", 0))
-                       for i, t in sorted(run.traces.items())},
-        "incidents": run.incidents,
-        "dead_agents": sorted({int(x["agent"]) for x in run.incidents} -
-                              {int(i) for i, t in run.traces.items()
-                               if t["meta"].get("completed")}),
-        "faults": fault_effects(run, simulate(dataclasses.replace(p, faults=FaultPlan()))
-                                if p.faults else None),
-        "trace_sources": {str(i): s for i, s in sorted(run.trace_sources.items())},
-        "run": {"run_id": run.run_id, "run_dir": str(run.run_dir),
-                "time_scale": run.time_scale, "window": run.start.window,
-                "period_ms": run.start.period_ns / 1e6,
-                "timings_s": {k: round(v, 4) for k, v in run.timings.items()},
-                "invalid_messages": int(sum(t["meta"].get("invalid", 0)
-                                            for t in run.traces.values()))},
-        "rejects": rejects_report(run),
-    })
-    return json_safe(report), bound
+    diverged = [int(t["meta"]["diverged_at_step"]) for t in run.traces.values()
+                if "diverged_at_step" in t["meta"]]
+    return Comparison(
+        matches_reference=bool(matches), first_difference=first,
+        matches_replay=replay[0], replay_first_difference=replay[1],
+        reference=ReferenceInfo(
+            max_final_eta_difference=d_eta, tolerance=TOLERANCE,
+            events={str(i + 1): int(c) for i, c in
+                    enumerate(events_after_t0(reference.event_steps))},
+            simulator=kind, compared_steps=upto),
+        partial=run.partial, diverged_at_step=min(diverged, default=None),
+        compared_steps=upto)
+
+
+def _records(run: SwarmRun) -> Records:
+    """Steps done, deaths and trace sources of every agent."""
+    return Records(
+        steps_done={str(i): int(t["meta"].get("steps_done", 0))
+                    for i, t in sorted(run.traces.items())},
+        incidents=run.incidents,
+        dead_agents=sorted({int(x["agent"]) for x in run.incidents} -
+                           {int(i) for i, t in run.traces.items()
+                            if t["meta"].get("completed")}),
+        trace_sources={str(i): s for i, s in sorted(run.trace_sources.items())})
+
+
+def _run_info(run: SwarmRun, secure: str | None) -> RunInfo:
+    return RunInfo(
+        run_id=run.run_id, run_dir=str(run.run_dir), time_scale=run.time_scale,
+        window=run.start.window, period_ms=run.pacing.period_ms,
+        timings_s={k: round(v, 4) for k, v in run.timings.items()},
+        invalid_messages=int(sum(t["meta"].get("invalid", 0) for t in run.traces.values())),
+        secure=secure)
+
+
+def _bound_at_events(rows: list[FollowerRow], res: SimulationResult,
+                     bound: InterEventBound | None) -> None:
+    """Each row's :math:`s(k,h)` at its first and last event after :math:`t_0`."""
+    if bound is None:
+        return
+    for row, ev in zip(rows, res.event_steps, strict=True):
+        if ev.size > 1:
+            sb = np.asarray(bound.s(ev[1:]), dtype=float)
+            row.bound_at_events = BoundAtEvents(first=float(sb[0]), last=float(sb[-1]),
+                                                max=float(sb.max()))
+
+
+def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
+                 bound: InterEventBound | None | str = "compute",
+                 bound_note: str | None = None, secure: str | None = None,
+                 forced: list[str] | None = None) -> tuple[SwarmReport, InterEventBound | None]:
+    """The report of one run (:class:`~etswarm.scenarios.report.model.SwarmReport`, the module
+    docstring lists its keys), and Theorem 3's bound (reused by :func:`write_run_files`: beta
+    takes a while for large N).
+
+    ``reference`` is the exact simulation of ``run.problem`` (default: :func:`reference_for`);
+    ``bound`` Theorem 3's bound of ``run.problem`` if already computed (``None``: none, and
+    ``bound_note`` says why when it was not computed); ``secure`` the run's security mode and
+    ``forced`` the reasons it ran with ``--force`` (``etswarm run`` knows them; a report rebuilt
+    from the traces has neither).
+    """
+    res = swarm_result(run)
+    checked = check_against_bound(run.problem, res,
+                                  wall_time_s=float(run.timings.get("run_s", 0.0)), bound=bound)
+    if bound_note is not None:
+        checked = dataclasses.replace(checked, bound_note=bound_note)
+    summary = run_summary(checked)
+    _bound_at_events(summary.per_follower, res, checked.bound)
+    timing = _timing(run)
+    p = run.problem
+    report = SwarmReport(
+        **{k: v for k, v in summary if k != "faults"}, agents=p.N + 1, timing=timing,
+        comparison=_comparison(run, reference, timing.deadline_misses),
+        broadcasts=_broadcasts(run, res, timing), error=_error_series(run, res.error),
+        records=_records(run),
+        faults=fault_effects(run, simulate(dataclasses.replace(p, faults=FaultPlan()))
+                             if p.faults else None),
+        run=_run_info(run, secure), security=Security(rejects=rejects_report(run)),
+        forcing=Forcing(forced=bool(forced), forced_reasons=list(forced))
+        if forced is not None else None)
+    return report, checked.bound
 
 
 def _csv(rows: list[list[Any]]) -> str:
@@ -345,7 +415,7 @@ def _csv(rows: list[list[Any]]) -> str:
     return buf.getvalue()
 
 
-def write_run_files(run: SwarmRun, report: dict[str, Any], bound: InterEventBound | None
+def write_run_files(run: SwarmRun, report: SwarmReport, bound: InterEventBound | None
                     ) -> None:
     """``events.csv``, ``error.csv``, ``wire.csv``, ``report.json`` and ``report.png`` (errors
     over time, inter-event steps vs Theorem 3's s(k,h)) in the run directory, atomically."""
@@ -369,7 +439,7 @@ def write_run_files(run: SwarmRun, report: dict[str, Any], bound: InterEventBoun
     d.write("error.csv", _csv(rows))
     d.write("wire.csv", _csv([["kind", "sender", "step", "index", "bytes", "send_ns",
                                "recv_ns"], *map(list, run.wire)]))
-    d.write("report.json", dumps(report, indent=2) + "\n")
+    d.write("report.json", dumps(report.to_json(), indent=2) + "\n")
     from etswarm.scenarios.plots.summary import simulation_figure
 
     K = err.shape[0] - 1

@@ -1,8 +1,10 @@
 """``etswarm simulate``: the exact in-process simulation of a problem, checked against Theorem 3.
 
-:func:`simulation_report` returns the JSON-ready dict whose keys are a contract (extend, never
-rename or drop): ``steps, events, total_events, periodic_broadcasts, gamma, beta, s_star,
-bound_violations, min_inter_event_steps, final_error`` and more.
+:func:`run_summary` returns the typed summary (:mod:`.summary`), :func:`simulation_report` its
+JSON-ready dict, whose keys are a contract (extend, never rename or drop): ``steps, events,
+total_events, periodic_broadcasts, gamma, beta, s_star, bound_violations, min_inter_event_steps,
+final_error`` and more (``events`` count after :math:`t_0`, ``events_with_t0`` with it:
+``docs/conventions.md``).
 """
 
 from __future__ import annotations
@@ -17,12 +19,17 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.sim.result import SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bound_check import BoundCheck, check_inter_event_steps
-from etswarm.protocol.theory.bounds import InterEventBound, beta_certified, theorem3_bound
-from etswarm.protocol.theory.structured import beta_is_upper_bound
-from etswarm.scenarios.results.jsonout import json_safe
+from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
+from etswarm.scenarios.results.summary import (
+    FaultLine,
+    RunSummary,
+    event_counts,
+    follower_rows,
+    theorem3_check,
+)
 
-__all__ = ["SimulationRun", "run_simulation", "simulation_report", "check_against_bound",
-           "NO_BOUND"]
+__all__ = ["SimulationRun", "run_simulation", "simulation_report", "run_summary",
+           "check_against_bound", "NO_BOUND"]
 
 #: the bound's reason when it was skipped
 NO_BOUND = "not computed (--no-bound)"
@@ -67,63 +74,20 @@ def run_simulation(problem: Problem, *, record_errors: bool = True,
     return check_against_bound(problem, res, beta_max_steps=beta_max_steps, wall_time_s=wall)
 
 
-def _per_follower_plain(res: SimulationResult) -> list[dict[str, Any]]:
-    return [{"follower": i + 1, "events": int(len(ev)),
-             "min_step": int(np.diff(ev).min()) if len(ev) > 1 else None,
-             "mean_step": float(np.diff(ev).mean()) if len(ev) > 1 else None,
-             "max_step": int(np.diff(ev).max()) if len(ev) > 1 else None}
-            for i, ev in enumerate(res.event_steps)]
+def run_summary(run: SimulationRun) -> RunSummary:
+    """The typed summary of one run (:class:`~etswarm.scenarios.results.summary.RunSummary`)."""
+    res, bound, check, p = run.result, run.bound, run.check, run.problem
+    return RunSummary(
+        scenario=p.name, steps=res.steps, h=p.h, mu=p.mu, followers=res.followers,
+        counts=event_counts(res),
+        theorem3=theorem3_check(bound, check, steps=res.steps, structured=p.structured,
+                                note=run.bound_note),
+        final_error=float(res.final_error) if np.isfinite(res.final_error) else None,
+        per_follower=follower_rows(res, check), wall_time_s=run.wall_time_s,
+        keepalive=p.keepalive,
+        faults=[FaultLine(fault=d) for d in p.faults.describe()] if p.faults else None)
 
 
 def simulation_report(run: SimulationRun) -> dict[str, Any]:
     """The named measures of one run (see the module docstring), JSON-ready."""
-    res, bound, check, p = run.result, run.bound, run.check, run.problem
-    N = res.followers
-    inter = [np.diff(ev) for ev in res.event_steps]
-    all_inter = np.concatenate(inter) if inter else np.zeros(0)
-    periodic = N * res.steps
-    out: dict[str, Any] = {
-        "scenario": p.name,
-        "steps": res.steps,
-        "h": p.h,
-        "mu": p.mu,
-        "followers": N,
-        "events": {str(i + 1): int(c) for i, c in enumerate(res.events_per_follower)},
-        "total_events": res.total_events,
-        "periodic_broadcasts": periodic,
-        "broadcast_saving": 1.0 - res.total_events / periodic if periodic else 0.0,
-        "gamma": bound.gamma if bound else None,
-        "beta": bound.beta if bound else None,
-        "beta_certified": beta_certified(bound) if bound else None,
-        "s_star": bound.s_star if bound else None,
-        "tau_d_star": bound.tau_d_star if bound else None,
-        "bound_violations": check.violations if check else 0,
-        "bound_checked": check.checked if check else 0,
-        "bound_min_margin": check.min_margin if check else None,
-        "bound_first_violation": check.first_violation if check else None,
-        "bound_applicable": bool(bound is not None and bound.applicable),
-        "bound_reason": (bound.reason if bound is not None else run.bound_note or
-                         "periodic trigger: f_i is not positive, Theorem 3 does not apply"),
-        "min_inter_event_steps": int(all_inter.min()) if all_inter.size else None,
-        "final_error": float(res.final_error),
-        "per_follower": check.per_follower if check else _per_follower_plain(res),
-        "wall_time_s": run.wall_time_s,
-        "keepalive": p.keepalive,
-        "forced_broadcasts": (int(sum(len(f) for f in res.forced_steps))
-                              if res.forced_steps is not None else 0),
-        "bound_skipped_forced": check.forced if check else 0,
-    }
-    if p.faults:
-        out["faults"] = [{"fault": d} for d in p.faults.describe()]
-    if bound is not None:
-        out["bound"] = {
-            "chi1": bound.chi1, "chi2": bound.chi2, "sigma_m": bound.sigma_m,
-            "sigma_M": bound.sigma_M, "alpha": bound.alpha, "corollary4": bound.skew,
-            "gamma_e_alpha_h": bound.x,
-            "beta_method": bound.beta_info.method if bound.beta_info else None,
-            "beta_certified": beta_certified(bound),
-            "beta_is_upper_bound": beta_is_upper_bound(bound),
-            "theory_path": "structured" if p.structured else "dense",
-            "norm_G": bound.norm_G, "norm_H": bound.norm_H, "norm_S": bound.norm_S,
-        }
-    return json_safe(out)
+    return run_summary(run).to_json()

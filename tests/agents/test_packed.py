@@ -93,7 +93,7 @@ def test_packed_traces_equal_unpacked_in_memory(random12, tmp_path, k):
     for i in range(13):
         assert _comparable(one.traces[i]) == _comparable(packed.traces[i]), f"agent {i}"
     assert sum(len(t["tx_step"]) for t in packed.traces.values()) > 13
-    report, _ = build_report(packed)
+    report = build_report(packed)[0].to_json()
     assert report["matches_reference"] is True and report["deadline_misses"] == 0
     assert sorted(one.exit_codes) == sorted(packed.exit_codes)
 
@@ -104,7 +104,7 @@ def test_a_kill_in_a_packed_host_ends_that_agent_alone(tmp_path):
     p = dataclasses.replace(example3_problem(1500), faults=faults)
     run = run_in_process(p, RunConfig(ready_timeout=5.0, agents_per_process=5),
                          out=tmp_path / "run")
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["matches_reference"] is True, report["first_difference"]
     assert sorted((x["agent"], x["planned"], x["restarted"]) for x in run.incidents) == \
         [(2, True, True), (3, True, False)]
@@ -142,7 +142,7 @@ def test_a_host_of_agents_the_runner_runs_itself_refuses(tmp_path):
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
         run = r.run(main())
     assert codes == [EXIT_DUPLICATE]
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["matches_reference"] is True and run.incidents == []
 
 

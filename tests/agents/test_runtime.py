@@ -53,7 +53,7 @@ def test_whole_lifecycle_matches_the_reference(tmp_path):
     # the runner heard every event broadcast, the t0 ones included
     assert sorted((r[1], r[2]) for r in run.wire) == sorted(
         (i, int(k)) for i, ev in enumerate(ref.event_steps, start=1) for k in ev)
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["matches_reference"] is True and report["deadline_misses"] == 0
     assert report["total_events"] == 4
     # the run directory holds the plan and every trace, written by the agents and the runner
@@ -67,7 +67,7 @@ def test_late_broadcasts_are_counted_as_misses(tmp_path):
         return 2.5e-3 if k.endswith("/obs/1/eta") else 0.0
 
     run = _run(example3_problem(700), tmp_path, delay=delay)
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     # step 578's, at follower 2; its t0 broadcast is made in the pre-roll (agents.steps), 5
     # steps ahead, so it arrives 2.5 steps early instead of 2.5 steps late
     assert report["broadcasts"]["deadline_misses_events"] == 1
@@ -84,7 +84,7 @@ def test_late_t0_broadcasts_change_nothing(tmp_path):
         return 7.5e-3 if data and data.step == 0 else 0.0        # type: ignore[union-attr]
 
     run = _run(example3_problem(STEPS), tmp_path, delay=delay)
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["broadcasts"]["deadline_misses_events"] > 0
     assert report["matches_reference"] is True, report["first_difference"]
 
@@ -106,7 +106,7 @@ def test_a_dying_agent_is_noticed_and_the_rest_carries_on(tmp_path):
     assert 0 < died < 5000 and not run.traces[3]["meta"]["completed"]
     for i in (0, 1, 2, 4):                          # everybody else ran to the end
         assert run.traces[i]["meta"]["completed"] and run.traces[i]["meta"]["steps_done"] == 5000
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["dead_agents"] == [3] and report["partial"] is None
     # the reference has follower 3 die where it was last known to be: the rest matches
     assert report["matches_reference"] is True, report["first_difference"]

@@ -31,8 +31,9 @@ def faulty_run(tmp_path_factory):
     p = dataclasses.replace(example3_problem(3000), faults=FAULTS, keepalive=150)
     out = tmp_path_factory.mktemp("faulty") / "run"
     run = run_in_process(p, RunConfig(ready_timeout=5.0), out=out)
-    report, bound = build_report(run)
-    write_run_files(run, report, bound)
+    rep, bound = build_report(run)
+    write_run_files(run, rep, bound)
+    report = rep.to_json()
     return run, report
 
 
@@ -95,7 +96,7 @@ def test_an_interrupted_runner_leaves_a_partial_record(tmp_path):
     for i in range(1, 5):                           # steps_done says where the estimates stop
         eta = run.traces[i]["eta"]
         assert np.all(np.isfinite(eta[:done[i] + 1])) and np.all(np.isnan(eta[done[i] + 1:]))
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["partial"] == "interrupted"
     assert report["compared_steps"] == min(done.values())
     assert report["matches_reference"] is True, report["first_difference"]

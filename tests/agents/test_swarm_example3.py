@@ -79,11 +79,12 @@ def test_bound_and_measures_reported(swarm_run):
 def test_report_renders(swarm_run):
     from rich.console import Console
 
+    from etswarm.scenarios.report.model import SwarmReport
     from etswarm.scenarios.report.render import render_report
 
     report, _ = swarm_run
     console = Console(width=110, record=True, color_system=None)
-    console.print(render_report(report))
+    console.print(render_report(SwarmReport.from_json(report)))
     text = console.export_text()
     assert "matches reference simulator" in text and "yes" in text
     assert "Theorem 3 bound check" in text and "4 intervals, 0 violations" in text

@@ -19,8 +19,9 @@ def twenty(tmp_path_factory):
     out = tmp_path_factory.mktemp("twenty") / "run"
     run = run_swarm(Problem.from_scenario(sc), RunConfig(time_scale=TIME_SCALE, out=out,
                                                          ready_timeout=60))
-    report, bound = build_report(run)
-    write_run_files(run, report, bound)
+    rep, bound = build_report(run)
+    write_run_files(run, rep, bound)
+    report = rep.to_json()
     return run, report
 
 

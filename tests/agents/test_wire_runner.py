@@ -77,7 +77,7 @@ def test_the_runner_survives_garbage_and_counts_it(tmp_path):
     assert run.rejects["length"] == problem.N + 1
     # follower 3 and 4 listen to 2: they refused the mislabelled broadcast too
     assert [run.traces[i]["meta"]["rejects"] for i in (3, 4)] == [{"sender_key": 1}] * 2
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["matches_reference"] is True
     rj = report["rejects"]
     assert set(rj) == {"total", "by_reason", "per_agent", "runner"}

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -37,8 +38,19 @@ ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = ROOT / "tests" / "scenarios" / "golden"
 COMMIT = "00966ae"
 
-#: key paths (``a.b``; ``*`` any list index or key) whose values are not deterministic
+#: key paths (``a.b``) whose values are not deterministic
 VOLATILE = ("run.run_id", "run.run_dir", "run.timings_s", "wall_time_s")
+#: keys whose structure depends on what happened (where the swarm first differed: an event, an
+#: estimate, a final estimate), compared as keys only in a measured run
+VARIANT = ("first_difference", "replay_first_difference")
+#: deliberate changes of a value since the golden files, each with its reason: key path (a
+#: regular expression) -> the value expected now, from the golden one
+CHANGED: dict[str, tuple[Callable[[Any], Any], str]] = {
+    r"per_follower\.\d+\.events": (
+        lambda old: old - 1,
+        "issue 14, one count everywhere: per_follower[].events counted the t0 event, every "
+        "other 'events' does not (docs/conventions.md); events_with_t0 has the old count"),
+}
 
 FAULTS = FaultPlan(links=(LinkFault(drop=0.2, delay=(0, 2)), LinkFault(src=0, dst=2, drop=0.5)),
                    kills=(AgentKill(2, 1000, 1800), AgentKill(3, 2000)), seed=2)
@@ -138,6 +150,8 @@ def missing_keys(golden: dict[str, Any], new: dict[str, Any], *, measured: bool 
         if not measured:
             return False
         parts = p.split(".")
+        if parts[0] in VARIANT and (parts[0] in have or parts[0] in prefixes):
+            return True
         for k in range(1, len(parts)):
             head = ".".join(parts[:k])
             if head in have and have[head] in (None, []):
@@ -149,11 +163,20 @@ def missing_keys(golden: dict[str, Any], new: dict[str, Any], *, measured: bool 
     return [p for p, _ in paths(golden) if not present(p)]
 
 
+def expected(path: str, golden: Any) -> Any:
+    """The value ``path`` should have now (:data:`CHANGED`)."""
+    for pattern, (now, _) in CHANGED.items():
+        if re.fullmatch(pattern, path):
+            return now(golden)
+    return golden
+
+
 def changed_values(golden: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """The key paths whose value differs (except :data:`VOLATILE`), each with both values."""
+    """The key paths whose value differs from the expected one (except :data:`VOLATILE`),
+    each with both values."""
     mine = dict(paths(new))
-    return [f"{p}: {v!r} -> {mine[p]!r}" for p, v in paths(golden)
-            if not volatile(p) and p in mine and mine[p] != v]
+    return [f"{p}: {expected(p, v)!r} -> {mine[p]!r}" for p, v in paths(golden)
+            if not volatile(p) and p in mine and mine[p] != expected(p, v)]
 
 
 def main() -> None:

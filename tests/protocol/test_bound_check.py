@@ -41,7 +41,9 @@ def test_check_counts_violations_exactly():
     assert fv is not None and fv["follower"] == 1 and fv["l"] == 0 and fv["k"] == 1
     assert fv["s"] == 1 and fv["bound"] == pytest.approx(float(b.s(1)))
     p1 = res.per_follower[0]
-    assert p1["events"] == 6 and p1["intervals"] == 5 and p1["min_step"] == 1
+    # events counts after t0 (docs/conventions.md), as everywhere; the t0 event in events_with_t0
+    assert p1["events"] == p1["events_after_t0"] == 5 and p1["events_with_t0"] == 6
+    assert p1["intervals"] == 5 and p1["min_step"] == 1
     assert p1["max_step"] == 79 and p1["late_min_step"] == 79         # 120 >= 0.9 * 120
     assert res.per_follower[3]["intervals"] == 0 and res.per_follower[3]["late_min_step"] is None
 

@@ -208,8 +208,9 @@ def swarm_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
     out = tmp_path_factory.mktemp("swarm") / "run"
     run = run_in_process(p.with_steps(1200), RunConfig(ready_timeout=5.0), out=out, delay=delay)
-    report, bound = build_report(run)
-    write_run_files(run, report, bound)
+    rep, bound = build_report(run)
+    write_run_files(run, rep, bound)
+    report = rep.to_json()
     return out, report
 
 

@@ -105,10 +105,11 @@ def test_a_divergent_swarm_matches_the_reference_relatively(tmp_path: Path) -> N
     """Values of ~1e24: an absolute 1e-9 would call this correct run a mismatch."""
     p = etswarm.load("paper-example-2-pathological")
     run = etswarm.run(p, out=tmp_path / "run", in_process=True, force=True)
-    report, bound = build_report(run)
+    rep, bound = build_report(run)
+    report = rep.to_json()
     assert report["final_error"] > 1e20 and report["deadline_misses"] == 0
     assert report["matches_reference"] is True, report["first_difference"]
-    write_run_files(run, report, bound)
+    write_run_files(run, rep, bound)
     # the tolerance is relative: a true difference is still found
     ref = etswarm.simulate(p, force=True)
     assert close(ref.error, ref.error * (1 + 1e-10)).all()

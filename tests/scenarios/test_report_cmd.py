@@ -17,8 +17,9 @@ from etswarm.scenarios.report.build import build_report, write_run_files
 def _run(out: Path, delay_ms: float) -> dict:
     run = run_in_process(example3_problem(1200), RunConfig(ready_timeout=5.0), out=out,
                          delay=lambda k, p: delay_ms * 1e-3)
-    report, bound = build_report(run)
-    write_run_files(run, report, bound)
+    rep, bound = build_report(run)
+    write_run_files(run, rep, bound)
+    report = rep.to_json()
     return report
 
 

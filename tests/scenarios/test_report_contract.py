@@ -33,6 +33,9 @@ def test_the_comparison_sees_a_dropped_key_and_a_changed_value():
     new["faults"][0]["effect"].pop("dropped")
     new["events"]["1"] += 1
     assert sorted(missing_keys(golden, new)) == ["broadcasts.saving", "faults.0.effect.dropped"]
-    assert changed_values(golden, new) == [f"events.1: {golden['events']['1']} -> "
-                                           f"{golden['events']['1'] + 1}"]
+    changed = changed_values(golden, new)
+    assert f"events.1: {golden['events']['1']} -> {golden['events']['1'] + 1}" in changed
+    # a deliberate change (CHANGED) is expected: the old per_follower count is now a difference
+    old = golden["per_follower"][0]["events"]
+    assert f"per_follower.0.events: {old - 1} -> {old}" in changed
     assert missing_keys(golden, {**golden, "first_difference": None}, measured=True) == []

@@ -59,8 +59,8 @@ def _comparable(report: dict) -> dict:
 def test_a_watcher_changes_nothing_and_hears_everything(tmp_path):
     problem, alone, _ = _run(tmp_path, "alone", watcher=False)
     _, watched, seen = _run(tmp_path, "watched", watcher=True)
-    a, _ = build_report(alone)
-    b, _ = build_report(watched)
+    a = build_report(alone)[0].to_json()
+    b = build_report(watched)[0].to_json()
     assert a["matches_reference"] is True
     assert _comparable(a) == _comparable(b)
     assert seen["plan_digest"] == problem.digest
