@@ -46,6 +46,7 @@ from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT, make_config
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.acl import agent_identity, host_identity
+from etswarm.protocol.wire.idranges import check_agent_ids as check_ids_of_run
 from etswarm.protocol.wire.idranges import format_ids, parse_agent_ids
 
 __all__ = ["add_arguments", "options_from_args", "load_any_plan", "run_agent", "agent_main",
@@ -236,16 +237,14 @@ async def run_agent(problem: Problem, opts: AgentOptions) -> int:
 
 
 def check_agent_id(problem: Problem, agent_id: int, field: str = "--id") -> None:
-    """The agent id must name the leader (0) or a follower of the plan."""
-    if not 0 <= agent_id <= problem.N:
-        raise SpecError(f"agent {agent_id} does not exist: the scenario has the leader 0 and "
-                        f"followers 1..{problem.N}; give {field} in 0..{problem.N}", field=field)
+    """The agent id must name the leader (0) or a follower of the plan
+    (:func:`~etswarm.protocol.wire.idranges.check_agent_ids`)."""
+    check_ids_of_run((agent_id,), problem.N, field=field)
 
 
 def check_agent_ids(problem: Problem, opts: AgentOptions) -> None:
     """Every id this process is to run exists (:func:`check_agent_id`)."""
-    for i in opts.hosted():
-        check_agent_id(problem, i, "--ids" if opts.ids else "--id")
+    check_ids_of_run(opts.hosted(), problem.N, field="--ids" if opts.ids else "--id")
 
 
 def agent_main(plan_path: str | Path, opts: AgentOptions, problem: Problem | None = None

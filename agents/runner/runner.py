@@ -45,10 +45,11 @@ from etswarm.agents.runtime.lifecycle import wait_first
 from etswarm.agents.transport.base import Query, Transport
 from etswarm.agents.transport.queries import query_candidates, status_of
 from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT
+from etswarm.protocol.errors import SpecError
 from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.control import new_control_key, sign_control
-from etswarm.protocol.wire.idranges import format_ids
+from etswarm.protocol.wire.idranges import check_agent_ids, format_ids
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
     StartMessage,
@@ -178,10 +179,10 @@ class Runner:
         self.progress, self.endpoint, self.view = progress, endpoint, view
         self.relaunch = relaunch        # start a replacement of agent i (--rejoin)
         self.ids = list(range(problem.N + 1))
-        bad = [i for i in cfg.remote if i not in self.ids]
-        if bad:
-            raise SwarmError(f"--remote ids {bad} are not agents of this scenario "
-                             f"(0..{problem.N})")
+        try:
+            check_agent_ids(cfg.remote, problem.N, field="--remote")
+        except SpecError as exc:
+            raise SwarmError(str(exc)) from None
         self.timings: dict[str, float] = {}
         self.control_key = control_key if control_key is not None else new_control_key()
         self.rejects = RejectCounts()

@@ -61,8 +61,10 @@ from etswarm.agents.runtime.options import (
 from etswarm.agents.runtime.rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
 from etswarm.agents.runtime.steps import PRE_ROLL
 from etswarm.agents.transport.base import Query, Transport
+from etswarm.protocol.errors import SpecError
 from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.idranges import check_agent_ids
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
@@ -94,10 +96,10 @@ class AgentProcess:
 
     def __init__(self, problem: Problem, opts: AgentOptions, transport: Transport,
                  clock: Clock, host: HostContext | None = None):
-        N = problem.N
-        if not 0 <= opts.agent_id <= N:
-            raise AgentError(f"agent id {opts.agent_id} out of range: the scenario has the "
-                             f"leader 0 and followers 1..{N}")
+        try:
+            check_agent_ids((opts.agent_id,), problem.N, field="agent id")
+        except SpecError as exc:
+            raise AgentError(exc.message) from None
         self.host = host if host is not None else HostContext(transport, clock)
         # its own declarations on the shared session: undone alone when it dies in a host
         self.transport: ScopedTransport = ScopedTransport(transport)
@@ -106,7 +108,7 @@ class AgentProcess:
         self.run_id = opts.run_id
         self.bridge = self.host.bridge
         self.rejects = RejectCounts()
-        self.inbound = InboundFilter(n=problem.n, max_sender=N, run_id=opts.run_id,
+        self.inbound = InboundFilter(n=problem.n, max_sender=problem.N, run_id=opts.run_id,
                                      counts=self.rejects)
         self.ctl = ControlChannel(self.bridge.loop, self.inbound, f"agent {self.id}")
         secret = opts.control_key

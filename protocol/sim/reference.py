@@ -66,66 +66,103 @@ def simulate_agents(problem: Problem, *, deliveries: Deliveries | None = None
     reference replays a run whose messages were late, and a correct run still matches it to
     rounding. Not with kills (a restart's catch-up is not a delivery).
     """
-    p = problem
-    N, faults = p.N, p.faults
-    agents = [p.follower(i) for i in range(1, N + 1)]
-    listeners = [p.out_neighbours(j) for j in range(N + 1)]
-    leader = p.leader()
-    kills = {k.agent: k for k in faults.kills}
-    lossy = faults.has_link_faults
-    if deliveries is not None and kills:
+    if deliveries is not None and problem.faults.kills:
         raise ValueError("a replay of observed deliveries does not cover killed agents")
-    held: defaultdict[int, list[tuple[int, Broadcast]]] = defaultdict(list)
-    error = np.empty((p.steps + 1, N))
-    alive = np.ones((p.steps + 1, N + 1), dtype=bool)
-    events: list[list[int]] = [[] for _ in range(N)]
-    forced: list[list[int]] = [[] for _ in range(N)]
+    run = _ReferenceRun(problem, deliveries)
     with np.errstate(all="ignore"):        # overflow is detected and reported below
-        for k in range(p.steps + 1):
-            for who, kill in kills.items():
-                alive[k, who] = not kill.dead_at(k)
-            for who, kill in kills.items():
-                if kill.restart == k and who > 0:
-                    agents[who - 1].resume(k, {
-                        j: ((leader.v.copy(), k) if j == 0 else
-                            (agents[j - 1].pred[0].copy(), int(agents[j - 1].pred_step[0])))
-                        for j in agents[who - 1].neighbours if alive[k, j]})
-            live = alive[k]
-            for i, a in enumerate(agents):
-                error[k, i] = _norm(a.eta - leader.v) if live[i + 1] else np.nan
-            if not (np.all(np.isfinite(leader.v)) and np.all(np.isfinite(error[k][live[1:]]))):
-                raise NonFiniteStateError(
-                    k, p.h, NonFiniteStateError.ESTIMATE if np.all(np.isfinite(leader.v))
-                    else NonFiniteStateError.LEADER)
-            sent = [b for i, a in enumerate(agents) if live[i + 1] and (b := a.decide())]
-            for b in sent:
-                events[b.sender - 1].append(k)
-                if b.forced:
-                    forced[b.sender - 1].append(k)
-            now = held.pop(k, [])
-            for b in ([leader.sample()] if live[0] else []) + sent:
-                for i in listeners[b.sender]:
-                    if deliveries is not None:
-                        at = deliveries.get(i, {}).get((b.sender, k), -1)
-                        d = DROPPED if at < k else at - k
-                    else:
-                        d = faults.fate(b.sender, i, k) if lossy else 0
-                    if d != DROPPED:
-                        (now if d == 0 else held[k + d]).append((i, b))
-            now.sort(key=lambda m: (m[1].step, m[1].sender))
-            for i, b in now:
-                if live[i]:
-                    agents[i - 1].receive(b)
-            if k < p.steps:
-                for i, a in enumerate(agents):
-                    if live[i + 1]:
-                        a.update()
-                leader.advance()
-    return SimulationResult(
-        steps=p.steps, h=p.h, followers=N,
-        event_steps=tuple(np.array(e, dtype=np.int64) for e in events),
-        eta=np.array([a.eta for a in agents]), v=leader.v.copy(), error=error,
-        eta_hat=np.array([a.own_prediction for a in agents]),
-        forced_steps=tuple(np.array(f, dtype=np.int64) for f in forced)
-        if p.keepalive or faults.kills else None,
-        alive=alive[:, 1:].copy() if kills else None)
+        for k in range(problem.steps + 1):
+            run.step(k)
+    return run.result()
+
+
+class _ReferenceRun:
+    """The state of :func:`simulate_agents` and its steps 0-3 (module docstring)."""
+
+    def __init__(self, p: Problem, deliveries: Deliveries | None):
+        self.p, self.deliveries = p, deliveries
+        N = p.N
+        self.agents = [p.follower(i) for i in range(1, N + 1)]
+        self.listeners = [p.out_neighbours(j) for j in range(N + 1)]
+        self.leader = p.leader()
+        self.kills = {k.agent: k for k in p.faults.kills}
+        self.lossy = p.faults.has_link_faults
+        self.held: defaultdict[int, list[tuple[int, Broadcast]]] = defaultdict(list)
+        self.error = np.empty((p.steps + 1, N))
+        self.alive = np.ones((p.steps + 1, N + 1), dtype=bool)
+        self.events: list[list[int]] = [[] for _ in range(N)]
+        self.forced: list[list[int]] = [[] for _ in range(N)]
+
+    def step(self, k: int) -> None:
+        self._kill_and_restart(k)
+        self._record_errors(k)
+        sent = self._decide(k)
+        self._deliver(k, sent)
+        if k < self.p.steps:
+            live = self.alive[k]
+            for i, a in enumerate(self.agents):
+                if live[i + 1]:
+                    a.update()
+            self.leader.advance()
+
+    def _kill_and_restart(self, k: int) -> None:
+        """Step 0: who is alive at ``k``; a restarted follower resumes from its neighbours."""
+        agents, alive = self.agents, self.alive
+        for who, kill in self.kills.items():
+            alive[k, who] = not kill.dead_at(k)
+        for who, kill in self.kills.items():
+            if kill.restart == k and who > 0:
+                agents[who - 1].resume(k, {
+                    j: ((self.leader.v.copy(), k) if j == 0 else
+                        (agents[j - 1].pred[0].copy(), int(agents[j - 1].pred_step[0])))
+                    for j in agents[who - 1].neighbours if alive[k, j]})
+
+    def _record_errors(self, k: int) -> None:
+        r""":math:`\|\eta_i(t_k) - v(t_k)\|` of the live followers; :class:`NonFiniteStateError`
+        where it (or :math:`v`) is not finite."""
+        live, v = self.alive[k], self.leader.v
+        for i, a in enumerate(self.agents):
+            self.error[k, i] = _norm(a.eta - v) if live[i + 1] else np.nan
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(self.error[k][live[1:]]))):
+            raise NonFiniteStateError(
+                k, self.p.h, NonFiniteStateError.ESTIMATE if np.all(np.isfinite(v))
+                else NonFiniteStateError.LEADER)
+
+    def _decide(self, k: int) -> list[Broadcast]:
+        """Step 1: the live followers' broadcasts at ``k``."""
+        live = self.alive[k]
+        sent = [b for i, a in enumerate(self.agents) if live[i + 1] and (b := a.decide())]
+        for b in sent:
+            self.events[b.sender - 1].append(k)
+            if b.forced:
+                self.forced[b.sender - 1].append(k)
+        return sent
+
+    def _deliver(self, k: int, sent: list[Broadcast]) -> None:
+        """Step 2: the messages due at ``k`` to the live out-neighbours, oldest step first, then
+        by sender; those a link fault (or the observed schedule) holds back, later."""
+        live, faults = self.alive[k], self.p.faults
+        now = self.held.pop(k, [])
+        for b in ([self.leader.sample()] if live[0] else []) + sent:
+            for i in self.listeners[b.sender]:
+                if self.deliveries is not None:
+                    at = self.deliveries.get(i, {}).get((b.sender, k), -1)
+                    d = DROPPED if at < k else at - k
+                else:
+                    d = faults.fate(b.sender, i, k) if self.lossy else 0
+                if d != DROPPED:
+                    (now if d == 0 else self.held[k + d]).append((i, b))
+        now.sort(key=lambda m: (m[1].step, m[1].sender))
+        for i, b in now:
+            if live[i]:
+                self.agents[i - 1].receive(b)
+
+    def result(self) -> SimulationResult:
+        p, agents = self.p, self.agents
+        return SimulationResult(
+            steps=p.steps, h=p.h, followers=p.N,
+            event_steps=tuple(np.array(e, dtype=np.int64) for e in self.events),
+            eta=np.array([a.eta for a in agents]), v=self.leader.v.copy(), error=self.error,
+            eta_hat=np.array([a.own_prediction for a in agents]),
+            forced_steps=tuple(np.array(f, dtype=np.int64) for f in self.forced)
+            if p.keepalive or p.faults.kills else None,
+            alive=self.alive[:, 1:].copy() if self.kills else None)

@@ -271,19 +271,12 @@ def _result(H: np.ndarray, d: np.ndarray, required: float, method: str, objectiv
                          polished_from=final if polished_from is None else polished_from)
 
 
-def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
-                          objective: Objective = "separation") -> ScalingResult:
-    r"""Positive diagonal :math:`D` with :math:`DH` of real, positive, simple spectrum.
+def _induction(H: np.ndarray, pivots: np.ndarray, objective: Objective
+               ) -> tuple[np.ndarray, float, list[ScalingStep]]:
+    r"""The greedy construction of :func:`fisher_fuller_scaling`: ``(d, objective, steps)``.
 
-    Implements the gains :math:`d_i` of Corollary 3 (eq. (25)).
-
-    **Theorem** (Fisher & Fuller, 1958). If every leading principal minor of a real matrix
-    :math:`H` is positive, there is a positive diagonal :math:`D` such that all eigenvalues
-    of :math:`DH` are real, positive and simple. Under Assumption 1, :math:`H = \mathrm{diag}(A
-    \mathbf 1 + a_0) - A` is a nonsingular M-matrix, so the hypothesis holds.
-
-    **Construction** (induction on the leading blocks :math:`H_k`). Take :math:`d_1 = 1`. Given
-    :math:`D_{k-1}` with :math:`D_{k-1}H_{k-1}` of real, positive, simple spectrum,
+    Induction on the leading blocks :math:`H_k`. Take :math:`d_1 = 1`. Given :math:`D_{k-1}`
+    with :math:`D_{k-1}H_{k-1}` of real, positive, simple spectrum,
 
     .. math:: \mathrm{diag}(D_{k-1}, t)\,H_k \xrightarrow{t\to 0}
               \begin{bmatrix} D_{k-1}H_{k-1} & * \\ 0 & 0 \end{bmatrix},
@@ -309,6 +302,41 @@ def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
     :math:`d` is rescaled to :math:`\max d = 1` after every step. Greedy steps are not jointly
     optimal, so a final polish (coordinate pattern search on each :math:`\log d_i` over the
     full :math:`DH`, admissible moves only) raises the objective further.
+    """
+    N = H.shape[0]
+    d = np.ones(1)
+    lam = np.array([H[0, 0]])
+    value = 1.0     # both objectives are 1 for a positive 1x1 block
+    steps = [ScalingStep(1, (1.0,), float(pivots[0]), 1, 1, value, (float(lam[0]),))]
+    for k in range(2, N + 1):
+        t, value, lam, tried, admissible = _choose_dk(H[:k, :k], d, lam, float(pivots[k - 1]),
+                                                      objective)
+        d = np.concatenate((d, [t]))
+        top = float(d.max())
+        d, lam = d / top, lam / top
+        steps.append(ScalingStep(k, tuple(map(float, d)), float(pivots[k - 1]), tried,
+                                 admissible, value, tuple(map(float, lam))))
+    return d, value, steps
+
+
+def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
+                          objective: Objective = "separation") -> ScalingResult:
+    r"""Positive diagonal :math:`D` with :math:`DH` of real, positive, simple spectrum.
+
+    Implements the gains :math:`d_i` of Corollary 3 (eq. (25)).
+
+    **Theorem** (Fisher & Fuller, 1958). If every leading principal minor of a real matrix
+    :math:`H` is positive, there is a positive diagonal :math:`D` such that all eigenvalues
+    of :math:`DH` are real, positive and simple. Under Assumption 1, :math:`H = \mathrm{diag}(A
+    \mathbf 1 + a_0) - A` is a nonsingular M-matrix, so the hypothesis holds.
+
+    **Construction**: by induction on the leading blocks :math:`H_k` (:func:`_induction`), then
+    a polish (:func:`_polish`), maximising the ``objective``:
+
+    * ``"separation"`` (default): :func:`spectral_separation`, the smallest gap of
+      :math:`0 < \lambda_1 < \dots < \lambda_k` with zero included, over :math:`\lambda_k`;
+    * ``"robustness"``: :func:`spectral_robustness`, the gaps weighted by the eigenvalue
+      condition numbers.
 
     **Identity rule.** If :math:`H` itself has a real, positive spectrum with
     ``min_relative_gap >= min_gap`` (``IDENTITY_GAP = 1e-3`` when ``min_gap`` is None),
@@ -363,21 +391,8 @@ def fisher_fuller_scaling(H: object, *, min_gap: float | None = None,
     if identity is not None and relative_gap(identity[1]) >= max(threshold, required):
         return _result(H, ones, required, "identity", objective, (), None)
 
-    d = np.ones(1)
-    lam = np.array([H[0, 0]])
-    value = 1.0     # both objectives are 1 for a positive 1x1 block
-    steps = [ScalingStep(1, (1.0,), float(pivots[0]), 1, 1, value, (float(lam[0]),))]
-    for k in range(2, N + 1):
-        t, value, lam, tried, admissible = _choose_dk(H[:k, :k], d, lam, float(pivots[k - 1]),
-                                                      objective)
-        d = np.concatenate((d, [t]))
-        top = float(d.max())
-        d, lam = d / top, lam / top
-        steps.append(ScalingStep(k, tuple(map(float, d)), float(pivots[k - 1]), tried,
-                                 admissible, value, tuple(map(float, lam))))
-
-    induction = value
-    d, value = _polish(H, d, value, objective)
+    d, induction, steps = _induction(H, pivots, objective)
+    d, value = _polish(H, d, induction, objective)
     if (identity is not None and identity[0] >= value
             and relative_gap(identity[1]) >= required):
         return _result(H, ones, required, "identity", objective, (), None)

@@ -117,6 +117,54 @@ def grid_points(spectra: Spectra, h0: float, h1: float, n: int) -> tuple[int, in
     return int(min(max(n, 4096, need), _MAX_GRID)), need
 
 
+def _aliasing_points(spectra: Spectra, h0: float, h1: float) -> list[float]:
+    r"""The periods :math:`h = 2\kappa\pi/\mathrm{Im}\lambda_q` in ``[h0, h1]`` where condition
+    III fails (an imaginary :math:`\lambda_q`): isolated points, decided apart from the grid."""
+    iii: list[float] = []
+    for lam in spectra.lam_S[(spectra.lam_S.real == 0) & (spectra.lam_S.imag > 0)]:
+        period = 2 * math.pi / lam.imag
+        iii += [k * period for k in range(max(1, math.ceil(h0 / period)),
+                                          math.floor(h1 / period) + 1)]
+    return iii
+
+
+def _edges(spectra: Spectra, grid: np.ndarray, feas: np.ndarray, iii: list[float], xtol: float
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """The bisected ends of the feasible set between grid points, and whether each enters it;
+    a single infeasible grid point between feasible neighbours at a condition III point is not
+    an end (an isolated point), a genuine end on one is put exactly there."""
+    chg = np.flatnonzero(feas[1:] != feas[:-1])
+    edges = _bisect(spectra, grid[chg], grid[chg + 1], feas[chg], xtol)
+    enters = ~feas[chg]
+    keep = np.ones(edges.size, dtype=bool)
+    for p in iii:
+        near = np.flatnonzero(np.abs(edges - p) <= 4 * xtol * max(1.0, p) + 1e-15)
+        if near.size:
+            d = 1e-9 * p
+            both = feasible_mask(spectra, np.array([p - d, p + d]))
+            if both.all():  # feasible on both sides: an isolated point, not an end
+                keep[near] = False
+            else:           # a genuine end that sits exactly on the III point
+                edges[near] = p
+    return edges[keep], enters[keep]
+
+
+def _intervals(edges: np.ndarray, enters: np.ndarray, h0: float, h1: float, first: bool
+               ) -> list[tuple[float, float]]:
+    """The feasible intervals between the ends (``first``: ``h0`` is feasible)."""
+    intervals: list[tuple[float, float]] = []
+    start = h0 if first else None
+    for e, up in zip(edges, enters, strict=True):
+        if up:
+            start = float(e)
+        elif start is not None:
+            intervals.append((start, float(e)))
+            start = None
+    if start is not None:
+        intervals.append((start, h1))
+    return intervals
+
+
 def sweep_periods(spectra: Spectra, h0: float, h1: float, n: int, *, xtol: float = 1e-13
                   ) -> PeriodSweep:
     """Feasibility (Theorem 1) at ``n`` points of ``[h0, h1]`` and the exact feasible set there.
@@ -152,38 +200,9 @@ def sweep_periods(spectra: Spectra, h0: float, h1: float, n: int, *, xtol: float
                      f"{(h1 - h0) / _MAX_GRID:.3g} may be missed")
     grid = np.union1d(np.linspace(h0, h1, m), user)
     feas = feasible_mask(spectra, grid)
-    # condition III points are isolated: remove them from the grid decision, add them back
-    iii = []
-    for lam in spectra.lam_S[(spectra.lam_S.real == 0) & (spectra.lam_S.imag > 0)]:
-        period = 2 * math.pi / lam.imag
-        iii += [k * period for k in range(max(1, math.ceil(h0 / period)),
-                                          math.floor(h1 / period) + 1)]
-    chg = np.flatnonzero(feas[1:] != feas[:-1])
-    # a single infeasible grid point between feasible neighbours at a III point is not a boundary
-    edges = _bisect(spectra, grid[chg], grid[chg + 1], feas[chg], xtol)
-    enters = ~feas[chg]
-    keep = np.ones(edges.size, dtype=bool)
-    for p in iii:
-        near = np.flatnonzero(np.abs(edges - p) <= 4 * xtol * max(1.0, p) + 1e-15)
-        if near.size:
-            d = 1e-9 * p
-            both = feasible_mask(spectra, np.array([p - d, p + d]))
-            if both.all():  # feasible on both sides: an isolated point, not an end
-                keep[near] = False
-            else:           # a genuine end that sits exactly on the III point
-                edges[near] = p
-    edges, enters = edges[keep], enters[keep]
-    # feasible intervals
-    intervals: list[tuple[float, float]] = []
-    start = h0 if feas[0] else None
-    for e, up in zip(edges, enters, strict=True):
-        if up:
-            start = float(e)
-        elif start is not None:
-            intervals.append((start, float(e)))
-            start = None
-    if start is not None:
-        intervals.append((start, h1))
+    iii = _aliasing_points(spectra, h0, h1)
+    edges, enters = _edges(spectra, grid, feas, iii, xtol)
+    intervals = _intervals(edges, enters, h0, h1, bool(feas[0]))
     spacing = (h1 - h0) / (m - 1)
     boundaries = []
     for e, up in zip(edges, enters, strict=True):

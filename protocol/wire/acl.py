@@ -43,7 +43,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from etswarm.protocol.wire.idranges import format_ids, parse_agent_ids
+from etswarm.protocol.wire.idranges import check_agent_ids, format_ids, parse_agent_ids
 from etswarm.protocol.wire.keys import RUNNER, key
 
 __all__ = ["RUNNER_IDENTITY", "WATCHER_IDENTITY", "ALL_MESSAGES", "READ_MESSAGES",
@@ -121,8 +121,7 @@ def grants(run_id: str, N: int, hosts: Iterable[Iterable[int]] = ()
                                   "declare_queryable": serve, "reply": list(serve)}
     for h in hosts:
         ids = sorted(set(h))
-        if ids and ids[-1] > N:
-            raise ValueError(f"host of agents {format_ids(ids)}: the run has agents 0..{N}")
+        check_agent_ids(ids, N, field=f"host of agents {format_ids(ids)}")
         union: dict[str, list[str]] = {}
         for i in ids:
             for message, keys in out[agent_identity(i)].items():

@@ -2,14 +2,18 @@
 
 Used by ``etswarm run --remote`` and by ``etswarm host --ids`` / ``python -m etswarm.agents
 --ids`` (a packed host's agents). Pure: strings in, sorted id tuples out, :class:`ValueError`
-with the fix otherwise; :func:`format_ids` writes them back compactly.
+with the fix otherwise; :func:`format_ids` writes them back compactly; :func:`check_agent_ids`
+is the one check that ids name agents of a run (the leader 0, the followers 1..N), used by the
+agent process, a packed host, the runner, ``etswarm run --remote`` and the access rules.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
-__all__ = ["parse_agent_ids", "format_ids", "MAX_AGENT_IDS"]
+from etswarm.protocol.errors import SpecError
+
+__all__ = ["parse_agent_ids", "format_ids", "check_agent_ids", "MAX_AGENT_IDS"]
 
 #: ids one option may name (a swarm is smaller)
 MAX_AGENT_IDS = 100_000
@@ -49,3 +53,14 @@ def format_ids(ids: Iterable[int]) -> str:
         runs.append(str(xs[j]) if k == j else f"{xs[j]}-{xs[k]}")
         j = k + 1
     return ",".join(runs)
+
+
+def check_agent_ids(ids: Iterable[int], followers: int, *, field: str) -> None:
+    """Every id names an agent of a run of ``followers`` followers: the leader 0 or a follower
+    ``1..N``; else :class:`SpecError` naming ``field``, the ids and the range."""
+    bad = sorted({int(i) for i in ids if not 0 <= int(i) <= followers})
+    if bad:
+        who = f"agent {bad[0]} does not" if len(bad) == 1 else \
+            f"agents {format_ids(bad)} do not"
+        raise SpecError(f"{who} exist: the scenario has the leader 0 and followers "
+                        f"1..{followers}; give {field} in 0..{followers}", field=field)

@@ -36,7 +36,7 @@ from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bound_io import bound_to_dict
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
-from etswarm.protocol.wire.idranges import format_ids
+from etswarm.protocol.wire.idranges import check_agent_ids, format_ids
 from etswarm.scenarios.commands import argtypes as at
 from etswarm.scenarios.commands.fault_options import add_fault_arguments, fault_overrides
 from etswarm.scenarios.commands.interrupt import in_child
@@ -241,10 +241,7 @@ def _now(compute: Callable[[], InterEventBound | None]) -> InterEventBound | Non
 def check_run(opts: RunOptions, problem: Problem) -> None:
     """The options that depend on the scenario (``--remote`` ids), the run's length and what it
     costs (:mod:`.costs`), before anything starts."""
-    bad = [i for i in opts.config.remote if i > problem.N]
-    if bad:
-        raise SpecError(f"agent {bad[0]} does not exist: the scenario has the leader 0 and "
-                        f"followers 1..{problem.N}; give ids in 0..{problem.N}", field="--remote")
+    check_agent_ids(opts.config.remote, problem.N, field="--remote")
     field = "--steps" if opts.steps is not None else "run.steps"
     budget.run_duration(problem.steps, problem.h, opts.config.time_scale, problem.N + 1,
                         field="--time-scale" if opts.config.time_scale != 1.0 else field,
