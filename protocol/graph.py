@@ -116,6 +116,45 @@ class Topology:
         A = sparse.csr_array((self.weights, self.indices, self.indptr), shape=(N, N))
         return sparse.csr_array(sparse.diags_array(self.in_degree) - A)
 
+    def eigenvalue_floor(self, d: np.ndarray) -> float | None:
+        r"""A lower bound of :math:`\min_i|\lambda_i(DH)|`, :math:`D = \mathrm{diag}(d)`, without
+        the eigenvalues: under Assumption 1 (non-negative weights) :math:`DH` is a nonsingular
+        M-matrix, so :math:`(DH)^{-1}\ge0` entrywise and every eigenvalue has
+        :math:`|\lambda|\ge 1/\rho((DH)^{-1})\ge 1/\|(DH)^{-1}\|_\infty = 1/\max_i x_i`,
+        :math:`x = (DH)^{-1}\mathbf 1` (one solve, dense up to 100 followers, with a 1 % margin
+        for its error; within 16 % of the true minimum on the library's scenarios). Otherwise
+        (``x`` not positive) the eigenvalues themselves, up to 2000 followers; ``None``
+        beyond."""
+        N = self.followers
+        if N == 0:
+            return None
+        dv = np.asarray(d, dtype=float)
+        with np.errstate(all="ignore"):
+            if N <= _DENSE_FLOOR_MAX:       # a dense LU: exact, and faster than scipy's setup
+                try:
+                    x = np.linalg.solve(dv[:, None] * self.H, np.ones(N))
+                except np.linalg.LinAlgError:
+                    x = np.full(N, np.nan)
+            else:
+                x = self._solve_sparse(dv)
+        if np.all(np.isfinite(x)) and np.all(x > 0):
+            return 1.0 / (float(x.max()) * 1.01)      # a margin for the solve's error
+        if N <= 2000:
+            return float(np.abs(np.linalg.eigvals(dv[:, None] * self.H)).min())
+        return None
+
+    def _solve_sparse(self, d: np.ndarray) -> np.ndarray:
+        r""":math:`(DH)^{-1}\mathbf 1` by BiCGSTAB (an LU when it does not converge)."""
+        from scipy import sparse
+        from scipy.sparse import linalg as sla
+
+        N = self.followers
+        M = sparse.csc_array(sparse.diags_array(d) @ self.H_sparse())
+        x, info = sla.bicgstab(M, np.ones(N), rtol=1e-10, atol=0.0, maxiter=10 * N + 100)
+        if info != 0 or not np.all(np.isfinite(x)):
+            x = sla.splu(M, permc_spec="MMD_AT_PLUS_A").solve(np.ones(N))
+        return np.asarray(x)
+
     def A_sparse(self) -> Any:
         """:math:`A` as a ``scipy.sparse.csr_array`` (imports scipy)."""
         from scipy import sparse
@@ -154,6 +193,10 @@ class Topology:
         rows = np.repeat(np.arange(1, self.followers + 1), np.diff(self.indptr))
         out += sorted(zip((self.indices + 1).tolist(), rows.tolist(), strict=True))
         return out
+
+
+#: up to this many followers :meth:`Topology.eigenvalue_floor` solves densely
+_DENSE_FLOOR_MAX = 100
 
 
 def _reachable(indptr: np.ndarray, indices: np.ndarray, a0: np.ndarray) -> np.ndarray:

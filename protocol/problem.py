@@ -51,7 +51,7 @@ from etswarm.protocol.validate import as_matrix, as_vector
 if TYPE_CHECKING:
     from etswarm.protocol.spectra import Spectra
 
-__all__ = ["Problem", "PLAN_FORMAT", "STRUCTURED_MIN_N"]
+__all__ = ["Problem", "PLAN_FORMAT", "STRUCTURED_MIN_N", "smallest_h", "SQRT_TINY"]
 
 #: from this many followers on, the theory takes the sparse, structured path (``structured``):
 #: no dense N x N or Nn x Nn matrix (docs/scale.md); below it, the dense path, unchanged
@@ -60,6 +60,36 @@ STRUCTURED_MIN_N = 100
 #: the ``format`` entry of a plan file
 PLAN_FORMAT = "etswarm-plan-2"
 _KIND_CODE = {kind: code for code, kind in enumerate(TRIGGER_KINDS)}
+
+
+#: :math:`\sqrt{\text{the smallest normal float64}}` = 1.49e-154: a number below it has a square
+#: that underflows
+SQRT_TINY = math.sqrt(float(np.finfo(float).tiny))
+
+
+def smallest_h(topology: Topology, d: np.ndarray) -> float | None:
+    r"""The smallest sampling period Theorem 1 can be computed with in float64 (``None``: not
+    known, a graph too large for the eigenvalues when the M-matrix bound does not apply).
+
+    Theorem 1 rests on :math:`\alpha_{i,q} = |\lambda_i|^2(U_q^2+V_q^2)/|\lambda_q|^2`
+    (eq. (15); :math:`U_q, V_q` of eq. (6)), and :math:`(U_q^2+V_q^2)/h^2\to|\lambda_q|^2` as
+    :math:`h\to0` (Lemma 1), so :math:`\alpha_{i,q}\approx(|\lambda_i|h)^2`. The roots (13)
+    divide by it: below :math:`|\lambda_i|h = ` :data:`SQRT_TINY` it underflows (to a subnormal,
+    then to 0, which reads as the aliasing of condition III). With :math:`|\lambda_i(DH)|\ge`
+    :meth:`Topology.eigenvalue_floor`, every :math:`h \ge` ``SQRT_TINY / floor`` is safe.
+    """
+    floor = topology.eigenvalue_floor(d)
+    return SQRT_TINY / floor if floor else None
+
+
+def _check_computable_h(h: float, topology: Topology, d: np.ndarray) -> None:
+    """:class:`SpecError` (field ``h``) for an ``h`` below :func:`smallest_h`."""
+    h_min = smallest_h(topology, d)
+    if h_min is not None and h < h_min:
+        raise SpecError(
+            f"h = {h:.3g} is too small to compute with: Theorem 1's alpha_(i,q) ~ "
+            f"(|lambda_i(H)| h)^2 (eq. (15)) underflows in float64 below |lambda_i(H)| h = "
+            f"{SQRT_TINY:.3g}; choose h >= {h_min:.3g}", field="h")
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -145,6 +175,7 @@ class Problem:
                             f"{keepalive!r}", field="keepalive")
         faults = faults or FaultPlan()
         faults.validate(N, int(steps))
+        _check_computable_h(float(h), topology, dv)
         return cls(name=str(name), S=_frozen(S.copy()), E=_frozen(E), Phi=_frozen(Phi),
                    h=float(h), mu=float(mu), topology=topology, d=_frozen(dv.copy()),
                    triggers=trs, v0=_frozen(v.copy()), eta0=_frozen(X), steps=int(steps),
@@ -186,6 +217,12 @@ class Problem:
     @property
     def followers(self) -> int:
         return self.N
+
+    @cached_property
+    def smallest_h(self) -> float | None:
+        """The smallest sampling period Theorem 1 can be computed with for this graph and these
+        gains (:func:`smallest_h`)."""
+        return smallest_h(self.topology, self.d)
 
     @property
     def gains(self) -> np.ndarray:

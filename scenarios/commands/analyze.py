@@ -85,7 +85,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def check_sweep_range(problem: Problem, h0: float, h1: float) -> None:
-    """A sweep may not go where e^(Sh) has lost its accuracy (``h ||S||_1 <= MAX_H_NORM``)."""
+    """A sweep may not go where e^(Sh) has lost its accuracy (``h ||S||_1 <= MAX_H_NORM``), nor
+    below the smallest h Theorem 1 can be computed with (:attr:`Problem.smallest_h`)."""
+    h_min = problem.smallest_h
+    if h_min is not None and h0 < h_min:
+        raise SpecError(f"H0 = {h0:g} is too small to compute with (|lambda_i(H)| h underflows "
+                        f"in Theorem 1's alpha_(i,q), eq. (15)); start the sweep at H0 >= "
+                        f"{h_min:.3g}", field="--sweep")
     norm = float(abs(problem.S).sum(axis=0).max())
     if h1 * norm > MAX_H_NORM:
         raise SpecError(f"H1 = {h1:g} gives h * ||S||_1 = {h1 * norm:.3g}, beyond {MAX_H_NORM:g} "

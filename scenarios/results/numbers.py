@@ -1,8 +1,8 @@
 r"""Numbers as the commands print them — one formatter for the report, ``simulate``, ``analyze``
 and the dashboard.
 
-:func:`fmt_number` gives ``digits`` significant digits in the shorter of fixed and scientific
-notation (``4.597``, ``0.0116``, ``5.49e-08``, ``1.2e+04``): a small number is never printed
+:func:`fmt_number` gives ``digits`` significant digits in fixed or scientific notation
+(``4.597``, ``0.0116``, ``5.49e-08``, ``12346``, ``1.2e+07``): a small number is never printed
 as ``0.000``. One line uses one ``digits``. :func:`fmt_interval` prints an interval the same
 way everywhere (``(0, 50.23331549)``), :func:`s_star_text` Theorem 3's :math:`s^*(h)` in words
 where it is no number (``none: gamma e^{alpha h} >= 1``) or says nothing (below one step).
@@ -24,7 +24,8 @@ NO_S_STAR = "none: gamma e^{alpha h} >= 1"
 
 def fmt_number(x: float | int | None, digits: int = 4, *, none: str = NONE) -> str:
     """``x`` with ``digits`` significant digits (``g`` format: scientific below 1e-4 and from
-    ``10**digits`` on); ``none`` for ``None`` and non-finite values; integers exactly."""
+    1e6 on; whole from ``10**digits`` to 1e6); ``none`` for ``None`` and non-finite values;
+    integers exactly."""
     if x is None or isinstance(x, bool):
         return none if x is None else str(x)
     if isinstance(x, int):
@@ -33,6 +34,8 @@ def fmt_number(x: float | int | None, digits: int = 4, *, none: str = NONE) -> s
         return none
     if x == 0:
         return "0"
+    if 10 ** digits <= abs(x) < 1e6:       # 12346, not 1.235e+04
+        return f"{x:.0f}"
     return f"{x:.{digits}g}"
 
 
