@@ -21,8 +21,10 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/pytest -q
 
+# 5 ms per step: 2 ms (time scale 2) was late on this 2-core machine under load (docs/swarm.md,
+# "The verdict"); the report ends with the verdict, and a hint when the pace was not kept
 run: $(STAMP)
-	$(BIN)/etswarm run paper-example-3 --steps 10000 --time-scale 2
+	$(BIN)/etswarm run paper-example-3 --steps 5000 --time-scale 5
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
