@@ -45,9 +45,11 @@ from etswarm.agents.runtime.lifecycle import wait_first
 from etswarm.agents.transport.base import Query, Transport
 from etswarm.agents.transport.queries import query_candidates, status_of
 from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.control import new_control_key, sign_control
-from etswarm.protocol.wire.idranges import format_ids
+from etswarm.protocol.wire.idranges import check_agent_ids, format_ids
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
     StartMessage,
@@ -153,6 +155,11 @@ class SwarmRun:
     def steps(self) -> int:
         return self.problem.steps
 
+    @property
+    def pacing(self) -> Pacing:
+        """``h``, the time scale and the wall period of its steps."""
+        return Pacing(self.problem.h, self.time_scale)
+
 
 class Runner:
     """One run over ``transport``; ``launch(ids)`` starts the agents, ``launcher`` watches
@@ -172,10 +179,10 @@ class Runner:
         self.progress, self.endpoint, self.view = progress, endpoint, view
         self.relaunch = relaunch        # start a replacement of agent i (--rejoin)
         self.ids = list(range(problem.N + 1))
-        bad = [i for i in cfg.remote if i not in self.ids]
-        if bad:
-            raise SwarmError(f"--remote ids {bad} are not agents of this scenario "
-                             f"(0..{problem.N})")
+        try:
+            check_agent_ids(cfg.remote, problem.N, field="--remote")
+        except SpecError as exc:
+            raise SwarmError(str(exc)) from None
         self.timings: dict[str, float] = {}
         self.control_key = control_key if control_key is not None else new_control_key()
         self.rejects = RejectCounts()
@@ -326,7 +333,7 @@ class Runner:
             await self._check_digests()
             start = self.start = StartMessage(
                 self.clock.unix_now_ns() + int(cfg.lead * 1e9), problem.steps,
-                problem.h * cfg.time_scale * 1e9, cfg.window, problem.digest)
+                Pacing(problem.h, cfg.time_scale).period_ns, cfg.window, problem.digest)
             watch.start = start
             ctl.put(*self._signed(start))
             self._emit("running", watch)

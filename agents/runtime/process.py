@@ -61,7 +61,10 @@ from etswarm.agents.runtime.options import (
 from etswarm.agents.runtime.rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
 from etswarm.agents.runtime.steps import PRE_ROLL
 from etswarm.agents.transport.base import Query, Transport
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.idranges import check_agent_ids
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
@@ -93,10 +96,10 @@ class AgentProcess:
 
     def __init__(self, problem: Problem, opts: AgentOptions, transport: Transport,
                  clock: Clock, host: HostContext | None = None):
-        N = problem.N
-        if not 0 <= opts.agent_id <= N:
-            raise AgentError(f"agent id {opts.agent_id} out of range: the scenario has the "
-                             f"leader 0 and followers 1..{N}")
+        try:
+            check_agent_ids((opts.agent_id,), problem.N, field="agent id")
+        except SpecError as exc:
+            raise AgentError(exc.message) from None
         self.host = host if host is not None else HostContext(transport, clock)
         # its own declarations on the shared session: undone alone when it dies in a host
         self.transport: ScopedTransport = ScopedTransport(transport)
@@ -105,7 +108,7 @@ class AgentProcess:
         self.run_id = opts.run_id
         self.bridge = self.host.bridge
         self.rejects = RejectCounts()
-        self.inbound = InboundFilter(n=problem.n, max_sender=N, run_id=opts.run_id,
+        self.inbound = InboundFilter(n=problem.n, max_sender=problem.N, run_id=opts.run_id,
                                      counts=self.rejects)
         self.ctl = ControlChannel(self.bridge.loop, self.inbound, f"agent {self.id}")
         secret = opts.control_key
@@ -243,7 +246,8 @@ class AgentProcess:
         p, steps = self.problem, int(start.steps)
         meta = {"run_id": self.run_id, "pid": os.getpid(), "host": socket.gethostname(),
                 "digest": f"{p.digest:016x}", "steps": steps, "h": p.h,
-                "time_scale": start.period_ns / (p.h * 1e9), "period_ns": start.period_ns,
+                "time_scale": Pacing.of_period(p.h, start.period_ns).time_scale,
+                "period_ns": start.period_ns,
                 "window": start.window, "epoch_ns": start.epoch_ns, "scenario": p.name}
         kill = None if rejoin else p.faults.kill_of(self.id)
         if rejoin is None:

@@ -32,6 +32,7 @@ from etswarm.scenarios.results.analysis import analyze, sweep
 from etswarm.scenarios.results.costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
+from etswarm.scenarios.results.numbers import fmt_interval, fmt_number
 
 __all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep",
            "check_sweep_range"]
@@ -85,7 +86,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def check_sweep_range(problem: Problem, h0: float, h1: float) -> None:
-    """A sweep may not go where e^(Sh) has lost its accuracy (``h ||S||_1 <= MAX_H_NORM``)."""
+    """A sweep may not go where e^(Sh) has lost its accuracy (``h ||S||_1 <= MAX_H_NORM``), nor
+    below the smallest h Theorem 1 can be computed with (:attr:`Problem.smallest_h`)."""
+    h_min = problem.smallest_h
+    if h_min is not None and h0 < h_min:
+        raise SpecError(f"H0 = {h0:g} is too small to compute with (|lambda_i(H)| h underflows "
+                        f"in Theorem 1's alpha_(i,q), eq. (15)); start the sweep at H0 >= "
+                        f"{h_min:.3g}", field="--sweep")
     norm = float(abs(problem.S).sum(axis=0).max())
     if h1 * norm > MAX_H_NORM:
         raise SpecError(f"H1 = {h1:g} gives h * ||S||_1 = {h1 * norm:.3g}, beyond {MAX_H_NORM:g} "
@@ -157,7 +164,7 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
     g.add_column("quantity")
     g.add_column("value")
     iv = out["mu_interval"]
-    g.add_row("feasible mu interval", f"({iv[0]:.10g}, {iv[1]:.10g})" if iv else "empty")
+    g.add_row("feasible mu interval", fmt_interval(iv, 10))
     g.add_row("optimal mu* (exact minimax)", f"{out['mu_optimal']:.10g}")
     g.add_row("rho(F(mu*))", f"{out['rho_optimal']:.10g}")
     g.add_row("optimum at", out["optimum_kind"] + ("" if out["property2_holds"] else
@@ -177,15 +184,17 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
         iv = r["mu_interval"]
         p.add_row(_c(r["lambda_H"]), _c(r["lambda_S"]), f"Q{r['Q']}", f"{r['psi']:.5g}",
                   _ok(r["phase"]), _ok(r["magnitude"]), _ok(r["nonzero_spectral_mapping"]),
-                  f"({iv[0]:.6g}, {iv[1]:.6g})" if iv else "—")
+                  fmt_interval(iv, 6, empty="—"))
     parts += [t, g, p] + ([Text(more, style="dim")] if more else [])
     parts += [Text.from_markup(f"[red]•[/] {reason}") for reason in out["reasons"]]
     cd = out["compare_D"]
     w = cd["with_D"]
     if w is not None:
-        parts.append(Text(f"With D = {[round(x, 4) for x in cd['D']]} ({cd['D_source']}): "
+        d = ", ".join(fmt_number(x, 4) for x in cd["D"])
+        parts.append(Text(f"With D = [{d}] ({cd['D_source']}): "
                           f"{'feasible' if w['feasible'] else 'pathological'}, mu interval "
-                          f"{w['mu_interval']}, rho* = {w['rho_optimal']:.6g}"))
+                          f"{fmt_interval(w['mu_interval'], 10)}, rho* = "
+                          f"{fmt_number(w['rho_optimal'], 10)}"))
     parts += [Text(note, style="dim") for note in out.get("notes", [])]
     return Group(*parts)
 
@@ -211,6 +220,6 @@ def render_sweep(name: str, out: dict[str, Any]) -> RenderableType:
         if label in out["compare_D"]:
             ivs = out["compare_D"][label]["intervals"]
             parts.append(Text(f"{label.replace('_', ' ')}: "
-                              + ", ".join(f"({a:.6g}, {b:.6g})" for a, b in ivs)))
+                              + ", ".join(fmt_interval(iv, 6) for iv in ivs)))
     parts += [Text(note, style="dim") for note in out["notes"]]
     return Group(*parts)

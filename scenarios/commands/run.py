@@ -36,7 +36,7 @@ from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bound_io import bound_to_dict
 from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
-from etswarm.protocol.wire.idranges import format_ids
+from etswarm.protocol.wire.idranges import check_agent_ids, format_ids
 from etswarm.scenarios.commands import argtypes as at
 from etswarm.scenarios.commands.fault_options import add_fault_arguments, fault_overrides
 from etswarm.scenarios.commands.interrupt import in_child
@@ -47,7 +47,7 @@ from etswarm.scenarios.results.costs import bound_costs, run_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
 from etswarm.scenarios.results.simulation import NO_BOUND
-from etswarm.scenarios.results.verdict import forced_keys, refuse_or_force
+from etswarm.scenarios.results.verdict import refuse_or_force
 
 __all__ = ["add_parser", "run", "parse_ids", "RunOptions", "EXIT_CODES"]
 
@@ -242,10 +242,7 @@ def _now(compute: Callable[[], InterEventBound | None]) -> InterEventBound | Non
 def check_run(opts: RunOptions, problem: Problem) -> None:
     """The options that depend on the scenario (``--remote`` ids), the run's length and what it
     costs (:mod:`.costs`), before anything starts."""
-    bad = [i for i in opts.config.remote if i > problem.N]
-    if bad:
-        raise SpecError(f"agent {bad[0]} does not exist: the scenario has the leader 0 and "
-                        f"followers 1..{problem.N}; give ids in 0..{problem.N}", field="--remote")
+    check_agent_ids(opts.config.remote, problem.N, field="--remote")
     field = "--steps" if opts.steps is not None else "run.steps"
     limits = machine_limits()
     budget.run_duration(problem.steps, problem.h, opts.config.time_scale, problem.N + 1, limits,
@@ -313,14 +310,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     finally:
         _end(dashboards)
-    report, bound = build_report(result, bound=bound)
-    report["run"]["secure"] = opts.config.secure or "off"
-    report.update(forced_keys(forced))
-    if not opts.bound:
-        report["bound_reason"] = NO_BOUND
+    report, bound = build_report(result, bound=bound, secure=opts.config.secure or "off",
+                                 forced=forced, bound_note=None if opts.bound else NO_BOUND)
     write_run_files(result, report, bound)
     if opts.json:
-        print(dumps(report))
+        print(dumps(report.to_json()))
     else:
         from rich.console import Console
 
@@ -328,9 +322,10 @@ def run(args: argparse.Namespace) -> int:
         console.print(render_report(report))
         print(f"run directory: {result.run_dir}")
     if result.partial is not None:
-        print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
-              "steps every agent made (partial)", file=sys.stderr)
+        print(f"etswarm: {result.partial}: the report covers the "
+              f"{report.comparison.compared_steps} steps every agent made (partial)",
+              file=sys.stderr)
         return 130 if result.partial.startswith("interrupted") else 1   # else: overran
-    if any(not x["planned"] for x in report["incidents"]):
+    if any(not x.planned for x in report.records.incidents):
         return 1                # an agent died that the scenario did not kill
-    return 0 if report["matches_reference"] or report["deadline_misses"] else 1
+    return 0 if report.comparison.matches_reference or report.late else 1
