@@ -28,6 +28,7 @@ import dataclasses
 import hashlib
 import io
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -36,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from etswarm.protocol.archive import ArchiveError, NpzArchive, open_npz
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.faults import FaultPlan
 from etswarm.protocol.graph import Topology
@@ -319,25 +321,90 @@ class Problem:
 
     @classmethod
     def load(cls, source: str | Path | bytes) -> Problem:
-        """Read a plan file (path or bytes) written by :meth:`save` / :meth:`to_npz_bytes`."""
-        f = io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source
-        with np.load(f, allow_pickle=False) as z:
-            fmt = str(z["format"]) if "format" in z.files else "?"
-            if fmt != PLAN_FORMAT:
-                where = "<bytes>" if isinstance(source, (bytes, bytearray)) else str(source)
-                raise SpecError(f"not an etswarm plan of format {PLAN_FORMAT} (format {fmt}); "
-                                "write it again with this version", source=where)
-            trig = tuple(Trigger(TRIGGER_KINDS[int(k)], float(s), float(a)) for k, s, a in
-                         zip(z["trigger_kind"], z["trigger_sigma"], z["trigger_alpha"],
+        """Read a plan file (path or bytes) written by :meth:`save` / :meth:`to_npz_bytes`.
+
+        Every member's shape is checked against the plan's own size (n from ``S``, N from
+        ``a0``) before its data is read (:mod:`etswarm.protocol.archive`), so a damaged or
+        hostile plan costs no more than the plan it claims to be. Raises :class:`SpecError`
+        naming the file and the member, or ``OSError`` when it cannot be opened."""
+        where = "<bytes>" if isinstance(source, (bytes, bytearray)) else str(source)
+        size = len(source) if isinstance(source, (bytes, bytearray)) else \
+            os.stat(source).st_size
+        try:
+            with open_npz(source, max_bytes=plan_byte_limit(size)) as z:
+                fmt = str(z.read("format")) if "format" in z and \
+                    z.members["format"].dtype.kind == "U" else "?"
+                if fmt != PLAN_FORMAT:
+                    raise SpecError(f"not an etswarm plan of format {PLAN_FORMAT} (format "
+                                    f"{fmt[:40]}); write it again with this version",
+                                    source=where)
+                _check_plan_members(z)
+                a = {k: z.read(k) for k in _PLAN_SHAPES if k in z}
+        except ArchiveError as exc:
+            raise SpecError(f"{exc}", source=where,
+                            field=None if exc.member is None else exc.member) from None
+        try:
+            trig = tuple(Trigger(TRIGGER_KINDS[int(k)], float(s), float(al)) for k, s, al in
+                         zip(a["trigger_kind"], a["trigger_sigma"], a["trigger_alpha"],
                              strict=True))
-            ba = float(z["bound_alpha"])
-            return cls(name=str(z["name"]), S=_frozen(z["S"]), E=_frozen(z["E"]),
-                       Phi=_frozen(z["Phi"]), h=float(z["h"]), mu=float(z["mu"]),
-                       topology=Topology.from_csr(z["indptr"], z["indices"], z["weights"],
-                                                  z["a0"]),
-                       d=_frozen(z["d"]), triggers=trig, v0=_frozen(z["v0"]),
-                       eta0=_frozen(z["eta0"]), steps=int(z["steps"]),
+            ba = float(a["bound_alpha"])
+            return cls(name=str(a["name"]), S=_frozen(a["S"]), E=_frozen(a["E"]),
+                       Phi=_frozen(a["Phi"]), h=float(a["h"]), mu=float(a["mu"]),
+                       topology=Topology.from_csr(a["indptr"], a["indices"], a["weights"],
+                                                  a["a0"]),
+                       d=_frozen(a["d"]), triggers=trig, v0=_frozen(a["v0"]),
+                       eta0=_frozen(a["eta0"]), steps=int(a["steps"]),
                        bound_alpha=None if math.isnan(ba) else ba,
-                       keepalive=int(z["keepalive"]) if "keepalive" in z.files else 0,
-                       faults=FaultPlan.from_json(str(z["faults"])) if "faults" in z.files
+                       keepalive=int(a["keepalive"]) if "keepalive" in a else 0,
+                       faults=FaultPlan.from_json(str(a["faults"])) if str(a.get("faults", ""))
                        else FaultPlan())
+        except (ValueError, TypeError, IndexError, KeyError) as exc:
+            raise SpecError(f"its values are not a plan's ({exc}); write it again with this "
+                            "version", source=where) from None
+
+
+#: member -> (dtype kinds allowed, shape in terms of n, N and nnz; None: a scalar)
+_PLAN_SHAPES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "format": ("U", ()), "name": ("U", ()), "S": ("f", ("n", "n")), "E": ("f", ("n", "n")),
+    "Phi": ("f", ("n", "n")), "h": ("f", ()), "mu": ("f", ()), "indptr": ("iu", ("N+1",)),
+    "indices": ("iu", ("nnz",)), "weights": ("f", ("nnz",)), "a0": ("f", ("N",)),
+    "d": ("f", ("N",)), "trigger_kind": ("iu", ("N",)), "trigger_sigma": ("f", ("N",)),
+    "trigger_alpha": ("f", ("N",)), "v0": ("f", ("n",)), "eta0": ("f", ("N", "n")),
+    "steps": ("iu", ()), "bound_alpha": ("f", ()), "keepalive": ("iu", ()), "faults": ("U", ()),
+}
+_PLAN_OPTIONAL = frozenset({"keepalive", "faults"})
+#: a plan's members may declare at most this many bytes, or 8 times the file's size
+_PLAN_FREE_BYTES = 64 << 20
+_PLAN_MAX_BYTES = 8 << 30
+
+
+def plan_byte_limit(file_size: int) -> int:
+    """What the members of a plan file of ``file_size`` bytes may declare in all: a plan is
+    written stored (not compressed), so its arrays are about its size; beyond 64 MiB more than
+    8 times the file is a decompression bomb, not a plan."""
+    return min(_PLAN_MAX_BYTES, max(_PLAN_FREE_BYTES, 8 * int(file_size)))
+
+
+def _check_plan_members(z: NpzArchive) -> None:
+    """Each member's dtype and shape against the plan's size: n from ``S``, N from ``a0``,
+    nnz from ``indices`` (:data:`_PLAN_SHAPES`); raises :class:`ArchiveError` naming the
+    member."""
+    missing = [k for k in _PLAN_SHAPES if k not in z and k not in _PLAN_OPTIONAL]
+    if missing:
+        raise ArchiveError(f"lacks the member(s) {', '.join(missing)} of a plan",
+                           missing[0])
+    m = z.members
+    dims = {"n": m["S"].shape[0] if m["S"].shape else -1,
+            "N": m["a0"].shape[0] if m["a0"].shape else -1,
+            "nnz": m["indices"].shape[0] if m["indices"].shape else -1}
+    dims["N+1"] = dims["N"] + 1
+    if dims["n"] < 1 or dims["N"] < 1:
+        raise ArchiveError(f"S has shape {m['S'].shape} and a0 {m['a0'].shape}: a plan has "
+                           "n >= 1 and N >= 1", "S" if dims["n"] < 1 else "a0")
+    for k, (kinds, shape) in _PLAN_SHAPES.items():
+        if k not in m:
+            continue
+        want = tuple(dims[s] for s in shape)
+        if m[k].dtype.kind not in kinds or m[k].shape != want:
+            raise ArchiveError(f"member {k!r} is {m[k].dtype} of shape {m[k].shape}; a plan of "
+                               f"n = {dims['n']}, N = {dims['N']} has shape {want}", k)

@@ -27,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from etswarm.agents.records.rundir import atomic_write
-from etswarm.agents.records.trace import TRACE_FORMAT, TraceRecorder
+from etswarm.agents.records.atomic import atomic_write
+from etswarm.agents.records.trace import DEFAULT_TRACE_BYTES, TRACE_FORMAT, TraceRecorder
+from etswarm.protocol.archive import read_regular
 
 __all__ = ["Journal", "TraceFile", "read_journal", "journal_path"]
 
@@ -119,10 +120,13 @@ class TraceFile:
             self.journal = None
 
 
-def read_journal(path: Path) -> dict[str, Any]:
-    """The trace recorded in the journal at ``path`` (as :func:`load_trace` gives it). Raises
-    ``ValueError`` if it is not a journal."""
-    data = path.read_bytes()
+def read_journal(path: Path, *, max_bytes: int = DEFAULT_TRACE_BYTES,
+                 expect: tuple[int, int, int] | None = None) -> dict[str, Any]:
+    """The trace recorded in the journal at ``path`` (as :func:`load_trace` gives it), read
+    within ``max_bytes``; ``expect`` = ``(agent, steps, n)``: its ``HEAD`` must say so (checked
+    before anything is allocated). Raises ``ValueError`` if it is not such a journal,
+    ``OSError`` if it cannot be opened."""
+    data = read_regular(path, max_bytes)
     off, head = 0, None
     states = np.zeros((0, 0))
     ticks = np.zeros(0, dtype=np.int64)
@@ -136,7 +140,7 @@ def read_journal(path: Path) -> dict[str, Any]:
             break                                   # torn: the writer died mid-record
         off += _REC.size + n
         if tag == b"HEAD":
-            head = json.loads(body)
+            head = _head(body, expect, path)
             K, dim = int(head["steps"]), int(head["n"])
             states = np.full((K + 1, dim), np.nan)
             ticks = np.full(K + 1, -1, dtype=np.int64)
@@ -144,16 +148,18 @@ def read_journal(path: Path) -> dict[str, Any]:
             raise ValueError(f"{path}: not an etswarm trace journal")
         elif tag == b"STAT":
             rows = np.frombuffer(body, dtype=np.float64).reshape(-1, states.shape[1])
+            _fits(path, "STAT", a, rows.shape[0], states.shape[0])
             states[a:a + rows.shape[0]] = rows
         elif tag == b"TICK":
             vals = np.frombuffer(body, dtype=np.int64)
+            _fits(path, "TICK", a, vals.size, ticks.shape[0])
             ticks[a:a + vals.size] = vals
         elif tag == b"TX__":
             tx.append(np.frombuffer(body, dtype=np.int64).reshape(-1, 4))
         elif tag == b"RX__":
             rx.append(np.frombuffer(body, dtype=np.int64).reshape(-1, 7))
         elif tag == b"META":
-            meta = json.loads(body)
+            meta = _meta(body, path)
     if head is None:
         raise ValueError(f"{path}: not an etswarm trace journal")
     T = np.concatenate(tx) if tx else np.zeros((0, 4), dtype=np.int64)
@@ -171,3 +177,35 @@ def read_journal(path: Path) -> dict[str, Any]:
                 "rx_send_ns": R[:, 3], "rx_recv_ns": R[:, 4], "rx_applied_step": R[:, 5],
                 "rx_late": R[:, 6].astype(bool)})
     return out
+
+
+def _head(body: bytes, expect: tuple[int, int, int] | None, path: Path) -> dict[str, Any]:
+    """The ``HEAD`` record, checked (types, and ``expect``) before its arrays are made."""
+    try:
+        head = json.loads(body)
+        agent, role, K, n = head["agent"], head["role"], head["steps"], head["n"]
+    except (ValueError, KeyError, TypeError, RecursionError):
+        raise ValueError(f"{path}: not an etswarm trace journal (its HEAD)") from None
+    if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in (agent, K, n)) \
+            or role not in ("leader", "follower"):
+        raise ValueError(f"{path}: HEAD {body[:80]!r} is not an etswarm trace journal's")
+    if expect is not None and (agent, K, n) != expect:
+        raise ValueError(f"{path}: HEAD says agent {agent}, {K} steps, n = {n}; the run's "
+                         f"agent {expect[0]} has {expect[1]} steps, n = {expect[2]}")
+    return head  # type: ignore[no-any-return]
+
+
+def _meta(body: bytes, path: Path) -> dict[str, Any]:
+    try:
+        meta = json.loads(body)
+    except (ValueError, RecursionError):
+        raise ValueError(f"{path}: a META record that is not JSON") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: a META record that is not a JSON object")
+    return meta
+
+
+def _fits(path: Path, tag: str, at: int, rows: int, have: int) -> None:
+    if at < 0 or at + rows > have:
+        raise ValueError(f"{path}: a {tag} record of rows {at}..{at + rows - 1}, beyond the "
+                         f"run's {have} rows")

@@ -22,20 +22,24 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import re
 import secrets
 import time
 from pathlib import Path
 from typing import Any
 
-from etswarm.agents.records.trace import load_trace
+from etswarm.agents.records.atomic import atomic_write
+from etswarm.agents.records.validate import TraceSet, read_agent_records
+from etswarm.protocol.archive import open_regular, read_regular
 from etswarm.protocol.problem import Problem
-from etswarm.protocol.wire.messages import TelemetryMessage
+from etswarm.protocol.wire.control import ControlKeyRecord
+from etswarm.protocol.wire.messages import MessageError, TelemetryMessage
 
 __all__ = ["RunDirectory", "RunDirectoryError", "atomic_write", "make_run_id", "RUN_FILES"]
 
 #: the files of a run directory (besides agents/agent-<i>.npz and .log)
+#: the run's control secret (written by the runner; ``agents.runtime.control``)
+CONTROL_KEY_NAME = "control.key"
 RUN_FILES = ("scenario.toml", "plan.npz", "report.json", "report.png", "events.csv", "error.csv",
              "wire.csv", "telemetry.csv", "faults.csv", "control.key")
 #: an agent's trace, journal or log, or a packed host's log (``host-<ids>.log``)
@@ -48,19 +52,8 @@ class RunDirectoryError(ValueError):
 
 _TELEMETRY_COLUMNS = ("recv_ns", "sender", "step", "events", "late", "done", "last_event",
                       "min_inter", "lat_p50_us", "lat_p99_us")
-
-
-def atomic_write(path: str | Path, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and a rename (atomic on POSIX)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    raw = data.encode() if isinstance(data, str) else data
-    with open(tmp, "wb") as f:
-        f.write(raw)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return path
+#: the longest row of ``telemetry.csv`` (n state values) a reader allows, in bytes
+_TELEMETRY_ROW_BYTES = 4096
 
 
 def make_run_id(name: str) -> str:
@@ -165,41 +158,67 @@ class RunDirectory:
         return atomic_write(self.path / "telemetry.csv", out.getvalue())
 
     # -- reading ------------------------------------------------------------------------------
-    def load_telemetry(self) -> list[tuple[int, TelemetryMessage]]:
-        """The rows of ``telemetry.csv`` (empty if there is none)."""
+    def load_telemetry(self, max_rows: int | None = None) -> list[tuple[int, TelemetryMessage]]:
+        """The rows of ``telemetry.csv`` (empty if there is none), at most ``max_rows`` (the
+        file is refused beyond them, before it is read whole). Raises ``ValueError`` naming
+        the row and the column for a damaged file, ``OSError`` for one that cannot be read."""
         p = self.path / "telemetry.csv"
-        if not p.is_file():
+        if not (p.exists() or p.is_symlink()):
             return []
+        rows = max_rows if max_rows is not None else 1 << 22
         out = []
-        with open(p, newline="") as f:
+        with io.TextIOWrapper(open_regular(p, 64 + rows * _TELEMETRY_ROW_BYTES), newline="",
+                              errors="replace") as f:
             r = csv.reader(f)
-            header = next(r, None)
-            if header is None or tuple(header[:len(_TELEMETRY_COLUMNS)]) != _TELEMETRY_COLUMNS:
-                raise ValueError(f"{p}: not an etswarm telemetry file")
-            # a 'rejects' column after the fixed ones (older files have none)
-            has_rej = len(header) > len(_TELEMETRY_COLUMNS) and \
-                header[len(_TELEMETRY_COLUMNS)] == "rejects"
-            x0 = len(_TELEMETRY_COLUMNS) + has_rej
-            for row in r:
-                ints = [int(x) for x in row[:8]]
-                out.append((ints[0], TelemetryMessage(
-                    ints[1], ints[2], ints[3], ints[4], bool(ints[5]), ints[6], ints[7],
-                    float(row[8]), float(row[9]), tuple(float(x) for x in row[x0:]),
-                    int(row[10]) if has_rej else 0)))
+            try:
+                header = next(r, None)
+                if header is None or tuple(header[:len(_TELEMETRY_COLUMNS)]) != \
+                        _TELEMETRY_COLUMNS:
+                    raise ValueError("not an etswarm telemetry file (its header)")
+                # a 'rejects' column after the fixed ones (older files have none)
+                has_rej = len(header) > len(_TELEMETRY_COLUMNS) and \
+                    header[len(_TELEMETRY_COLUMNS)] == "rejects"
+                x0 = len(_TELEMETRY_COLUMNS) + has_rej
+                for line, row in enumerate(r, start=2):
+                    if len(out) >= rows:
+                        raise ValueError(f"more than the {rows} rows the run can have")
+                    out.append(_telemetry_row(row, has_rej, x0, line))
+            except csv.Error as exc:
+                raise ValueError(f"not a CSV file ({exc})") from None
         return out
 
     def load_problem(self) -> Problem:
         return Problem.load(self.plan)
 
-    def load_traces(self) -> dict[int, dict[str, Any]]:
-        """Every agent trace found, by agent id (unreadable ones are skipped)."""
-        out: dict[int, dict[str, Any]] = {}
-        for p in sorted(self.agents.glob("agent-*.npz")):
-            m = re.fullmatch(r"agent-(\d+)\.npz", p.name)
-            if m is None:
-                continue
-            try:
-                out[int(m.group(1))] = load_trace(p)
-            except (OSError, ValueError, KeyError):
-                continue
-        return out
+    def control_run_id(self) -> str | None:
+        """The run id ``control.key`` names (``None``: no readable key file)."""
+        try:
+            line = read_regular(self.path / CONTROL_KEY_NAME, 4096).decode()
+            return ControlKeyRecord.decode(line).run_id
+        except (OSError, ValueError, UnicodeDecodeError):
+            return None
+
+    def read_traces(self, problem: Problem | None = None) -> TraceSet:
+        """Every agent's record under ``agents/``, checked against the plan and the run
+        (:func:`~etswarm.agents.records.validate.read_agent_records`): the valid ones, and one
+        named line for each one refused."""
+        problem = problem if problem is not None else self.load_problem()
+        return read_agent_records(self.agents, problem, run_id=self.control_run_id())
+
+    def load_traces(self, problem: Problem | None = None) -> dict[int, dict[str, Any]]:
+        """Every valid agent trace, by agent id (:meth:`read_traces` says why the others are
+        not)."""
+        return self.read_traces(problem).traces
+
+
+def _telemetry_row(row: list[str], has_rej: bool, x0: int, line: int
+                   ) -> tuple[int, TelemetryMessage]:
+    try:
+        ints = [int(x) for x in row[:8]]
+        msg = TelemetryMessage(ints[1], ints[2], ints[3], ints[4], bool(ints[5]), ints[6],
+                               ints[7], float(row[8]), float(row[9]),
+                               tuple(float(x) for x in row[x0:]),
+                               int(row[10]) if has_rej else 0)
+        return ints[0], msg
+    except (ValueError, IndexError, TypeError, MessageError) as exc:
+        raise ValueError(f"row {line}: not a telemetry row ({exc})") from None

@@ -45,11 +45,17 @@ from typing import Any
 
 import numpy as np
 
+from etswarm.protocol.archive import ArchiveError, open_npz
 from etswarm.protocol.wire.rejects import RejectCounts
 
-__all__ = ["TRACE_FORMAT", "TraceRecorder", "Rows", "load_trace", "npz_bytes"]
+__all__ = ["TRACE_FORMAT", "TraceRecorder", "Rows", "load_trace", "npz_bytes", "META_MAX_BYTES",
+           "DEFAULT_TRACE_BYTES"]
 
 TRACE_FORMAT = "etswarm-trace-1"
+#: the largest ``meta`` a trace may hold (JSON text)
+META_MAX_BYTES = 1 << 20
+#: what :func:`load_trace` reads at most when its caller does not know the plan
+DEFAULT_TRACE_BYTES = 1 << 30
 
 
 class Rows:
@@ -217,15 +223,43 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
-def load_trace(source: str | Path | bytes) -> dict[str, Any]:
-    """Load a trace (path or ``.npz`` bytes) into a dict; ``meta`` is parsed from JSON."""
-    f = io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source
-    with np.load(f, allow_pickle=False) as z:
-        if "format" not in z or str(z["format"]) != TRACE_FORMAT:
-            raise ValueError("not an etswarm trace (missing or wrong 'format')")
-        out: dict[str, Any] = {k: z[k] for k in z.files}
-    out["agent"] = int(out["agent"])
-    out["role"] = str(out["role"])
-    out["meta"] = json.loads(str(out["meta"]))
+def load_trace(source: str | Path | bytes, *, max_bytes: int = DEFAULT_TRACE_BYTES
+               ) -> dict[str, Any]:
+    """Load a trace (path or ``.npz`` bytes) into a dict; ``meta`` is parsed from JSON.
+
+    Read within ``max_bytes`` (:func:`~etswarm.protocol.archive.open_npz`: the file, each
+    member and all members together; a reader that knows the plan passes
+    :func:`~etswarm.agents.records.validate.trace_byte_limit`). Raises ``ValueError``
+    (:class:`~etswarm.protocol.archive.ArchiveError` naming the member) for what is not a
+    trace, ``OSError`` when the file cannot be opened. What the trace holds is checked by
+    :func:`~etswarm.agents.records.validate.check_trace`."""
+    with open_npz(source, max_bytes=max_bytes) as z:
+        if "format" not in z or z.members["format"].dtype.kind != "U" or \
+                str(z.read("format")) != TRACE_FORMAT:
+            raise ArchiveError("not an etswarm trace (missing or wrong 'format')", "format")
+        for k in ("agent", "role", "meta"):
+            if k not in z or z.members[k].shape != ():
+                raise ArchiveError(f"not an etswarm trace (no scalar {k!r})", k)
+        out: dict[str, Any] = {k: z.read(k) for k in z.members}
+    try:
+        out["agent"] = int(out["agent"])
+        out["role"] = str(out["role"])
+        out["meta"] = _parse_meta(str(out["meta"]))
+    except (ValueError, TypeError) as exc:
+        raise ArchiveError(f"{exc}" if str(exc).startswith("meta") else
+                           f"not an etswarm trace ({exc})") from None
     out["format"] = str(out["format"])
     return out
+
+
+def _parse_meta(text: str) -> Any:
+    """``meta``'s JSON (at most :data:`META_MAX_BYTES`; JSON nested beyond reason is not one
+    we wrote)."""
+    if len(text) > META_MAX_BYTES:
+        raise ValueError(f"meta: {len(text)} characters, more than a trace's meta can be")
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ValueError("meta: JSON nested too deep to be a trace's") from None
+    except ValueError as exc:
+        raise ValueError(f"meta: not JSON ({exc})") from None

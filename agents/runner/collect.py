@@ -11,6 +11,10 @@ r"""Every agent's trace at the end of a run — also when some agents died or th
   broadcasts (steps, indices, send times; its estimates stay NaN), for the leader the exact
   :math:`v(t_k) = E^k v(0)` of the plan (the leader is deterministic).
 
+Every reply and record is checked before it counts (:mod:`etswarm.agents.records.validate`:
+the agent it names, the run's id, digest and start, its shapes, values and counters); one that
+fails is passed over for the next source and named in ``Assembled.rejected``.
+
 Nothing an agent published is lost: a dead follower's broadcasts after its last checkpoint are
 on the wire, and are added to its file trace too (``meta["tx_from_wire"]`` counts them).
 """
@@ -18,18 +22,17 @@ on the wire, and are added to its file trace too (``meta["tx_from_wire"]`` count
 from __future__ import annotations
 
 import json
-import zipfile
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from etswarm.agents.records.journal import journal_path, read_journal
 from etswarm.agents.records.trace import Rows, TraceRecorder, load_trace, npz_bytes
+from etswarm.agents.records.validate import TraceSet, TraceSpec, check_trace, trace_byte_limit
 from etswarm.agents.runner.monitor import EventRecord
 from etswarm.protocol.problem import Problem
 
-__all__ = ["assemble_traces", "wire_trace", "steps_reached", "trace_npz"]
+__all__ = ["assemble_traces", "Assembled", "wire_trace", "steps_reached", "trace_npz"]
 
 
 def wire_trace(problem: Problem, agent: int, steps: int, events: list[EventRecord],
@@ -75,47 +78,56 @@ def _add_wire_tx(tr: dict[str, Any], agent: int, events: list[EventRecord]) -> d
     return load_trace(rec.to_npz_bytes())
 
 
-def _from_disk(path: Path) -> dict[str, Any] | None:
-    """The trace at ``path`` or in its journal (:mod:`.journal`), whichever got further (the
-    file wins a tie: it is whole); ``None`` if neither is readable."""
-    best = None
-    for read in (load_trace, read_journal):
-        p = path if read is load_trace else journal_path(path)
-        if not p.is_file():
-            continue
-        try:
-            tr = read(p)
-        except (ValueError, KeyError, OSError, zipfile.BadZipFile):
-            continue
-        if best is None or steps_reached(tr) > steps_reached(best):
-            best = tr
-    return best
+@dataclass
+class Assembled:
+    """What :func:`assemble_traces` found: a trace for every agent, where each came from,
+    and why the records refused were refused (one line each, naming the file or the reply)."""
+
+    traces: dict[int, dict[str, Any]]
+    sources: dict[int, str]
+    rejected: dict[int, str] = field(default_factory=dict)
+    ignored: list[str] = field(default_factory=list)
 
 
-def assemble_traces(problem: Problem, steps: int, replies: dict[int, bytes],
-                    files: dict[int, Path], events: list[EventRecord],
-                    meta: dict[str, Any]) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
-    """``(traces, sources)`` for agents ``0..N`` (module docstring); ``files[i]`` is where agent
-    ``i``'s trace would be in the run directory."""
+def _reply_trace(problem: Problem, i: int, raw: bytes, meta: dict[str, Any]
+                 ) -> tuple[dict[str, Any] | None, str | None]:
+    """Agent ``i``'s reply as its trace of this run, or why not."""
+    try:
+        tr = load_trace(raw, max_bytes=trace_byte_limit(problem, i))
+    except (ValueError, KeyError, OSError) as exc:
+        return None, f"agent {i}'s reply: {exc}"
+    spec = TraceSpec(problem, i, meta.get("run_id"), meta.get("epoch_ns"),
+                     meta.get("period_ns"), meta.get("window"))
+    why = check_trace(tr, spec)
+    return (tr, None) if why is None else (None, f"agent {i}'s reply: {why}")
+
+
+def assemble_traces(problem: Problem, replies: dict[int, bytes], disk: TraceSet,
+                    events: list[EventRecord], meta: dict[str, Any]) -> Assembled:
+    """A trace for each agent ``0..N`` (module docstring): its reply, else its record on disk
+    (``disk``, from :func:`~etswarm.agents.records.validate.read_agent_records`: checked), else
+    the wire; every reply and record refused is named in ``rejected``. ``meta`` is the run's
+    (run id, start, digest ...): replies are checked against it, wire traces carry it."""
     traces: dict[int, dict[str, Any]] = {}
     sources: dict[int, str] = {}
+    rejected: dict[int, list[str]] = {i: list(v) for i, v in disk.rejected.items()}
     for i in range(problem.N + 1):
         tr = None
         if i in replies:
-            try:
-                tr, sources[i] = load_trace(replies[i]), "reply"
-            except (ValueError, KeyError, OSError):
-                tr = None
-        if tr is None and files.get(i) is not None:
-            tr = _from_disk(files[i])
+            tr, why = _reply_trace(problem, i, replies[i], meta)
             if tr is not None:
-                sources[i] = "file"
+                sources[i] = "reply"
+            else:
+                rejected.setdefault(i, []).insert(0, why or f"agent {i}'s reply")
+        if tr is None and i in disk.traces:
+            tr, sources[i] = disk.traces[i], "file"
         if tr is None:
-            tr, sources[i] = wire_trace(problem, i, steps, events, meta), "wire"
+            tr, sources[i] = wire_trace(problem, i, problem.steps, events, meta), "wire"
         elif i > 0 and sources[i] == "file":
             tr = _add_wire_tx(tr, i, events)
         traces[i] = tr
-    return traces, sources
+    return Assembled(traces, sources, {i: "; ".join(v) for i, v in rejected.items() if v},
+                     list(disk.ignored))
 
 
 def steps_reached(tr: dict[str, Any]) -> int:

@@ -23,11 +23,13 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import socket
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from etswarm.agents.records.trace import load_trace
+from etswarm.agents.records.validate import TraceSpec, check_trace, trace_byte_limit
 from etswarm.agents.runtime.bridge import LoopBridge, Presence
 from etswarm.agents.transport.base import Transport
 from etswarm.agents.transport.queries import fetch_start, gather_chunks
@@ -161,13 +163,18 @@ class SwarmMonitor:
         return lambda p, a, r: self.on_telemetry(p, a, r, i)
 
 
-def trace_of(agent: int, raw: bytes) -> dict[str, Any] | None:
-    """``raw`` as agent ``agent``'s trace (:func:`~.trace.load_trace`), or ``None``."""
+def trace_of(problem: Problem, agent: int, raw: bytes, spec: TraceSpec | None = None
+             ) -> dict[str, Any] | None:
+    """``raw`` as agent ``agent``'s trace (:func:`~.trace.load_trace`, within what the plan
+    allows; with ``spec``, checked against the run: :func:`~.validate.check_trace`), or
+    ``None``."""
     try:
-        tr = load_trace(raw)
+        tr = load_trace(raw, max_bytes=trace_byte_limit(problem, agent))
     except Exception:  # noqa: BLE001 - whatever a reply holds, it is not a trace of this agent
         return None
-    return tr if tr.get("agent") == agent else None
+    if tr.get("agent") != agent:
+        return None
+    return tr if spec is None or check_trace(tr, spec) is None else None
 
 
 async def join_run(transport: Transport, run_id: str, *, timeout: float = 30.0,
@@ -199,10 +206,12 @@ async def join_run(transport: Transport, run_id: str, *, timeout: float = 30.0,
     return monitor, problem, monitor.start
 
 
-def status_problems(got: dict[int, list[StatusRecord]], ids: Iterable[int], digest: int
-                    ) -> str | None:
+def status_problems(got: dict[int, list[StatusRecord]], ids: Iterable[int], digest: int, *,
+                    run_id: str | None = None, pids: dict[int, int] | None = None) -> str | None:
     """What is wrong with the agents' status replies before a start, as one message (``None``:
-    nothing): an agent run by two processes, a different scenario, no reply."""
+    nothing): an agent run by two processes, a different scenario or run, an answer from a
+    process this runner did not launch (``pids``: the pid of each agent it launched on this
+    host), no reply."""
     twice = [f"{i} (pids {', '.join(str(st.pid) for st in sts)})"
              for i, sts in sorted(got.items()) if len({(st.host, st.pid) for st in sts}) > 1]
     if twice:   # e.g. 'etswarm host --ids' overlapping the runner's own agents
@@ -214,5 +223,18 @@ def status_problems(got: dict[int, list[StatusRecord]], ids: Iterable[int], dige
         return (f"agents run a different scenario than the runner (digest {digest:016x}): "
                 f"{', '.join(wrong)}; start them with the same scenario or the run directory's "
                 "plan.npz")
+    if run_id is not None:
+        other = [f"{i} ({sts[0].run_id!r})" for i, sts in sorted(got.items())
+                 if not any(st.run_id == run_id for st in sts)]
+        if other:
+            return f"agents of another run answered: {', '.join(other)}; this run is {run_id!r}"
+    if pids:
+        here = socket.gethostname()
+        stray = [f"{i} (pid {sts[0].pid} on {sts[0].host}, launched: pid {pids[i]})"
+                 for i, sts in sorted(got.items()) if i in pids
+                 and not any(st.pid == pids[i] and st.host == here for st in sts)]
+        if stray:
+            return (f"agents answered from processes this runner did not launch: "
+                    f"{', '.join(stray)}; is another runner using this run id?")
     missing = sorted(set(ids) - set(got))
     return f"no status from agents {', '.join(map(str, missing))}" if missing else None

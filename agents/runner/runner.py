@@ -33,8 +33,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from etswarm.agents.records.atomic import write_failure
 from etswarm.agents.records.rundir import RunDirectory
+from etswarm.agents.records.validate import TraceSpec, read_agent_records
 from etswarm.agents.runner.casualties import Casualties, describe_exit, not_ready
+from etswarm.agents.runner.claim import (
+    CLAIM_SETTLE_S,
+    RunIdTakenError,
+    answer_runner,
+    find_runner,
+    runner_record,
+)
 from etswarm.agents.runner.collect import assemble_traces, trace_npz
 from etswarm.agents.runner.monitor import SwarmMonitor, status_problems, trace_of
 from etswarm.agents.runner.supervise import Launcher
@@ -46,7 +55,7 @@ from etswarm.agents.transport.base import Query, Transport
 from etswarm.agents.transport.queries import query_candidates, status_of
 from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT
 from etswarm.protocol.problem import Problem
-from etswarm.protocol.wire.control import new_control_key, sign_control
+from etswarm.protocol.wire.control import new_control_key, sign_control, verify_reply
 from etswarm.protocol.wire.idranges import format_ids
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
@@ -148,6 +157,17 @@ class SwarmRun:
     partial: str | None = None
     #: what the runner itself refused (telemetry, broadcasts, replies), by reason
     rejects: dict[str, int] = field(default_factory=dict)
+    #: the records refused (a reply, a file, a journal that is not this agent's trace of this
+    #: run: :mod:`etswarm.agents.records.validate`), one line each, by agent
+    rejected: dict[int, str] = field(default_factory=dict)
+    #: followers with no usable record (every one refused, or none found where one should
+    #: be): the report leaves them out of the comparison and says so
+    left_out: dict[int, str] = field(default_factory=dict)
+    #: the signal that interrupted the run (``"SIGINT"``), and in which phase; ``None``: none
+    interrupted: str | None = None
+    interrupted_phase: str | None = None
+    #: files that could not be written (one line each: the path and the cause)
+    write_errors: list[str] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
@@ -181,6 +201,8 @@ class Runner:
         self.rejects = RejectCounts()
         self.start: StartMessage | None = None
         self.phase = "starting"
+        #: the phase a signal cancelled the run in (``None``: no signal)
+        self.cancelled_in: str | None = None
         self._cpu0 = time.process_time()
 
     def _k(self, kind: str, who: int | str | None = None) -> str:
@@ -220,22 +242,53 @@ class Runner:
                 async with asyncio.timeout(min(0.1, deadline - now)):
                     await watch.changed.wait()
 
+    def _verify(self, reply_key: str, payload: bytes, attachment: bytes | None) -> bytes:
+        """A reply's chunk header if it is signed with this runner's control key (its own
+        agents'; :func:`~etswarm.protocol.wire.control.verify_reply`)."""
+        return verify_reply(self.control_key, reply_key, payload, attachment)
+
     async def _query(self, kind: str, timeout: float, want: Iterable[int],
                      parse: Callable[[int, bytes], Any]) -> dict[int, list[Any]]:
         """Replies of ``kind/*`` by agent id, as ``parse`` reads them (then ``kind/<i>`` for
-        each wanted agent without one); what it refuses is counted (``reply``)."""
+        each wanted agent without one); only replies signed by this runner's agents count,
+        what it refuses is counted (``reply``, ``reply_signature``)."""
         got = await query_candidates(self.transport, self._k(kind, "*"), timeout, parse,
-                                     self.rejects)
+                                     self.rejects, verify=self._verify)
         for i in sorted(set(want) - set(got)):  # retry one by one
             got.update(await query_candidates(self.transport, self._k(kind, i), timeout, parse,
-                                              self.rejects))
+                                              self.rejects, verify=self._verify))
         return got
+
+    def _launched(self) -> dict[int, int]:
+        """The pid of each agent this runner launched (when its launcher says)."""
+        process_of = getattr(self.launcher, "process_of", None)
+        if process_of is None:
+            return {}
+        out = {}
+        for i in self.ids:
+            if i not in self.cfg.remote and (got := process_of(i)) is not None:
+                out[i] = int(got[0])
+        return out
 
     async def _check_digests(self) -> None:
         got = await self._query("status", 5.0, self.ids, status_of)
-        wrong = status_problems(got, self.ids, self.problem.digest)
+        wrong = status_problems(got, self.ids, self.problem.digest, run_id=self.run_id,
+                                pids=self._launched())
         if wrong:
             raise SwarmError(wrong)
+
+    async def _claim(self, t: Transport, bridge: LoopBridge) -> None:
+        """One runner per run id (:mod:`.claim`): refuse when another answers for it, then
+        answer for it, then ask once more (two that started at once both refuse)."""
+        settle = CLAIM_SETTLE_S if self.cfg.rendezvous or self.cfg.multicast else 0.0
+        other = await find_runner(t, self.run_id, settle=settle)
+        if other is not None:
+            raise RunIdTakenError(self.run_id, other)
+        me = runner_record(self.run_id, self.endpoint)
+        t.queryable(self._k("runner"), bridge.sink(lambda q: answer_runner(me, q)))
+        other = await find_runner(t, self.run_id, mine=me.nonce)
+        if other is not None:
+            raise RunIdTakenError(self.run_id, other)
 
     async def _watch_run(self, watch: SwarmMonitor, start: StartMessage) -> None:
         """Until every agent still alive is done: deaths are recorded (and planned restarts
@@ -306,6 +359,7 @@ class Runner:
         view: asyncio.Future[None] | None = None
         ctl = None
         try:
+            await self._claim(t, bridge)
             # the passive listener hears every event broadcast; not the leader's samples (one
             # per step: they would cost the leader a third copy of each and tell nothing new)
             watch.attach(t, bridge)
@@ -334,6 +388,7 @@ class Runner:
             try:
                 await self._watch_run(watch, start)
             except (asyncio.CancelledError, _OverdueError) as exc:
+                self.cancelled_in = self.phase
                 self.timings["run_s"] = self._now() - t_run
                 stopped = True
                 why = str(exc) if isinstance(exc, _OverdueError) else "interrupted"
@@ -342,12 +397,24 @@ class Runner:
             self.timings["run_s"] = self._now() - t_run
             self._emit("collecting", watch)
             alive = [i for i in self.ids if i not in self.casualties.dead]
-            raw = await self._query("trace", cfg.collect_timeout, alive,
-                                    lambda i, d: d if trace_of(i, d) is not None else None)
+            spec = self._trace_spec(start)
+            try:
+                raw = await self._query("trace", cfg.collect_timeout, alive,
+                                        lambda i, d: d if trace_of(problem, i, d, spec(i))
+                                        is not None else None)
+            except asyncio.CancelledError:      # the agents write their traces as they end
+                self.cancelled_in = self.phase
+                _uncancel()
+                stopped = True
+                log.warning("interrupted while collecting the traces: from the agents' files")
+                return await self._collect_partial(watch, start, "interrupted")
             result = self._result(watch, start, {i: datas[0] for i, datas in raw.items()})
             ctl.put(*self._signed(StopMessage(0)))
             stopped = True
-            await self.launcher.wait_all(10.0)
+            try:
+                await self.launcher.wait_all(10.0)
+            except asyncio.CancelledError:      # at the very end: the record is whole
+                _uncancel()
             result.exit_codes = self.launcher.exit_codes()
             self._emit("done", watch)
             return result
@@ -360,24 +427,44 @@ class Runner:
                 with contextlib.suppress(Exception):
                     ctl.put(*self._signed(StopMessage(1)))
 
+    def _trace_spec(self, start: StartMessage) -> Callable[[int], TraceSpec]:
+        """What agent ``i``'s trace of this run must be (:mod:`etswarm.agents.records.validate`)."""
+        return lambda i: TraceSpec(self.problem, i, self.run_id, start.epoch_ns,
+                                   start.period_ns, start.window)
+
+    def _write(self, result_errors: list[str], path: Path, write: Callable[[], object]) -> None:
+        """``write()``; a failure (a full disk, the file size limit) is kept as one line and
+        the run goes on (what could be written is kept; the temporary file is gone)."""
+        try:
+            write()
+        except OSError as exc:
+            line = write_failure(path, exc)
+            log.error("%s", line)
+            result_errors.append(line)
+
     def _result(self, watch: SwarmMonitor, start: StartMessage, replies: dict[int, bytes],
                 partial: str | None = None) -> SwarmRun:
-        """The :class:`SwarmRun` from the agents' replies, their files and the wire."""
+        """The :class:`SwarmRun` from the agents' replies, their files and the wire; every
+        record checked, the refused ones named (``rejected``)."""
         watch.poll()
         meta = {"run_id": self.run_id, "steps": self.problem.steps, "h": self.problem.h,
                 "epoch_ns": start.epoch_ns, "period_ns": start.period_ns,
                 "window": start.window, "digest": f"{self.problem.digest:016x}",
                 "time_scale": self.cfg.time_scale, "scenario": self.problem.name}
-        traces, sources = assemble_traces(
-            self.problem, self.problem.steps, replies,
-            {i: self.dir.trace(i) for i in self.ids}, watch.events, meta)
+        disk = read_agent_records(self.dir.agents, self.problem, run_id=self.run_id,
+                                  start=(start.epoch_ns, start.period_ns, start.window))
+        got = assemble_traces(self.problem, replies, disk, watch.events, meta)
+        traces, sources, errors = got.traces, got.sources, []
         for i, data in sorted(replies.items()):
-            if sources.get(i) == "reply":
-                self.dir.write_trace(i, data)  # atomic: a local agent rewrites it on exit too
+            if sources.get(i) == "reply":   # atomic: a local agent rewrites it on exit too
+                self._write(errors, self.dir.trace(i), lambda i=i, d=data:
+                            self.dir.write_trace(i, d))
         for i, tr in traces.items():       # a dead agent's record, from its journal or the wire
             if tr["meta"].get("rebuilt_from") in ("journal", "wire"):
-                self.dir.write_trace(i, trace_npz(tr))
-        self.dir.write_telemetry(watch.telemetry_log)
+                self._write(errors, self.dir.trace(i), lambda i=i, tr=tr:
+                            self.dir.write_trace(i, trace_npz(tr)))
+        self._write(errors, self.dir.path / "telemetry.csv",
+                    lambda: self.dir.write_telemetry(watch.telemetry_log))
         wire: list[WireRow] = [("eta", e.sender, e.step, e.index, e.size, e.send_ns,
                                 e.recv_ns) for e in watch.events]
         incidents = self.casualties.incidents
@@ -386,19 +473,38 @@ class Runner:
             if died is not None and inc.planned:
                 inc.detection_ms = (inc.detected_unix_ns - int(died)) / 1e6
         self.timings["runner_cpu_s"] = time.process_time() - self._cpu0
+        if partial is not None and all(t["meta"].get("completed") and
+                                       int(t["meta"].get("steps_done", -1)) == self.problem.steps
+                                       for t in traces.values()):
+            partial = None              # every agent made every step: the record is whole
+        left_out = {i: why for i, why in got.rejected.items() if i > 0 and sources[i] == "wire"}
         return SwarmRun(self.dir.path, self.run_id, self.problem, start, self.cfg.time_scale,
                         traces, wire, self.timings, self.launcher.exit_codes(),
                         endpoint=self.endpoint, telemetry=list(watch.telemetry_log),
                         incidents=[inc.to_dict() for inc in incidents],
                         trace_sources=sources, partial=partial,
-                        rejects=self.rejects.as_dict())
+                        rejects=self.rejects.as_dict(), rejected=got.rejected,
+                        left_out=left_out, write_errors=errors)
 
     async def _collect_partial(self, watch: SwarmMonitor, start: StartMessage,
                                why: str) -> SwarmRun:
         """The runner was interrupted (or agents overran): stop the agents (each writes its
-        trace as it ends), take what they recorded, return it marked partial (``why``)."""
+        trace as it ends), take what they recorded, return it marked partial (``why``) —
+        unless every agent had made every step. A second interruption cuts the wait short."""
         self._emit("stopping", watch)
         with contextlib.suppress(Exception):
             self._ctl.put(*self._signed(StopMessage(1)))
-        await self.launcher.wait_all(AGENT_GRACE_S)
+        try:
+            await self.launcher.wait_all(AGENT_GRACE_S)
+        except asyncio.CancelledError:
+            _uncancel()
+            log.warning("interrupted again: the record is what the agents have written so far")
         return self._result(watch, start, {}, partial=why)
+
+
+def _uncancel() -> None:
+    """This task was cancelled (a signal) and goes on to finish its record: clear the request
+    so that the awaits that follow run (asyncio.Task.uncancel)."""
+    task = asyncio.current_task()
+    if task is not None:
+        task.uncancel()

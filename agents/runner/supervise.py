@@ -23,6 +23,10 @@ __all__ = ["Launcher", "ChildSet", "last_error_line"]
 class Launcher(Protocol):
     """What the runner needs from whatever starts its agents (processes, or tasks in tests)."""
 
+    def pids(self) -> list[int]:
+        """Every process started, earlier incarnations' included."""
+        return sorted({p.pid for p in self._started})
+
     def exited(self) -> dict[int, int]:
         """Agents that have ended, with their exit codes."""
         ...
@@ -65,6 +69,7 @@ class ChildSet:
         self.log_paths: dict[int, Path] = {}
         self.history: dict[int, list[int | None]] = {}   # exit codes of earlier incarnations
         self.groups: dict[int, tuple[int, ...]] = {}     # agent -> the agents of its process
+        self._started: list[subprocess.Popen[bytes]] = []
 
     def spawn(self, agent_id: int, argv: list[str], log_path: Path) -> None:
         """Start agent ``agent_id`` alone (again: a restart appends to its log and keeps the
@@ -84,6 +89,7 @@ class ChildSet:
         proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
                                 stderr=subprocess.STDOUT, env=dict(os.environ),
                                 start_new_session=True, close_fds=True)
+        self._started.append(proc)
         for i in ids:
             self.procs[i] = proc
             self.log_paths[i] = log_path
@@ -93,6 +99,10 @@ class ChildSet:
         """The PID of agent ``agent_id``'s (current) process and every agent it runs."""
         p = self.procs.get(agent_id)
         return None if p is None else (p.pid, self.groups.get(agent_id, (agent_id,)))
+
+    def pids(self) -> list[int]:
+        """Every process started, earlier incarnations' included."""
+        return sorted({p.pid for p in self._started})
 
     def exited(self) -> dict[int, int]:
         return {i: rc for i, p in self.procs.items() if (rc := p.poll()) is not None}

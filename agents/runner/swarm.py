@@ -28,8 +28,11 @@ import os
 import signal
 import socket
 from collections.abc import Awaitable, Callable
+from pathlib import Path
 
+from etswarm.agents.records.atomic import remove_temporaries
 from etswarm.agents.records.rundir import RunDirectory, make_run_id
+from etswarm.agents.runner.claim import CLAIM_SETTLE_S, RunIdTakenError, find_runner
 from etswarm.agents.runner.monitor import SwarmMonitor
 from etswarm.agents.runner.runner import (
     AGENT_GRACE_S,
@@ -54,7 +57,7 @@ from etswarm.protocol.wire.acl import agent_identity, host_identity
 from etswarm.protocol.wire.control import ControlKeyRecord, new_control_key
 from etswarm.protocol.wire.idranges import format_ids
 
-__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks"]
+__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks", "RunInterruptedError"]
 
 #: with topology "auto", swarms of more agent sessions (processes) than this run as a star
 #: (router + clients): a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up
@@ -183,20 +186,40 @@ def _topology(cfg: RunConfig, problem: Problem) -> bool:
 
 async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
                     progress: Callable[[RunProgress], None] | None,
-                    view: Callable[[SwarmMonitor], Awaitable[None]] | None) -> SwarmRun:
+                    view: Callable[[SwarmMonitor], Awaitable[None]] | None,
+                    where: _Where) -> SwarmRun:
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(cfg.out or RunDirectory.default_path(run_id))
     star = _topology(cfg, problem)
-    run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
-    secret = new_control_key()      # start/stop are signed with it; the agents get it by file
-    write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
-                           ControlKeyRecord(run_id, secret, problem.digest))
-    cred = None
-    if cfg.secure:          # a packed host (local, or each range of --remote) has its own
-        files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N, cfg.secure,
-                                     packs=host_packs(cfg, problem))
-        cred = load_credentials(files["runner"], "runner")
-    transport, endpoint = _open_rendezvous(cfg, star, cred)
+    transport: Transport | None = None
+    if not cfg.secure:      # is the run id taken? asked before anything is written
+        transport, endpoint = _open_rendezvous(cfg, star, None)
+        try:
+            other = await find_runner(transport, run_id, settle=CLAIM_SETTLE_S
+                                      if cfg.rendezvous or cfg.multicast else 0.0)
+        except BaseException:
+            transport.close()
+            raise
+        if other is not None:
+            transport.close()
+            raise RunIdTakenError(run_id, other)
+    try:
+        where.run_dir = run_dir.path
+        run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
+        secret = new_control_key()  # start/stop are signed with it; the agents get it by file
+        write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
+                               ControlKeyRecord(run_id, secret, problem.digest))
+        cred = None
+        if cfg.secure:      # a packed host (local, or each range of --remote) has its own
+            files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N,
+                                         cfg.secure, packs=host_packs(cfg, problem))
+            cred = load_credentials(files["runner"], "runner")
+            transport, endpoint = _open_rendezvous(cfg, star, cred)
+    except BaseException:
+        if transport is not None:
+            transport.close()
+        raise
+    assert transport is not None
     meet = secure_endpoint(cfg.rendezvous, cfg.secure) if cfg.rendezvous else endpoint
     children = ChildSet()
     clock = LoopClock(virtual=False)
@@ -215,14 +238,37 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
         children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, meet, star, rejoin=True),
                        run_dir.log(i))
 
+    runner = None
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=children, launch=launch, clock=clock, progress=progress,
                         view=view, endpoint=endpoint, relaunch=relaunch, control_key=secret)
         return await runner.run()
     finally:
+        if runner is not None:
+            where.phase = runner.cancelled_in or runner.phase
         children.close()
         transport.close()
+        # what an agent killed mid-write left (its temporary files), and the runner's own
+        remove_temporaries([run_dir.path, run_dir.agents],
+                           pids=[*children.pids(), os.getpid()])
+
+
+class _Where:
+    """How far a run got (for the message of an interrupted one): its directory, once made, and
+    the runner's phase."""
+
+    run_dir: Path | None = None
+    phase: str = "starting"
+
+
+class RunInterruptedError(KeyboardInterrupt):
+    """SIGINT or SIGTERM before the start: no step was made. ``signal`` is its name,
+    ``run_dir`` the run directory if one was made."""
+
+    def __init__(self, signame: str, run_dir: Path | None):
+        self.signal, self.run_dir = signame, run_dir
+        super().__init__(f"interrupted by {signame} before the start")
 
 
 def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: str | None = None,
@@ -231,12 +277,19 @@ def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: 
     """Run ``problem`` as a swarm of processes over Zenoh; SIGINT/SIGTERM stop it and its
     agents. ``scenario_toml`` is written to the run directory beside the plan; ``view(monitor)``
     (e.g. the live dashboard) runs as a task on the runner's loop for the whole run. A signal
-    after the start returns the run so far, ``partial`` saying so; before it,
-    ``KeyboardInterrupt``."""
+    after the start returns the run so far (``interrupted`` names the signal and the phase;
+    ``partial`` says why the record is incomplete, ``None`` if every agent made every step);
+    before it, :class:`RunInterruptedError`. Another runner of the run id on the network:
+    :class:`~etswarm.agents.runner.claim.RunIdTakenError` (nothing written)."""
+    where = _Where()
     result, sig = run_until_signal(lambda: _run_real(problem, cfg or RunConfig(), scenario_toml,
-                                                     progress, view))
+                                                     progress, view, where))
     if result is None:
-        raise KeyboardInterrupt(f"stopped by signal {sig}")
+        name = signal.Signals(sig or signal.SIGTERM).name
+        raise RunInterruptedError(name, where.run_dir)
     if sig is not None:
-        result.partial = f"interrupted by {signal.Signals(sig).name}"
+        result.interrupted = signal.Signals(sig).name
+        result.interrupted_phase = where.phase
+        if result.partial == "interrupted":
+            result.partial = f"interrupted by {result.interrupted}"
     return result

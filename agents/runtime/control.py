@@ -24,6 +24,7 @@ import os
 import stat
 from pathlib import Path
 
+from etswarm.agents.records.rundir import CONTROL_KEY_NAME
 from etswarm.agents.runtime.agent import log_reject
 from etswarm.agents.transport.base import Transport
 from etswarm.protocol.wire.control import CONTROL_KEY_MARK, ControlKeyRecord
@@ -38,8 +39,8 @@ __all__ = ["ControlChannel", "write_control_key_file", "read_control_key_file",
 
 log = logging.getLogger("etswarm.agent")
 
-#: the key file's name in a run directory
-CONTROL_KEY_FILE = "control.key"
+#: the key file's name in a run directory (the run directory's own name for it)
+CONTROL_KEY_FILE = CONTROL_KEY_NAME
 #: control messages kept while the key is not known yet (more are refused)
 HELD_CONTROL = 16
 

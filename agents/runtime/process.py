@@ -62,9 +62,11 @@ from etswarm.agents.runtime.rejoin import RejoinPlan, checkpoint, rejoin_plan, r
 from etswarm.agents.runtime.steps import PRE_ROLL
 from etswarm.agents.transport.base import Query, Transport
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.control import sign_reply
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
+    ChunkHeader,
     StartMessage,
     VectorMessage,
     encode_send_time,
@@ -162,9 +164,18 @@ class AgentProcess:
                             socket.gethostname(), self.run_id, self.problem.digest, self.state,
                             a.step if a else 0, pred)
 
+    def _signed(self, reply_key: str, payload: bytes, header: ChunkHeader) -> bytes:
+        """A reply's attachment: its chunk header, and the tag that binds it to the runner
+        whose control key this agent holds (:func:`~etswarm.protocol.wire.control.sign_reply`;
+        none before the key is known)."""
+        secret = self.inbound.control_key
+        head = header.encode()
+        return head if secret is None else sign_reply(secret, reply_key, payload, head)
+
     def _answer_status(self, query: Query) -> None:
         try:
-            query.reply(self._k("status", self.id), self.status().encode())
+            k, payload = self._k("status", self.id), self.status().encode()
+            query.reply(k, payload, self._signed(k, payload, ChunkHeader(0, 1)))
         except Exception as exc:  # noqa: BLE001 - a failed reply must not kill the agent
             log.warning("status reply failed: %s", exc)
         finally:
@@ -177,8 +188,9 @@ class AgentProcess:
             if self.trace is None:
                 query.reply_err(f"agent {self.id} has not started")
             else:
+                k = self._k("trace", self.id)
                 for header, part in split_chunks(self.trace.to_npz_bytes(), TRACE_CHUNK):
-                    query.reply(self._k("trace", self.id), part, header.encode())
+                    query.reply(k, part, self._signed(k, part, header))
         except Exception as exc:  # noqa: BLE001
             log.warning("trace reply failed: %s", exc)
         finally:

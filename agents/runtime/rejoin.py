@@ -26,11 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from etswarm.agents.records.trace import TraceRecorder, load_trace
+from etswarm.agents.records.validate import trace_byte_limit
 from etswarm.agents.runtime.clock import Clock, StepSchedule
 from etswarm.agents.transport.base import Transport
 from etswarm.agents.transport.queries import fetch_start
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.control import verify_reply
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.keys import key
 from etswarm.protocol.wire.messages import MAX_MAGNITUDE, MessageError, StartMessage
@@ -65,13 +67,18 @@ class RejoinPlan:
 
 
 async def _predictions(transport: Transport, run_id: str, problem: Problem, i: int,
-                       timeout: float) -> dict[int, tuple[int, int, np.ndarray]]:
-    """``{j: (k_j, l_j, x_j)}`` from the ``status`` replies of ``i``'s in-neighbours."""
+                       timeout: float, secret: bytes | None = None
+                       ) -> dict[int, tuple[int, int, np.ndarray]]:
+    """``{j: (k_j, l_j, x_j)}`` from the ``status`` replies of ``i``'s in-neighbours (with the
+    run's control key ``secret``: only replies whose tag verifies, from agents of this run's
+    runner)."""
     out: dict[int, tuple[int, int, np.ndarray]] = {}
 
     async def ask(j: int) -> None:
         for r in await transport.query(key(run_id, "status", j), timeout):
             with contextlib.suppress(MessageError, ValueError):
+                if secret is not None:
+                    verify_reply(secret, r.key, r.payload, r.attachment)
                 st = StatusRecord.decode(r.payload)
                 if st.id == j and st.prediction is not None and st.digest == problem.digest \
                         and max(map(abs, st.prediction[2])) <= MAX_MAGNITUDE:
@@ -102,12 +109,14 @@ async def rejoin_plan(problem: Problem, transport: Transport, *, run_id: str, ag
         raise RuntimeError(f"agent {agent_id}: no start from the runner within {timeout:g} s")
     if trace_path is None or not trace_path.is_file():
         raise RuntimeError(f"agent {agent_id}: no checkpoint to rejoin from ({trace_path})")
-    old = load_trace(trace_path)
+    old = load_trace(trace_path, max_bytes=trace_byte_limit(problem, agent_id))
     snap = {k[5:]: v for k, v in old.items() if k.startswith("ckpt_")}
     if "k" not in snap:
         raise RuntimeError(f"agent {agent_id}: {trace_path} holds no state to resume from")
     schedule = StepSchedule(clock.from_unix(start.epoch_ns), start.period_ns, start.window)
-    preds = await _predictions(transport, run_id, problem, agent_id, 2.0) if agent_id else {}
+    secret = inbound.control_key if inbound is not None else None
+    preds = await _predictions(transport, run_id, problem, agent_id, 2.0, secret) \
+        if agent_id else {}
     now = schedule.step_at(clock.now_ns())
     step = max(kill.restart, now + REJOIN_MARGIN, *(at for at, _, _ in preds.values()))
     if step > int(start.steps):

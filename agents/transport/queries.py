@@ -48,17 +48,28 @@ def gather_chunks(replies: list[Reply]) -> dict[str, bytes]:
     return out
 
 
-def gather_payloads(replies: list[Reply]) -> dict[str, list[bytes]]:
+#: ``verify(reply_key, payload, attachment)``: the reply's chunk header if its tag verifies,
+#: else raises ``MessageError`` (:func:`~etswarm.protocol.wire.control.verify_reply`)
+Verify = Callable[[str, bytes, "bytes | None"], bytes]
+
+
+def gather_payloads(replies: list[Reply], *, verify: Verify | None = None,
+                    counts: RejectCounts | None = None) -> dict[str, list[bytes]]:
     """Like :func:`gather_chunks`, but every complete payload by replying key, in arrival
     order: replies from two sessions on one key are not merged into one (a part goes to the
     first payload of its key and count that lacks it). Replies whose attachment is not a chunk
-    header are left out."""
+    header are left out; with ``verify``, so is every part whose tag does not verify (counted in
+    ``counts`` by its reason: a part from anyone but the runner's own agents never joins
+    theirs)."""
     open_: dict[str, list[tuple[int, dict[int, bytes]]]] = {}
     out: dict[str, list[bytes]] = {}
     for r in replies:
         try:
-            head = ChunkHeader.decode(r.attachment)
-        except MessageError:
+            att = verify(r.key, r.payload, r.attachment) if verify is not None else r.attachment
+            head = ChunkHeader.decode(att)
+        except MessageError as exc:
+            if counts is not None and verify is not None:
+                counts.add(exc.reason)
             continue
         slots = open_.setdefault(r.key, [])
         slot = next((p for c, p in slots if c == head.count and head.index not in p), None)
@@ -74,21 +85,22 @@ def gather_payloads(replies: list[Reply]) -> dict[str, list[bytes]]:
 
 
 async def query_candidates(transport: Transport, selector: str, timeout: float,
-                           parse: Callable[[int, bytes], T | None], counts: RejectCounts
-                           ) -> dict[int, list[T]]:
+                           parse: Callable[[int, bytes], T | None], counts: RejectCounts, *,
+                           verify: Verify | None = None) -> dict[int, list[T]]:
     """What answers ``selector``, by agent id (the replying key's): ``parse(agent, payload)``
     of each payload it accepts (not ``None``); the others are counted in ``counts``
-    (``reply``)."""
+    (``reply``; with ``verify``, a part whose tag fails as ``reply_signature``)."""
     out: dict[int, list[T]] = {}
-    for k, payloads in gather_payloads(await transport.query(selector, timeout)).items():
+    got = gather_payloads(await transport.query(selector, timeout), verify=verify, counts=counts)
+    for k, payloads in got.items():
         try:
             who = parse_key(k).who
         except ValueError:
             who = None
         for data in payloads:
-            got = parse(who, data) if isinstance(who, int) else None
-            if got is not None:
-                out.setdefault(who, []).append(got)  # type: ignore[arg-type]
+            got_ = parse(who, data) if isinstance(who, int) else None
+            if got_ is not None:
+                out.setdefault(who, []).append(got_)  # type: ignore[arg-type]
             else:
                 counts.add(Reason.REPLY)
     return out

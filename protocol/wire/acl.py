@@ -15,7 +15,8 @@ Every node of the run enforces the same table on what it RECEIVES (Zenoh ``ingre
 =============  ==========================================================================
 who            may send (besides reading: subscribe, query, watch liveliness on ``P/**``)
 =============  ==========================================================================
-runner         put ``P/ctl``; token ``P/alive/runner``; serve ``P/plan``, ``P/start``
+runner         put ``P/ctl``; token ``P/alive/runner``; serve ``P/plan``, ``P/start``,
+               ``P/runner``
 agent-0        put ``P/obs/0/v``, ``P/telemetry/0``; tokens ``P/alive/0``, ``P/ready/0``;
                serve ``P/trace/0``, ``P/status/0``
 agent-i        put ``P/obs/i/eta``, ``P/telemetry/i``; tokens ``P/alive/i``, ``P/ready/i``;
@@ -111,8 +112,9 @@ def grants(run_id: str, N: int, hosts: Iterable[Iterable[int]] = ()
     out: dict[str, dict[str, list[str]]] = {
         RUNNER_IDENTITY: {"put": [key(k, "ctl")],
                           "liveliness_token": [key(k, "alive", RUNNER)],
-                          "declare_queryable": [key(k, "plan"), key(k, "start")],
-                          "reply": [key(k, "plan"), key(k, "start")]}}
+                          "declare_queryable": [key(k, "plan"), key(k, "start"),
+                                                key(k, "runner")],
+                          "reply": [key(k, "plan"), key(k, "start"), key(k, "runner")]}}
     for i in range(N + 1):
         data = key(k, "v") if i == 0 else key(k, "eta", i)
         serve = [key(k, "trace", i), key(k, "status", i)]

@@ -23,7 +23,20 @@ The secret travels as one line of text, the **control key record** (:class:`Cont
 
 (``digest=`` may be ``-`` when unknown). It is the content of the key file, and the payload of
 the plan queryable's extra reply (attachment :data:`CONTROL_KEY_MARK`, which is not a chunk
-header, so a reader of the plan alone skips it). Pure: no I/O.
+header, so a reader of the plan alone skips it).
+
+**Replies are bound to the runner too.** An agent answers its ``status`` and ``trace``
+queryables with the same key: each reply's attachment is its chunk header (8 bytes) followed by
+
+.. math::
+    \text{tag} = \mathrm{HMAC\text{-}SHA256}\big(K,\ \texttt{"etswarm-rep-1"}\,\|\,0\,\|\,
+    \text{reply key}\,\|\,0\,\|\,\text{chunk header}\,\|\,\text{part}\big)
+
+(:func:`sign_reply`, :func:`verify_reply`). The reply key (``etswarm/<run>/status/<i>``) names
+the run and the agent, so a reply recorded for another agent or run does not verify. A runner
+thus takes a status, a trace or a chunk of one only from an agent that holds its secret: one it
+launched (the key file) or admitted (trust on first use) — never from the agents of another
+runner that happens to use the same run id on the same network. Pure: no I/O.
 """
 
 from __future__ import annotations
@@ -38,13 +51,17 @@ from etswarm.protocol.wire.keys import valid_run_id
 from etswarm.protocol.wire.rejects import MessageError, Reason
 
 __all__ = ["CONTROL_KEY_SIZE", "CONTROL_TAG_SIZE", "CONTROL_KEY_MARK", "new_control_key",
-           "control_tag", "sign_control", "verify_control", "ControlKeyRecord"]
+           "control_tag", "sign_control", "verify_control", "ControlKeyRecord", "reply_tag",
+           "sign_reply", "verify_reply", "CHUNK_HEADER_SIZE"]
 
 CONTROL_KEY_SIZE = 32
 CONTROL_TAG_SIZE = 32
 #: the attachment that marks the plan queryable's control-key reply (12 bytes: no chunk header)
 CONTROL_KEY_MARK = b"etswarm-ckey"
 _DOMAIN = b"etswarm-ctl-1\x00"
+_REPLY_DOMAIN = b"etswarm-rep-1\x00"
+#: a reply's chunk header (:mod:`.chunks`), which a signed reply's tag follows
+CHUNK_HEADER_SIZE = 8
 _RECORD = re.compile(r"^etswarm-control-key-1 run=(?P<run>\S+) digest=(?P<digest>-|[0-9a-f]{16})"
                      r" key=(?P<key>[0-9a-f]{64})\s*$")
 
@@ -79,6 +96,33 @@ def verify_control(key: bytes | None, run_id: str, payload: bytes,
     if not hmac.compare_digest(bytes(attachment), control_tag(key, run_id, payload)):
         raise MessageError("a control message with a wrong tag (not from this run's runner)",
                            Reason.CONTROL_SIGNATURE)
+
+
+def reply_tag(key: bytes, reply_key: str, header: bytes, payload: bytes) -> bytes:
+    """The 32-byte tag of one reply (module docstring): ``header`` is its chunk header."""
+    if len(key) != CONTROL_KEY_SIZE:
+        raise ValueError(f"a control key is {CONTROL_KEY_SIZE} bytes, got {len(key)}")
+    msg = _REPLY_DOMAIN + reply_key.encode() + b"\x00" + bytes(header) + bytes(payload)
+    return hmac.new(key, msg, hashlib.sha256).digest()
+
+
+def sign_reply(key: bytes, reply_key: str, payload: bytes, header: bytes) -> bytes:
+    """The attachment of a signed reply: its chunk ``header``, then its tag."""
+    return bytes(header) + reply_tag(key, reply_key, header, payload)
+
+
+def verify_reply(key: bytes, reply_key: str, payload: bytes, attachment: bytes | None) -> bytes:
+    """The chunk header of a reply whose tag verifies under ``key``; raises
+    :class:`MessageError` (``reply_signature``) otherwise."""
+    want = CHUNK_HEADER_SIZE + CONTROL_TAG_SIZE
+    if attachment is None or len(attachment) != want:
+        raise MessageError("a reply without its chunk header and 32-byte tag (not from an "
+                           "agent of this runner)", Reason.REPLY_SIGNATURE)
+    head, tag = bytes(attachment[:CHUNK_HEADER_SIZE]), bytes(attachment[CHUNK_HEADER_SIZE:])
+    if not hmac.compare_digest(tag, reply_tag(key, reply_key, head, payload)):
+        raise MessageError("a reply with a wrong tag (not from an agent of this runner)",
+                           Reason.REPLY_SIGNATURE)
+    return head
 
 
 @dataclass(frozen=True)

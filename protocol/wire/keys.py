@@ -12,6 +12,8 @@ A run owns the subtree ``etswarm/<run-id>/``::
     etswarm/<run>/status/<i>       queryable: agent i's status (JSON: id, pid, host, plan digest)
     etswarm/<run>/plan             queryable (the runner): the run's plan, the Problem's .npz
     etswarm/<run>/start            queryable (the runner): the start message, once sent
+    etswarm/<run>/runner           queryable (the runner): who runs the run (its endpoint, host,
+                                   pid): a second runner of the same run id asks it first
 
 ``who`` may be ``"*"`` to build a subscription that matches every agent. :func:`parse_key` is
 the inverse for concrete keys, :func:`key_matches` decides whether a key expression with
@@ -41,6 +43,7 @@ _TEMPLATES = {
     "status": "status/{who}",
     "plan": "plan",
     "start": "start",
+    "runner": "runner",
 }
 KINDS = tuple(_TEMPLATES)
 _RUN_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

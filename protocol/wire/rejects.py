@@ -28,6 +28,8 @@ The reasons, their names in traces and reports, and what each means:
 ``control_signature``  a control message whose HMAC tag is missing or wrong (:mod:`.control`)
 ``reply``              a query reply (status record, trace, chunk) that does not parse, or names
                        another agent than the one it answers for
+``reply_signature``    a status or trace reply whose HMAC tag is missing or wrong: not from an
+                       agent that holds this runner's control key (:mod:`.control`)
 =====================  ===========================================================================
 
 Pure: no I/O.
@@ -77,6 +79,7 @@ class Reason(StrEnum):
     ATTACHMENT = "attachment"
     CONTROL_SIGNATURE = "control_signature"
     REPLY = "reply"
+    REPLY_SIGNATURE = "reply_signature"
 
 
 class MessageError(ValueError):

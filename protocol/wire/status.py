@@ -1,5 +1,6 @@
-"""The status record an agent answers on its ``status/<id>`` queryable (UTF-8 JSON), and the
-states it names. Encoded and decoded here and nowhere else (``docs/swarm.md``)."""
+"""The status record an agent answers on its ``status/<id>`` queryable (UTF-8 JSON), the
+states it names, and the runner record a runner answers on ``runner`` (who runs the run).
+Encoded and decoded here and nowhere else (``docs/swarm.md``)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ from dataclasses import dataclass
 
 from etswarm.protocol.wire.messages import MAX_FOLLOWERS, MessageError, check_u64
 
-__all__ = ["AGENT_STATES", "StatusRecord"]
+__all__ = ["AGENT_STATES", "StatusRecord", "RunnerRecord", "MAX_RECORD_BYTES"]
+
+#: the largest status or runner record read (a few hundred bytes are one)
+MAX_RECORD_BYTES = 1 << 16
 
 AGENT_STATES = ("joining", "ready", "running", "done", "aborted", "killed", "rejoining")
 
@@ -65,6 +69,8 @@ class StatusRecord:
 
     @classmethod
     def decode(cls, data: bytes | bytearray | memoryview) -> StatusRecord:
+        if len(data) > MAX_RECORD_BYTES:
+            raise MessageError(f"not a status record: {len(data)} bytes")
         try:
             raw = json.loads(bytes(data).decode())
             fields = {k: raw[k] for k in ("id", "role", "pid", "host", "run_id", "state",
@@ -76,3 +82,42 @@ class StatusRecord:
         except (ValueError, KeyError, TypeError, IndexError, RecursionError) as exc:
             raise MessageError(f"not a status record: {exc}") from None
         return cls(digest=digest, prediction=pred, **fields)
+
+
+@dataclass(frozen=True)
+class RunnerRecord:
+    """What a runner answers on ``runner``: the run it runs, where it can be reached
+    (``endpoint``: its rendezvous), its host and pid, and a random ``nonce`` that tells it from
+    another runner on the same host (UTF-8 JSON)."""
+
+    run_id: str
+    endpoint: str
+    host: str
+    pid: int
+    nonce: str
+
+    def __post_init__(self) -> None:
+        for name in ("run_id", "endpoint", "host", "nonce"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or len(v) > 512:
+                raise MessageError(f"runner record {name} must be a string")
+        check_u64("pid", self.pid)
+
+    def encode(self) -> bytes:
+        return json.dumps({"run_id": self.run_id, "endpoint": self.endpoint, "host": self.host,
+                           "pid": self.pid, "nonce": self.nonce}).encode()
+
+    @classmethod
+    def decode(cls, data: bytes | bytearray | memoryview) -> RunnerRecord:
+        if len(data) > MAX_RECORD_BYTES:
+            raise MessageError(f"not a runner record: {len(data)} bytes")
+        try:
+            raw = json.loads(bytes(data).decode())
+            return cls(**{k: raw[k] for k in ("run_id", "endpoint", "host", "pid", "nonce")})
+        except (ValueError, KeyError, TypeError, RecursionError) as exc:
+            raise MessageError(f"not a runner record: {exc}") from None
+
+    def describe(self) -> str:
+        """``the runner at tcp/...:7447 (pid 123 on host)``."""
+        where = self.endpoint or "an unknown endpoint"
+        return f"the runner at {where} (pid {self.pid} on {self.host})"

@@ -9,10 +9,7 @@ latency, error) with their difference.
 from __future__ import annotations
 
 import argparse
-import json
-import re
 import sys
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,13 +17,14 @@ from typing import Any
 from rich.console import Console, Group, RenderableType
 from rich.table import Table
 
+from etswarm.agents.records.atomic import write_failure
 from etswarm.agents.records.rundir import RunDirectory
-from etswarm.agents.runner.collect import assemble_traces
 from etswarm.agents.runner.runner import SwarmRun
 from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
-from etswarm.protocol.wire.messages import StartMessage
+from etswarm.protocol.problem import Problem
 from etswarm.scenarios.report.build import build_report
+from etswarm.scenarios.report.rebuild import read_report_json, rebuild_run
 from etswarm.scenarios.report.render import render_report
 from etswarm.scenarios.results.costs import simulate_costs
 from etswarm.scenarios.results.jsonout import dumps
@@ -76,72 +74,67 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def swarm_run_from_dir(path: Path) -> SwarmRun:
-    """A :class:`~etswarm.agents.runner.runner.SwarmRun` rebuilt from a run directory's files (after
-    a runner that was killed: the agents' own traces, and the plan; ``partial`` says which
-    agents did not complete)."""
-    d = RunDirectory(path)
-    problem = d.load_problem()
-    found = d.load_traces()
-    damaged = sorted(f"agents/{p.name}" for p in d.agents.glob("agent-*.npz")
-                     if (m := re.fullmatch(r"agent-(\d+)\.npz", p.name)) is not None
-                     and int(m.group(1)) not in found)
-    if damaged:
-        raise SpecError(f"{damaged[0]} is not a readable trace (damaged); remove it to rebuild "
-                        "the report without that agent's record", source=str(path))
-    if not found and not list(d.agents.glob("agent-*.npz.journal")):
-        raise SpecError("no readable agent trace in agents/ (the run never started, or its "
-                        "traces are damaged): nothing to report; give another run directory",
+    """A :class:`~etswarm.agents.runner.runner.SwarmRun` rebuilt from a run directory's files
+    (:func:`~etswarm.scenarios.report.rebuild.rebuild_run`: the plan and the checked traces;
+    ``partial`` says which agents did not complete and which were left out)."""
+    return rebuild_run(path).run
+
+
+def _cross_check(path: Path, out: dict[str, Any]) -> None:
+    """A saved report must be this directory's: its run id, scenario and steps against the
+    key file and the plan (when they are readable)."""
+    rebuild = "remove it and run 'etswarm report' again to rebuild it from the traces"
+    run_id = RunDirectory(path).control_run_id()
+    got = out.get("run", {}).get("run_id") if isinstance(out.get("run"), dict) else None
+    if run_id is not None and got != run_id:
+        raise SpecError(f"report.json is another run's (run id {got!r}; this directory's is "
+                        f"{run_id!r}); {rebuild}", source=str(path))
+    try:
+        plan = Problem.load(path / "plan.npz")
+    except (OSError, ValueError):
+        return                  # the report is the record; the plan is not needed to show it
+    if out.get("scenario") != plan.name or out.get("steps") != plan.steps:
+        raise SpecError(f"report.json is of {out.get('scenario')!r}, {out.get('steps')!r} steps; "
+                        f"this directory's plan is {plan.name!r}, {plan.steps} steps; {rebuild}",
                         source=str(path))
-    if not found:       # journals only (every process killed from outside)
-        found = {i: t for i, t in assemble_traces(
-            problem, problem.steps, {}, {i: d.trace(i) for i in range(problem.N + 1)}, [],
-            {})[0].items() if t["meta"].get("rebuilt_from") == "journal"}
-    meta = next(t["meta"] for _, t in sorted(found.items()))
-    steps = int(meta["steps"])
-    start = StartMessage(int(meta["epoch_ns"]), steps, float(meta["period_ns"]),
-                         float(meta["window"]), int(meta["digest"], 16))
-    traces, sources = assemble_traces(problem, steps, {},
-                                      {i: d.trace(i) for i in range(problem.N + 1)}, [], meta)
-    unfinished = sorted(i for i, t in traces.items() if not t["meta"].get("completed"))
-    partial = (f"rebuilt from the traces; agents {', '.join(map(str, unfinished))} did not "
-               "complete" if unfinished else None)
-    return SwarmRun(d.path, str(meta["run_id"]), problem.with_steps(steps), start,
-                    float(meta["time_scale"]), traces, [], {}, telemetry=d.load_telemetry(),
-                    trace_sources=sources, partial=partial)
 
 
-def load_report(path: Path) -> dict[str, Any]:
-    """``report.json`` of a run directory, or the report rebuilt from its traces."""
+def load_report(path: Path, notes: list[str] | None = None,
+                failures: list[str] | None = None) -> dict[str, Any]:
+    """``report.json`` of a run directory, or the report rebuilt from its traces (and saved).
+    ``notes`` gets one line per record the rebuild did not use; ``failures`` one per follower
+    it left out and one if the report could not be saved."""
+    notes = notes if notes is not None else []
+    failures = failures if failures is not None else []
     if not path.is_dir():
         raise SpecError("no such run directory; give the directory 'etswarm run' wrote",
                         source=str(path))
     f = path / "report.json"
     rebuild = "remove it and run 'etswarm report' again to rebuild it from the traces"
-    if f.is_file():
-        try:
-            out = json.loads(f.read_text())
-        except (OSError, ValueError) as exc:
-            raise SpecError(f"report.json is unreadable ({exc}); {rebuild}",
-                            source=str(path)) from None
+    if f.exists() or f.is_symlink():
+        out = read_report_json(path)
         if not isinstance(out, dict) or not out.keys() >= REPORT_KEYS:
             missing = sorted(REPORT_KEYS - out.keys()) if isinstance(out, dict) else ["all"]
             raise SpecError(f"report.json is not a report of a run (it lacks {', '.join(missing)})"
                             f"; {rebuild}", source=str(path))
+        _cross_check(path, out)
+        if out.get("left_out"):
+            failures.append(f"{path}: followers left out")
         return out
-    if not (path / "plan.npz").is_file():
-        raise SpecError("not a run directory (no report.json, no plan.npz); give the directory "
-                        "'etswarm run' wrote", source=str(path))
-    try:
-        run = swarm_run_from_dir(path)
-    except SpecError:
-        raise
-    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
-        raise SpecError(f"cannot read the run's plan or traces ({exc}); the run directory is "
-                        "damaged: give another one", source=str(path)) from None
+    rebuilt = rebuild_run(path)
+    run = rebuilt.run
+    notes += [f"{path}/{line}" for line in rebuilt.notes]
+    failures += [f"{path}: follower {i} left out" for i in sorted(run.left_out)]
     budget.refuse_unless_fits(simulate_costs(run.problem, bound=True, beta_max_steps=None,
                                              figure=False), source=str(path))
     report = build_report(run)[0]
-    RunDirectory(path).write("report.json", dumps(report, indent=2) + "\n")
+    try:
+        RunDirectory(path).write("report.json", dumps(report, indent=2) + "\n")
+    except OSError as exc:
+        notes.append(f"{write_failure(path / 'report.json', exc)}: the report is shown, not "
+                     "saved")
+        failures.append("not saved")
+        return report
     print(f"etswarm: no report.json in {path}: rebuilt from the agents' traces and saved"
           + (" (partial)" if report.get("partial") else ""), file=sys.stderr)
     return report
@@ -193,7 +186,9 @@ def run(args: argparse.Namespace) -> int:
                         field="RUN_DIR")
     if any(not str(p) or not a for p, a in zip(opts.runs, args.runs, strict=True)):
         raise SpecError("is empty; give a run directory", field="RUN_DIR")
-    reports = [load_report(p) for p in opts.runs]
+    notes: list[str] = []
+    failures: list[str] = []
+    reports = [load_report(p, notes, failures) for p in opts.runs]
     if len(reports) == 1:
         out: dict[str, Any] = reports[0]
         try:
@@ -210,4 +205,6 @@ def run(args: argparse.Namespace) -> int:
         print(dumps(out))
     else:
         (Console() if sys.stdout.isatty() else Console(width=110)).print(renderable)
-    return 0
+    for line in notes:          # what was left out, or not saved: after the report, one line each
+        print(f"etswarm: {line}", file=sys.stderr)
+    return 1 if failures else 0

@@ -21,7 +21,6 @@ import json
 import os
 import sys
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,12 +32,12 @@ from etswarm.agents.transport.credentials import load as load_credentials
 from etswarm.agents.transport.queries import fetch_start
 from etswarm.agents.transport.zenoh_config import LOOPBACK_ANY_PORT, make_config
 from etswarm.protocol.errors import SpecError
-from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bound_io import bound_from_dict
 from etswarm.protocol.wire.acl import WATCHER_IDENTITY
 from etswarm.protocol.wire.keys import RUNNER, valid_run_id
 from etswarm.scenarios.commands import argtypes as at
 from etswarm.scenarios.dashboard.state import Snapshot
+from etswarm.scenarios.report.rebuild import open_plan
 from etswarm.scenarios.results.jsonout import dumps
 
 __all__ = ["add_parser", "run", "WatchOptions", "watch_summary", "check_run_dir"]
@@ -74,9 +73,9 @@ class WatchOptions:
                 raise SpecError("give a run directory to replay, or --run-id and --connect to "
                                 "watch a live run, not both", field="--run-id" if a.run_id
                                 else "--connect")
-            if not valid_run_id(a.run_id):
-                raise SpecError(f"must be 1-64 characters of [A-Za-z0-9_-], got {a.run_id!r}",
-                                field="--run-id")
+        if a.run_id is not None and not valid_run_id(a.run_id):
+            raise SpecError(f"must be 1-64 characters of [A-Za-z0-9_-], got {a.run_id!r}",
+                            field="--run-id")
         return cls(Path(a.run_dir) if a.run_dir else None, a.run_id, list(a.connect or []),
                    list(a.listen or [LOOPBACK_ANY_PORT]), a.mode, a.speed, a.timeout,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.json, a.ascii,
@@ -93,15 +92,24 @@ def check_run_dir(text: str) -> Path:
     if not p.is_dir():
         raise SpecError("is not a directory; give the run directory 'etswarm run' wrote",
                         source=text)
-    if not (p / "plan.npz").is_file():
-        raise SpecError("is not a run directory (no plan.npz); give the directory 'etswarm run' "
-                        "wrote", source=text)
-    try:
-        Problem.load((p / "plan.npz").read_bytes())
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise SpecError(f"its plan.npz is unreadable ({exc}); the run directory is damaged: "
-                        "give another one", source=text) from None
+    open_plan(p)        # a damaged plan: one line naming it and the cause
     return p
+
+
+def replay_notes(run_dir: Path) -> list[str]:
+    """One line per record a replay of ``run_dir`` cannot use (a follower then shows no
+    broadcasts), naming the file and the cause; :class:`SpecError` when none is usable."""
+    from etswarm.scenarios.report.rebuild import read_traces
+
+    problem = open_plan(run_dir)
+    ts = read_traces(run_dir, problem)
+    if not ts.traces:
+        first = next((line for lines in ts.rejected.values() for line in lines), None)
+        raise SpecError(f"no usable agent trace to replay: {first}; give a run directory whose "
+                        "traces are whole" if first else "the run directory holds no agent "
+                        "trace to replay; give a run that started", source=str(run_dir))
+    return [f"{run_dir}/{ts.reason(i)}; agent {i} is not replayed"
+            for i in range(problem.N + 1) if i not in ts.traces and i in ts.rejected]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -271,6 +279,8 @@ def run(args: argparse.Namespace) -> int:
     if opts.credentials is not None and opts.run_dir is None:
         _watcher_credentials(opts)        # bad credentials: one line, before any session
     if opts.run_dir is not None:
+        for line in replay_notes(opts.run_dir):
+            print(f"etswarm: {line}", file=sys.stderr)
         if not sys.stdout.isatty():
             raise SpecError("a replay needs a terminal (stdout is not one)", field="watch")
         run_until_signal(lambda: _replay(opts))

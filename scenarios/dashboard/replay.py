@@ -21,6 +21,7 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.keys import key
 from etswarm.protocol.wire.messages import StartMessage, TelemetryMessage, vector_size
 from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot
+from etswarm.scenarios.report.rebuild import open_plan, read_telemetry, read_traces
 
 __all__ = ["Replay", "load_replay"]
 
@@ -100,11 +101,9 @@ class Replay:
 def load_replay(path: str | Path) -> Replay:
     """The time line of the run directory at ``path``."""
     d = RunDirectory(path)
-    if not d.plan.is_file():
-        raise SpecError("not a run directory (no plan.npz); give the directory 'etswarm run' "
-                        "wrote (e.g. runs/<run-id>-<time>)", source=str(path))
-    problem = d.load_problem()
-    traces = d.load_traces()
+    problem = open_plan(Path(path))
+    ts = read_traces(Path(path), problem)             # checked (records.validate)
+    traces = ts.traces
     if not traces:
         raise SpecError("the run directory holds no agent trace to replay", source=str(path))
     meta = next(iter(traces.values()))["meta"]
@@ -119,7 +118,7 @@ def load_replay(path: str | Path) -> Replay:
         for step, index, send in zip(t["tx_step"], t["tx_index"], t["tx_send_ns"], strict=True):
             items.append(_Item(int(send), event=EventRecord(i, int(step), int(index), int(send),
                                                             int(send), size)))
-    for recv, msg in d.load_telemetry():
+    for recv, msg in read_telemetry(d, problem, ts, []):
         items.append(_Item(int(recv), telemetry=msg))
     completed = {i: bool(t["meta"].get("completed")) for i, t in traces.items()}
     return Replay(str(meta.get("run_id", "replay")), problem, start, items, completed)

@@ -11,7 +11,6 @@ sends :math:`N` messages at every :math:`t_k` (eq. (11): the ``periodic`` trigge
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from etswarm.agents.records.rundir import RunDirectory
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 from etswarm.scenarios.plots.style import DOUBLE, SINGLE, Column, Table, fmt_num, new_figure
+from etswarm.scenarios.report.rebuild import open_plan, read_traces
 
 __all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
            "LatencyData", "latency_data", "draw_latency"]
@@ -43,28 +43,30 @@ class SwarmRecord:
 
 
 def open_run(path: str | Path) -> SwarmRecord:
-    """Load a run directory, or explain in one line why ``path`` is not one."""
+    """Load a run directory, or explain in one line why ``path`` is not one: the plan and every
+    follower's trace, each checked (:mod:`etswarm.scenarios.report.rebuild`); a figure of the
+    whole swarm needs all of them, so a refused one is named with its cause."""
     p = Path(path)
     hint = ("give the directory 'etswarm run' wrote (RUN/plan.npz, "
             "RUN/agents/agent-<i>.npz); scenarios are plotted by 'etswarm plot errors|steps|"
             "map|rho'")
     if not p.exists():
         raise SpecError(f"no such run directory; {hint}", source=str(path))
-    if not p.is_dir() or not (p / "plan.npz").is_file():
+    if not p.is_dir():
         raise SpecError(f"not a run directory (no plan.npz); {hint}", source=str(path))
-    rd = RunDirectory(p)
-    try:
-        problem = rd.load_problem()
-        traces = rd.load_traces()
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise SpecError(f"cannot read the plan or the traces ({exc}); the run directory is "
-                        "damaged: give another one", source=str(rd.plan)) from None
-    missing = [i for i in range(1, problem.N + 1) if i not in traces]
+    problem = open_plan(p)
+    ts = read_traces(p, problem)
+    bad = sorted(i for i in ts.rejected if 1 <= i <= problem.N and i not in ts.traces)
+    if bad:
+        raise SpecError(f"{ts.reason(bad[0])}; the figure needs every follower's trace: give "
+                        "a run directory whose traces are whole ('etswarm report' shows the "
+                        "rest)", source=str(path))
+    missing = [i for i in range(1, problem.N + 1) if i not in ts.traces]
     if missing:
         raise SpecError(f"no readable trace for follower(s) {', '.join(map(str, missing))} "
                         "(the run did not finish?); give a finished run's directory",
-                        source=str(rd.agents))
-    return SwarmRecord(p, problem, traces)
+                        source=str(RunDirectory(p).agents))
+    return SwarmRecord(p, problem, ts.traces)
 
 
 # ------------------------------------------------------------------------------ broadcasts

@@ -25,7 +25,13 @@ dict of named measures, :func:`write_run_files` writes the run directory's table
 * ``partial`` (``null``, or why the run is incomplete: then the comparison covers the
   ``compared_steps`` every live agent reached), ``steps_done`` (per agent), ``incidents`` (the
   deaths the runner saw), ``dead_agents``, ``faults`` (each injected fault next to its effect,
-  :mod:`.report_faults`), ``trace_sources`` (reply, file or wire per agent).
+  :mod:`.report_faults`), ``trace_sources`` (reply, file or wire per agent);
+* ``left_out`` (by follower id: why it has no usable record — every one was refused by
+  :mod:`etswarm.agents.records.validate`, or none was found): such a follower is not compared,
+  its ``per_follower`` row says ``left_out``, ``partial`` names it, and ``matches_reference``
+  is ``null`` (not checked) unless the followers that were checked already differ (``false``);
+  ``matches_replay`` is ``null`` (its deliveries are unknown); ``records_refused`` (by agent
+  id: each record refused, also when another one of that agent's was used).
 
 The reference is the per-agent simulator (:func:`~etswarm.protocol.sim.reference.
 simulate_agents`: the same calls as the agents, so a correct run matches it to rounding) with
@@ -183,8 +189,11 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
     none)."""
     first: dict[str, Any] | None = None
     K = run.steps if upto is None else upto
+    out = np.array([i in run.left_out for i in range(1, run.problem.N + 1)])  # not checked
     for i, (mine, theirs) in enumerate(zip(swarm_events(run), ref.event_steps, strict=True),
                                        start=1):
+        if out[i - 1]:
+            continue
         mine, theirs = np.asarray(mine), np.asarray(theirs)
         mine, theirs = mine[mine <= K], theirs[theirs <= K]
         if mine.shape == theirs.shape and np.array_equal(mine, theirs):
@@ -200,7 +209,7 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
         if first is None or step < first["step"]:
             first = cand
     eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.problem.N + 1)])
-    both = np.isfinite(eta).all(axis=1) & np.isfinite(ref.eta).all(axis=1)
+    both = np.isfinite(eta).all(axis=1) & np.isfinite(ref.eta).all(axis=1) & ~out
     d_eta = float(np.abs(eta[both] - ref.eta[both]).max()) if both.any() else 0.0
     if run.steps > K:
         d_eta = 0.0                       # a partial run has no final estimates to compare
@@ -211,14 +220,16 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
             v = np.linalg.norm(run.traces[0]["v"][:K + 1], axis=1)
             size = np.stack([np.linalg.norm(run.traces[i]["eta"][:K + 1], axis=1)
                              for i in range(1, run.problem.N + 1)], axis=1)
-        have = np.isfinite(err) & np.isfinite(rerr)     # a dead agent has no estimate
+        have = np.isfinite(err) & np.isfinite(rerr) & ~out[None, :]   # a dead agent: none
         dev = have & ~close(err, rerr, np.maximum(size, v[:, None]))
         if dev.any():
             k, i = (int(a[0]) for a in np.nonzero(dev))
             first = {"what": "estimate", "follower": i + 1, "step": k,
                      "swarm_error": float(err[k, i]), "reference_error": float(rerr[k, i])}
     if first is None and run.steps <= K and not close(eta[both], ref.eta[both]).all():
-        i = int(np.argmax(np.abs(eta - ref.eta).max(axis=1)))
+        with np.errstate(invalid="ignore"):
+            gap = np.where(both, np.abs(eta - ref.eta).max(axis=1), -1.0)
+        i = int(np.argmax(gap))
         first = {"what": "final estimate", "follower": i + 1, "step": run.steps,
                  "difference": d_eta}
     return first is None, first, d_eta
@@ -270,6 +281,8 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     matches, first, d_eta = reference_check(run, ref, upto)
 
     for row, ev in zip(report["per_follower"], res.event_steps, strict=True):
+        if row["follower"] in run.left_out:
+            row["left_out"] = run.left_out[row["follower"]]
         if bound is not None and ev.size > 1:
             sb = np.asarray(bound.s(ev[1:]), dtype=float)
             row["bound_at_events"] = {"first": float(sb[0]), "last": float(sb[-1]),
@@ -287,7 +300,8 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     periodic = N * K
     err = res.error
     idx = np.unique(np.linspace(0, K, min(K + 1, 11)).round().astype(int))
-    replay = replay_check(run, upto) if late else (None, None)
+    # a follower left out has no record of what it applied: no replay can be made
+    replay = replay_check(run, upto) if late and not run.left_out else (None, None)
     report.update({
         "deadline_misses": late,
         "latency_us": {"p50": _pct(lat, 50), "p99": _pct(lat, 99),
@@ -295,7 +309,8 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
         "tick_jitter_us": {"p50": _pct(ticks, 50), "p99": _pct(ticks, 99),
                            "max": float(ticks.max()) if ticks.size else None},
         "agents": N + 1,
-        "matches_reference": bool(matches),
+        # null when a follower could not be checked and the others showed no difference
+        "matches_reference": None if run.left_out and matches else bool(matches),
         "first_difference": first,
         "matches_replay": replay[0],
         "replay_first_difference": replay[1],
@@ -328,6 +343,8 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
         "faults": fault_effects(run, simulate(dataclasses.replace(p, faults=FaultPlan()))
                                 if p.faults else None),
         "trace_sources": {str(i): s for i, s in sorted(run.trace_sources.items())},
+        "left_out": {str(i): why for i, why in sorted(run.left_out.items())},
+        "records_refused": {str(i): why for i, why in sorted(run.rejected.items())},
         "run": {"run_id": run.run_id, "run_dir": str(run.run_dir),
                 "time_scale": run.time_scale, "window": run.start.window,
                 "period_ms": run.start.period_ns / 1e6,

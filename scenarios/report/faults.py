@@ -8,7 +8,7 @@ report's ``faults``, ``incidents`` and ``partial`` parts (``docs/faults.md``).
   links a rule covers; for a kill, when the agent died, how fast the runner noticed, when it
   rejoined and its error then; and the final error against the same run without faults.
 * :func:`compared_steps` — for a partial run, the steps every agent reached (the comparison
-  covers those).
+  covers those; a follower left out for want of a usable record does not count).
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ def compared_steps(run: SwarmRun) -> int:
     broadcasts stop there, ``meta["diverged_at_step"]``)."""
     upto = run.steps
     if run.partial is not None:
-        dead = {int(inc["agent"]) for inc in run.incidents}
+        dead = {int(inc["agent"]) for inc in run.incidents} | set(run.left_out)
         upto = min((steps_reached(t) for i, t in run.traces.items() if i not in dead),
                    default=0)
     diverged = [int(t["meta"]["diverged_at_step"]) for t in run.traces.values()

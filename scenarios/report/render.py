@@ -39,7 +39,8 @@ def render_report(report: dict[str, Any]) -> Any:
     head.add_column("value")
     b = r["broadcasts"]
     lat, tj = r["latency_us"], r["tick_jitter_us"]
-    ok = "[green]yes[/]" if r["matches_reference"] else "[red]NO[/]"
+    ok = ("[yellow]not checked[/] (followers left out)" if r["matches_reference"] is None
+          else "[green]yes[/]" if r["matches_reference"] else "[red]NO[/]")
     where = "" if r["first_difference"] is None else f" — first difference: {r['first_difference']}"
     head.add_row("agents (processes)", str(r["agents"]))
     head.add_row("steps, h, time scale", f"{r['steps']}, {r['h']:g}, "
@@ -75,6 +76,8 @@ def render_report(report: dict[str, Any]) -> Any:
     if r.get("partial"):
         head.add_row("[yellow]partial run[/]", f"{r['partial']}: compared over the "
                      f"{r['compared_steps']} steps every agent made")
+    for i, why in (r.get("left_out") or {}).items():
+        head.add_row("[yellow]left out[/]", f"follower {i}: {why}")
     for inc in r.get("incidents") or ():
         noticed = inc.get("detection_ms")
         head.add_row("[yellow]incident[/]", f"agent {inc['agent']} "

@@ -71,7 +71,9 @@ def test_the_runner_survives_garbage_and_counts_it(tmp_path):
     for i, ev in enumerate(ref.event_steps, start=1):
         assert run.traces[i]["tx_step"].tolist() == ev.tolist()
         np.testing.assert_allclose(run.traces[i]["eta"][-1], ref.eta[i - 1], atol=1e-12)
-    assert run.rejects["reply"] >= 2                     # one garbage status, one trace
+    # one garbage status, one trace: unsigned, so refused before they are parsed (the tag binds
+    # a reply to an agent that holds the runner's control key)
+    assert run.rejects["reply_signature"] >= 2
     # telemetry of i + 1 on i's key (of 5, no agent, on 4's), and the broadcast of 3 on obs/2
     assert run.rejects["sender_key"] == problem.N + 1 and run.rejects["sender_range"] == 1
     assert run.rejects["length"] == problem.N + 1

@@ -15,6 +15,7 @@ from etswarm.protocol.wire.keys import KINDS, RUNNER, key, parse_key, valid_run_
     ("telemetry", 2, "etswarm/r1/telemetry/2"),
     ("trace", 0, "etswarm/r1/trace/0"),
     ("status", 12, "etswarm/r1/status/12"),
+    ("runner", None, "etswarm/r1/runner"),
     ("eta", "*", "etswarm/r1/obs/*/eta"),
 ])
 def test_key_layout(kind, who, expected):
@@ -23,7 +24,7 @@ def test_key_layout(kind, who, expected):
 
 @pytest.mark.parametrize("kind", [k for k in KINDS])
 def test_parse_is_inverse_of_key(kind):
-    who = None if kind in ("v", "ctl", "plan", "start") else 5
+    who = None if kind in ("v", "ctl", "plan", "start", "runner") else 5
     k = key("run-A_1", kind, who)
     pk = parse_key(k)
     assert (pk.run_id, pk.kind, pk.who) == ("run-A_1", kind, who)
