@@ -392,7 +392,7 @@ class Runner:
                 self.timings["run_s"] = self._now() - t_run
                 stopped = True
                 why = str(exc) if isinstance(exc, _OverdueError) else "interrupted"
-                log.warning("the run ends partial: %s", why)
+                log.info("the run ends partial: %s", why)
                 return await self._collect_partial(watch, start, why)
             self.timings["run_s"] = self._now() - t_run
             self._emit("collecting", watch)
@@ -406,7 +406,7 @@ class Runner:
                 self.cancelled_in = self.phase
                 _uncancel()
                 stopped = True
-                log.warning("interrupted while collecting the traces: from the agents' files")
+                log.info("interrupted while collecting the traces: from the agents' files")
                 return await self._collect_partial(watch, start, "interrupted")
             result = self._result(watch, start, {i: datas[0] for i, datas in raw.items()})
             ctl.put(*self._signed(StopMessage(0)))
@@ -439,7 +439,7 @@ class Runner:
             write()
         except OSError as exc:
             line = write_failure(path, exc)
-            log.error("%s", line)
+            log.info("%s", line)
             result_errors.append(line)
 
     def _result(self, watch: SwarmMonitor, start: StartMessage, replies: dict[int, bytes],
@@ -498,7 +498,7 @@ class Runner:
             await self.launcher.wait_all(AGENT_GRACE_S)
         except asyncio.CancelledError:
             _uncancel()
-            log.warning("interrupted again: the record is what the agents have written so far")
+            log.info("interrupted again: the record is what the agents have written so far")
         return self._result(watch, start, {}, partial=why)
 
 

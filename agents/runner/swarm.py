@@ -23,8 +23,10 @@ endpoint (e.g. one shared by several runs) instead of meeting at the runner's ow
 
 from __future__ import annotations
 
+import errno
 import math
 import os
+import re
 import signal
 import socket
 from collections.abc import Awaitable, Callable
@@ -57,7 +59,8 @@ from etswarm.protocol.wire.acl import agent_identity, host_identity
 from etswarm.protocol.wire.control import ControlKeyRecord, new_control_key
 from etswarm.protocol.wire.idranges import format_ids
 
-__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks", "RunInterruptedError"]
+__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks", "RunInterruptedError",
+           "listen_problem"]
 
 #: with topology "auto", swarms of more agent sessions (processes) than this run as a star
 #: (router + clients): a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up
@@ -70,6 +73,34 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def listen_problem(endpoint: str) -> str | None:
+    """Why this host cannot listen on the Zenoh ``endpoint`` (an IP protocol's
+    ``HOST:PORT``), or ``None``: the address is bound once, briefly, as Zenoh will bind it (an
+    address this host does not have, a port in use, a name that does not resolve)."""
+    proto, _, rest = endpoint.partition("/")
+    if proto not in ("tcp", "udp", "tls", "quic", "ws"):
+        return None
+    host, _, port = re.split(r"[?#]", rest, maxsplit=1)[0].rpartition(":")
+    host = host[1:-1] if host.startswith("[") else host
+    kind = socket.SOCK_DGRAM if proto in ("udp", "quic") else socket.SOCK_STREAM
+    try:
+        infos = socket.getaddrinfo(host, int(port), type=kind)
+    except (socket.gaierror, UnicodeError, ValueError) as exc:
+        return f"{host!r} does not resolve to an address ({exc})"
+    family, _, _, _, addr = infos[0]
+    try:
+        with socket.socket(family, kind) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(addr)
+    except OSError as exc:
+        if exc.errno == errno.EADDRNOTAVAIL:
+            return f"{host} is not an address of this host (EADDRNOTAVAIL)"
+        if exc.errno == errno.EADDRINUSE:
+            return f"port {port} on {host} is in use (EADDRINUSE)"
+        return f"cannot listen on {host}:{port}: {exc.strerror or exc}"
+    return None
 
 
 def packing(cfg: RunConfig, agents: int) -> int:

@@ -37,11 +37,17 @@ def run_until_signal(main: Callable[[], Awaitable[T]]) -> tuple[T | None, int | 
             loop.add_signal_handler(sig, on_signal, sig)
         return await main()
 
+    # asyncio leaves SIGTERM at SIG_DFL when its loop closes: the handlers of before come back
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         result = asyncio.run(guarded())
         return result, (received[0] if received else None)
     except asyncio.CancelledError:
         return None, (received[0] if received else int(signal.SIGTERM))
+    finally:
+        for s, h in before.items():
+            if h is not None:
+                signal.signal(s, h)
 
 
 async def wait_first(*events: asyncio.Event | asyncio.Future[Any],

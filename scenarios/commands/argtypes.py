@@ -10,16 +10,19 @@ the same everywhere (``analyze``, ``simulate`` and ``run`` take ``--h`` and ``--
 from __future__ import annotations
 
 import argparse
+import os
+import tempfile
 from pathlib import Path
 
 from etswarm.agents import argchecks as spec_args
 from etswarm.agents.argchecks import argtype, check_int, check_number
+from etswarm.protocol.archive import describe_os_error
 from etswarm.protocol.wire import idranges
 
 __all__ = ["positive_float", "positive_int", "fraction", "rt_priority", "lead_seconds",
            "timeout_seconds", "file_descriptor", "run_id", "listen_endpoint",
            "connect_endpoint", "agent_ids", "agents_per_process", "sweep_range", "output_file",
-           "output_dir",
+           "output_dir", "check_writable",
            "figure_file", "add_model_options", "add_force_option", "add_bound_options",
            "FIGURE_SUFFIXES", "MAX_AGENT_IDS"]
 
@@ -92,14 +95,78 @@ def _no_file_on_the_way(p: Path, text: str) -> None:
                              "path under a directory")
 
 
+#: the longest suffix a command adds to an output prefix (``.png``, ``.svg``, ``.csv``)
+_SUFFIX_ROOM = 4
+
+
+#: the longest file name on the usual file systems (ext4, xfs, tmpfs, btrfs)
+_NAME_MAX = 255
+
+
+def _long_names(text: str) -> None:
+    """Names longer than any file system takes, refused before a ``stat`` fails on them."""
+    for name in Path(text).parts:
+        if len(os.fsencode(name)) > _NAME_MAX:
+            raise ValueError(f"the name {name[:24]!r}... is {len(os.fsencode(name))} bytes, "
+                             f"more than the {_NAME_MAX} a file name can have; give a shorter "
+                             "name")
+
+
+def _lexists(p: Path, text: str) -> bool:
+    try:
+        os.lstat(p)
+    except FileNotFoundError:
+        return False
+    except OSError as exc:          # ENAMETOOLONG, ELOOP, EACCES on the way ...
+        raise ValueError(f"{text!r}: {describe_os_error(exc)}; give another path") from None
+    return True
+
+
+def check_writable(p: Path, text: str, *, room: int = 0) -> None:
+    """That ``p`` (a file or a directory, new or not) can be written, checked before any work:
+    the whole path within PATH_MAX, every name still to be made within the file system's
+    NAME_MAX (``room``: characters a suffix will add to the last one), and the nearest existing
+    directory takes a new file (tried: a probe file made and removed, so a read-only or special
+    file system such as ``/proc`` or ``/sys`` is found out now, not after the run)."""
+    absolute = Path(os.path.abspath(p))
+    if len(os.fsencode(absolute)) + room >= 4096:
+        raise ValueError(f"{text!r} is a path of {len(str(absolute))} characters, more than "
+                         "the 4095 a path can have; give a shorter one")
+    existing, new = absolute, []
+    while not _lexists(existing, text):
+        new.append(existing.name)
+        existing = existing.parent
+    if not existing.is_dir():
+        return                              # a file on the way: _no_file_on_the_way says so
+    try:
+        limit = int(os.pathconf(existing, "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        limit = _NAME_MAX
+    for j, name in enumerate(new):
+        size = len(os.fsencode(name)) + (room if j == 0 else 0)
+        if size > limit:
+            raise ValueError(f"the name {name[:24]!r}... would be {size} bytes, more than the "
+                             f"{limit} this file system allows; give a shorter name")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".etswarm-probe-", dir=existing)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"cannot write in {str(existing)!r}: {describe_os_error(exc)}; give a "
+                         "directory you can write to") from None
+
+
 def _output_file(text: str) -> Path:
-    """A file to write: not a directory, under directories (created as needed)."""
+    """A file to write (or the prefix of several): not a directory, under directories (created
+    as needed), in a place that can be written."""
     if not text:
         raise ValueError("is empty; give a file name")
+    _long_names(text)
     p = Path(text)
     if p.is_dir():
         raise ValueError(f"{text!r} is a directory; give a file name in it")
     _no_file_on_the_way(p, text)
+    check_writable(p, text, room=_SUFFIX_ROOM)
     return p
 
 
@@ -115,11 +182,13 @@ def _output_dir(text: str) -> Path:
     """A directory to write into: absent (created) or a directory."""
     if not text:
         raise ValueError("is empty; give a directory")
+    _long_names(text)
     p = Path(text)
     if p.exists() and not p.is_dir():
         raise ValueError(f"{text!r} exists and is not a directory; give a new or an existing "
                          "directory")
     _no_file_on_the_way(p, text)
+    check_writable(p, text)
     return p
 
 

@@ -146,9 +146,11 @@ def _dispatch(args: argparse.Namespace) -> int:
         import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print("etswarm: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        from etswarm.scenarios.commands.interrupt import EXIT_INTERRUPTED, interrupted_line
+
+        print(interrupted_line(exc), file=sys.stderr)
+        return EXIT_INTERRUPTED
     except Exception as exc:
         zenoh = sys.modules.get("zenoh")   # Zenoh refused an endpoint (a port in use ...)
         if zenoh is None or not isinstance(exc, zenoh.ZError):
@@ -168,7 +170,20 @@ def zenoh_message(exc: Exception) -> str:
 
 def main(argv: list[str] | None = None, *, supervise: bool = False) -> int:
     """Parse ``argv`` and run the command. ``supervise``: run the computing commands in a
-    forked child (:mod:`.interrupt`), as the console entry point does."""
+    forked child (:mod:`.interrupt`), as the console entry point does. SIGINT (and, from the
+    console, SIGTERM) at any moment: one line and exit code 130."""
+    started: list[bool] = []
+    try:
+        return _main(argv, supervise, started)
+    except KeyboardInterrupt as exc:     # while the commands are imported, or between steps
+        from etswarm.scenarios.commands.interrupt import EXIT_INTERRUPTED, interrupted_line
+
+        print(interrupted_line(exc) + ("" if started else " before the command started: "
+                                       "nothing was done or written"), file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str] | None, supervise: bool, started: list[bool]) -> int:
     parser = build_parser()
     try:
         args, extras = parser.parse_known_args(argv)
@@ -179,6 +194,10 @@ def main(argv: list[str] | None = None, *, supervise: bool = False) -> int:
         return 2
     except SystemExit as exc:  # --help, --version: argparse printed it
         return int(exc.code or 0)
+    from etswarm.scenarios.commands.interrupt import check_interrupted
+
+    check_interrupted()      # a signal swallowed by a library while the commands were imported
+    started.append(True)
     if supervise and args.command in SUPERVISED:
         from etswarm.scenarios.commands.interrupt import run_supervised
 
@@ -187,5 +206,16 @@ def main(argv: list[str] | None = None, *, supervise: bool = False) -> int:
 
 
 def entry() -> None:
-    """Console-script entry point."""
-    sys.exit(main(supervise=True))
+    """Console-script entry point: SIGTERM raises like SIGINT from here on
+    (:func:`~.interrupt.install_handlers`), so a signal at any moment ends in one line."""
+    import signal
+
+    from etswarm.scenarios.commands.interrupt import install_handlers
+
+    install_handlers()
+    code = main(supervise=True)
+    # the work is done and said: a signal while the interpreter shuts down (Python would restore
+    # the default actions, which end the process without a word) changes nothing
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    sys.exit(code)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import math
 import os
@@ -27,9 +28,15 @@ from pathlib import Path
 from typing import Any
 
 from etswarm.agents.records.rundir import RunDirectory, RunDirectoryError, make_run_id
+from etswarm.agents.runner.claim import RunIdTakenError
 from etswarm.agents.runner.monitor import SwarmMonitor
-from etswarm.agents.runner.runner import RunConfig, SwarmError
-from etswarm.agents.runner.swarm import packing, run_swarm
+from etswarm.agents.runner.runner import RunConfig, SwarmError, SwarmRun
+from etswarm.agents.runner.swarm import (
+    RunInterruptedError,
+    listen_problem,
+    packing,
+    run_swarm,
+)
 from etswarm.agents.transport.credentials import AUTH_KINDS, DEFAULT_AUTH, SECURE_DIR
 from etswarm.protocol import budget
 from etswarm.protocol.errors import SpecError
@@ -39,7 +46,15 @@ from etswarm.protocol.theory.bounds import InterEventBound, theorem3_bound
 from etswarm.protocol.wire.idranges import format_ids
 from etswarm.scenarios.commands import argtypes as at
 from etswarm.scenarios.commands.fault_options import add_fault_arguments, fault_overrides
-from etswarm.scenarios.commands.interrupt import in_child
+from etswarm.scenarios.commands.interrupt import (
+    EXIT_INTERRUPTED,
+    check_interrupted,
+    deferred_signals,
+    in_child,
+    interrupted_line,
+    signal_name,
+    signal_number,
+)
 from etswarm.scenarios.library import open_problem
 from etswarm.scenarios.report.build import build_report, write_run_files
 from etswarm.scenarios.report.render import render_report
@@ -54,12 +69,16 @@ __all__ = ["add_parser", "run", "parse_ids", "RunOptions", "EXIT_CODES"]
 EXIT_CODES = {
     0: "the run ended and matches the exact simulator (or had deadline misses, after which a "
        "difference is expected)",
-    1: "the run failed (an agent died that the scenario did not kill, timed out or ran another "
-       "scenario), or it differs from the simulator without a deadline miss; the report "
-       "covers the survivors to the end",
-    2: "bad input: the scenario or an option (one line names the file, the field and the fix)",
-    130: "interrupted (Ctrl-C or SIGTERM): the agents were stopped, and the report of the steps "
-         "they made is written, marked partial",
+    1: "the run failed (an agent died that the scenario did not kill, timed out, ran another "
+       "scenario or left no usable record), it differs from the simulator without a deadline "
+       "miss, or a file could not be written (the report is still printed); the report covers "
+       "the survivors to the end",
+    2: "bad input: the scenario or an option (one line names the file, the field and the fix), "
+       "an output place that cannot be written or listened on, a run id another runner on the "
+       "network already runs",
+    130: "interrupted (SIGINT or SIGTERM alike, at any moment): the agents were stopped, and "
+         "the report of the steps they made is written, marked partial unless every agent had "
+         "made every step; one line says what there is",
 }
 
 
@@ -257,29 +276,40 @@ def check_run(opts: RunOptions, problem: Problem) -> None:
                               source=opts.scenario)
 
 
-def run(args: argparse.Namespace) -> int:
-    opts = RunOptions.from_args(args)
-    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps,
-                               keepalive=opts.keepalive, faults=opts.faults)
-    check_run(opts, problem)
-    forced = refuse_or_force(problem, force=opts.force, action="run", source=opts.scenario,
-                             overridden={"observer.h": opts.h is not None,
-                                         "observer.mu": opts.mu is not None})
-    if opts.config.out is not None:
+def check_places(opts: RunOptions) -> None:
+    """Where the run will write and listen, before anything starts: the run directory (free,
+    writable, names that fit: ``--out``, else ``runs/``) and the endpoints (an address of this
+    host, a free port: ``--listen``, ``--agent-listen``)."""
+    cfg = opts.config
+    if cfg.out is not None:
         try:
-            RunDirectory(opts.config.out).check_free(opts.config.overwrite)
+            RunDirectory(cfg.out).check_free(cfg.overwrite)
         except RunDirectoryError as exc:
             raise SpecError(str(exc), field="--out") from None
-    opts = _resolve_secure(opts, problem.name)
+    else:
+        try:
+            at.check_writable(Path("runs") / "x", "runs/")
+        except ValueError as exc:
+            raise SpecError(f"{exc} (the default run directory is under runs/; or give --out)",
+                            field="--out") from None
+    for name, endpoint in (("--listen", cfg.listen), ("--agent-listen", cfg.agent_listen)):
+        why = listen_problem(endpoint) if endpoint else None
+        if why is not None:
+            raise SpecError(f"{why}; give an address of this host and a free port (e.g. "
+                            "tcp/127.0.0.1:0)", field=name)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``etswarm run``: the exit code (``EXIT_CODES``); a signal at any moment ends it with one
+    line and 130, and with the report of what was done if any step was."""
+    try:
+        prepared = _prepare(args)
+    except KeyboardInterrupt as exc:
+        print(f"{interrupted_line(exc)} before the run started: nothing was run or written",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    opts, sc, problem, forced, bound = prepared
     secure_dir = opts.config.out / SECURE_DIR if opts.config.secure and opts.config.out else None
-    # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
-    # and its beta scan never competes with the swarm for the CPU
-    # (in a child when it takes a while: Ctrl-C then acts at once, also inside LAPACK)
-    bound = None
-    if opts.bound:
-        heavy = sum(c.seconds for c in bound_costs(problem, opts.beta_steps)) > 0.5
-        bound = (in_child if heavy else _now)(
-            lambda: theorem3_bound(problem, beta_max_steps=opts.beta_steps))
     dashboards: list[subprocess.Popen[bytes]] = []
 
     async def view(monitor: SwarmMonitor) -> None:
@@ -305,18 +335,92 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(),
                            view=view if opts.dashboard else None)
+    except RunIdTakenError as exc:
+        raise SpecError(str(exc), field="--run-id") from None
+    except RunInterruptedError as exc:
+        where = (f"; {exc.run_dir} holds the plan only" if exc.run_dir is not None
+                 and exc.run_dir.is_dir() else "; nothing was written")
+        print(f"{interrupted_line(signal_number(exc.signal))} before the start: no step was "
+              f"made, nothing to report{where}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except SwarmError as exc:
-        _end(dashboards)
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 1
     finally:
         _end(dashboards)
-    report, bound = build_report(result, bound=bound)
-    report["run"]["secure"] = opts.config.secure or "off"
-    report.update(forced_keys(forced))
-    if not opts.bound:
-        report["bound_reason"] = NO_BOUND
-    write_run_files(result, report, bound)
+    return _finish(opts, result, bound, forced)
+
+
+def _prepare(args: argparse.Namespace) -> tuple[RunOptions, Any, Problem, Any,
+                                                InterEventBound | None]:
+    """Everything before the swarm: the options, the scenario, its checks, the places, the
+    bound (interruptible: nothing is written yet)."""
+    check_interrupted()             # a signal while the modules were imported
+    opts = RunOptions.from_args(args)
+    sc, problem = open_problem(opts.scenario, h=opts.h, mu=opts.mu, steps=opts.steps,
+                               keepalive=opts.keepalive, faults=opts.faults)
+    check_interrupted()
+    check_run(opts, problem)
+    forced = refuse_or_force(problem, force=opts.force, action="run", source=opts.scenario,
+                             overridden={"observer.h": opts.h is not None,
+                                         "observer.mu": opts.mu is not None})
+    check_places(opts)
+    opts = _resolve_secure(opts, problem.name)
+    # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
+    # and its beta scan never competes with the swarm for the CPU
+    # (in a child when it takes a while: Ctrl-C then acts at once, also inside LAPACK)
+    bound = None
+    if opts.bound:
+        heavy = sum(c.seconds for c in bound_costs(problem, opts.beta_steps)) > 0.5
+        bound = (in_child if heavy else _now)(
+            lambda: theorem3_bound(problem, beta_max_steps=opts.beta_steps))
+    check_interrupted()
+    return opts, sc, problem, forced, bound
+
+
+def _finish(opts: RunOptions, result: SwarmRun, bound: InterEventBound | None,
+            forced: Any) -> int:
+    """The report of a run that made steps: built, written, printed, with one line for what
+    went wrong; a signal meanwhile is held back (the figure is then skipped) and a second one
+    cuts it short — what is on disk stays, ``etswarm report RUN`` rebuilds the rest."""
+    rebuild = f"'etswarm report {result.run_dir}' rebuilds it from the traces"
+    with deferred_signals() as held:
+        try:
+            report, bound = build_report(result, bound=bound)
+            report["run"]["secure"] = opts.config.secure or "off"
+            report.update(forced_keys(forced))
+            if not opts.bound:
+                report["bound_reason"] = NO_BOUND
+            failures = result.write_errors + write_run_files(result, report, bound,
+                                                            figure=not held.received)
+        except KeyboardInterrupt as exc:
+            print(f"{interrupted_line(exc)} again while the report was made: it is not (all) "
+                  f"written; the traces are; {rebuild}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        with contextlib.suppress(KeyboardInterrupt):     # a second signal: the rest is said
+            _show(opts, result, report)
+    if failures:
+        more = f" (and {len(failures) - 1} more)" if len(failures) > 1 else ""
+        print(f"etswarm: error: {failures[0]}{more}; the report is shown above, what could be "
+              f"written is kept; {rebuild} once there is room", file=sys.stderr)
+    if result.interrupted is None and held.signum is not None:
+        result.interrupted = signal_name(held.signum)
+        result.interrupted_phase = "writing"
+    if result.interrupted is not None:
+        print(_interrupted_summary(result, report, held.received), file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if failures:
+        return 1
+    if result.partial is not None:
+        print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
+              "steps every agent made (partial)", file=sys.stderr)
+        return 1                # overran
+    if any(not x["planned"] for x in report["incidents"]) or report.get("left_out"):
+        return 1                # an agent died that the scenario did not kill, or no record
+    return 0 if report["matches_reference"] or report["deadline_misses"] else 1
+
+
+def _show(opts: RunOptions, result: SwarmRun, report: dict[str, Any]) -> None:
     if opts.json:
         print(dumps(report))
     else:
@@ -325,10 +429,19 @@ def run(args: argparse.Namespace) -> int:
         console = Console() if sys.stdout.isatty() else Console(width=110)
         console.print(render_report(report))
         print(f"run directory: {result.run_dir}")
-    if result.partial is not None:
-        print(f"etswarm: {result.partial}: the report covers the {report['compared_steps']} "
-              "steps every agent made (partial)", file=sys.stderr)
-        return 130 if result.partial.startswith("interrupted") else 1   # else: overran
-    if any(not x["planned"] for x in report["incidents"]):
-        return 1                # an agent died that the scenario did not kill
-    return 0 if report["matches_reference"] or report["deadline_misses"] else 1
+
+
+def _interrupted_summary(result: SwarmRun, report: dict[str, Any], figure_skipped: bool) -> str:
+    """The one line of a run interrupted after its start."""
+    name = result.interrupted or "a signal"
+    during = {"running": "during the steps", "collecting": "while the traces were collected",
+              "stopping": "while the agents were stopped",
+              "writing": "while the report was written"}.get(result.interrupted_phase or "",
+                                                             "at the end")
+    head = f"etswarm: interrupted by {name} {during}"
+    if result.partial is None:
+        what = (f"every agent had made its {result.steps} steps: the report is whole")
+    else:
+        what = (f"the report covers the {report['compared_steps']} steps every agent made "
+                "(partial)")
+    return f"{head}; {what}" + ("; report.png skipped" if figure_skipped else "")

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -15,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from etswarm.agents.records.atomic import atomic_write  # noqa: E402
 from etswarm.protocol.spectra import Spectra  # noqa: E402
 from etswarm.scenarios.plots.style import PNG_DPI, SINGLE, paper_style  # noqa: E402
 from etswarm.scenarios.plots.theory import draw_map, map_data  # noqa: E402
@@ -64,9 +66,15 @@ def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.nda
 
 
 def _save(fig: plt.Figure, path: str | Path) -> Path:
+    """The figure drawn into memory, then written whole (:func:`atomic_write`: never half a
+    file, no temporary file left when the write fails); the figure is closed either way."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format=path.suffix.lstrip(".") or "png")
+        atomic_write(path, buf.getvalue())
+    finally:
+        plt.close(fig)
     return path

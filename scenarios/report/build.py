@@ -51,10 +51,12 @@ import csv
 import dataclasses
 import io
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from etswarm.agents.records.atomic import write_failure
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.agents.runner.runner import SwarmRun
 from etswarm.protocol.faults import FaultPlan
@@ -362,11 +364,44 @@ def _csv(rows: list[list[Any]]) -> str:
     return buf.getvalue()
 
 
-def write_run_files(run: SwarmRun, report: dict[str, Any], bound: InterEventBound | None
-                    ) -> None:
-    """``events.csv``, ``error.csv``, ``wire.csv``, ``report.json`` and ``report.png`` (errors
-    over time, inter-event steps vs Theorem 3's s(k,h)) in the run directory, atomically."""
+def write_run_files(run: SwarmRun, report: dict[str, Any], bound: InterEventBound | None, *,
+                    figure: bool = True) -> list[str]:
+    """``report.json`` (first: it is the record), ``events.csv``, ``error.csv``, ``wire.csv``
+    and (``figure``) ``report.png`` (errors over time, inter-event steps vs Theorem 3's s(k,h))
+    in the run directory, each atomically. A file that cannot be written (a full disk, the file
+    size limit, a read-only directory) does not stop the others: the list of failures, one line
+    each naming the file and the cause (empty: all written)."""
     d = RunDirectory(run.run_dir)
+    failures: list[str] = []
+
+    def write(name: str, text: Callable[[], str]) -> None:
+        try:
+            d.write(name, text())
+        except OSError as exc:
+            failures.append(write_failure(d.path / name, exc))
+
+    write("report.json", lambda: dumps(report, indent=2) + "\n")
+    write("events.csv", lambda: _events_csv(run, bound))
+    err = swarm_errors(run)
+    write("error.csv", lambda: _error_csv(run, err))
+    write("wire.csv", lambda: _csv([["kind", "sender", "step", "index", "bytes", "send_ns",
+                                     "recv_ns"], *map(list, run.wire)]))
+    if not figure:
+        return failures
+    from etswarm.scenarios.plots.summary import simulation_figure
+
+    K, h = err.shape[0] - 1, run.problem.h
+    curve = bound.s(np.arange(K + 1)) if bound is not None and bound.applicable else None
+    try:
+        simulation_figure(np.arange(K + 1) * h, err, swarm_events(run), curve, h,
+                          d.path / "report.png",
+                          title=f"{run.problem.name}: swarm of {run.problem.N + 1} processes")
+    except OSError as exc:
+        failures.append(write_failure(d.path / "report.png", exc))
+    return failures
+
+
+def _events_csv(run: SwarmRun, bound: InterEventBound | None) -> str:
     h = run.problem.h
     rows: list[list[Any]] = [["follower", "l", "step", "t", "inter_event_steps", "bound_s",
                               "margin"]]
@@ -378,19 +413,11 @@ def write_run_files(run: SwarmRun, report: dict[str, Any], bound: InterEventBoun
             b = f"{sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
             m = f"{s - sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
             rows.append([i, l, int(k), f"{k * h:.9g}", s, b, m])
-    d.write("events.csv", _csv(rows))
-    err = swarm_errors(run)
-    N = run.problem.N
-    rows = [["step", "t", *[f"e{i}" for i in range(1, N + 1)]]]
-    rows += [[k, f"{k * h:.9g}", *[f"{x:.12g}" for x in row]] for k, row in enumerate(err)]
-    d.write("error.csv", _csv(rows))
-    d.write("wire.csv", _csv([["kind", "sender", "step", "index", "bytes", "send_ns",
-                               "recv_ns"], *map(list, run.wire)]))
-    d.write("report.json", dumps(report, indent=2) + "\n")
-    from etswarm.scenarios.plots.summary import simulation_figure
+    return _csv(rows)
 
-    K = err.shape[0] - 1
-    curve = bound.s(np.arange(K + 1)) if bound is not None and bound.applicable else None
-    simulation_figure(np.arange(K + 1) * h, err, swarm_events(run), curve, h,
-                      d.path / "report.png",
-                      title=f"{run.problem.name}: swarm of {N + 1} processes")
+
+def _error_csv(run: SwarmRun, err: np.ndarray) -> str:
+    h, N = run.problem.h, run.problem.N
+    rows: list[list[Any]] = [["step", "t", *[f"e{i}" for i in range(1, N + 1)]]]
+    rows += [[k, f"{k * h:.9g}", *[f"{x:.12g}" for x in row]] for k, row in enumerate(err)]
+    return _csv(rows)

@@ -124,3 +124,32 @@ def test_status_records_carry_the_predictor_a_restarted_neighbour_needs():
     assert back == rec
     assert StatusRecord.decode(StatusRecord(2, "follower", 10, "h", "r", 1, "done", 3).encode()
                                ).prediction is None
+
+
+def test_a_signal_while_collecting_leaves_a_whole_record(tmp_path, monkeypatch):
+    """Interrupted after the last step, while the traces are asked for: the agents are stopped,
+    each writes its trace as it ends, and the run is whole (``partial`` None), not labelled
+    partial because of when the signal came."""
+    from etswarm.agents.runner.runner import Runner
+
+    asked = []
+    original = Runner._query
+
+    async def query(self, kind, *args, **kwargs):
+        if kind == "trace" and not asked:       # the collection: a signal right now
+            asked.append(self.phase)
+            asyncio.current_task().cancel()
+        return await original(self, kind, *args, **kwargs)
+
+    monkeypatch.setattr(Runner, "_query", query)
+    with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
+        run = r.run(run_in_process_async(example3_problem(300), RunConfig(ready_timeout=5.0),
+                                         out=tmp_path / "run"))
+    assert asked == ["collecting"]
+    assert run.partial is None
+    assert all(t["meta"]["completed"] and t["meta"]["steps_done"] == 300
+               for t in run.traces.values())
+    assert set(run.trace_sources.values()) == {"file"}      # what the agents wrote on exit
+    report, _ = build_report(run)
+    assert report["partial"] is None and report["compared_steps"] == 300
+    assert report["matches_reference"] is True, report["first_difference"]
