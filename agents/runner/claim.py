@@ -70,7 +70,9 @@ async def find_runner(transport: Transport, run_id: str, *, mine: str | None = N
     deadline = loop.time() + settle
     pause = 0.05
     while True:
-        for r in await transport.query(key(run_id, "runner"), 0.5):
+        # a query ends when every runner that serves the key has answered (at once when none
+        # does): the timeout is only waited for one that is slow to answer, on a loaded host
+        for r in await transport.query(key(run_id, "runner"), 2.0):
             try:
                 rec = RunnerRecord.decode(r.payload)
             except MessageError:

@@ -23,6 +23,7 @@ endpoint (e.g. one shared by several runs) instead of meeting at the runner's ow
 
 from __future__ import annotations
 
+import asyncio
 import errno
 import math
 import os
@@ -60,7 +61,7 @@ from etswarm.protocol.wire.control import ControlKeyRecord, new_control_key
 from etswarm.protocol.wire.idranges import format_ids
 
 __all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks", "RunInterruptedError",
-           "listen_problem"]
+           "listen_problem", "RendezvousError"]
 
 #: with topology "auto", swarms of more agent sessions (processes) than this run as a star
 #: (router + clients): a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up
@@ -226,6 +227,8 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
     if not cfg.secure:      # is the run id taken? asked before anything is written
         transport, endpoint = _open_rendezvous(cfg, star, None)
         try:
+            if cfg.rendezvous:          # joined only once linked: else nobody can answer
+                await _linked(transport, cfg.rendezvous)
             other = await find_runner(transport, run_id, settle=CLAIM_SETTLE_S
                                       if cfg.rendezvous or cfg.multicast else 0.0)
         except BaseException:
@@ -283,6 +286,29 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
         # what an agent killed mid-write left (its temporary files), and the runner's own
         remove_temporaries([run_dir.path, run_dir.agents],
                            pids=[*children.pids(), os.getpid()])
+
+
+#: how long a runner waits to be linked to the ``--rendezvous`` it joins
+RENDEZVOUS_WAIT_S = 15.0
+
+
+class RendezvousError(SwarmError):
+    """The ``--rendezvous`` endpoint could not be reached."""
+
+
+async def _linked(transport: Transport, endpoint: str) -> None:
+    """Until the session is linked to another Zenoh node (bounded: :class:`RendezvousError`)."""
+    links = getattr(transport, "links", None)
+    if links is None:
+        return
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + RENDEZVOUS_WAIT_S
+    while not links():
+        if loop.time() >= deadline:
+            raise RendezvousError(f"no Zenoh node answers at {endpoint} after "
+                                  f"{RENDEZVOUS_WAIT_S:g} s; give the endpoint of a running "
+                                  "router or runner")
+        await asyncio.sleep(0.02)
 
 
 class _Where:

@@ -157,6 +157,11 @@ class ZenohTransport:
     async def query(self, selector: str, timeout: float) -> list[Reply]:
         return await asyncio.to_thread(self._get, selector, timeout)
 
+    def links(self) -> int:
+        """How many Zenoh nodes (peers and routers) this session is linked to now."""
+        info = self.session.info
+        return len(list(info.peers_zid())) + len(list(info.routers_zid()))
+
     def close(self) -> None:
         for d in reversed(self._decls):
             with contextlib.suppress(Exception):   # the session may already be closing

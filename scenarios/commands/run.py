@@ -32,6 +32,7 @@ from etswarm.agents.runner.claim import RunIdTakenError
 from etswarm.agents.runner.monitor import SwarmMonitor
 from etswarm.agents.runner.runner import RunConfig, SwarmError, SwarmRun
 from etswarm.agents.runner.swarm import (
+    RendezvousError,
     RunInterruptedError,
     listen_problem,
     packing,
@@ -337,6 +338,8 @@ def run(args: argparse.Namespace) -> int:
                            view=view if opts.dashboard else None)
     except RunIdTakenError as exc:
         raise SpecError(str(exc), field="--run-id") from None
+    except RendezvousError as exc:
+        raise SpecError(str(exc), field="--rendezvous") from None
     except RunInterruptedError as exc:
         where = (f"; {exc.run_dir} holds the plan only" if exc.run_dir is not None
                  and exc.run_dir.is_dir() else "; nothing was written")
