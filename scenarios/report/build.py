@@ -35,7 +35,13 @@ and :func:`~etswarm.scenarios.report.render.render_report` prints it with rich. 
   ``total`` and the non-zero ``by_reason``) and ``runner`` (the same for the runner). A trace
   written before reasons were recorded counts its ``invalid`` as ``unclassified``;
 * ``forced``, ``forced_reasons`` (a run of ``etswarm run``: it ran a refused problem with
-  ``--force``), ``run.secure``.
+  ``--force``), ``run.secure``;
+* ``left_out`` (by follower id: why it has no usable record — every one was refused by
+  :mod:`etswarm.agents.records.validate`, or none was found): such a follower is not compared,
+  its ``per_follower`` row says ``left_out``, ``partial`` names it, and ``matches_reference``
+  is ``null`` (not checked) unless the followers that were checked already differ (``false``);
+  ``matches_replay`` is ``null`` (its deliveries are unknown); ``records_refused`` (by agent
+  id: each record refused, also when another one of that agent's was used).
 
 The reference is the per-agent simulator (:func:`~etswarm.protocol.sim.reference.
 simulate_agents`: the same calls as the agents, so a correct run matches it to rounding) with
@@ -50,10 +56,12 @@ import csv
 import dataclasses
 import io
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from etswarm.agents.records.atomic import write_failure
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.agents.runner.runner import SwarmRun
 from etswarm.protocol.faults import FaultPlan
@@ -210,8 +218,11 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
     none)."""
     first: dict[str, Any] | None = None
     K = run.steps if upto is None else upto
+    out = np.array([i in run.left_out for i in range(1, run.problem.N + 1)])  # not checked
     for i, (mine, theirs) in enumerate(zip(swarm_events(run), ref.event_steps, strict=True),
                                        start=1):
+        if out[i - 1]:
+            continue
         mine, theirs = np.asarray(mine), np.asarray(theirs)
         mine, theirs = mine[mine <= K], theirs[theirs <= K]
         if mine.shape == theirs.shape and np.array_equal(mine, theirs):
@@ -227,7 +238,7 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
         if first is None or step < first["step"]:
             first = cand
     eta = np.stack([run.traces[i]["eta"][-1] for i in range(1, run.problem.N + 1)])
-    both = np.isfinite(eta).all(axis=1) & np.isfinite(ref.eta).all(axis=1)
+    both = np.isfinite(eta).all(axis=1) & np.isfinite(ref.eta).all(axis=1) & ~out
     d_eta = float(np.abs(eta[both] - ref.eta[both]).max()) if both.any() else 0.0
     if run.steps > K:
         d_eta = 0.0                       # a partial run has no final estimates to compare
@@ -238,14 +249,16 @@ def reference_check(run: SwarmRun, ref: SimulationResult, upto: int | None = Non
             v = np.linalg.norm(run.traces[0]["v"][:K + 1], axis=1)
             size = np.stack([np.linalg.norm(run.traces[i]["eta"][:K + 1], axis=1)
                              for i in range(1, run.problem.N + 1)], axis=1)
-        have = np.isfinite(err) & np.isfinite(rerr)     # a dead agent has no estimate
+        have = np.isfinite(err) & np.isfinite(rerr) & ~out[None, :]   # a dead agent: none
         dev = have & ~close(err, rerr, np.maximum(size, v[:, None]))
         if dev.any():
             k, i = (int(a[0]) for a in np.nonzero(dev))
             first = {"what": "estimate", "follower": i + 1, "step": k,
                      "swarm_error": float(err[k, i]), "reference_error": float(rerr[k, i])}
     if first is None and run.steps <= K and not close(eta[both], ref.eta[both]).all():
-        i = int(np.argmax(np.abs(eta - ref.eta).max(axis=1)))
+        with np.errstate(invalid="ignore"):
+            gap = np.where(both, np.abs(eta - ref.eta).max(axis=1), -1.0)
+        i = int(np.argmax(gap))
         first = {"what": "final estimate", "follower": i + 1, "step": run.steps,
                  "difference": d_eta}
     return first is None, first, d_eta
@@ -325,11 +338,14 @@ def _comparison(run: SwarmRun, reference: SimulationResult | None, late: int) ->
         reference, kind = reference_for(run, upto)
     upto = min(upto, reference.steps)
     matches, first, d_eta = reference_check(run, reference, upto)
-    replay = replay_check(run, upto) if late else (None, None)
+    # a follower left out has no record of what it applied: no replay can be made
+    replay = replay_check(run, upto) if late and not run.left_out else (None, None)
     diverged = [int(t["meta"]["diverged_at_step"]) for t in run.traces.values()
                 if "diverged_at_step" in t["meta"]]
     return Comparison(
-        matches_reference=bool(matches), first_difference=first,
+        # None when a follower could not be checked and the others showed no difference
+        matches_reference=None if run.left_out and matches else bool(matches),
+        first_difference=first,
         matches_replay=replay[0], replay_first_difference=replay[1],
         reference=ReferenceInfo(
             max_final_eta_difference=d_eta, tolerance=TOLERANCE,
@@ -349,7 +365,9 @@ def _records(run: SwarmRun) -> Records:
         dead_agents=sorted({int(x["agent"]) for x in run.incidents} -
                            {int(i) for i, t in run.traces.items()
                             if t["meta"].get("completed")}),
-        trace_sources={str(i): s for i, s in sorted(run.trace_sources.items())})
+        trace_sources={str(i): s for i, s in sorted(run.trace_sources.items())},
+        left_out={str(i): why for i, why in sorted(run.left_out.items())},
+        records_refused={str(i): why for i, why in sorted(run.rejected.items())})
 
 
 def _run_info(run: SwarmRun, secure: str | None) -> RunInfo:
@@ -362,12 +380,13 @@ def _run_info(run: SwarmRun, secure: str | None) -> RunInfo:
 
 
 def _bound_at_events(rows: list[FollowerRow], res: SimulationResult,
-                     bound: InterEventBound | None) -> None:
-    """Each row's :math:`s(k,h)` at its first and last event after :math:`t_0`."""
-    if bound is None:
-        return
+                     bound: InterEventBound | None, left_out: dict[int, str]) -> None:
+    """Each row's :math:`s(k,h)` at its first and last event after :math:`t_0`, and why a
+    follower left out was."""
     for row, ev in zip(rows, res.event_steps, strict=True):
-        if ev.size > 1:
+        if row.follower in left_out:
+            row.left_out = left_out[row.follower]
+        if bound is not None and ev.size > 1:
             sb = np.asarray(bound.s(ev[1:]), dtype=float)
             row.bound_at_events = BoundAtEvents(first=float(sb[0]), last=float(sb[-1]),
                                                 max=float(sb.max()))
@@ -393,7 +412,7 @@ def build_report(run: SwarmRun, *, reference: SimulationResult | None = None,
     if bound_note is not None:
         checked = dataclasses.replace(checked, bound_note=bound_note)
     summary = run_summary(checked)
-    _bound_at_events(summary.per_follower, res, checked.bound)
+    _bound_at_events(summary.per_follower, res, checked.bound, run.left_out)
     timing = _timing(run)
     p = run.problem
     report = SwarmReport(
@@ -415,11 +434,44 @@ def _csv(rows: list[list[Any]]) -> str:
     return buf.getvalue()
 
 
-def write_run_files(run: SwarmRun, report: SwarmReport, bound: InterEventBound | None
-                    ) -> None:
-    """``events.csv``, ``error.csv``, ``wire.csv``, ``report.json`` and ``report.png`` (errors
-    over time, inter-event steps vs Theorem 3's s(k,h)) in the run directory, atomically."""
+def write_run_files(run: SwarmRun, report: SwarmReport, bound: InterEventBound | None, *,
+                    figure: bool = True) -> list[str]:
+    """``report.json`` (first: it is the record), ``events.csv``, ``error.csv``, ``wire.csv``
+    and (``figure``) ``report.png`` (errors over time, inter-event steps vs Theorem 3's s(k,h))
+    in the run directory, each atomically. A file that cannot be written (a full disk, the file
+    size limit, a read-only directory) does not stop the others: the list of failures, one line
+    each naming the file and the cause (empty: all written)."""
     d = RunDirectory(run.run_dir)
+    failures: list[str] = []
+
+    def write(name: str, text: Callable[[], str]) -> None:
+        try:
+            d.write(name, text())
+        except OSError as exc:
+            failures.append(write_failure(d.path / name, exc))
+
+    write("report.json", lambda: dumps(report.to_json(), indent=2) + "\n")
+    write("events.csv", lambda: _events_csv(run, bound))
+    err = swarm_errors(run)
+    write("error.csv", lambda: _error_csv(run, err))
+    write("wire.csv", lambda: _csv([["kind", "sender", "step", "index", "bytes", "send_ns",
+                                     "recv_ns"], *map(list, run.wire)]))
+    if not figure:
+        return failures
+    from etswarm.scenarios.plots.summary import simulation_figure
+
+    K, h = err.shape[0] - 1, run.problem.h
+    curve = bound.s(np.arange(K + 1)) if bound is not None and bound.applicable else None
+    try:
+        simulation_figure(np.arange(K + 1) * h, err, swarm_events(run), curve, h,
+                          d.path / "report.png",
+                          title=f"{run.problem.name}: swarm of {run.problem.N + 1} processes")
+    except OSError as exc:
+        failures.append(write_failure(d.path / "report.png", exc))
+    return failures
+
+
+def _events_csv(run: SwarmRun, bound: InterEventBound | None) -> str:
     h = run.problem.h
     rows: list[list[Any]] = [["follower", "l", "step", "t", "inter_event_steps", "bound_s",
                               "margin"]]
@@ -431,19 +483,11 @@ def write_run_files(run: SwarmRun, report: SwarmReport, bound: InterEventBound |
             b = f"{sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
             m = f"{s - sb[l - 1]:.6g}" if l and np.isfinite(sb[l - 1]) else ""
             rows.append([i, l, int(k), f"{k * h:.9g}", s, b, m])
-    d.write("events.csv", _csv(rows))
-    err = swarm_errors(run)
-    N = run.problem.N
-    rows = [["step", "t", *[f"e{i}" for i in range(1, N + 1)]]]
-    rows += [[k, f"{k * h:.9g}", *[f"{x:.12g}" for x in row]] for k, row in enumerate(err)]
-    d.write("error.csv", _csv(rows))
-    d.write("wire.csv", _csv([["kind", "sender", "step", "index", "bytes", "send_ns",
-                               "recv_ns"], *map(list, run.wire)]))
-    d.write("report.json", dumps(report.to_json(), indent=2) + "\n")
-    from etswarm.scenarios.plots.summary import simulation_figure
+    return _csv(rows)
 
-    K = err.shape[0] - 1
-    curve = bound.s(np.arange(K + 1)) if bound is not None and bound.applicable else None
-    simulation_figure(np.arange(K + 1) * h, err, swarm_events(run), curve, h,
-                      d.path / "report.png",
-                      title=f"{run.problem.name}: swarm of {N + 1} processes")
+
+def _error_csv(run: SwarmRun, err: np.ndarray) -> str:
+    h, N = run.problem.h, run.problem.N
+    rows: list[list[Any]] = [["step", "t", *[f"e{i}" for i in range(1, N + 1)]]]
+    rows += [[k, f"{k * h:.9g}", *[f"{x:.12g}" for x in row]] for k, row in enumerate(err)]
+    return _csv(rows)

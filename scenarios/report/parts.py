@@ -100,7 +100,7 @@ class Comparison(JsonPart):
     ``compared_steps`` (a ``partial`` run's: those every agent made), and the verdict in one
     word and one sentence (:mod:`.verdict`)."""
 
-    matches_reference: bool
+    matches_reference: bool | None      # None: not checked (followers left out, no difference)
     first_difference: Difference | None
     matches_replay: bool | None
     replay_first_difference: Difference | None
@@ -158,12 +158,18 @@ class Incident(JsonPart):
 
 class Records(JsonPart):
     """Each agent's steps done, the deaths (``incidents``; ``dead_agents``: those that did not
-    complete), and where each trace came from (reply, file or wire)."""
+    complete), where each trace came from (reply, file or wire), and the followers left out for
+    want of a usable record."""
 
     steps_done: dict[str, int]
     incidents: list[Incident]
     dead_agents: list[int]
     trace_sources: dict[str, str]
+    #: by follower id: why it has no usable record (not compared)
+    left_out: dict[str, str] = Field(default_factory=dict)
+    #: by agent id: each record refused (:mod:`etswarm.agents.records.validate`), also when
+    #: another one of that agent's was used
+    records_refused: dict[str, str] = Field(default_factory=dict)
 
 
 class LinkEffect(JsonPart):

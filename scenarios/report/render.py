@@ -59,7 +59,9 @@ def _comparison_rows(head: Table, r: SwarmReport) -> None:
     head.add_row("verdict", f"[{_VERDICT_STYLE.get(r.verdict, 'bold')}]{escape(r.verdict)}[/]")
     where = "" if c.first_difference is None else \
         f" — first difference: {escape(describe_difference(c.first_difference))}"
-    head.add_row("matches reference simulator", _yes(c.matches_reference) + where)
+    ok = ("[yellow]not checked[/] (followers left out)" if c.matches_reference is None
+          else _yes(c.matches_reference))
+    head.add_row("matches reference simulator", ok + where)
     if c.matches_replay is not None:
         rep = _yes(c.matches_replay)
         if c.replay_first_difference is not None:
@@ -105,6 +107,8 @@ def _records_rows(head: Table, r: SwarmReport) -> None:
     if c.partial:
         head.add_row("[yellow]partial run[/]", f"{escape(c.partial)}: compared over the "
                      f"{c.compared_steps} steps every agent made")
+    for i, why in r.records.left_out.items():
+        head.add_row("[yellow]left out[/]", f"follower {i}: {escape(why)}")
     for inc in r.records.incidents:
         head.add_row("[yellow]incident[/]", _incident_text(inc))
     for fx in r.faults:

@@ -104,6 +104,10 @@ def _not_checked(r: Judged) -> str | None:
                   if s == "wire" and int(i) > 0)
     if c.compared_steps <= 0:
         return (f"nothing was compared: {c.partial or 'no step was made by every agent'}")
+    if r.records.left_out and not c.partial:
+        who = ", ".join(sorted(r.records.left_out, key=int))
+        return (f"follower{'s' * (len(r.records.left_out) > 1)} {who} left no usable record: "
+                "not compared")
     if c.partial:
         return (f"the run is partial ({c.partial}): only its first {c.compared_steps} of "
                 f"{r.steps} steps, those every agent made, were compared")
@@ -149,7 +153,7 @@ def judge(r: Judged) -> tuple[str, str]:
     why_not = _not_checked(r)
     if why_not is None:
         return _outcome(r)
-    if r.comparison.compared_steps <= 0:
+    if r.comparison.compared_steps <= 0 or r.comparison.matches_reference is None:
         return "not checked", why_not
     verdict, reason = _outcome(r)
     return "not checked", f"{why_not}; over those it {verdict_phrase(verdict, reason)}"

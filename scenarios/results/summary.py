@@ -86,7 +86,7 @@ class FollowerRow(JsonPart):
     ``bound_at_events`` in a swarm report."""
 
     FLAT: ClassVar[tuple[str, ...]] = ("check",)
-    OMIT_NONE: ClassVar[tuple[str, ...]] = ("bound_at_events",)
+    OMIT_NONE: ClassVar[tuple[str, ...]] = ("bound_at_events", "left_out")
 
     follower: int
     events: int
@@ -97,6 +97,7 @@ class FollowerRow(JsonPart):
     events_after_t0: int | None = None
     events_with_t0: int | None = None
     bound_at_events: BoundAtEvents | None = None
+    left_out: str | None = None         # a swarm report's follower without a usable record
 
 
 class FirstViolation(JsonPart):
