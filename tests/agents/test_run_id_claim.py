@@ -128,6 +128,7 @@ def _runner_answers(endpoint: str, run_id: str, timeout: float) -> bool:
     return False
 
 
+@pytest.mark.swarm
 def test_two_runners_of_one_run_id_on_one_network(tmp_path):
     """The second runner joins the first's endpoint (``--rendezvous``) with the same run id:
     it refuses at once (exit 2, one line naming the first runner's endpoint, nothing written),

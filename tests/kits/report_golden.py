@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 import shutil
 import subprocess
@@ -171,12 +172,27 @@ def expected(path: str, golden: Any) -> Any:
     return golden
 
 
+#: relative tolerance of a float against its golden value: the goldens were recorded on another
+#: machine, and OpenBLAS picks its kernels by CPU (and numpy/scipy versions change summation
+#: orders), so the last bit or two of a computed float differ (seen: gamma 0.999427051078658 on
+#: the recording machine, 0.9994270510786569 here, from the same commit). Counts, steps, ids and
+#: words compare exactly; no printed digit can move within this tolerance.
+FLOAT_RTOL = 1e-9
+
+
+def same_value(a: Any, b: Any) -> bool:
+    """``a == b``; floats (not ints, not bools) within :data:`FLOAT_RTOL`."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or math.isclose(a, b, rel_tol=FLOAT_RTOL, abs_tol=1e-300)
+    return bool(a == b)
+
+
 def changed_values(golden: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """The key paths whose value differs from the expected one (except :data:`VOLATILE`),
-    each with both values."""
+    each with both values (floats: beyond :data:`FLOAT_RTOL`)."""
     mine = dict(paths(new))
     return [f"{p}: {expected(p, v)!r} -> {mine[p]!r}" for p, v in paths(golden)
-            if not volatile(p) and p in mine and mine[p] != expected(p, v)]
+            if not volatile(p) and p in mine and not same_value(mine[p], expected(p, v))]
 
 
 def main() -> None:
