@@ -151,6 +151,6 @@ def test_a_signal_while_collecting_leaves_a_whole_record(tmp_path, monkeypatch):
     assert all(t["meta"]["completed"] and t["meta"]["steps_done"] == 300
                for t in run.traces.values())
     assert set(run.trace_sources.values()) == {"file"}      # what the agents wrote on exit
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["partial"] is None and report["compared_steps"] == 300
     assert report["matches_reference"] is True, report["first_difference"]

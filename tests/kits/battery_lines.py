@@ -235,7 +235,8 @@ def _file(p: Path) -> Path:
     return p
 
 
-_WRONG_TYPES = ('{"run": 3, "scenario": "x", "steps": 1, "h": 0.1, "agents": 5, '
+#: of the good run's scenario and steps (else the cross-check with the plan refuses it first)
+_WRONG_TYPES = ('{"run": 3, "scenario": "paper-example-3", "steps": 200, "h": 0.1, "agents": 5, '
                 '"broadcasts": [], "latency_us": null, "tick_jitter_us": 1, '
                 '"matches_reference": true, "first_difference": null, "gamma": null, '
                 '"beta": null, "s_star": null, "deadline_misses": 0, "final_error": 0.0, '
@@ -263,15 +264,23 @@ RUN_DIR_CASES: dict[str, tuple[Callable[[Path, Path], str], tuple[str, ...], str
     "report.json empty object": (_damage("rj3", _write("report.json", "{}")), ("report",),
                                  "it lacks"),
     "report.json wrong types": (_damage("rj4", _write("report.json", _WRONG_TYPES)),
-                                ("report",), "not a report of this version"),
+                                ("report",), "of this version"),
     "no traces": (_damage("nt", _remove("report.json", "agents")), ("report", "plot"),
                   "trace"),
+    # report: not an error but a partial report without that follower (DAMAGED_TRACE_CASES)
     "a garbage trace": (_damage("gt", _both(_remove("report.json"),
                                             _write("agents/agent-1.npz", b"junk"))),
-                        ("report", "plot"), "trace"),
+                        ("plot",), "trace"),
     "a truncated trace zip": (_damage("zt", _both(_remove("report.json"),
                                                   _write("agents/agent-2.npz", _NPZ_OTHER))),
-                              ("report", "plot"), "damaged"),
+                              ("plot",), "damaged"),
+}
+
+#: a damaged follower trace: ``report`` rebuilds a partial report without it (exit 1) and names
+#: the file in one line; name -> (make, the follower left out, a fragment of the line)
+DAMAGED_TRACE_CASES: dict[str, tuple[Callable[[Path, Path], str], int, str]] = {
+    "a garbage trace": (RUN_DIR_CASES["a garbage trace"][0], 1, "not an .npz archive"),
+    "a truncated trace zip": (RUN_DIR_CASES["a truncated trace zip"][0], 2, "not a whole .npz"),
 }
 
 
