@@ -1,6 +1,7 @@
 """What the live dashboard costs: per frame, and to a real swarm run, side by side.
 
-* one frame (the model's snapshot + rendering at 120x40) for 4, 200 and 1000 followers;
+* one frame (the model's snapshot + rendering at 120x40) for 4, 200 and 1000 followers
+  (Example 3, ``random-200``, ``random-1000``);
 * Example 3 as a real swarm at 1 ms per step, with the dashboard (exactly as ``etswarm run`` on
   a terminal: a watcher process at nice 19 / SCHED_IDLE rendering 4 frames a second into a
   pseudo-terminal) and without, interleaved: the runner's CPU time, the dashboard process's
@@ -24,27 +25,30 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _frame_rows() -> list[dict[str, Any]]:
+    """One frame as the live view makes it 4 times a second: the model's snapshot of N
+    followers (their telemetry and broadcasts, ``tests/kits/dashkit.py``) and its rendering at
+    120x40 into a terminal console."""
     from rich.console import Console
 
     sys.path.insert(0, str(ROOT / "tests" / "kits"))
-    from test_dashboard import _synthetic
+    from dashkit import fed_model, library_problem
 
     from etswarm.scenarios.dashboard.render import render
 
     rows = []
     for N in (4, 200, 1000):
-        s = _synthetic(max(N, 120)) if N >= 120 else _synthetic(120)
-        if N < 120:
-            import dataclasses
-
-            s = dataclasses.replace(s, rows=s.rows[:N])
+        problem = library_problem(N)
+        step = min(900, problem.steps)
+        model = fed_model(problem, step=step, misses={i: i % 3 for i in range(N + 1)})
+        now = 10**18 + step * 10**7
+        model.snapshot(now)                     # the first takes in every broadcast so far
         c = Console(file=io.StringIO(), width=120, height=40, force_terminal=True)
         reps = 20
         t0 = time.perf_counter()
         for _ in range(reps):
-            c.print(render(s, width=120, height=40))
+            c.print(render(model.snapshot(now), width=120, height=40))
         dt = (time.perf_counter() - t0) / reps
-        rows.append({"name": f"dashboard frame, {N} followers (render at 120x40)",
+        rows.append({"name": f"dashboard frame, {N} followers (snapshot + render at 120x40)",
                      "value": dt * 1e3, "unit": "ms",
                      "target": "<= 25 ms (10 % of a core at 4 Hz)", "ok": bool(dt <= 0.025)})
     return rows

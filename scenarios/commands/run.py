@@ -193,15 +193,19 @@ async def wait_readable(fd: int) -> None:
 def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = False,
                     stdout: Any = None, bound: InterEventBound | None = None,
                     no_bound: bool = False, ready_fd: int | None = None,
-                    credentials: Path | None = None) -> subprocess.Popen[bytes]:
+                    credentials: Path | None = None,
+                    run_dir: Path | None = None) -> subprocess.Popen[bytes]:
     """``etswarm watch`` of this run as a background child on this terminal (or ``stdout``):
-    it joins as a passive watcher, shows the dashboard, and exits when the run ends. ``bound``
-    (already computed here) is handed over in a file, so it is not computed twice (``no_bound``:
-    there is none, ``--no-bound``)."""
+    it joins as a passive watcher, shows the dashboard, and exits when the run ends (after
+    showing the verdict of the report in ``run_dir`` a moment, once it is written; its ``s``
+    saves frames there). ``bound`` (already computed here) is handed over in a file, so it is
+    not computed twice (``no_bound``: there is none, ``--no-bound``)."""
     argv = [sys.executable, "-m", "etswarm", "watch", "--run-id", run_id, "--connect", endpoint,
             "--listen", listen, "--until-done", "--background"]
     if ascii:
         argv.append("--ascii")
+    if run_dir is not None:
+        argv += ["--save-dir", str(run_dir)]
     if credentials is not None:   # the path only: the secrets stay in the file
         argv += ["--credentials", str(credentials)]
     if bound is not None or no_bound:
@@ -212,6 +216,11 @@ def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = Fa
         argv += ["--ready-fd", str(ready_fd)]
     return subprocess.Popen(argv, stdout=stdout, stderr=subprocess.DEVNULL if stdout else None,
                             pass_fds=() if ready_fd is None else (ready_fd,))
+
+
+#: how long the dashboard has to give the terminal back once the report is written (it shows
+#: the verdict for 2 s of it)
+DASHBOARD_END_S = 6.0
 
 
 def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
@@ -225,11 +234,12 @@ def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
             p.wait(timeout=5)
 
 
-def _resolve_secure(opts: RunOptions, name: str) -> RunOptions:
-    """A secured run's run id and directory, fixed before the run (the dashboard and the
-    remote agents are told where their credentials will be)."""
+def _resolve_run_dir(opts: RunOptions, name: str) -> RunOptions:
+    """The run id and directory fixed before the run, for a secured run (the dashboard and the
+    remote agents are told where their credentials will be) and a run with a dashboard (its
+    ``s`` saves frames there, and it shows the verdict of the report written there)."""
     cfg = opts.config
-    if not cfg.secure:
+    if not cfg.secure and not opts.dashboard:
         return opts
     run_id = cfg.run_id or make_run_id(name)
     out = cfg.out or RunDirectory.default_path(run_id)
@@ -270,7 +280,7 @@ def run(args: argparse.Namespace) -> int:
             RunDirectory(opts.config.out).check_free(opts.config.overwrite)
         except RunDirectoryError as exc:
             raise SpecError(str(exc), field="--out") from None
-    opts = _resolve_secure(opts, problem.name)
+    opts = _resolve_run_dir(opts, problem.name)
     secure_dir = opts.config.out / SECURE_DIR if opts.config.secure and opts.config.out else None
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
@@ -289,7 +299,8 @@ def run(args: argparse.Namespace) -> int:
         dashboards.append(spawn_dashboard(
             monitor.run_id, monitor.endpoint, listen=opts.config.agent_listen, ascii=opts.ascii,
             bound=bound, ready_fd=w, no_bound=not opts.bound,
-            credentials=secure_dir / "watcher.json" if secure_dir else None))
+            credentials=secure_dir / "watcher.json" if secure_dir else None,
+            run_dir=opts.config.out))
         os.close(w)
         await wait_readable(r)
         os.close(r)
@@ -305,18 +316,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(),
                            view=view if opts.dashboard else None)
+        report, bound = build_report(result, bound=bound)
+        report["run"]["secure"] = opts.config.secure or "off"
+        report.update(forced_keys(forced))
+        if not opts.bound:
+            report["bound_reason"] = NO_BOUND
+        write_run_files(result, report, bound)   # the dashboard shows the verdict, then ends
     except SwarmError as exc:
         _end(dashboards)
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 1
     finally:
-        _end(dashboards)
-    report, bound = build_report(result, bound=bound)
-    report["run"]["secure"] = opts.config.secure or "off"
-    report.update(forced_keys(forced))
-    if not opts.bound:
-        report["bound_reason"] = NO_BOUND
-    write_run_files(result, report, bound)
+        _end(dashboards, timeout=DASHBOARD_END_S)
     if opts.json:
         print(dumps(report))
     else:

@@ -9,7 +9,8 @@
   (``p`` pause, ``+``/``-`` speed, ``←``/``→`` seek 5 %).
 
 With ``--no-dashboard`` (or when stdout is not a terminal) a live watch waits for the end of the
-run and prints what it saw (``--json``: one object: events heard per follower, ...).
+run and prints what it saw (``--json``: one object: events heard per follower, ...); a replay
+prints the same of the recorded run at once.
 """
 
 from __future__ import annotations
@@ -24,10 +25,11 @@ import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from etswarm.agents.runner.monitor import SwarmMonitor, join_run
 from etswarm.agents.runtime.lifecycle import run_until_signal, wait_first
+from etswarm.agents.transport.base import Transport
 from etswarm.agents.transport.credentials import Credentials
 from etswarm.agents.transport.credentials import load as load_credentials
 from etswarm.agents.transport.queries import fetch_start
@@ -41,7 +43,11 @@ from etswarm.scenarios.commands import argtypes as at
 from etswarm.scenarios.dashboard.state import Snapshot
 from etswarm.scenarios.results.jsonout import dumps
 
-__all__ = ["add_parser", "run", "WatchOptions", "watch_summary", "check_run_dir"]
+if TYPE_CHECKING:
+    from etswarm.scenarios.dashboard.live import LiveDashboard
+
+__all__ = ["add_parser", "run", "WatchOptions", "watch_summary", "replay_summary",
+           "check_run_dir", "learn_start"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,7 @@ class WatchOptions:
     bound_file: Path | None = None
     ready_fd: int | None = None
     credentials: Path | None = None
+    save_dir: Path | None = None       # where 's' saves: the run directory when known
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> WatchOptions:
@@ -68,20 +75,21 @@ class WatchOptions:
             if not a.run_id or not a.connect:
                 raise SpecError("give a run directory to replay, or --run-id ID and --connect "
                                 "ENDPOINT to watch a live run", field="watch")
+            if not valid_run_id(a.run_id):       # a live watch names the run it joins
+                raise SpecError(f"must be 1-64 characters of [A-Za-z0-9_-], got {a.run_id!r}",
+                                field="--run-id")
         else:
             check_run_dir(a.run_dir)
             if a.run_id or a.connect:
                 raise SpecError("give a run directory to replay, or --run-id and --connect to "
                                 "watch a live run, not both", field="--run-id" if a.run_id
                                 else "--connect")
-            if not valid_run_id(a.run_id):
-                raise SpecError(f"must be 1-64 characters of [A-Za-z0-9_-], got {a.run_id!r}",
-                                field="--run-id")
         return cls(Path(a.run_dir) if a.run_dir else None, a.run_id, list(a.connect or []),
                    list(a.listen or [LOOPBACK_ANY_PORT]), a.mode, a.speed, a.timeout,
                    not a.json and not a.no_dashboard and sys.stdout.isatty(), a.json, a.ascii,
                    a.until_done, a.background, Path(a.bound_file) if a.bound_file else None,
-                   a.ready_fd, a.credentials)
+                   a.ready_fd, a.credentials,
+                   Path(a.run_dir) if a.run_dir else Path(a.save_dir) if a.save_dir else None)
 
 
 def check_run_dir(text: str) -> Path:
@@ -136,6 +144,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--background", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--bound-file", default=None, help=argparse.SUPPRESS)
     p.add_argument("--ready-fd", type=at.file_descriptor, default=None, help=argparse.SUPPRESS)
+    # the run directory: 's' saves there, and the report's verdict is read from it at the end
+    p.add_argument("--save-dir", default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
@@ -150,6 +160,17 @@ def watch_summary(monitor: SwarmMonitor, N: int) -> dict[str, Any]:
             len(monitor.telemetry_log), "invalid": monitor.invalid,
             "steps": {str(i): t.step for i, t in sorted(monitor.telemetry.items())},
             "done": {str(i): t.done for i, t in sorted(monitor.telemetry.items())}}
+
+
+def replay_summary(run_dir: Path) -> dict[str, Any]:
+    """What a watcher would have printed at the end of the recorded run: the
+    :func:`watch_summary` of the replay fed to its last record (``source``: ``"replay"``)."""
+    from etswarm.scenarios.dashboard.replay import load_replay
+
+    rep = load_replay(run_dir)
+    rep.feed_to(rep.t_last)
+    return {**watch_summary(rep.monitor, rep.problem.N), "source": "replay",
+            "run_dir": str(run_dir)}
 
 
 async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
@@ -170,26 +191,10 @@ async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
                 os.write(opts.ready_fd, b"1")
                 os.close(opts.ready_fd)
 
-        async def learn_start() -> None:
-            while monitor.start is None and not ended.is_set():
-                await asyncio.sleep(0.5)
-                monitor.start = await fetch_start(transport, opts.run_id)  # type: ignore[arg-type]
-
-        starter = asyncio.ensure_future(learn_start())
+        starter = asyncio.ensure_future(learn_start(transport, monitor, ended))
         try:
             if opts.dashboard:
-                from etswarm.scenarios.dashboard.live import LiveDashboard
-
-                dash = LiveDashboard(problem, source="live" if opts.until_done else "watch",
-                                     ascii=opts.ascii, bound=_read_bound(opts.bound_file))
-                view = asyncio.ensure_future(dash.run(monitor))
-                stop = (dash.quit, view, ended) if opts.until_done else (dash.quit, view)
-                await wait_first(*stop)  # type: ignore[arg-type]
-                if ended.is_set():
-                    await asyncio.sleep(0.5)        # the final frame, then give the terminal back
-                view.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await view
+                await _dashboard(opts, problem, monitor, ended)
             else:
                 await wait_first(ended)
                 await asyncio.sleep(0.2)   # the last telemetry and broadcasts in flight
@@ -198,6 +203,71 @@ async def _watch_live(opts: WatchOptions) -> dict[str, Any]:
         return watch_summary(monitor, problem.N)
     finally:
         transport.close()
+
+
+#: how long the dashboard of 'etswarm run' waits for the run's report.json after the run
+REPORT_WAIT_S = 120.0
+#: how long it then shows the verdict before it gives the terminal back
+VERDICT_SHOW_S = 2.0
+
+
+async def _dashboard(opts: WatchOptions, problem: Problem, monitor: SwarmMonitor,
+                     ended: asyncio.Event, dash: LiveDashboard | None = None) -> None:
+    """The live dashboard until ``q`` or the end of the run. ``etswarm run``'s (``until_done``)
+    then shows the report's verdict a moment, when the report comes, and gives the terminal
+    back; after a ``q`` it says how long the run goes on. A watch from elsewhere stops its
+    clock at the end and leaves the final frame on the terminal."""
+    from etswarm.scenarios.dashboard.live import LiveDashboard
+
+    dash = dash or LiveDashboard(problem, source="live" if opts.until_done else "watch",
+                                 ascii=opts.ascii, bound=_read_bound(opts.bound_file),
+                                 save_dir=opts.save_dir)
+    view = asyncio.ensure_future(dash.run(monitor))
+    await wait_first(dash.quit, view, ended)  # type: ignore[arg-type]
+    if ended.is_set() and not dash.quit.is_set():
+        if opts.until_done and opts.save_dir is not None:
+            dash.finish("the run has ended: its report is being written ...")
+            report = await _report_of(opts.save_dir, REPORT_WAIT_S)
+            if report is not None:
+                dash.show_verdict(report)
+                dash.finish("the run has ended; the report follows")
+                await asyncio.sleep(VERDICT_SHOW_S)
+        else:
+            dash.finish("the run has ended" if opts.until_done else
+                        "the run has ended (this frame stays on the terminal)")
+            await asyncio.sleep(0.5)           # the final frame, then give the terminal back
+    view.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await view
+    if ended.is_set() and not opts.until_done:
+        dash.print_final()
+    elif dash.quit.is_set() and opts.until_done and not ended.is_set():
+        left = dash.frame.eta_s if dash.frame is not None else None
+        print("etswarm: dashboard closed; the run goes on"
+              + (f", {left:.0f} s left" if left is not None else "")
+              + "; the report follows", flush=True)
+
+
+async def _report_of(run_dir: Path, timeout: float) -> dict[str, Any] | None:
+    """The run's ``report.json`` once it is written (None: not within ``timeout`` s)."""
+    path = run_dir / "report.json"
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while loop.time() < deadline:
+        with contextlib.suppress(OSError, ValueError):
+            report = json.loads(path.read_text())
+            if isinstance(report, dict):
+                return report
+        await asyncio.sleep(0.1)
+    return None
+
+
+async def learn_start(transport: Transport, monitor: SwarmMonitor, ended: asyncio.Event,
+                      poll: float = 0.5) -> None:
+    """Ask the runner for the run's start until it has one (a watcher may join before it)."""
+    while monitor.start is None and not ended.is_set():
+        await asyncio.sleep(poll)
+        monitor.start = await fetch_start(transport, monitor.run_id)
 
 
 def _watcher_credentials(opts: WatchOptions) -> Credentials | None:
@@ -211,35 +281,34 @@ def _watcher_credentials(opts: WatchOptions) -> Credentials | None:
 
 async def _replay(opts: WatchOptions) -> None:
     from etswarm.scenarios.dashboard.live import LiveDashboard
-    from etswarm.scenarios.dashboard.replay import load_replay
+    from etswarm.scenarios.dashboard.replay import ReplayClock, load_replay
 
     assert opts.run_dir is not None
     rep = load_replay(opts.run_dir)
     dash = LiveDashboard(rep.problem, source="replay", ascii=opts.ascii, save_dir=opts.run_dir)
-    state = {"t": float(rep.t_first), "speed": opts.speed, "wall": time.monotonic()}
-
-    def now_ns() -> int:
-        wall = time.monotonic()
-        if not dash.view.paused:
-            state["t"] = min(state["t"] + (wall - state["wall"]) * 1e9 * state["speed"],
-                             float(rep.t_last))
-        state["wall"] = wall
-        return int(state["t"])
-
-    def seek(frac: float) -> None:
-        state["t"] = min(max(state["t"] + frac * rep.duration_ns, rep.t_first), rep.t_last)
+    at_end = [False]
+    clock = ReplayClock(rep, opts.speed)
+    wall = [time.monotonic()]
 
     def faster(f: float) -> None:
-        state["speed"] *= f
+        clock.speed *= f
 
-    dash.handlers.update({"right": lambda: seek(0.05), "left": lambda: seek(-0.05),
+    dash.handlers.update({"right": lambda: clock.seek(0.05), "left": lambda: clock.seek(-0.05),
                           "+": lambda: faster(2.0), "-": lambda: faster(0.5)})
+
     def snap() -> Snapshot:
-        frame = rep.snapshot_at(now_ns(), f"replay x{state['speed']:g}")
+        now = time.monotonic()
+        t_ns = clock.advance(now - wall[0], paused=dash.view.paused)
+        wall[0] = now
+        frame = rep.snapshot_at(t_ns, f"replay x{clock.speed:g}")
         dash.model = rep.model         # a seek back starts a new model
+        if clock.at_end != at_end[0]:
+            at_end[0] = clock.at_end
+            dash.say("the end of the run: q quit, left arrow seek back" if clock.at_end else "",
+                     None)
         return frame
 
-    await dash.run(rep.monitor, model=rep.model, snap=snap)
+    await dash.run(rep.monitor, model=rep.model, snap=snap, bound_sink=rep.set_bound)
 
 
 def _read_bound(path: Path | None) -> Any:
@@ -271,21 +340,22 @@ def run(args: argparse.Namespace) -> int:
     if opts.credentials is not None and opts.run_dir is None:
         _watcher_credentials(opts)        # bad credentials: one line, before any session
     if opts.run_dir is not None:
-        if not sys.stdout.isatty():
-            raise SpecError("a replay needs a terminal (stdout is not one)", field="watch")
-        run_until_signal(lambda: _replay(opts))
-        return 0
-    try:
-        out, sig = run_until_signal(lambda: _watch_live(opts))
-    except TimeoutError as exc:
-        print(f"etswarm: error: {exc}", file=sys.stderr)
-        return 1
-    if sig is not None:
-        return 130
+        if opts.dashboard:
+            _, sig = run_until_signal(lambda: _replay(opts))
+            return 130 if sig is not None else 0
+        out = replay_summary(opts.run_dir)
+    else:
+        try:
+            out, sig = run_until_signal(lambda: _watch_live(opts))
+        except TimeoutError as exc:
+            print(f"etswarm: error: {exc}", file=sys.stderr)
+            return 1
+        if sig is not None:
+            return 130
     if opts.json:
         print(dumps(out))
     elif not opts.dashboard:
-        heard = out["broadcasts_heard"]
-        print(f"watched run {out['run_id']}: {heard} event broadcasts heard, "
+        verb = "replayed" if opts.run_dir is not None else "watched"
+        print(f"{verb} run {out['run_id']}: {out['broadcasts_heard']} event broadcasts heard, "
               f"{out['telemetry_messages']} telemetry messages")
     return 0

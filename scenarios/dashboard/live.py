@@ -28,7 +28,7 @@ from etswarm.agents.runner.monitor import SwarmMonitor
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.theory.bounds import InterEventBound, beta_certified, theorem3_bound
 from etswarm.scenarios.dashboard.render import SORT_KEYS, ViewOptions, render
-from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot
+from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot, report_verdict
 
 __all__ = ["LiveDashboard", "bound_note", "KeyReader"]
 
@@ -108,8 +108,8 @@ class LiveDashboard:
         self.problem = problem
         self.console = console or Console()
         self.source, self.refresh = source, 1.0 / refresh_hz
-        self.view = ViewOptions(ascii=ascii)
-        self.save_dir = save_dir or Path(".")
+        self.view = ViewOptions(ascii=ascii, replay=source == "replay")
+        self.save_dir = save_dir or Path(".")     # the run directory, when there is one
         self.keys = keys
         self.clock = clock or time.time_ns
         self.time_scale = time_scale
@@ -118,6 +118,7 @@ class LiveDashboard:
         self.frame: Snapshot | None = None
         self.handlers: dict[str, Callable[[], None]] = {}
         self.bound = bound   # "compute": in a worker thread once the view runs
+        self._message_until: float | None = None
 
     # -- keys -------------------------------------------------------------------------------------
     def on_key(self, key: str) -> None:
@@ -138,46 +139,79 @@ class LiveDashboard:
         elif key == "x" and self.model is not None:
             self.model.clear_alerts()
         elif key == "s":
-            self.view = replace(v, message=f"saved {self.save()}")
+            try:
+                self.say(f"saved {self.save()}")
+            except OSError as exc:
+                self.say(f"could not save the frame: {exc}")
         elif key in self.handlers:
             self.handlers[key]()
 
+    def say(self, message: str, seconds: float | None = 8.0) -> None:
+        """``message`` in the footer instead of the keys, for ``seconds`` (None: for good)."""
+        self.view = replace(self.view, message=message)
+        self._message_until = None if seconds is None else time.monotonic() + seconds
+
     def save(self) -> str:
-        """The current frame as ``dashboard-<time>.txt`` and ``.svg`` in ``save_dir``."""
+        """The current frame as ``dashboard-<time>.txt`` and ``.svg`` in ``save_dir`` (the run
+        directory of ``etswarm run`` and of a replay); the full paths, for the footer."""
         if self.frame is None:
             return "nothing yet"
         w, h = self.console.width, self.console.height
-        rec = Console(width=w, height=h, record=True, file=open(os.devnull, "w"))  # noqa: SIM115
-        rec.print(render(self.frame, width=w, height=h, view=replace(self.view, message="")))
-        stem = self.save_dir / time.strftime("dashboard-%Y%m%d-%H%M%S")
+        stem = self.save_dir.resolve() / time.strftime("dashboard-%Y%m%d-%H%M%S")
         self.save_dir.mkdir(parents=True, exist_ok=True)
-        rec.save_text(str(stem.with_suffix(".txt")), clear=False)
-        rec.save_svg(str(stem.with_suffix(".svg")), title=f"etswarm {self.problem.name}")
-        rec.file.close()
-        return str(stem) + ".txt/.svg"
+        with open(os.devnull, "w") as sink:
+            rec = Console(width=w, height=h, record=True, file=sink)
+            rec.print(render(self.frame, width=w, height=h,
+                             view=replace(self.view, message="")))
+            rec.save_text(str(stem.with_suffix(".txt")), clear=False)
+            rec.save_svg(str(stem.with_suffix(".svg")), title=f"etswarm {self.problem.name}")
+        return f"{stem}.txt and .svg"
 
     # -- the loop -------------------------------------------------------------------------------
-    async def _bound(self, model: DashboardModel) -> None:
+    async def _bound(self, sink: Callable[[InterEventBound | None, str], None]) -> None:
         try:
             b = await asyncio.to_thread(theorem3_bound, self.problem)
-            model.set_bound(b, bound_note(b))
+            sink(b, bound_note(b))
         except Exception as exc:  # noqa: BLE001 - the view goes on without a bound
-            model.set_bound(None, f"Theorem 3: not computed ({exc})")
+            sink(None, f"Theorem 3: not computed ({exc})")
 
     def model_for(self, monitor: SwarmMonitor) -> DashboardModel:
         return DashboardModel(self.problem, monitor, source=self.source,
                               time_scale=self.time_scale)
 
+    def finish(self, message: str) -> None:
+        """The run is over: the clock stops, ``message`` replaces the keys in the footer."""
+        if self.model is not None:
+            self.model.finish(self.clock())
+        self.view = replace(self.view, paused=False)
+        self.say(message, None)
+
+    def show_verdict(self, report: dict[str, object]) -> None:
+        """The report's verdict on the frame (read by key: older reports have none)."""
+        if self.model is not None:
+            self.model.set_verdict(*report_verdict(report))
+
+    def print_final(self) -> None:
+        """The last frame, printed on the terminal's normal screen (it stays there)."""
+        if self.frame is not None:
+            c = self.console
+            c.print(render(self.frame, width=c.width, height=c.height,
+                           view=replace(self.view, paused=False, help=False)))
+
     async def run(self, monitor: SwarmMonitor, *, model: DashboardModel | None = None,
-                  snap: Callable[[], Snapshot] | None = None) -> None:
+                  snap: Callable[[], Snapshot] | None = None,
+                  bound_sink: Callable[[InterEventBound | None, str], None] | None = None
+                  ) -> None:
         """Show frames until ``q`` (or cancellation); ``snap`` overrides how a frame is taken
-        (the replay does)."""
+        and ``bound_sink`` where Theorem 3's bound goes once computed (the replay's, which
+        makes a new model at each seek back)."""
         self.model = model or self.model_for(monitor)
+        sink = bound_sink or self.model.set_bound
         bound_task = None
-        if model is None and self.bound == "compute":
-            bound_task = asyncio.ensure_future(self._bound(self.model))
-        elif model is None:
-            self.model.set_bound(self.bound, bound_note(self.bound))  # type: ignore[arg-type]
+        if self.bound == "compute":
+            bound_task = asyncio.ensure_future(self._bound(sink))
+        else:
+            sink(self.bound, bound_note(self.bound))  # type: ignore[arg-type]
         take = snap or (lambda: self.model.snapshot(self.clock()))  # type: ignore[union-attr]
         monitor.viewer_ready.set()
         keys = KeyReader(self.on_key) if self.keys else contextlib.nullcontext()
@@ -185,6 +219,8 @@ class LiveDashboard:
             with keys, Live(console=self.console, screen=self.console.is_terminal,
                             auto_refresh=False, transient=True) as live:
                 while not self.quit.is_set():
+                    if self._message_until is not None and time.monotonic() > self._message_until:
+                        self.view, self._message_until = replace(self.view, message=""), None
                     if not self.view.paused or self.frame is None:
                         self.frame = take()
                     c = self.console
@@ -196,3 +232,4 @@ class LiveDashboard:
         finally:
             if bound_task is not None:
                 bound_task.cancel()
+

@@ -5,26 +5,31 @@ One documented colour scale everywhere: **OK** green, **careful** cyan, **warnin
 message or a latency above the step period is a warning; a margin under one step is careful).
 ``NO_COLOR`` is respected (rich does), and ``ascii=True`` draws with ASCII only (boxes,
 sparklines, events). The ``rej`` column counts the messages each follower refused (forged,
-malformed, replayed: :mod:`etswarm.protocol.wire.inbound`); the header has the run's total.
+malformed, replayed: :mod:`etswarm.protocol.wire.inbound`); the header has the run's total;
+``z`` is how far the follower is from the swarm's normal (:mod:`.outliers`).
 
-For a swarm too large for the screen the rows that matter come first — violations, deadline
-misses, dead agents, refused messages, then the most active — and a line counts the rest.
+Nothing is cut: the header's lines wrap between their parts, and on a narrow terminal whole
+columns are left out, least important first (:data:`COLUMNS`), with a note of how many and the
+width that shows them all. For a swarm too large for the screen the rows that matter come
+first — violations, dead agents, then the followers furthest from normal — and a line counts
+the rest. Only the rows shown are formatted, and the table is laid out here as plain lines of
+text (a ``rich`` table measured and wrapped every cell of every frame: most of a frame's cost).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from rich import box
 from rich.console import Group, RenderableType
-from rich.table import Table
 from rich.text import Text
 
 from etswarm.scenarios.dashboard.state import FollowerRow, Snapshot
 
-__all__ = ["ViewOptions", "SORT_KEYS", "render", "sparkline", "LEVELS", "HELP", "row_level"]
+__all__ = ["ViewOptions", "SORT_KEYS", "COLUMNS", "Column", "render", "sparkline", "LEVELS",
+           "HELP", "row_level", "layout_columns", "verdict_level"]
 
 #: the colour scale, by level
 LEVELS = {"ok": "green", "careful": "cyan", "warning": "yellow", "critical": "bold red"}
@@ -36,12 +41,16 @@ _SPARK_ASCII = "_.-~=+*#"
 HELP = """\
 q        quit (in 'etswarm run' the run goes on to its report; Ctrl-C stops it)
 p space  pause / resume the view (the swarm keeps running)
-s        save this frame as text and SVG (dashboard-<time>.txt/.svg)
+s        save this frame as text and SVG (dashboard-<time>.txt/.svg, run directory)
 , .      previous / next sort column      r  reverse the order
-f        only followers that need attention (violation, miss, dead)
+f        only followers that need attention (violation, dead, or unusual)
 x        clear the alerts                 h ?  this help
-colours: green ok, cyan careful (margin < 1 step), yellow warning (deadline miss,
-refused messages, latency p99 above a step), red critical (bound violation, dead agent)"""
+replay:  + - speed, left/right arrow seek 5 %
+z        how far a follower is from the swarm's normal: the largest robust z-score
+         of its misses, p99 latency, refusals and event rate (>= 3.5: unusual)
+colours: green ok, cyan careful (margin < 1 step), yellow warning (deadline
+miss, refused messages, latency p99 above a step), red critical (bound
+violation, dead agent)"""
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,7 @@ class ViewOptions:
     help: bool = False
     ascii: bool = False
     message: str = ""
+    replay: bool = False           # the footer lists the replay's keys
 
 
 def _fmt(x: float | None, spec: str = ".3g", none: str = "—") -> str:
@@ -97,8 +107,14 @@ def row_level(r: FollowerRow, period_us: float | None) -> str:
     return "ok"
 
 
+def verdict_level(verdict: str) -> str:
+    """The colour level of a report's verdict."""
+    return {"exact": "ok", "differs": "critical"}.get(verdict, "warning")
+
+
 def _attention(r: FollowerRow) -> tuple[float, ...]:
-    return (-r.violations, -(r.state == "dead"), -r.misses, -r.rejects, -r.events, r.id)
+    return (-r.violations, -(r.state == "dead"), -r.deviation, -r.misses, -r.rejects,
+            -r.events, r.id)
 
 
 _SORT = {
@@ -113,10 +129,6 @@ _SORT = {
 }
 
 
-def _needs_attention(r: FollowerRow) -> bool:
-    return bool(r.violations or r.misses or r.rejects or r.state == "dead")
-
-
 def _bytes(n: int) -> str:
     for unit, f in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if n >= f:
@@ -124,174 +136,281 @@ def _bytes(n: int) -> str:
     return f"{n} B"
 
 
-def _line(*parts: str | tuple[str, str]) -> Text:
-    t = Text.assemble(*parts)
-    t.no_wrap, t.overflow = True, "ellipsis"
-    return t
+_ASCII = str.maketrans({"×": "x", "—": "-", "…": "...", "→": "->", "µ": "u", "−": "-",
+                        "·": ".", "●": "*", "█": "#", "░": ".", "─": "-", "←": "<-"})
+
+Part = str | tuple[str, str]
 
 
-def _header(s: Snapshot, v: ViewOptions, width: int) -> list[RenderableType]:
-    frac = s.step / s.steps if s.steps else 0.0
-    bar_w = max(10, min(40, width - 80))
-    full = int(frac * bar_w)
-    bar = ("#" if v.ascii else "█") * full + ("." if v.ascii else "░") * (bar_w - full)
+class _Lines:
+    """Lines of at most ``width`` characters, made of styled parts (ASCII-only if asked)."""
+
+    def __init__(self, width: int, ascii: bool):
+        self.width, self.ascii = width, ascii
+        self.lines: list[Text] = []
+
+    def text(self, s: str) -> str:
+        return s.translate(_ASCII) if self.ascii else s
+
+    def add(self, *parts: Part) -> None:
+        """One line; cut with an ellipsis only if it is longer than the screen is wide."""
+        t = Text.assemble(*((self.text(p), "") if isinstance(p, str) else
+                            (self.text(p[0]), p[1]) for p in parts))
+        t.no_wrap, t.overflow = True, "ellipsis"
+        t.truncate(self.width, overflow="ellipsis")
+        self.lines.append(t)
+
+    def wrap(self, parts: list[Part], sep: str = "   ", indent: str = "  ") -> None:
+        """Parts joined by ``sep``, starting a new (indented) line where the next would not
+        fit: a header's parts are never cut. A line that fits with one space less between its
+        parts (never fewer than two) is kept whole."""
+        def size(p: Part) -> int:
+            return len(self.text(p if isinstance(p, str) else p[0]))
+
+        total = sum(map(size, parts))
+        if len(sep) > 2 and total + len(sep) * (len(parts) - 1) > self.width \
+                and total + (len(sep) - 1) * (len(parts) - 1) <= self.width:
+            sep = sep[:-1]
+        line: list[Part] = []
+        used = 0
+        for p in parts:
+            n = size(p)
+            if line and used + len(sep) + n > self.width:
+                self.add(*line)
+                line, used = [indent], len(indent)
+            elif line:
+                line.append(sep)
+                used += len(sep)
+            line.append(p)
+            used += n
+        if line:
+            self.add(*line)
+
+
+def _header(s: Snapshot, v: ViewOptions, out: _Lines) -> None:
+    width = out.width
     state = "PAUSED" if v.paused else s.phase
-    title = _line(("etswarm ", "bold"), (s.scenario, "bold cyan"), f"  run {s.run_id}  ",
-                  (f"[{s.source}]", "magenta"), "  ",
-                  (state, "bold yellow" if v.paused else "bold"),
-                  f"   joined at step {s.joined_at}" if s.joined_at else "")
-    line1 = _line(f"t_k = {s.step * s.h:.4g} s   step {s.step} / {s.steps}  [{bar}] "
-                  f"{100 * frac:4.1f} %   elapsed {_clock(s.elapsed_s)}   ETA {_clock(s.eta_s)}")
-    period = f" ({s.h * s.time_scale * 1e3:.3g} ms per step)" if s.time_scale else ""
+    out.wrap([(f"etswarm {s.scenario}", "bold cyan"), f"run {s.run_id}",
+              (f"[{s.source}]", "magenta"), (state, "bold yellow" if v.paused else "bold"),
+              *([f"joined at step {s.joined_at}"] if s.joined_at else [])], sep="  ")
+    frac = s.step / s.steps if s.steps else 0.0
+    rest = [f"t_k = {s.step * s.h:.4g} s", f"step {s.step} / {s.steps}",
+            f"elapsed {_clock(s.elapsed_s)}", f"ETA {_clock(s.eta_s)}"]
+    pct = f"{100 * frac:.1f} %"
+    bar_w = min(40, width - sum(map(len, rest)) - len(pct) - 4 * 3 - 3)
+    if bar_w >= 10:
+        full = int(frac * bar_w)
+        pct = f"[{'█' * full}{'░' * (bar_w - full)}] {pct:>6}"
+    out.wrap([*rest[:2], pct, *rest[2:]])
+    period = f"({s.h * s.time_scale * 1e3:.3g} ms per step)" if s.time_scale else ""
+    out.wrap([f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}" + (f" {period}" if period else ""),
+              f"agents {s.ready}/{s.agents} ready, {s.alive} alive",
+              (f"refused {s.rejects}", LEVELS["warning" if s.rejects else "ok"])])
     saving = s.saving
-    refused = f"refused {s.rejects}"
-    agents = f"agents {s.ready}/{s.agents} ready, {s.alive} alive   "
-    pacing = f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}{period}   "
-    if len(pacing) + len(agents) + len(refused) > width:    # narrow: the period goes first
-        pacing = f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}   "
-    line2 = _line(pacing, agents, (refused, LEVELS["warning" if s.rejects else "ok"]))
-    line2b = _line(f"broadcasts {s.broadcasts} vs {s.periodic} periodic: "
-                   f"{_fmt(100 * saving if saving is not None else None, '.2f')} % saved "
-                   f"({_bytes(s.broadcasts * s.message_bytes)} vs "
-                   f"{_bytes(s.periodic * s.message_bytes)})")
+    out.wrap([f"broadcasts {s.broadcasts} vs {s.periodic} periodic:",
+              f"{_fmt(100 * saving if saving is not None else None, '.2f')} % saved",
+              f"({_bytes(s.broadcasts * s.message_bytes)} vs "
+              f"{_bytes(s.periodic * s.message_bytes)})"], sep=" ")
+    note = s.bound_note.split(", ")
+    out.wrap([p + ("," if k < len(note) - 1 else "") for k, p in enumerate(note)], sep=" ")
     lvl = "critical" if s.violations or s.dead else "warning" if s.misses else "ok"
-    line3 = _line(s.bound_note)
-    line4 = _line((f"bound violations {s.violations}",
-                   LEVELS["critical" if s.violations else "ok"]), "   ",
-                  (f"deadline misses {s.misses}", LEVELS["warning" if s.misses else "ok"]),
-                  "   ", (f"dead agents {s.dead}", LEVELS["critical" if s.dead else "ok"]),
-                  "   ", (f"max |eta - v| {_fmt(s.max_error, '.3e')}", LEVELS[lvl]))
-    return [title, line1, line2, line2b, line3, line4]
+    out.wrap([(f"bound violations {s.violations}", LEVELS["critical" if s.violations else "ok"]),
+              (f"deadline misses {s.misses}", LEVELS["warning" if s.misses else "ok"]),
+              (f"dead agents {s.dead}", LEVELS["critical" if s.dead else "ok"]),
+              (f"max |eta - v| {_fmt(s.max_error, '.3e')}", LEVELS[lvl])])
+    if s.verdict:
+        style = LEVELS[verdict_level(s.verdict)]
+        words = (s.verdict_reason or "").split()
+        out.wrap([(f"verdict: {s.verdict}" + (" —" if words else ""), f"bold {style}"),
+                  *[(w, style) for w in words]], sep=" ")
 
 
-_COLUMNS = ("id", "state", "events", "ev/s", "last s", "min s", "s(k,h)", "margin",
-            "|eta-v|", "f_i(t_k)", "misses", "rej", "p50 µs", "p99 µs")
-#: the columns left out on narrower terminals, least important first
-_DROP = ("p50 µs", "ev/s", "f_i(t_k)", "last s", "min s")
+@dataclass(frozen=True)
+class Column:
+    """A column of the followers' table: its title, how long it is kept as the terminal
+    narrows (higher: longer), the width its values usually take, and how a row fills it."""
+
+    name: str
+    keep: int
+    width: int
+    cell: Callable[[FollowerRow, str], str]
+    left: bool = False
+
+
+def _f(x: float | None, spec: str, none: str) -> str:
+    return _fmt(x, spec, none)
+
+
 _STATE = {"running": "run", "waiting": "wait"}
 
+#: the followers' table, in display order; the narrower the terminal the more of the columns
+#: with the lowest ``keep`` are left out (p50, ev/s, f_i, last s, min s first)
+COLUMNS = (
+    Column("id", 100, 4, lambda r, n: str(r.id)),
+    Column("state", 99, 5, lambda r, n: _STATE.get(r.state, r.state), left=True),
+    Column("events", 95, 6, lambda r, n: str(r.events)),
+    Column("ev/s", 20, 5, lambda r, n: _f(r.rate, ".3g", n)),
+    Column("last s", 40, 6, lambda r, n: _f(r.last_step, "d", n)),
+    Column("min s", 50, 5, lambda r, n: _f(r.min_step, "d", n)),
+    Column("s(k,h)", 70, 6, lambda r, n: _f(r.bound, ".4g", n)),
+    Column("margin", 90, 6, lambda r, n: _f(r.margin, ".4g", n)),
+    Column("|eta-v|", 75, 8, lambda r, n: _f(r.error, ".2e", n)),
+    Column("f_i(t_k)", 30, 8, lambda r, n: _f(r.threshold, ".2e", n)),
+    Column("misses", 85, 6, lambda r, n: str(r.misses)),
+    Column("rej", 60, 3, lambda r, n: str(r.rejects)),
+    Column("z", 80, 4, lambda r, n: f"{r.deviation:.1f}" if r.deviation < 1e3 else ">999"),
+    Column("p50 µs", 10, 6, lambda r, n: _f(r.lat_p50_us, ".0f", n)),
+    Column("p99 µs", 55, 6, lambda r, n: _f(r.lat_p99_us, ".0f", n)),
+)
+_GAP = 2
 
-def _columns(width: int) -> tuple[str, ...]:
-    cols = list(_COLUMNS)
-    need = 124
-    for c in _DROP:
-        if width >= need:
+
+def layout_columns(cells: list[dict[str, str]], width: int
+                   ) -> tuple[list[tuple[Column, int]], list[Column], int]:
+    """The columns that fit ``width`` whole, with their widths (their title's, their widest
+    value's and their usual width, whichever is largest), the columns left out, and the width
+    that would show every column."""
+    widths = {c.name: max(c.width, len(c.name), *(len(x[c.name]) for x in cells))
+              for c in COLUMNS}
+
+    def total(cols: list[Column]) -> int:
+        return sum(widths[c.name] for c in cols) + _GAP * (len(cols) - 1)
+
+    kept = list(COLUMNS)
+    full = total(kept)
+    for c in sorted(COLUMNS, key=lambda c: c.keep):
+        if total(kept) <= width or len(kept) <= 2:
             break
-        cols.remove(c)
-        need -= 11
-    return tuple(cols)
-
-
-def _cells(r: FollowerRow, none: str) -> dict[str, str]:
-    def f(x: float | None, spec: str) -> str:
-        return _fmt(x, spec, none)
-
-    return {"id": str(r.id), "state": _STATE.get(r.state, r.state), "events": str(r.events),
-            "ev/s": f(r.rate, ".3g"), "last s": f(r.last_step, "d"),
-            "min s": f(r.min_step, "d"), "s(k,h)": f(r.bound, ".4g"),
-            "margin": f(r.margin, ".4g"), "|eta-v|": f(r.error, ".2e"),
-            "f_i(t_k)": f(r.threshold, ".2e"), "misses": str(r.misses), "rej": str(r.rejects),
-            "p50 µs": f(r.lat_p50_us, ".0f"), "p99 µs": f(r.lat_p99_us, ".0f")}
+        kept.remove(c)
+    left_out = [c for c in COLUMNS if c not in kept]
+    return [(c, widths[c.name]) for c in kept], left_out, full
 
 
 def _table(s: Snapshot, rows: list[FollowerRow], hidden: list[FollowerRow], v: ViewOptions,
-           width: int) -> Table:
+           out: _Lines) -> None:
     period_us = s.h * s.time_scale * 1e6 if s.time_scale else None
-    t = Table(box=box.ASCII if v.ascii else box.SIMPLE_HEAD, expand=True, pad_edge=False,
-              show_edge=False,
-              title=f"followers — sorted by {v.sort}{' (reversed)' if v.reverse else ''}"
-                    f"{', needing attention only' if v.problems_only else ''}",
-              title_justify="left", title_style="bold")
-    cols = _columns(width)
-    for col in cols:
-        name = col.replace("µ", "u") if v.ascii else col
-        t.add_column(name, justify="left" if col == "state" else "right", no_wrap=True)
-    for r in rows:
-        cells = _cells(r, "-" if v.ascii else "—")
-        t.add_row(*(cells[c] for c in cols), style=LEVELS[row_level(r, period_us)])
-    if hidden:
-        bad = sum(1 for r in hidden if _needs_attention(r))
-        t.caption = f"… and {len(hidden)} more followers not shown" + (
-            f" ({bad} need attention: press f)" if bad else " (no problem among them)")
-    return t
+    none = "-" if v.ascii else "—"
+    cells = [{c.name: c.cell(r, none) for c in COLUMNS} for r in rows]
+    cols, left_out, full = layout_columns(cells, out.width)
+    spare = out.width - (sum(w for _, w in cols) + _GAP * (len(cols) - 1))
+    gap = _GAP + min(2, spare // max(1, len(cols) - 1))
+    title = [("followers — sorted by " + v.sort + (" (reversed)" if v.reverse else "")
+              + (", needing attention only" if v.problems_only else ""), "bold")]
+    if left_out:
+        title.append((f"({len(left_out)} column{'s' if len(left_out) > 1 else ''} left out: "
+                      f"{full} wide shows all)", "dim"))
+    out.wrap(title, sep="  ")
+
+    def line(values: list[str]) -> str:
+        return (" " * gap).join(x.ljust(w) if c.left else x.rjust(w)
+                                for (c, w), x in zip(cols, values, strict=True))
+
+    names = [out.text(c.name) for c, _ in cols]
+    head = line(names)
+    out.add((head, "bold"))
+    out.add(("-" if v.ascii else "─") * len(head))
+    for r, cell in zip(rows, cells, strict=True):
+        out.add((line([cell[c.name] for c, _ in cols]), LEVELS[row_level(r, period_us)]))
+    if v.problems_only and not rows and not hidden:
+        out.add(("no follower needs attention (f: show them all)", "dim"))
+    elif hidden:
+        if v.problems_only:
+            out.add((f"… and {len(hidden)} more needing attention not shown "
+                     "(a taller terminal shows more)", "dim"))
+        else:
+            bad = sum(1 for r in hidden if r.unusual)
+            out.add((f"… and {len(hidden)} more followers not shown "
+                     + (f"({bad} need attention: press f)" if bad else
+                        "(no problem among them)"), "dim"))
 
 
-def _strip(s: Snapshot, rows: list[FollowerRow], width: int, v: ViewOptions) -> list[Text]:
+def _trends(s: Snapshot, v: ViewOptions, out: _Lines) -> None:
+    err = s.error_trend
+    first_last = f"  {_fmt(err[0] if err else None, '.2e')} → " \
+                 f"{_fmt(err[-1] if err else None, '.2e')}"
+    extremes = f" (min {_fmt(min(err) if err else None, '.2e')}, max " \
+               f"{_fmt(max(err) if err else None, '.2e')})"
+    label = "max |eta-v| "
+    spark_w = out.width - len(label) - len(first_last) - len(extremes)
+    if spark_w < 10:                        # narrow: the extremes go first
+        extremes = ""
+        spark_w = max(1, out.width - len(label) - len(first_last))
+    out.add((label, "bold"), (sparkline(err, min(spark_w, 200), log=True, ascii=v.ascii),
+                              "cyan"), first_last + extremes)
+    bc = s.broadcast_trend
+    so_far = f"  {bc[-1] if bc else 0} so far"
+    spark_w = max(1, min(200, out.width - len(label) - len(so_far), spark_w))
+    out.add(("broadcasts  ", "bold"),
+            (sparkline(list(map(float, bc)), spark_w, ascii=v.ascii), "cyan"), so_far)
+
+
+def _strip(s: Snapshot, rows: list[FollowerRow], v: ViewOptions, out: _Lines) -> None:
     """The last events of each shown follower on one shared time axis."""
-    cols = max(10, width - 12)
+    cols = max(10, out.width - 12)
     inter = sorted(r.last_step for r in rows if r.last_step)
     typical = inter[len(inter) // 2] if inter else 50
     span = max(cols, min(s.step, 8 * typical))
     lo = max(0, s.step - span)
     per = max(1.0, span / cols)
     mark, dot = ("*", ".") if v.ascii else ("●", "·")
-    out = [Text(f"events, steps {lo}..{s.step} ({per:.3g} steps per column)", style="bold")]
+    out.add((f"events, steps {lo}..{s.step} ({per:.3g} steps per column)", "bold"))
     for r in rows:
         line = [dot] * cols
         for k in r.recent:
             c = int((k - lo) / per)
             if 0 <= c < cols:
                 line[c] = mark
-        out.append(_line((f"{r.id:>5} |", "dim"), ("".join(line), LEVELS["ok"])))
-    return out
+        out.add((f"{r.id:>5} |", "dim"), ("".join(line), LEVELS["ok"]))
 
 
-_ASCII = str.maketrans({"×": "x", "—": "-", "…": "...", "→": "->", "µ": "u", "−": "-"})
-
-
-def _ascii(parts: list[RenderableType]) -> list[RenderableType]:
-    for p in parts:
-        if isinstance(p, Text):
-            p.plain = p.plain.translate(_ASCII)
-        elif isinstance(p, Table):
-            if isinstance(p.title, str):
-                p.title = p.title.translate(_ASCII)
-            if isinstance(p.caption, str):
-                p.caption = p.caption.translate(_ASCII)
-    return parts
+def _footer(s: Snapshot, v: ViewOptions, out: _Lines) -> None:
+    """The message of the moment (wrapped), or the keys that fit (``h help`` always)."""
+    if v.message:
+        out.wrap([(w, "dim") for w in v.message.split()], sep=" ", indent="")
+        return
+    keys = ["q quit", "p resume" if v.paused else "p pause", "s save",
+            *(["+ - speed", "← → seek"] if v.replay else []), ", . sort",
+            "f all" if v.problems_only else "f problems", "r reverse", "x clear"]
+    while keys and len("  ".join([*keys, "h help"])) > out.width:
+        keys.pop()
+    out.add(("  ".join([*keys, "h help"]), "dim"))
 
 
 def render(s: Snapshot, *, width: int = 120, height: int = 40,
            view: ViewOptions | None = None) -> RenderableType:
     """One frame of the dashboard for a ``width`` × ``height`` terminal (``view.ascii``: ASCII
-    characters only)."""
+    characters only): at most ``height`` lines of at most ``width`` characters."""
     v = view or ViewOptions()
-    if v.ascii:
-        return Group(*_ascii(list(_render(s, width, height, v).renderables)))
-    return _render(s, width, height, v)
-
-
-def _render(s: Snapshot, width: int, height: int, v: ViewOptions) -> Group:
+    head = _Lines(width, v.ascii)
+    _header(s, v, head)
     if v.help:
-        return Group(*_header(s, v, width), Text(""), Text(HELP))
-    rows = list(s.rows)
-    if v.problems_only:
-        rows = [r for r in rows if _needs_attention(r)]
-    rows.sort(key=_SORT.get(v.sort, _attention), reverse=v.reverse)
-    strip_rows = max(0, min(6, (height - 24) // 3))
+        for line in HELP.splitlines():
+            head.add(line)
+        return Group(*head.lines[:height])
+    foot = _Lines(width, v.ascii)
     alerts = list(s.alerts[:3 if height >= 30 else 1])
-    fixed = 6 + 3 + 2 + (strip_rows + 1 if strip_rows else 0) + len(alerts) + 2
-    fit = max(1, height - fixed)
-    shown, hidden = rows[:fit], rows[fit:]
-    parts: list[RenderableType] = [*_header(s, v, width), _table(s, shown, hidden, v, width)]
-    spark_w = max(10, width - 40)
-    err = s.error_trend
-    e_txt = f"  {_fmt(err[0] if err else None, '.2e')} → {_fmt(err[-1] if err else None, '.2e')}" \
-            f" (min {_fmt(min(err) if err else None, '.2e')}, max " \
-            f"{_fmt(max(err) if err else None, '.2e')})"
-    parts.append(_line(("max |eta-v| ", "bold"),
-                       (sparkline(err, spark_w, log=True, ascii=v.ascii), "cyan"), e_txt))
-    bc = s.broadcast_trend
-    parts.append(_line(("broadcasts  ", "bold"),
-                       (sparkline(list(map(float, bc)), spark_w, ascii=v.ascii), "cyan"),
-                       f"  {bc[-1] if bc else 0} so far"))
-    if strip_rows:
-        parts += _strip(s, shown[:strip_rows], width, v)
     now = s.wall
     for a in alerts:
         ago = max(0.0, now - a.wall)
-        parts.append(_line((f"{time.strftime('%H:%M:%S', time.localtime(a.wall))} "
-                            f"({ago:.0f} s ago) {a.text}", LEVELS[a.level])))
-    keys = "q quit  p pause  s save  , . sort  r reverse  f problems  x clear  h help"
-    parts.append(Text(v.message or keys, style="dim"))
-    return Group(*parts)
+        foot.add((f"{time.strftime('%H:%M:%S', time.localtime(a.wall))} "
+                  f"({ago:.0f} s ago) {a.text}", LEVELS[a.level]))
+    _footer(s, v, foot)
+    rows = [r for r in s.rows if r.unusual] if v.problems_only else list(s.rows)
+    rows.sort(key=_SORT.get(v.sort, _attention), reverse=v.reverse)
+    strip_rows = max(0, min(6, (height - 24) // 3))
+    # title, column names, rule, the "and more" line, two trends, the strip
+    fixed = len(head.lines) + 1 + 2 + 1 + 2 + (strip_rows + 1 if strip_rows else 0) \
+        + len(foot.lines)
+    fit = max(1, height - fixed)
+    while True:
+        shown, hidden = rows[:fit], rows[fit:]
+        body = _Lines(width, v.ascii)
+        _table(s, shown, hidden, v, body)
+        _trends(s, v, body)
+        if strip_rows:
+            _strip(s, shown[:strip_rows], v, body)
+        over = len(head.lines) + len(body.lines) + len(foot.lines) - height
+        if over <= 0 or fit == 1:
+            break
+        fit = max(1, fit - over)          # a title that wrapped, a last line that came
+    return Group(*(head.lines + body.lines + foot.lines)[:height])

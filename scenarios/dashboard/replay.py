@@ -11,6 +11,7 @@ so the same :class:`~etswarm.scenarios.dashboard.state.DashboardModel` and
 from __future__ import annotations
 
 import bisect
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,11 +19,12 @@ from etswarm.agents.records.rundir import RunDirectory
 from etswarm.agents.runner.monitor import EventRecord, SwarmMonitor
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.theory.bounds import InterEventBound
 from etswarm.protocol.wire.keys import key
 from etswarm.protocol.wire.messages import StartMessage, TelemetryMessage, vector_size
-from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot
+from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot, report_verdict
 
-__all__ = ["Replay", "load_replay"]
+__all__ = ["Replay", "ReplayClock", "load_replay"]
 
 
 @dataclass(frozen=True)
@@ -49,8 +51,11 @@ class Replay:
     """The time line of a recorded run; :meth:`snapshot_at` is the dashboard at ``t_ns``."""
 
     def __init__(self, run_id: str, problem: Problem, start: StartMessage | None,
-                 items: list[_Item], completed: dict[int, bool]):
+                 items: list[_Item], completed: dict[int, bool],
+                 verdict: tuple[str | None, str | None] = (None, None)):
         self.run_id, self.problem, self.start = run_id, problem, start
+        self.verdict = verdict            # the report's, shown at the end
+        self._bound: tuple[InterEventBound | None, str] | None = None
         self.items = sorted(items, key=lambda it: it.t_ns)
         self._times = [it.t_ns for it in self.items]
         self.completed = completed
@@ -70,7 +75,15 @@ class Replay:
             self.monitor.presence.on_change(key(self.run_id, "alive", i), True)
             self.monitor.presence.on_change(key(self.run_id, "ready", i), True)
         self.model = DashboardModel(self.problem, self.monitor, source="replay")
+        self.model.set_verdict(*self.verdict)
+        if self._bound is not None:
+            self.model.set_bound(*self._bound)
         self._fed = 0
+
+    def set_bound(self, bound: InterEventBound | None, note: str) -> None:
+        """Theorem 3's bound, for this model and every one after a seek back."""
+        self._bound = (bound, note)
+        self.model.set_bound(bound, note)
 
     def feed_to(self, t_ns: int) -> None:
         """Hand the monitor everything recorded up to ``t_ns`` (seeking back replays from the
@@ -90,11 +103,41 @@ class Replay:
             for i, ok in self.completed.items():
                 if not ok:
                     mon.presence.on_change(key(self.run_id, "alive", i), False)
+            self.model.finish(t_ns)       # the end of the record: the run's clock stops
 
     def snapshot_at(self, t_ns: int, source: str = "replay") -> Snapshot:
         self.feed_to(t_ns)
         self.model.source = source
         return self.model.snapshot(t_ns)
+
+
+class ReplayClock:
+    """Where a replay is on its time line, in integer nanoseconds (a Unix time in ns, about
+    1.8e18, is beyond a float's 53 bits: kept as a float it lands up to 128 ns off, and the last
+    record — the end of the run — would never be reached). ``advance`` moves it by wall time
+    times ``speed`` (not while ``paused``); ``seek`` by a fraction of the run; both stop at the
+    ends."""
+
+    def __init__(self, replay: Replay, speed: float = 1.0):
+        self.first, self.last = replay.t_first, replay.t_last
+        self.speed = speed
+        self.t_ns = self.first
+
+    @property
+    def at_end(self) -> bool:
+        return self.t_ns >= self.last
+
+    def _clamp(self, t_ns: int) -> int:
+        return min(max(t_ns, self.first), self.last)
+
+    def advance(self, wall_s: float, *, paused: bool = False) -> int:
+        if not paused:
+            self.t_ns = self._clamp(self.t_ns + round(wall_s * 1e9 * self.speed))
+        return self.t_ns
+
+    def seek(self, fraction: float) -> int:
+        self.t_ns = self._clamp(self.t_ns + round(fraction * (self.last - self.first)))
+        return self.t_ns
 
 
 def load_replay(path: str | Path) -> Replay:
@@ -122,4 +165,14 @@ def load_replay(path: str | Path) -> Replay:
     for recv, msg in d.load_telemetry():
         items.append(_Item(int(recv), telemetry=msg))
     completed = {i: bool(t["meta"].get("completed")) for i, t in traces.items()}
-    return Replay(str(meta.get("run_id", "replay")), problem, start, items, completed)
+    return Replay(str(meta.get("run_id", "replay")), problem, start, items, completed,
+                  _verdict(d.path / "report.json"))
+
+
+def _verdict(path: Path) -> tuple[str | None, str | None]:
+    """The verdict of the run's report, if it has one that can be read."""
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None, None
+    return report_verdict(report) if isinstance(report, dict) else (None, None)

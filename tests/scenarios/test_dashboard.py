@@ -6,9 +6,11 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import io
+import re
 
 import numpy as np
 import pytest
+from dashkit import fed_model, library_problem, synthetic_snapshot, with_deviations
 from rich.console import Console
 from swarmkit import example3_problem, reference
 
@@ -16,10 +18,11 @@ from etswarm.agents.runner.inprocess import run_in_process_async
 from etswarm.agents.runner.runner import RunConfig
 from etswarm.agents.runtime.clock import VirtualTimeLoop
 from etswarm.protocol.theory.bounds import theorem3_bound
-from etswarm.scenarios.dashboard.live import bound_note
-from etswarm.scenarios.dashboard.render import ViewOptions, render, sparkline
+from etswarm.scenarios.dashboard.live import LiveDashboard, bound_note
+from etswarm.scenarios.dashboard.outliers import UNUSUAL, robust_z
+from etswarm.scenarios.dashboard.render import COLUMNS, ViewOptions, render, sparkline
 from etswarm.scenarios.dashboard.replay import load_replay
-from etswarm.scenarios.dashboard.state import Alert, DashboardModel, FollowerRow, Snapshot
+from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot, report_verdict
 from etswarm.scenarios.report.build import build_report, write_run_files
 
 SIZES = [(80, 24), (120, 40), (200, 60)]
@@ -107,28 +110,9 @@ def test_render_fits_and_shows_the_run(live, w, h):
     assert "q quit" in text
 
 
-def _synthetic(N: int = 300) -> Snapshot:
-    rows = []
-    for i in range(1, N + 1):
-        rows.append(FollowerRow(i, events=i % 17, rate=0.5, last_step=20, min_step=10,
-                                bound=4.6, margin=15.0, violations=0, error=1e-3,
-                                threshold=0.2, misses=0, lat_p50_us=80, lat_p99_us=150,
-                                state="running", step=900, recent=(100, 400, 880)))
-    rows[41] = dataclasses.replace(rows[41], violations=2, margin=-0.5)        # critical
-    rows[99] = dataclasses.replace(rows[99], state="dead")                      # critical
-    rows[7] = dataclasses.replace(rows[7], misses=5)                            # warning
-    return Snapshot(scenario="random-300", run_id="r-1", source="live", phase="running",
-                    step=900, steps=1000, h=0.01, time_scale=1.0, elapsed_s=9.0, eta_s=1.0,
-                    agents=N + 1, ready=N + 1, alive=N, broadcasts=sum(r.events for r in rows),
-                    periodic=N * 900, message_bytes=39, rows=tuple(rows), violations=2,
-                    misses=5, dead=1, error_trend=(1.0, 0.1, 0.01), broadcast_trend=(1, 5, 9),
-                    bound_note="Theorem 3: s*(h) = 4.6",
-                    alerts=(Alert(0.0, "critical", "follower 42: violation"),), wall=3.0)
-
-
 @pytest.mark.parametrize(("w", "h"), SIZES)
 def test_large_swarm_shows_what_matters_first(w, h):
-    text = _text(_synthetic(), w, h)
+    text = _text(synthetic_snapshot(), w, h)
     lines = text.rstrip("\n").split("\n")
     assert len(lines) <= h and max(len(x) for x in lines) <= w
     ids = [int(x.split()[0]) for x in lines if x.split()[:1] and x.split()[0].isdigit()
@@ -138,7 +122,7 @@ def test_large_swarm_shows_what_matters_first(w, h):
 
 
 def test_views_help_filter_ascii_pause():
-    s = _synthetic(120)
+    s = synthetic_snapshot(120)
     assert "pause / resume" in _text(s, 120, 40, ViewOptions(help=True))
     only = _text(s, 120, 40, ViewOptions(problems_only=True))
     rows = [x for x in only.split("\n") if x.split()[:1] and x.split()[0].isdigit()
@@ -160,3 +144,140 @@ def test_sparkline():
     assert sparkline([1e-6, 1e-3, 1.0], 10, log=True) == "▁▅█"
     assert sparkline([5.0, 5.0], 10, ascii=True) == "__"
     assert sparkline([], 10) == ""
+
+
+# -- issue 14: nothing cut at any size, attention that singles out, the end of a run ---------
+
+SWARMS = [4, 20, 200, 1000]
+
+
+@pytest.fixture(scope="module")
+def swarm_frames():
+    """One frame of a running swarm of each size (telemetry and broadcasts of every follower,
+    deadline misses at every third)."""
+    frames = {}
+    for N in SWARMS:
+        problem = library_problem(N)
+        step = min(900, problem.steps)
+        model = fed_model(problem, step=step, misses={i: 3 * (i % 3 == 0) for i in range(N + 1)})
+        frames[N] = model.snapshot(10**18 + step * round(problem.h * 1e9) + 5 * 10**8)
+    return frames
+
+
+@pytest.mark.parametrize("N", SWARMS)
+@pytest.mark.parametrize(("w", "h"), SIZES)
+def test_nothing_is_cut_at_any_size(swarm_frames, N, w, h):
+    """At 80x24 headers and values were cut ("marg…", "miss…", "p99 …", "ETA 0:21…"): now
+    whole columns are left out, least important first, with a note, and header lines wrap."""
+    text = _text(swarm_frames[N], w, h)
+    lines = text.rstrip("\n").split("\n")
+    assert len(lines) <= h and max(len(x) for x in lines) <= w
+    cut = [x for x in lines if "…" in x and not x.startswith("… and ")]
+    assert not cut, cut
+    head = next(x for x in lines if x.split()[:2] == ["id", "state"])
+    names = [c.name for c in COLUMNS]
+    shown = [c for c in names if c in head]
+    assert head.split() == " ".join(shown).split()            # whole names, in order
+    if len(shown) < len(names):
+        assert f"({len(names) - len(shown)} columns left out: " in text
+    else:
+        assert "left out" not in text
+    assert re.search(r"ETA \d+:\d\d\.\d", text) and re.search(r"elapsed \d+:\d\d\.\d", text)
+    assert "max |eta - v| " in text and "h help" in lines[-1]
+    rows = [x for x in lines if x.split()[:1] and x.split()[0].isdigit()
+            and x.split()[1:2] == ["run"]]
+    assert 0 < len(rows) <= N
+    if len(rows) < N:
+        assert f"… and {N - len(rows)} more followers not shown" in text
+    else:
+        assert "more followers not shown" not in text
+
+
+def _everyone_misses(N: int = 200, outlier: int = 77) -> Snapshot:
+    s = synthetic_snapshot(N)
+    rows = [dataclasses.replace(r, misses=20 + r.id % 5, violations=0, state="running",
+                                margin=15.0) for r in s.rows]
+    rows[outlier - 1] = dataclasses.replace(rows[outlier - 1], misses=400)
+    return dataclasses.replace(s, rows=tuple(with_deviations(rows)), violations=0, dead=0)
+
+
+def test_attention_singles_out_the_follower_unlike_the_rest():
+    """Every follower with misses 'needed attention' (190 of 200): the order and the count now
+    follow how far each is from the swarm's median (a robust z-score, .outliers)."""
+    s = _everyone_misses()
+    text = _text(s, 120, 40)
+    ids = [int(x.split()[0]) for x in text.split("\n") if x.split()[:1]
+           and x.split()[0].isdigit() and len(x.split()) > 5]
+    assert ids[0] == 77
+    assert "(no problem among them)" in text                  # not "199 need attention"
+    only = _text(s, 120, 40, ViewOptions(problems_only=True))
+    assert [int(x.split()[0]) for x in only.split("\n") if x.split()[:1]
+            and x.split()[0].isdigit() and len(x.split()) > 5] == [77]
+    z = robust_z(np.array([20.0, 21, 22, 23, 24, 400]))
+    assert z[-1] > UNUSUAL > max(abs(z[:-1]))
+    assert not robust_z(np.full(5, 3.0)).any()                # all alike: nobody stands out
+    few = robust_z(np.array([0.0] * 9 + [2.0]))               # MAD 0: the mean deviation
+    assert few[-1] == pytest.approx(2.0 / (1.2533 * 0.2)) and not few[:-1].any()
+
+
+def test_after_f_the_caption_no_longer_says_press_f():
+    s = synthetic_snapshot(300)
+    rows = [dataclasses.replace(r, violations=1) for r in s.rows]   # all 300 critical
+    s = dataclasses.replace(s, rows=tuple(rows))
+    before = _text(s, 120, 24)
+    assert "need attention: press f" in before
+    after = _text(s, 120, 24, ViewOptions(problems_only=True))
+    assert "press f" not in after and "more needing attention not shown" in after
+    assert "f all" in after
+
+
+def test_footer_says_resume_while_paused():
+    s = synthetic_snapshot(10)
+    assert "p pause" in _text(s, 80, 24) and "p resume" not in _text(s, 80, 24)
+    paused = _text(s, 80, 24, ViewOptions(paused=True))
+    assert "p resume" in paused and "p pause" not in paused and "PAUSED" in paused
+    replay = _text(s, 120, 40, ViewOptions(replay=True))
+    assert "+ - speed" in replay and "seek" in replay
+
+
+def test_the_clock_stops_when_the_run_is_done():
+    problem = library_problem(4)
+    model = fed_model(problem, step=problem.steps)
+    mon = model.monitor
+    t0 = 10**18 + problem.steps * 10**6
+    running = model.snapshot(t0)
+    assert running.phase == "running"
+    for i, t in list(mon.telemetry.items()):
+        mon.telemetry[i] = dataclasses.replace(t, done=True)
+    model.set_verdict("exact given its late deliveries", "3 broadcasts came late")
+    done = model.snapshot(t0 + 10**9)
+    later = model.snapshot(t0 + 60 * 10**9)
+    assert done.phase == later.phase == "done"
+    assert later.elapsed_s == done.elapsed_s and later.eta_s == 0.0
+    assert later.verdict == "exact given its late deliveries"
+    text = _text(later, 80, 24)
+    assert "verdict: exact given its late deliveries — 3 broadcasts came late" in text
+    assert running.verdict is None
+
+
+def test_report_verdict_reads_the_keys_or_says_what_the_matches_say():
+    assert report_verdict({"verdict": "differs", "verdict_reason": "r"}) == ("differs", "r")
+    assert report_verdict({"matches_reference": True})[0] == "exact"
+    assert report_verdict({"matches_reference": False, "matches_replay": True})[0] == \
+        "exact given its late deliveries"
+    assert report_verdict({"matches_reference": False, "matches_replay": False})[0] == "differs"
+    assert report_verdict({}) == (None, None)
+
+
+def test_a_saved_frame_goes_to_the_run_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    run_dir = tmp_path / "runs" / "r1"
+    dash = LiveDashboard(library_problem(4), save_dir=run_dir,
+                         console=Console(width=100, height=30, file=io.StringIO()))
+    dash.frame = synthetic_snapshot(4)
+    dash.on_key("s")
+    txt = sorted(run_dir.glob("dashboard-*.txt"))
+    assert txt and txt[0].with_suffix(".svg").is_file()
+    assert not list(tmp_path.glob("dashboard-*"))
+    assert dash.view.message == f"saved {txt[0].with_suffix('')}.txt and .svg"
+    assert txt[0].is_absolute()
