@@ -194,7 +194,9 @@ def _header(s: Snapshot, v: ViewOptions, out: _Lines) -> None:
               (f"[{s.source}]", "magenta"), (state, "bold yellow" if v.paused else "bold"),
               *([f"joined at step {s.joined_at}"] if s.joined_at else [])], sep="  ")
     frac = s.step / s.steps if s.steps else 0.0
-    rest = [f"t_k = {s.step * s.h:.4g} s", f"step {s.step} / {s.steps}",
+    ahead = s.fastest is not None and s.fastest - s.step > max(1, s.steps // 100)
+    rest = [f"t_k = {s.step * s.h:.4g} s", f"step {s.step} / {s.steps}"
+            + (f" (the fastest agent at {s.fastest})" if ahead else ""),
             f"elapsed {_clock(s.elapsed_s)}", f"ETA {_clock(s.eta_s)}"]
     pct = f"{100 * frac:.1f} %"
     bar_w = min(40, width - sum(map(len, rest)) - len(pct) - 4 * 3 - 3)
@@ -349,11 +351,12 @@ def _strip(s: Snapshot, rows: list[FollowerRow], v: ViewOptions, out: _Lines) ->
     cols = max(10, out.width - 12)
     inter = sorted(r.last_step for r in rows if r.last_step)
     typical = inter[len(inter) // 2] if inter else 50
-    span = max(cols, min(s.step, 8 * typical))
-    lo = max(0, s.step - span)
+    end = max(s.step, s.fastest or 0)
+    span = max(cols, min(end, 8 * typical))
+    lo = max(0, end - span)
     per = max(1.0, span / cols)
     mark, dot = ("*", ".") if v.ascii else ("●", "·")
-    out.add((f"events, steps {lo}..{s.step} ({per:.3g} steps per column)", "bold"))
+    out.add((f"events, steps {lo}..{end} ({per:.3g} steps per column)", "bold"))
     for r in rows:
         line = [dot] * cols
         for k in r.recent:

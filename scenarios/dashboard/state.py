@@ -109,6 +109,7 @@ class Snapshot:
     joined_at: int | None = None   # the step a late watcher joined at
     wall: float = field(default_factory=time.time)
     rejects: int = 0               # messages refused: every agent's, and the watcher's own
+    fastest: int | None = None     # the fastest agent's step
     verdict: str | None = None     # the report's verdict, once the run is over and reported
     verdict_reason: str | None = None
 
@@ -230,7 +231,8 @@ class DashboardModel:
         now = time.time_ns() if now_unix_ns is None else now_unix_ns
         tel = mon.telemetry
         running = [t.step for t in tel.values() if not t.done]
-        step = min(running) if running else max((t.step for t in tel.values()), default=0)
+        fastest = max((t.step for t in tel.values()), default=0)
+        step = min(running) if running else fastest
         if self.joined_at is None and tel:
             self.joined_at = step
         rows = self._rows(step)
@@ -242,14 +244,14 @@ class DashboardModel:
         self._rejects_alert(p.N + 1, own, "the watcher (this view)")
         broadcasts = int(self.events.sum())
         errs = [r.error for r in rows if r.error is not None]
-        if errs and step > 0:
+        if errs and fastest > 0:
             self.error_trend.append(max(errs))
             self.broadcast_trend.append(broadcasts)
         done = bool(tel) and len(tel) == p.N + 1 and all(t.done for t in tel.values())
         if done:
             self.finish(now)
         phase = "done" if done else "ended" if self._ended_ns is not None else (
-            "running" if step > 0 else self.phase)
+            "running" if fastest > 0 else self.phase)
         elapsed, eta = self._clock(now)
         start = mon.start
         pres = mon.presence
@@ -268,6 +270,7 @@ class DashboardModel:
             bound_note=self.bound_note, alerts=tuple(self.alerts), joined_at=self.joined_at,
             wall=now / 1e9, rejects=sum(r.rejects for r in rows) + own
             + (leader.rejects if leader else 0),
+            fastest=fastest,
             verdict=self.verdict if phase in ("done", "ended") else None,
             verdict_reason=self.verdict_reason if phase in ("done", "ended") else None)
 

@@ -9,6 +9,12 @@ data exactly as plotted, one :class:`Table` — each atomically.
 Sizes are those of a two-column paper (IEEEtran): :data:`SINGLE` = 3.5 in, :data:`DOUBLE` =
 7.2 in wide, 8 pt text; figures use matplotlib's constrained layout, so nothing is clipped
 and the width stays exact (no tight bounding box that would change it).
+
+Many followers: up to :data:`FEW` followers each has its own curve and legend entry; beyond,
+a figure shows the swarm as quantile bands over the followers (:func:`quantile_bands`: the
+median, the 10-90 % and the min-max range at each x) and names only the few that stand out
+(:func:`extremes`), or colours points by follower with a colour bar. Library warnings
+(matplotlib's layout notes) never reach the user: :func:`quietly` keeps them, for the tests.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -33,7 +40,13 @@ from matplotlib.figure import Figure  # noqa: E402
 from etswarm.agents.records.rundir import atomic_write  # noqa: E402
 
 __all__ = ["SINGLE", "DOUBLE", "PNG_DPI", "STYLE", "Column", "Table", "FigureFiles", "paper_style",
-           "new_figure", "halo", "write_figure", "fmt_num", "fmt_rho", "prefix_path"]
+           "new_figure", "halo", "write_figure", "fmt_num", "fmt_rho", "prefix_path", "FEW",
+           "quantile_bands", "extremes", "quietly"]
+
+#: up to this many followers a figure draws (and names) each one; beyond, it aggregates
+FEW = 8
+#: the quantile bands of :func:`quantile_bands`: (low, high, alpha)
+BANDS = ((0.0, 1.0, 0.18), (0.1, 0.9, 0.32))
 
 SINGLE = 3.5    # in, one column of a two-column paper
 DOUBLE = 7.2    # in, the full text width
@@ -69,6 +82,43 @@ def new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
     fig, axes = plt.subplots(nrows, ncols, figsize=(width, height), layout="constrained",
                              squeeze=False, **kw)
     return fig, axes
+
+
+def quantile_bands(ax: Any, x: np.ndarray, Y: np.ndarray, *, color: str = "C0",
+                   what: str = "followers", log: bool = False, step: bool = False) -> list[Any]:
+    """The spread of the columns of ``Y`` (one per follower) at each ``x``: min-max and
+    10-90 % bands and the median (``log``: quantiles of positive values only, for a log
+    axis; ``step``: drawn as steps). The legend handles."""
+    Yq = np.where(Y > 0, Y, np.nan) if log else Y.astype(float)
+    with warnings.catch_warnings():            # an all-NaN row: a gap in the band
+        warnings.simplefilter("ignore", RuntimeWarning)
+        qs = np.nanquantile(Yq, [0.0, 0.1, 0.5, 0.9, 1.0], axis=1)
+    kw = {"step": "post"} if step else {}
+    handles = []
+    for (lo, hi, alpha), (a, b) in zip(BANDS, ((qs[0], qs[4]), (qs[1], qs[3])), strict=True):
+        handles.append(ax.fill_between(x, a, b, color=color, alpha=alpha, lw=0,
+                                       label=f"{what}: {100 * lo:.0f}-{100 * hi:.0f} %"
+                                       if (lo, hi) != (0.0, 1.0) else f"{what}: min-max",
+                                       **kw))
+    (med,) = ax.plot(x, qs[2], color=color, lw=1.0, label=f"{what}: median",
+                     drawstyle="steps-post" if step else "default")
+    return [*handles, med]
+
+
+def extremes(values: np.ndarray, k: int = 3, *, largest: bool = True) -> list[int]:
+    """The indices of the ``k`` largest (or smallest) finite ``values``, most extreme first."""
+    v = np.where(np.isfinite(values), values, -np.inf if largest else np.inf)
+    order = np.argsort(-v if largest else v, kind="stable")
+    return [int(i) for i in order[:k] if np.isfinite(v[i])]
+
+
+@contextmanager
+def quietly() -> Iterator[list[warnings.WarningMessage]]:
+    """Make a figure without printing matplotlib's (or numpy's) warnings to the user; the
+    list holds them (a test can ask that it stays empty)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield caught
 
 
 def halo(width: float = 2.6) -> list[Any]:
@@ -163,7 +213,7 @@ def write_figure(prefix: str | Path, draw: Callable[[], Figure], table: Table) -
     files = FigureFiles(prefix_path(prefix, ".png"), prefix_path(prefix, ".svg"),
                         prefix_path(prefix, ".csv"))
     files.png.parent.mkdir(parents=True, exist_ok=True)
-    with paper_style():
+    with paper_style(), quietly():
         fig = draw()
         try:
             for path, fmt, meta in ((files.png, "png", {"Software": None}),

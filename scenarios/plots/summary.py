@@ -14,9 +14,19 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from etswarm.protocol.spectra import Spectra  # noqa: E402
-from etswarm.scenarios.plots.style import PNG_DPI, SINGLE, paper_style  # noqa: E402
+from etswarm.scenarios.plots.style import (  # noqa: E402
+    FEW,
+    PNG_DPI,
+    SINGLE,
+    extremes,
+    paper_style,
+    quantile_bands,
+    quietly,
+)
 from etswarm.scenarios.plots.theory import draw_map, map_data  # noqa: E402
 
 __all__ = ["feasibility_map", "simulation_figure"]
@@ -33,7 +43,7 @@ def feasibility_map(spectra: Spectra, h0: float, h1: float, path: str | Path, *,
                     n_mu=n_mu, mu_max=mu_max)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with paper_style():
+    with paper_style(), quietly():
         fig = draw_map(data, width=SINGLE)
         fig.savefig(path, dpi=PNG_DPI)
         plt.close(fig)
@@ -43,30 +53,70 @@ def feasibility_map(spectra: Spectra, h0: float, h1: float, path: str | Path, *,
 def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.ndarray],
                       bound: np.ndarray | None, h: float, path: str | Path, *,
                       title: str = "") -> Path:
-    """Estimation errors over time and the inter-event steps against Theorem 3's s(k,h)."""
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), dpi=110, sharex=True)
-    for i in range(error.shape[1]):
-        a1.semilogy(t, np.maximum(error[:, i], 1e-300), lw=0.8, label=f"follower {i + 1}")
-    a1.set_ylabel(r"$\|\eta_i(t_k) - v(t_k)\|$")
-    a1.legend(fontsize=7, ncol=4)
-    for i, ev in enumerate(event_steps):
-        if len(ev) > 1:
-            a2.plot(ev[1:] * h, np.diff(ev), ".", ms=3, label=f"$s^{{{i + 1}}}_l$")
+    """Estimation errors over time and the inter-event steps against Theorem 3's s(k,h).
+
+    Up to :data:`~.style.FEW` followers: a curve and a legend entry each. Beyond: the errors
+    as quantile bands over the followers with the three largest final errors named, and the
+    inter-event steps as points coloured by follower (a colour bar, not a legend)."""
+    N = error.shape[1]
+    with quietly():
+        fig, axes = plt.subplots(2, 1, figsize=(8, 7), dpi=110, sharex=True,
+                                 layout="constrained")
+        a1, a2 = axes
+        _errors(a1, t, error)
+        _steps(fig, a2, event_steps, bound, h, N)
+        a2.set_xlabel("t (s)")
+        fig.suptitle(title)
+        return _save(fig, path)
+
+
+def _errors(ax: Axes, t: np.ndarray, error: np.ndarray) -> None:
+    N = error.shape[1]
+    e = np.maximum(error, 1e-300)
+    ax.set_yscale("log")
+    if N <= FEW:
+        for i in range(N):
+            ax.plot(t, e[:, i], lw=0.8, label=f"follower {i + 1}")
+        ax.legend(fontsize=7, ncol=4, loc="best")
+    else:
+        handles = quantile_bands(ax, t, e, what=f"{N} followers", log=True)
+        last = error[-1] if error.shape[0] else np.zeros(N)
+        for j, i in enumerate(extremes(last, 3)):
+            (line,) = ax.plot(t, e[:, i], lw=0.7, color=f"C{j + 1}",
+                              label=f"follower {i + 1} (largest final errors #{j + 1})")
+            handles.append(line)
+        ax.legend(handles=handles, fontsize=7, ncol=2, loc="best")
+    ax.set_ylabel(r"$\|\eta_i(t_k) - v(t_k)\|$")
+
+
+def _steps(fig: Figure, ax: Axes, event_steps: list[np.ndarray], bound: np.ndarray | None,
+           h: float, N: int) -> None:
+    if N <= FEW:
+        for i, ev in enumerate(event_steps):
+            if len(ev) > 1:
+                ax.plot(ev[1:] * h, np.diff(ev), ".", ms=3, label=f"$s^{{{i + 1}}}_l$")
+    else:
+        who = [np.full(max(len(ev) - 1, 0), i + 1) for i, ev in enumerate(event_steps)]
+        at = [ev[1:] * h for ev in event_steps]
+        s = [np.diff(ev) for ev in event_steps]
+        if sum(x.size for x in s):
+            pts = ax.scatter(np.concatenate(at), np.concatenate(s), c=np.concatenate(who),
+                             s=2, cmap="viridis", vmin=1, vmax=N, lw=0, rasterized=True)
+            fig.colorbar(pts, ax=ax, label="follower", pad=0.01, fraction=0.04)
     if bound is not None:
-        k = np.arange(len(t))
-        a2.plot(k * h, bound, "k-", lw=1, label="s(k,h) (Theorem 3)")
-    a2.set_yscale("log")
-    a2.set_xlabel("t (s)")
-    a2.set_ylabel("inter-event steps (steps of h)")
-    a2.legend(fontsize=7, ncol=4)
-    fig.suptitle(title)
-    return _save(fig, path)
+        k = np.arange(len(bound))
+        ax.plot(k * h, np.where(bound > 0, bound, np.nan), "k-", lw=1,
+                label="s(k,h) (Theorem 3)")
+    ax.set_yscale("log")
+    ax.set_ylabel("inter-event steps (steps of h)")
+    handles, _ = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(fontsize=7, ncol=4 if N <= FEW else 1, loc="best")
 
 
-def _save(fig: plt.Figure, path: str | Path) -> Path:
+def _save(fig: Figure, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
     return path

@@ -19,11 +19,22 @@ from typing import Any
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
-from etswarm.scenarios.plots.style import DOUBLE, SINGLE, Column, Table, fmt_num, new_figure
+from etswarm.scenarios.plots.style import (
+    DOUBLE,
+    FEW,
+    SINGLE,
+    Column,
+    Table,
+    extremes,
+    fmt_num,
+    new_figure,
+    quantile_bands,
+)
 
 __all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
            "LatencyData", "latency_data", "draw_latency"]
@@ -108,17 +119,26 @@ def broadcast_data(rec: SwarmRecord) -> BroadcastData:
 
 
 def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
-    """Cumulative broadcasts over model time, log scale: periodic, all followers, each one."""
-    fig, ax = new_figure(width, 0.75 * width + 0.2)
+    """Cumulative broadcasts over model time, log scale: periodic, all followers, and each
+    follower (up to :data:`~.style.FEW`; beyond, their spread as quantile bands with the three
+    busiest named), the legend below the axes."""
+    N = d.cumulative.shape[1]
+    fig, ax = new_figure(width, 0.75 * width + (0.55 if N > FEW else 0.2))
     ax = ax[0, 0]
     t = d.steps * d.h
     ax.plot(t, d.periodic, color="black", ls=(0, (4, 2)), lw=1.1,
-            label=f"periodic, N = {d.cumulative.shape[1]} per step")
+            label=f"periodic, N = {N} per step")
     ax.plot(t, d.total, color="#c8102e", lw=1.6, drawstyle="steps-post",
             label="event-triggered, all followers")
-    for i in range(d.cumulative.shape[1]):
-        ax.plot(t, d.cumulative[:, i], lw=0.8, drawstyle="steps-post", color=f"C{i % 10}",
-                ls=("-", "--", "-.", ":")[i % 4], label=f"follower {i + 1}")
+    if N <= FEW:
+        for i in range(N):
+            ax.plot(t, d.cumulative[:, i], lw=0.8, drawstyle="steps-post", color=f"C{i % 10}",
+                    ls=("-", "--", "-.", ":")[i % 4], label=f"follower {i + 1}")
+    else:
+        quantile_bands(ax, t, d.cumulative, what="one follower", log=True, step=True)
+        for j, i in enumerate(extremes(d.cumulative[-1].astype(float), 3)):
+            ax.plot(t, d.cumulative[:, i], lw=0.7, drawstyle="steps-post", color=f"C{j + 1}",
+                    label=f"follower {i + 1} ({int(d.cumulative[-1, i])}, busiest #{j + 1})")
     ax.set_yscale("log")
     ax.set_xlim(0, t[-1] if t.size > 1 else d.h)
     ax.set_ylim(0.7, 2 * float(d.periodic[-1]))
@@ -208,8 +228,8 @@ def latency_data(rec: SwarmRecord) -> LatencyData:
                        float(rec.followers[0]["meta"].get("period_ns", np.nan)) / 1e3)
 
 
-def _log_hist(ax: Axes, x: np.ndarray, color: str, what: str) -> None:
-    """Histogram on log axes; zeros (not on them) counted in a note."""
+def _log_hist(ax: Axes, x: np.ndarray, color: str, what: str) -> str:
+    """Histogram on log axes; the values at 0 (not on them) counted in the returned note."""
     pos = x[x > 0]
     zeros = int(x.size - pos.size)
     ax.set_ylabel(f"{what} (count)")
@@ -218,7 +238,7 @@ def _log_hist(ax: Axes, x: np.ndarray, color: str, what: str) -> None:
         ax.set_yticks([])
         ax.text(0.5, 0.5, f"all {x.size} {what} at 0 µs" if x.size else f"no {what}",
                 transform=ax.transAxes, ha="center", va="center")
-        return
+        return ""
     lo, hi = float(pos.min()), float(pos.max())
     bins = np.geomspace(lo / 1.05, hi * 1.05, 41) if hi > lo else \
         np.geomspace(lo / 1.5, lo * 1.5, 3)
@@ -226,42 +246,59 @@ def _log_hist(ax: Axes, x: np.ndarray, color: str, what: str) -> None:
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_ylim(0.7, 3 * float(np.max(counts)))
-    if zeros:
-        ax.text(0.97, 0.95, f"{zeros} of {x.size} at 0 µs\n(not on the log axis)",
-                transform=ax.transAxes, ha="right", va="top", fontsize=6.5,
-                bbox={"facecolor": "white", "edgecolor": "0.6", "lw": 0.5, "pad": 2})
+    return f"\n{zeros} at 0 µs, not on the log axis" if zeros else ""
+
+
+#: up to this many receiving followers panel (b) labels each bar with its id
+BAR_LABELS = 20
 
 
 def draw_latency(d: LatencyData, *, width: float = DOUBLE) -> Figure:
-    """Three panels: latency histogram with p50/p99, misses per follower, tick lateness."""
+    """Three panels: latency histogram with p50/p99, misses per follower (the three with the
+    most named above a large swarm's bars), tick lateness against the length of a step."""
     row = width > 5
-    fig, axes = new_figure(width, 2.6 if row else 6.8, 1 if row else 3, 3 if row else 1)
+    fig, axes = new_figure(width, 2.75 if row else 7.2, 1 if row else 3, 3 if row else 1)
     a1, a2, a3 = axes.flat
-    _log_hist(a1, d.latency_us, "C0", "messages")
+    zeros = _log_hist(a1, d.latency_us, "C0", "messages")
     for q, v, ls, c in (("p50", d.p50, "--", "C1"), ("p99", d.p99, "-.", "#c8102e")):
         if np.isfinite(v) and v > 0:
             a1.axvline(v, color=c, ls=ls, lw=1.0, label=f"{q} = {fmt_num(v, 3)} µs")
         elif np.isfinite(v):
             a1.plot([], [], color=c, ls=ls, lw=1.0, label=f"{q} = 0 µs")
-    a1.legend(loc="upper left")
+    if a1.get_legend_handles_labels()[0]:
+        a1.legend(loc="upper left")
     a1.set_xlabel("delivery latency (µs)")
-    a1.set_title(f"(a) publish to receive: {d.latency_us.size} messages")
-    ids = np.arange(1, d.late_events.size + 1)
-    a2.bar(ids, d.late_events, color="C0", label="follower broadcasts")
-    a2.bar(ids, d.late_samples, bottom=d.late_events, color="C1", label="leader samples")
-    a2.set_xticks(ids)
+    a1.set_title(f"(a) publish to receive: {d.latency_us.size} messages{zeros}")
+    N = d.late_events.size
+    ids = np.arange(1, N + 1)
+    width_bar = 0.8 if N <= 100 else 1.0
+    a2.bar(ids, d.late_events, width_bar, color="C0", lw=0, label="follower broadcasts")
+    a2.bar(ids, d.late_samples, width_bar, bottom=d.late_events, color="C1", lw=0,
+           label="leader samples")
+    late = d.late_events + d.late_samples
+    if N <= BAR_LABELS:
+        a2.set_xticks(ids)
+    else:                    # a tick per follower overlapped: automatic ticks, the worst named
+        a2.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
+        a2.set_xlim(0.5 - width_bar / 2, N + 0.5 + width_bar / 2)
+        top = extremes(late.astype(float), 3)
+        for i in top:
+            if late[i] > 0:
+                a2.annotate(str(i + 1), (i + 1, late[i]), xytext=(0, 1.5),
+                            textcoords="offset points", ha="center", va="bottom", fontsize=6)
     a2.set_xlabel("receiving follower")
     a2.set_ylabel("messages applied late (count)")
-    total = int(d.late_events.sum() + d.late_samples.sum())
+    total = int(late.sum())
     a2.set_title(f"(b) deadline misses (rx_late): {total}")
     a2.legend(loc="upper right")
-    a2.set_ylim(0, max(1.0, 1.35 * float((d.late_events + d.late_samples).max(initial=0))))
+    a2.set_ylim(0, max(1.0, 1.35 * float(late.max(initial=0))))
     a2.grid(axis="x", visible=False)
-    _log_hist(a3, d.tick_late_us, "C2", "ticks")
+    zeros = _log_hist(a3, d.tick_late_us, "C2", "ticks")
+    if np.isfinite(d.period_us) and d.tick_late_us.size and (d.tick_late_us > 0).any():
+        a3.axvline(d.period_us, color="black", ls=":", lw=1.0,
+                   label=f"one step = {fmt_num(d.period_us)} µs")
+        a3.legend(loc="upper left")
     a3.set_xlabel("tick lateness after $t_k$ (µs)")
-    a3.set_title(f"(c) step timer: {d.tick_late_us.size} ticks")
-    if np.isfinite(d.period_us):
-        a3.text(0.03, 0.95, f"a step is {fmt_num(d.period_us)} µs", transform=a3.transAxes,
-                ha="left", va="top", fontsize=6.5)
+    a3.set_title(f"(c) step timer: {d.tick_late_us.size} ticks{zeros}")
     fig.suptitle(f"{d.name}: swarm delivery and timing", fontsize=8.5)
     return fig
