@@ -18,11 +18,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# everything, in two passes: what starts no process on both cores (pytest-xdist), then what
+# starts processes or real Zenoh sessions (marker swarm) alone, as its timing needs; both run
+# even when the first fails, and either failing fails the target
 test: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 -m "not swarm"; first=$$?; \
+	$(BIN)/pytest -q -m swarm; second=$$?; \
+	test $$first -eq 0 && test $$second -eq 0
 
+# 5 ms per step: 2 ms (time scale 2) was late on this 2-core machine under load (docs/swarm.md,
+# "The verdict"); the report ends with the verdict, and a hint when the pace was not kept
 run: $(STAMP)
-	$(BIN)/etswarm run paper-example-3 --steps 10000 --time-scale 2
+	$(BIN)/etswarm run paper-example-3 --steps 5000 --time-scale 5
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

@@ -23,13 +23,19 @@ endpoint (e.g. one shared by several runs) instead of meeting at the runner's ow
 
 from __future__ import annotations
 
+import asyncio
+import errno
 import math
 import os
+import re
 import signal
 import socket
 from collections.abc import Awaitable, Callable
+from pathlib import Path
 
+from etswarm.agents.records.atomic import remove_temporaries
 from etswarm.agents.records.rundir import RunDirectory, make_run_id
+from etswarm.agents.runner.claim import CLAIM_SETTLE_S, RunIdTakenError, find_runner
 from etswarm.agents.runner.monitor import SwarmMonitor
 from etswarm.agents.runner.runner import (
     AGENT_GRACE_S,
@@ -54,7 +60,8 @@ from etswarm.protocol.wire.acl import agent_identity, host_identity
 from etswarm.protocol.wire.control import ControlKeyRecord, new_control_key
 from etswarm.protocol.wire.idranges import format_ids
 
-__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks"]
+__all__ = ["run_swarm", "STAR_ABOVE", "free_tcp_port", "packing", "chunks", "RunInterruptedError",
+           "listen_problem", "RendezvousError"]
 
 #: with topology "auto", swarms of more agent sessions (processes) than this run as a star
 #: (router + clients): a full mesh of n peers has n(n-1)/2 links, which 2 cores cannot keep up
@@ -67,6 +74,34 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def listen_problem(endpoint: str) -> str | None:
+    """Why this host cannot listen on the Zenoh ``endpoint`` (an IP protocol's
+    ``HOST:PORT``), or ``None``: the address is bound once, briefly, as Zenoh will bind it (an
+    address this host does not have, a port in use, a name that does not resolve)."""
+    proto, _, rest = endpoint.partition("/")
+    if proto not in ("tcp", "udp", "tls", "quic", "ws"):
+        return None
+    host, _, port = re.split(r"[?#]", rest, maxsplit=1)[0].rpartition(":")
+    host = host[1:-1] if host.startswith("[") else host
+    kind = socket.SOCK_DGRAM if proto in ("udp", "quic") else socket.SOCK_STREAM
+    try:
+        infos = socket.getaddrinfo(host, int(port), type=kind)
+    except (socket.gaierror, UnicodeError, ValueError) as exc:
+        return f"{host!r} does not resolve to an address ({exc})"
+    family, _, _, _, addr = infos[0]
+    try:
+        with socket.socket(family, kind) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(addr)
+    except OSError as exc:
+        if exc.errno == errno.EADDRNOTAVAIL:
+            return f"{host} is not an address of this host (EADDRNOTAVAIL)"
+        if exc.errno == errno.EADDRINUSE:
+            return f"port {port} on {host} is in use (EADDRINUSE)"
+        return f"cannot listen on {host}:{port}: {exc.strerror or exc}"
+    return None
 
 
 def packing(cfg: RunConfig, agents: int) -> int:
@@ -183,20 +218,42 @@ def _topology(cfg: RunConfig, problem: Problem) -> bool:
 
 async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
                     progress: Callable[[RunProgress], None] | None,
-                    view: Callable[[SwarmMonitor], Awaitable[None]] | None) -> SwarmRun:
+                    view: Callable[[SwarmMonitor], Awaitable[None]] | None,
+                    where: _Where) -> SwarmRun:
     run_id = cfg.run_id or make_run_id(problem.name)
     run_dir = RunDirectory(cfg.out or RunDirectory.default_path(run_id))
     star = _topology(cfg, problem)
-    run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
-    secret = new_control_key()      # start/stop are signed with it; the agents get it by file
-    write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
-                           ControlKeyRecord(run_id, secret, problem.digest))
-    cred = None
-    if cfg.secure:          # a packed host (local, or each range of --remote) has its own
-        files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N, cfg.secure,
-                                     packs=host_packs(cfg, problem))
-        cred = load_credentials(files["runner"], "runner")
-    transport, endpoint = _open_rendezvous(cfg, star, cred)
+    transport: Transport | None = None
+    if not cfg.secure:      # is the run id taken? asked before anything is written
+        transport, endpoint = _open_rendezvous(cfg, star, None)
+        try:
+            if cfg.rendezvous:          # joined only once linked: else nobody can answer
+                await _linked(transport, cfg.rendezvous)
+            other = await find_runner(transport, run_id, settle=CLAIM_SETTLE_S
+                                      if cfg.rendezvous or cfg.multicast else 0.0)
+        except BaseException:
+            transport.close()
+            raise
+        if other is not None:
+            transport.close()
+            raise RunIdTakenError(run_id, other)
+    try:
+        where.run_dir = run_dir.path
+        run_dir.create(problem, scenario_toml, overwrite=cfg.overwrite)
+        secret = new_control_key()  # start/stop are signed with it; the agents get it by file
+        write_control_key_file(run_dir.path / CONTROL_KEY_FILE,
+                               ControlKeyRecord(run_id, secret, problem.digest))
+        cred = None
+        if cfg.secure:      # a packed host (local, or each range of --remote) has its own
+            files = generate_credentials(run_dir.path / SECURE_DIR, run_id, problem.N,
+                                         cfg.secure, packs=host_packs(cfg, problem))
+            cred = load_credentials(files["runner"], "runner")
+            transport, endpoint = _open_rendezvous(cfg, star, cred)
+    except BaseException:
+        if transport is not None:
+            transport.close()
+        raise
+    assert transport is not None
     meet = secure_endpoint(cfg.rendezvous, cfg.secure) if cfg.rendezvous else endpoint
     children = ChildSet()
     clock = LoopClock(virtual=False)
@@ -215,14 +272,60 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
         children.spawn(i, _agent_argv(cfg, run_dir, run_id, i, meet, star, rejoin=True),
                        run_dir.log(i))
 
+    runner = None
     try:
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=children, launch=launch, clock=clock, progress=progress,
                         view=view, endpoint=endpoint, relaunch=relaunch, control_key=secret)
         return await runner.run()
     finally:
+        if runner is not None:
+            where.phase = runner.cancelled_in or runner.phase
         children.close()
         transport.close()
+        # what an agent killed mid-write left (its temporary files), and the runner's own
+        remove_temporaries([run_dir.path, run_dir.agents],
+                           pids=[*children.pids(), os.getpid()])
+
+
+#: how long a runner waits to be linked to the ``--rendezvous`` it joins
+RENDEZVOUS_WAIT_S = 15.0
+
+
+class RendezvousError(SwarmError):
+    """The ``--rendezvous`` endpoint could not be reached."""
+
+
+async def _linked(transport: Transport, endpoint: str) -> None:
+    """Until the session is linked to another Zenoh node (bounded: :class:`RendezvousError`)."""
+    links = getattr(transport, "links", None)
+    if links is None:
+        return
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + RENDEZVOUS_WAIT_S
+    while not links():
+        if loop.time() >= deadline:
+            raise RendezvousError(f"no Zenoh node answers at {endpoint} after "
+                                  f"{RENDEZVOUS_WAIT_S:g} s; give the endpoint of a running "
+                                  "router or runner")
+        await asyncio.sleep(0.02)
+
+
+class _Where:
+    """How far a run got (for the message of an interrupted one): its directory, once made, and
+    the runner's phase."""
+
+    run_dir: Path | None = None
+    phase: str = "starting"
+
+
+class RunInterruptedError(KeyboardInterrupt):
+    """SIGINT or SIGTERM before the start: no step was made. ``signal`` is its name,
+    ``run_dir`` the run directory if one was made."""
+
+    def __init__(self, signame: str, run_dir: Path | None):
+        self.signal, self.run_dir = signame, run_dir
+        super().__init__(f"interrupted by {signame} before the start")
 
 
 def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: str | None = None,
@@ -231,12 +334,19 @@ def run_swarm(problem: Problem, cfg: RunConfig | None = None, *, scenario_toml: 
     """Run ``problem`` as a swarm of processes over Zenoh; SIGINT/SIGTERM stop it and its
     agents. ``scenario_toml`` is written to the run directory beside the plan; ``view(monitor)``
     (e.g. the live dashboard) runs as a task on the runner's loop for the whole run. A signal
-    after the start returns the run so far, ``partial`` saying so; before it,
-    ``KeyboardInterrupt``."""
+    after the start returns the run so far (``interrupted`` names the signal and the phase;
+    ``partial`` says why the record is incomplete, ``None`` if every agent made every step);
+    before it, :class:`RunInterruptedError`. Another runner of the run id on the network:
+    :class:`~etswarm.agents.runner.claim.RunIdTakenError` (nothing written)."""
+    where = _Where()
     result, sig = run_until_signal(lambda: _run_real(problem, cfg or RunConfig(), scenario_toml,
-                                                     progress, view))
+                                                     progress, view, where))
     if result is None:
-        raise KeyboardInterrupt(f"stopped by signal {sig}")
+        name = signal.Signals(sig or signal.SIGTERM).name
+        raise RunInterruptedError(name, where.run_dir)
     if sig is not None:
-        result.partial = f"interrupted by {signal.Signals(sig).name}"
+        result.interrupted = signal.Signals(sig).name
+        result.interrupted_phase = where.phase
+        if result.partial == "interrupted":
+            result.partial = f"interrupted by {result.interrupted}"
     return result

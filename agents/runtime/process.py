@@ -61,10 +61,15 @@ from etswarm.agents.runtime.options import (
 from etswarm.agents.runtime.rejoin import RejoinPlan, checkpoint, rejoin_plan, restore_leader
 from etswarm.agents.runtime.steps import PRE_ROLL
 from etswarm.agents.transport.base import Query, Transport
+from etswarm.protocol.errors import SpecError
+from etswarm.protocol.pacing import Pacing
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.wire.control import sign_reply
+from etswarm.protocol.wire.idranges import check_agent_ids
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.keys import RUNNER, key
 from etswarm.protocol.wire.messages import (
+    ChunkHeader,
     StartMessage,
     VectorMessage,
     encode_send_time,
@@ -93,10 +98,10 @@ class AgentProcess:
 
     def __init__(self, problem: Problem, opts: AgentOptions, transport: Transport,
                  clock: Clock, host: HostContext | None = None):
-        N = problem.N
-        if not 0 <= opts.agent_id <= N:
-            raise AgentError(f"agent id {opts.agent_id} out of range: the scenario has the "
-                             f"leader 0 and followers 1..{N}")
+        try:
+            check_agent_ids((opts.agent_id,), problem.N, field="agent id")
+        except SpecError as exc:
+            raise AgentError(exc.message) from None
         self.host = host if host is not None else HostContext(transport, clock)
         # its own declarations on the shared session: undone alone when it dies in a host
         self.transport: ScopedTransport = ScopedTransport(transport)
@@ -105,7 +110,7 @@ class AgentProcess:
         self.run_id = opts.run_id
         self.bridge = self.host.bridge
         self.rejects = RejectCounts()
-        self.inbound = InboundFilter(n=problem.n, max_sender=N, run_id=opts.run_id,
+        self.inbound = InboundFilter(n=problem.n, max_sender=problem.N, run_id=opts.run_id,
                                      counts=self.rejects)
         self.ctl = ControlChannel(self.bridge.loop, self.inbound, f"agent {self.id}")
         secret = opts.control_key
@@ -162,9 +167,18 @@ class AgentProcess:
                             socket.gethostname(), self.run_id, self.problem.digest, self.state,
                             a.step if a else 0, pred)
 
+    def _signed(self, reply_key: str, payload: bytes, header: ChunkHeader) -> bytes:
+        """A reply's attachment: its chunk header, and the tag that binds it to the runner
+        whose control key this agent holds (:func:`~etswarm.protocol.wire.control.sign_reply`;
+        none before the key is known)."""
+        secret = self.inbound.control_key
+        head = header.encode()
+        return head if secret is None else sign_reply(secret, reply_key, payload, head)
+
     def _answer_status(self, query: Query) -> None:
         try:
-            query.reply(self._k("status", self.id), self.status().encode())
+            k, payload = self._k("status", self.id), self.status().encode()
+            query.reply(k, payload, self._signed(k, payload, ChunkHeader(0, 1)))
         except Exception as exc:  # noqa: BLE001 - a failed reply must not kill the agent
             log.warning("status reply failed: %s", exc)
         finally:
@@ -177,8 +191,9 @@ class AgentProcess:
             if self.trace is None:
                 query.reply_err(f"agent {self.id} has not started")
             else:
+                k = self._k("trace", self.id)
                 for header, part in split_chunks(self.trace.to_npz_bytes(), TRACE_CHUNK):
-                    query.reply(self._k("trace", self.id), part, header.encode())
+                    query.reply(k, part, self._signed(k, part, header))
         except Exception as exc:  # noqa: BLE001
             log.warning("trace reply failed: %s", exc)
         finally:
@@ -243,7 +258,8 @@ class AgentProcess:
         p, steps = self.problem, int(start.steps)
         meta = {"run_id": self.run_id, "pid": os.getpid(), "host": socket.gethostname(),
                 "digest": f"{p.digest:016x}", "steps": steps, "h": p.h,
-                "time_scale": start.period_ns / (p.h * 1e9), "period_ns": start.period_ns,
+                "time_scale": Pacing.of_period(p.h, start.period_ns).time_scale,
+                "period_ns": start.period_ns,
                 "window": start.window, "epoch_ns": start.epoch_ns, "scenario": p.name}
         kill = None if rejoin else p.faults.kill_of(self.id)
         if rejoin is None:

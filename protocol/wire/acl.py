@@ -15,7 +15,8 @@ Every node of the run enforces the same table on what it RECEIVES (Zenoh ``ingre
 =============  ==========================================================================
 who            may send (besides reading: subscribe, query, watch liveliness on ``P/**``)
 =============  ==========================================================================
-runner         put ``P/ctl``; token ``P/alive/runner``; serve ``P/plan``, ``P/start``
+runner         put ``P/ctl``; token ``P/alive/runner``; serve ``P/plan``, ``P/start``,
+               ``P/runner``
 agent-0        put ``P/obs/0/v``, ``P/telemetry/0``; tokens ``P/alive/0``, ``P/ready/0``;
                serve ``P/trace/0``, ``P/status/0``
 agent-i        put ``P/obs/i/eta``, ``P/telemetry/i``; tokens ``P/alive/i``, ``P/ready/i``;
@@ -43,7 +44,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-from etswarm.protocol.wire.idranges import format_ids, parse_agent_ids
+from etswarm.protocol.wire.idranges import check_agent_ids, format_ids, parse_agent_ids
 from etswarm.protocol.wire.keys import RUNNER, key
 
 __all__ = ["RUNNER_IDENTITY", "WATCHER_IDENTITY", "ALL_MESSAGES", "READ_MESSAGES",
@@ -111,8 +112,9 @@ def grants(run_id: str, N: int, hosts: Iterable[Iterable[int]] = ()
     out: dict[str, dict[str, list[str]]] = {
         RUNNER_IDENTITY: {"put": [key(k, "ctl")],
                           "liveliness_token": [key(k, "alive", RUNNER)],
-                          "declare_queryable": [key(k, "plan"), key(k, "start")],
-                          "reply": [key(k, "plan"), key(k, "start")]}}
+                          "declare_queryable": [key(k, "plan"), key(k, "start"),
+                                                key(k, "runner")],
+                          "reply": [key(k, "plan"), key(k, "start"), key(k, "runner")]}}
     for i in range(N + 1):
         data = key(k, "v") if i == 0 else key(k, "eta", i)
         serve = [key(k, "trace", i), key(k, "status", i)]
@@ -121,8 +123,7 @@ def grants(run_id: str, N: int, hosts: Iterable[Iterable[int]] = ()
                                   "declare_queryable": serve, "reply": list(serve)}
     for h in hosts:
         ids = sorted(set(h))
-        if ids and ids[-1] > N:
-            raise ValueError(f"host of agents {format_ids(ids)}: the run has agents 0..{N}")
+        check_agent_ids(ids, N, field=f"host of agents {format_ids(ids)}")
         union: dict[str, list[str]] = {}
         for i in ids:
             for message, keys in out[agent_identity(i)].items():

@@ -22,7 +22,6 @@ import json
 import os
 import sys
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,6 +40,7 @@ from etswarm.protocol.wire.acl import WATCHER_IDENTITY
 from etswarm.protocol.wire.keys import RUNNER, valid_run_id
 from etswarm.scenarios.commands import argtypes as at
 from etswarm.scenarios.dashboard.state import Snapshot
+from etswarm.scenarios.report.rebuild import open_plan
 from etswarm.scenarios.results.jsonout import dumps
 
 if TYPE_CHECKING:
@@ -101,15 +101,24 @@ def check_run_dir(text: str) -> Path:
     if not p.is_dir():
         raise SpecError("is not a directory; give the run directory 'etswarm run' wrote",
                         source=text)
-    if not (p / "plan.npz").is_file():
-        raise SpecError("is not a run directory (no plan.npz); give the directory 'etswarm run' "
-                        "wrote", source=text)
-    try:
-        Problem.load((p / "plan.npz").read_bytes())
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise SpecError(f"its plan.npz is unreadable ({exc}); the run directory is damaged: "
-                        "give another one", source=text) from None
+    open_plan(p)        # a damaged plan: one line naming it and the cause
     return p
+
+
+def replay_notes(run_dir: Path) -> list[str]:
+    """One line per record a replay of ``run_dir`` cannot use (a follower then shows no
+    broadcasts), naming the file and the cause; :class:`SpecError` when none is usable."""
+    from etswarm.scenarios.report.rebuild import read_traces
+
+    problem = open_plan(run_dir)
+    ts = read_traces(run_dir, problem)
+    if not ts.traces:
+        first = next((line for lines in ts.rejected.values() for line in lines), None)
+        raise SpecError(f"no usable agent trace to replay: {first}; give a run directory whose "
+                        "traces are whole" if first else "the run directory holds no agent "
+                        "trace to replay; give a run that started", source=str(run_dir))
+    return [f"{run_dir}/{ts.reason(i)}; agent {i} is not replayed"
+            for i in range(problem.N + 1) if i not in ts.traces and i in ts.rejected]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -340,6 +349,8 @@ def run(args: argparse.Namespace) -> int:
     if opts.credentials is not None and opts.run_dir is None:
         _watcher_credentials(opts)        # bad credentials: one line, before any session
     if opts.run_dir is not None:
+        for line in replay_notes(opts.run_dir):
+            print(f"etswarm: {line}", file=sys.stderr)
         if opts.dashboard:
             _, sig = run_until_signal(lambda: _replay(opts))
             return 130 if sig is not None else 0

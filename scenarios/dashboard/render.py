@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from rich.console import Group, RenderableType
 from rich.text import Text
 
+from etswarm.protocol.pacing import Pacing
 from etswarm.scenarios.dashboard.state import FollowerRow, Snapshot
+from etswarm.scenarios.results.numbers import fmt_number
 
 __all__ = ["ViewOptions", "SORT_KEYS", "COLUMNS", "Column", "render", "sparkline", "LEVELS",
            "HELP", "row_level", "layout_columns", "verdict_level"]
@@ -68,6 +70,8 @@ class ViewOptions:
 
 
 def _fmt(x: float | None, spec: str = ".3g", none: str = "—") -> str:
+    if spec.startswith(".") and spec.endswith("g"):     # the one number formatter
+        return fmt_number(x, int(spec[1:-1]), none=none)
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return none
     return format(x, spec)
@@ -204,7 +208,7 @@ def _header(s: Snapshot, v: ViewOptions, out: _Lines) -> None:
         full = int(frac * bar_w)
         pct = f"[{'█' * full}{'░' * (bar_w - full)}] {pct:>6}"
     out.wrap([*rest[:2], pct, *rest[2:]])
-    period = f"({s.h * s.time_scale * 1e3:.3g} ms per step)" if s.time_scale else ""
+    period = f"({Pacing(s.h, s.time_scale).period_ms:.3g} ms per step)" if s.time_scale else ""
     out.wrap([f"pacing h = {s.h:g} s × {_fmt(s.time_scale)}" + (f" {period}" if period else ""),
               f"agents {s.ready}/{s.agents} ready, {s.alive} alive",
               (f"refused {s.rejects}", LEVELS["warning" if s.rejects else "ok"])])
@@ -290,7 +294,7 @@ def layout_columns(cells: list[dict[str, str]], width: int
 
 def _table(s: Snapshot, rows: list[FollowerRow], hidden: list[FollowerRow], v: ViewOptions,
            out: _Lines) -> None:
-    period_us = s.h * s.time_scale * 1e6 if s.time_scale else None
+    period_us = Pacing(s.h, s.time_scale).period_us if s.time_scale else None
     none = "-" if v.ascii else "—"
     cells = [{c.name: c.cell(r, none) for c in COLUMNS} for r in rows]
     cols, left_out, full = layout_columns(cells, out.width)

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +18,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from etswarm.agents.records.atomic import atomic_write  # noqa: E402
 from etswarm.protocol.spectra import Spectra  # noqa: E402
 from etswarm.scenarios.plots.style import (  # noqa: E402
     FEW,
@@ -115,8 +117,15 @@ def _steps(fig: Figure, ax: Axes, event_steps: list[np.ndarray], bound: np.ndarr
 
 
 def _save(fig: Figure, path: str | Path) -> Path:
+    """The figure drawn into memory, then written whole (:func:`atomic_write`: never half a
+    file, no temporary file left when the write fails); the figure is closed either way (its
+    layout is matplotlib's constrained one)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        buf = io.BytesIO()
+        fig.savefig(buf, format=path.suffix.lstrip(".") or "png")
+        atomic_write(path, buf.getvalue())
+    finally:
+        plt.close(fig)
     return path

@@ -2,16 +2,17 @@ r"""Swarm figures from a run directory: broadcasts (event-triggered against peri
 delivery latency, deadline misses and tick lateness that the agents' traces recorded.
 
 Read from ``RUN/plan.npz`` and ``RUN/agents/agent-<i>.npz`` (keys in
-:mod:`etswarm.agents.records.trace`). Broadcasts count every follower publication ``tx_step``,
-including the :math:`t_0` event (``docs/conventions.md``), against periodic broadcasting, which
-sends :math:`N` messages at every :math:`t_k` (eq. (11): the ``periodic`` trigger). Latency is
-``rx_recv_ns - rx_send_ns`` of every message a follower received (as ``report.json``'s
-``latency_us``); a deadline miss is a message applied after its step (``rx_late``).
+:mod:`etswarm.agents.records.trace`). The broadcast curves count every follower publication
+``tx_step`` with the :math:`t_0` event, against periodic broadcasting, which sends :math:`N`
+messages at every :math:`t_k` (eq. (11): the ``periodic`` trigger); the title counts them after
+:math:`t_0`, as the report does (:mod:`etswarm.protocol.sim.counts`, ``docs/conventions.md``).
+Latency is ``rx_recv_ns - rx_send_ns`` of every message a follower received (as
+``report.json``'s ``latency_us``); a deadline miss is a message applied after its step
+(``rx_late``).
 """
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from matplotlib.ticker import MaxNLocator
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
+from etswarm.protocol.sim.counts import broadcast_saving, periodic_after_t0
 from etswarm.scenarios.plots.style import (
     DOUBLE,
     FEW,
@@ -35,6 +37,7 @@ from etswarm.scenarios.plots.style import (
     new_figure,
     quantile_bands,
 )
+from etswarm.scenarios.report.rebuild import open_plan, read_traces
 
 __all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
            "LatencyData", "latency_data", "draw_latency"]
@@ -54,28 +57,30 @@ class SwarmRecord:
 
 
 def open_run(path: str | Path) -> SwarmRecord:
-    """Load a run directory, or explain in one line why ``path`` is not one."""
+    """Load a run directory, or explain in one line why ``path`` is not one: the plan and every
+    follower's trace, each checked (:mod:`etswarm.scenarios.report.rebuild`); a figure of the
+    whole swarm needs all of them, so a refused one is named with its cause."""
     p = Path(path)
     hint = ("give the directory 'etswarm run' wrote (RUN/plan.npz, "
             "RUN/agents/agent-<i>.npz); scenarios are plotted by 'etswarm plot errors|steps|"
             "map|rho'")
     if not p.exists():
         raise SpecError(f"no such run directory; {hint}", source=str(path))
-    if not p.is_dir() or not (p / "plan.npz").is_file():
+    if not p.is_dir():
         raise SpecError(f"not a run directory (no plan.npz); {hint}", source=str(path))
-    rd = RunDirectory(p)
-    try:
-        problem = rd.load_problem()
-        traces = rd.load_traces()
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise SpecError(f"cannot read the plan or the traces ({exc}); the run directory is "
-                        "damaged: give another one", source=str(rd.plan)) from None
-    missing = [i for i in range(1, problem.N + 1) if i not in traces]
+    problem = open_plan(p)
+    ts = read_traces(p, problem)
+    bad = sorted(i for i in ts.rejected if 1 <= i <= problem.N and i not in ts.traces)
+    if bad:
+        raise SpecError(f"{ts.reason(bad[0])}; the figure needs every follower's trace: give "
+                        "a run directory whose traces are whole ('etswarm report' shows the "
+                        "rest)", source=str(path))
+    missing = [i for i in range(1, problem.N + 1) if i not in ts.traces]
     if missing:
         raise SpecError(f"no readable trace for follower(s) {', '.join(map(str, missing))} "
                         "(the run did not finish?); give a finished run's directory",
-                        source=str(rd.agents))
-    return SwarmRecord(p, problem, traces)
+                        source=str(RunDirectory(p).agents))
+    return SwarmRecord(p, problem, ts.traces)
 
 
 # ------------------------------------------------------------------------------ broadcasts
@@ -144,9 +149,13 @@ def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
     ax.set_ylim(0.7, 2 * float(d.periodic[-1]))
     ax.set_xlabel("model time $t_k = kh$ (s)")
     ax.set_ylabel(r"broadcasts sent at $t_0 \ldots t_k$")
-    sent, per = int(d.total[-1]), int(d.periodic[-1])
-    ax.set_title(f"{d.name}\n{sent} broadcasts vs {per} periodic "
-                 f"({100 * (1 - sent / per):.2f} % saved)", fontsize=7.5)
+    N, K = d.cumulative.shape[1], d.cumulative.shape[0] - 1
+    t0 = int(d.total[0])
+    sent = int(d.total[-1]) - t0                     # after t0, as the report counts them
+    saving = broadcast_saving(sent, N, K)
+    ax.set_title(f"{d.name}\n{sent} broadcasts after t0 vs {periodic_after_t0(N, K)} periodic "
+                 f"({fmt_num(100 * saving if saving is not None else None)} % saved; "
+                 f"plus {t0} at t0)", fontsize=7.5)
     fig.legend(loc="outside lower center", ncol=2, frameon=False)
     return fig
 

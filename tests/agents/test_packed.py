@@ -93,7 +93,7 @@ def test_packed_traces_equal_unpacked_in_memory(random12, tmp_path, k):
     for i in range(13):
         assert _comparable(one.traces[i]) == _comparable(packed.traces[i]), f"agent {i}"
     assert sum(len(t["tx_step"]) for t in packed.traces.values()) > 13
-    report, _ = build_report(packed)
+    report = build_report(packed)[0].to_json()
     assert report["matches_reference"] is True and report["deadline_misses"] == 0
     assert sorted(one.exit_codes) == sorted(packed.exit_codes)
 
@@ -104,7 +104,7 @@ def test_a_kill_in_a_packed_host_ends_that_agent_alone(tmp_path):
     p = dataclasses.replace(example3_problem(1500), faults=faults)
     run = run_in_process(p, RunConfig(ready_timeout=5.0, agents_per_process=5),
                          out=tmp_path / "run")
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["matches_reference"] is True, report["first_difference"]
     assert sorted((x["agent"], x["planned"], x["restarted"]) for x in run.incidents) == \
         [(2, True, True), (3, True, False)]
@@ -142,7 +142,7 @@ def test_a_host_of_agents_the_runner_runs_itself_refuses(tmp_path):
     with asyncio.Runner(loop_factory=VirtualTimeLoop) as r:
         run = r.run(main())
     assert codes == [EXIT_DUPLICATE]
-    report, _ = build_report(run)
+    report = build_report(run)[0].to_json()
     assert report["matches_reference"] is True and run.incidents == []
 
 
@@ -166,6 +166,8 @@ def _finish(proc: subprocess.Popen, timeout: float = 240.0) -> tuple[int, dict, 
     return proc.returncode, report, err.decode()
 
 
+@pytest.mark.swarm
+@pytest.mark.slow
 def test_100_followers_in_4_packed_hosts_match_the_simulator(tmp_path):
     # 100 x 99 edges drawn with p = 0.05 from seed 11; mu = 17 is 0.9 of its mu* = 18.74
     sc = _generated_problem(tmp_path, 100, 11, 300, p=0.05, mu=17.0)
@@ -197,6 +199,7 @@ def _host_pid(runner_pid: int, ids: str, timeout: float = 60.0) -> int:
     raise AssertionError(f"no host of {ids} within {timeout} s")
 
 
+@pytest.mark.swarm
 def test_sigkill_of_a_packed_host_takes_down_its_agents_only(tmp_path):
     sc = _random_problem(tmp_path, 23, 5, 1500)
     out = tmp_path / "run"
@@ -232,6 +235,8 @@ def test_sigkill_of_a_packed_host_takes_down_its_agents_only(tmp_path):
     assert traces >= set(range(24)) - set(dead)
 
 
+@pytest.mark.swarm
+@pytest.mark.slow
 def test_two_hosts_runner_and_etswarm_host(tmp_path, two_hosts):
     """Host A: the runner and agents 0-10 (2 packed processes); host B: ``etswarm host --ids
     11-20`` (2 packed processes); the report matches the reference."""

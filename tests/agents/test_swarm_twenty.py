@@ -9,6 +9,9 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec.scenario import parse_scenario
 from etswarm.scenarios.report.build import build_report, write_run_files
 
+#: every test here starts processes or real Zenoh sessions
+pytestmark = [pytest.mark.swarm, pytest.mark.slow]
+
 STEPS = 250
 TIME_SCALE = 20  # 20 ms per step: the t0 burst of 21 processes on 2 cores fits
 
@@ -19,8 +22,9 @@ def twenty(tmp_path_factory):
     out = tmp_path_factory.mktemp("twenty") / "run"
     run = run_swarm(Problem.from_scenario(sc), RunConfig(time_scale=TIME_SCALE, out=out,
                                                          ready_timeout=60))
-    report, bound = build_report(run)
-    write_run_files(run, report, bound)
+    rep, bound = build_report(run)
+    write_run_files(run, rep, bound)
+    report = rep.to_json()
     return run, report
 
 
