@@ -215,15 +215,19 @@ async def wait_readable(fd: int) -> None:
 def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = False,
                     stdout: Any = None, bound: InterEventBound | None = None,
                     no_bound: bool = False, ready_fd: int | None = None,
-                    credentials: Path | None = None) -> subprocess.Popen[bytes]:
+                    credentials: Path | None = None,
+                    run_dir: Path | None = None) -> subprocess.Popen[bytes]:
     """``etswarm watch`` of this run as a background child on this terminal (or ``stdout``):
-    it joins as a passive watcher, shows the dashboard, and exits when the run ends. ``bound``
-    (already computed here) is handed over in a file, so it is not computed twice (``no_bound``:
-    there is none, ``--no-bound``)."""
+    it joins as a passive watcher, shows the dashboard, and exits when the run ends (after
+    showing the verdict of the report in ``run_dir`` a moment, once it is written; its ``s``
+    saves frames there). ``bound`` (already computed here) is handed over in a file, so it is
+    not computed twice (``no_bound``: there is none, ``--no-bound``)."""
     argv = [sys.executable, "-m", "etswarm", "watch", "--run-id", run_id, "--connect", endpoint,
             "--listen", listen, "--until-done", "--background"]
     if ascii:
         argv.append("--ascii")
+    if run_dir is not None:
+        argv += ["--save-dir", str(run_dir)]
     if credentials is not None:   # the path only: the secrets stay in the file
         argv += ["--credentials", str(credentials)]
     if bound is not None or no_bound:
@@ -234,6 +238,11 @@ def spawn_dashboard(run_id: str, endpoint: str, *, listen: str, ascii: bool = Fa
         argv += ["--ready-fd", str(ready_fd)]
     return subprocess.Popen(argv, stdout=stdout, stderr=subprocess.DEVNULL if stdout else None,
                             pass_fds=() if ready_fd is None else (ready_fd,))
+
+
+#: how long the dashboard has to give the terminal back once the report is written (it shows
+#: the verdict for 2 s of it)
+DASHBOARD_END_S = 6.0
 
 
 def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
@@ -247,11 +256,12 @@ def _end(children: list[subprocess.Popen[bytes]], timeout: float = 5.0) -> None:
             p.wait(timeout=5)
 
 
-def _resolve_secure(opts: RunOptions, name: str) -> RunOptions:
-    """A secured run's run id and directory, fixed before the run (the dashboard and the
-    remote agents are told where their credentials will be)."""
+def _resolve_run_dir(opts: RunOptions, name: str) -> RunOptions:
+    """The run id and directory fixed before the run, for a secured run (the dashboard and the
+    remote agents are told where their credentials will be) and a run with a dashboard (its
+    ``s`` saves frames there, and it shows the verdict of the report written there)."""
     cfg = opts.config
-    if not cfg.secure:
+    if not cfg.secure and not opts.dashboard:
         return opts
     run_id = cfg.run_id or make_run_id(name)
     out = cfg.out or RunDirectory.default_path(run_id)
@@ -320,7 +330,8 @@ def run(args: argparse.Namespace) -> int:
         dashboards.append(spawn_dashboard(
             monitor.run_id, monitor.endpoint, listen=opts.config.agent_listen, ascii=opts.ascii,
             bound=bound, ready_fd=w, no_bound=not opts.bound,
-            credentials=secure_dir / "watcher.json" if secure_dir else None))
+            credentials=secure_dir / "watcher.json" if secure_dir else None,
+            run_dir=opts.config.out))
         os.close(w)
         await wait_readable(r)
         os.close(r)
@@ -333,9 +344,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"etswarm: their credentials: {secure_dir}/agent-<id>.json, and host-<ids>.json "
                   "for each range (copy each to its host, mode 0600; 'etswarm agent ... "
                   "--credentials FILE', 'etswarm host ... --credentials FILE')", file=sys.stderr)
+    ran = False
     try:
         result = run_swarm(problem, opts.config, scenario_toml=sc.to_toml(),
                            view=view if opts.dashboard else None)
+        ran = True
     except RunIdTakenError as exc:
         raise SpecError(str(exc), field="--run-id") from None
     except RendezvousError as exc:
@@ -350,8 +363,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"etswarm: error: {exc}", file=sys.stderr)
         return 1
     finally:
-        _end(dashboards)
-    return _finish(opts, result, bound, forced)
+        if not ran:                 # else the dashboard shows the verdict first (_finish)
+            _end(dashboards)
+    return _finish(opts, result, bound, forced, dashboards)
 
 
 def _prepare(args: argparse.Namespace) -> tuple[RunOptions, Any, Problem, Any,
@@ -368,7 +382,7 @@ def _prepare(args: argparse.Namespace) -> tuple[RunOptions, Any, Problem, Any,
                              overridden={"observer.h": opts.h is not None,
                                          "observer.mu": opts.mu is not None})
     check_places(opts)
-    opts = _resolve_secure(opts, problem.name)
+    opts = _resolve_run_dir(opts, problem.name)
     # Theorem 3's bound before the agents start: the dashboard shows it, the report checks it,
     # and its beta scan never competes with the swarm for the CPU
     # (in a child when it takes a while: Ctrl-C then acts at once, also inside LAPACK)
@@ -382,7 +396,7 @@ def _prepare(args: argparse.Namespace) -> tuple[RunOptions, Any, Problem, Any,
 
 
 def _finish(opts: RunOptions, result: SwarmRun, bound: InterEventBound | None,
-            forced: Any) -> int:
+            forced: Any, dashboards: list[subprocess.Popen[bytes]]) -> int:
     """The report of a run that made steps: built, written, printed, with one line for what
     went wrong; a signal meanwhile is held back (the figure is then skipped) and a second one
     cuts it short — what is on disk stays, ``etswarm report RUN`` rebuilds the rest."""
@@ -394,10 +408,13 @@ def _finish(opts: RunOptions, result: SwarmRun, bound: InterEventBound | None,
                                          bound_note=None if opts.bound else NO_BOUND)
             failures = result.write_errors + write_run_files(result, report, bound,
                                                             figure=not held.received)
+            _end(dashboards, timeout=DASHBOARD_END_S)  # it shows the verdict, then ends
         except KeyboardInterrupt as exc:
             print(f"{interrupted_line(exc)} again while the report was made: it is not (all) "
                   f"written; the traces are; {rebuild}", file=sys.stderr)
             return EXIT_INTERRUPTED
+        finally:
+            _end(dashboards)            # whatever happened: the terminal is given back
         with contextlib.suppress(KeyboardInterrupt):     # a second signal: the rest is said
             _show(opts, result, report)
     if failures:
