@@ -279,6 +279,21 @@ class InterEventBound:
         return None if self.s_star is None else self.h * self.s_star
 
     # ---- construction -------------------------------------------------------------------------
+    def with_envelope(self, S: np.ndarray, envelope: ExponentialEnvelope,
+                      eta_tilde0_norm: float) -> InterEventBound:
+        r"""The bound of the same :math:`(S, H_d, h, \mu)` for other triggers (another envelope
+        (30)) or another :math:`\|\tilde\eta(t_0)\|`: :math:`\beta`, :math:`\gamma`,
+        :math:`\|H_d\|` and :math:`\|G\|` depend on :math:`h`, :math:`\mu` and the graph only,
+        so they are kept and only :math:`\chi_1`, :math:`\chi_2` are formed again (the same
+        numbers :func:`theorem3_bound` gives for that problem, Corollary 4 chosen as its
+        default does). ``S`` is the leader matrix this bound was built for."""
+        if self.beta_info is None:
+            raise SpecError("this bound was built from bare constants; build it with "
+                            "from_system or theorem3_bound", field="beta_info")
+        return self._from_constants(np.asarray(S, dtype=float), self.N, self.h, self.mu,
+                                    envelope, eta_tilde0_norm, self.beta_info, self.norm_H,
+                                    self.norm_G, corollary4=None)
+
     @classmethod
     def from_system(cls, S: np.ndarray, Hd: np.ndarray, h: float, mu: float,
                     envelope: ExponentialEnvelope, eta_tilde0_norm: float,

@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "etswarm.scenarios.commands.analyze",
     "etswarm.scenarios.commands.simulate",
     "etswarm.scenarios.commands.plot",
+    "etswarm.scenarios.commands.experiment",
     "etswarm.scenarios.commands.run",
     "etswarm.scenarios.commands.watch",
     "etswarm.scenarios.commands.report",

@@ -1,0 +1,3 @@
+"""placeholder"""
+def experiment_figures(table, out):
+    return {}
