@@ -18,6 +18,7 @@ For scripts and notebooks::
     r = etswarm.simulate(p)                     # exact simulation: r.event_steps, r.error ...
     s = etswarm.run(p, out="runs/ex3", in_process=True)   # the swarm runtime, in process
     rec = etswarm.open_run("runs/ex3")          # a finished run directory
+    t = etswarm.experiment("paper-example-3", {"trigger.alpha": "0.05:2:40"})  # a grid
 
 Names are imported on first use, so ``import etswarm.agents`` (an agent process) stays light.
 """
@@ -37,6 +38,9 @@ _EXPORTS = {
     "check_bound": "etswarm.scenarios.api",
     "run": "etswarm.scenarios.api",
     "open_run": "etswarm.scenarios.api",
+    "experiment": "etswarm.scenarios.api",
+    "open_experiment": "etswarm.scenarios.api",
+    "ExperimentTable": "etswarm.scenarios.experiments.table",
     "Analysis": "etswarm.scenarios.api",
     "RunRecord": "etswarm.scenarios.api",
     "Problem": "etswarm.protocol.problem",

@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.agents.runner.runner import RunConfig, SwarmRun
@@ -34,8 +34,13 @@ from etswarm.scenarios.library import API_NAMES, open_problem
 from etswarm.scenarios.results import analysis
 from etswarm.scenarios.results.verdict import RefusalError, refuse_or_force
 
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    from etswarm.scenarios.experiments.table import ExperimentTable
+
 __all__ = ["load", "analyze", "sweep", "simulate", "check_bound", "run", "open_run",
-           "Analysis", "RunRecord", "RefusalError"]
+           "experiment", "open_experiment", "Analysis", "RunRecord", "RefusalError"]
 
 
 def load(scenario: str | Path, *, h: float | None = None, mu: float | None = None,
@@ -155,3 +160,77 @@ def open_run(path: str | Path) -> RunRecord:
     report = json.loads((d.path / "report.json").read_text()) \
         if (d.path / "report.json").is_file() else None
     return RunRecord(d.path, d.load_problem(), d.load_traces(), report)
+
+
+def _vary_items(vary: Mapping[str, Any] | Sequence[str]) -> list[str]:
+    """``{"trigger.alpha": "0.05:2:40", "observer.h": [0.001, 0.002]}`` or
+    ``["trigger.alpha=0.05:2:40"]`` -> the ``--vary`` items."""
+    if isinstance(vary, str):
+        return [vary]
+    if not hasattr(vary, "items"):
+        return [str(v) for v in vary]
+    out = []
+    for field, spec in vary.items():  # type: ignore[union-attr]
+        if isinstance(spec, str):
+            out.append(f"{field}={spec}")
+        else:
+            out.append(f"{field}=" + ",".join(repr(v) if isinstance(v, float) else str(v)
+                                              for v in spec))
+    return out
+
+
+def experiment(scenario: str | Path, vary: Mapping[str, Any] | Sequence[str], *,
+               seeds: int = 1, out: str | Path | None = None, steps: int | None = None,
+               engine: str = "local", workers: int | None = None,
+               scheduler: str | None = None, force: bool = False, tolerance: float = 1e-2,
+               baseline: bool = True, swarm: int = 0, figures: bool = False,
+               resume: bool = False) -> ExperimentTable:
+    """A grid of scenario fields, each point x seed simulated exactly and checked against
+    Theorems 1 and 3 (``etswarm experiment``, ``docs/experiments.md``).
+
+    ``vary`` maps fields to a range (``"0.05:2:40"``, ``"log:1e-4:1e-2:20"``), a list of values,
+    or ``"optimal"`` (``observer.mu``); ``out`` is the experiment directory (default: a new
+    temporary one, ``table.manifest["out"]``); ``engine`` is ``"local"`` (a process pool),
+    ``"dask"`` (``scheduler`` or a LocalCluster) or ``"serial"``. Returns the typed table:
+    ``table.points`` (rows as dicts), ``table.to_csv()``, ``table.to_pandas()``,
+    ``table.to_polars()``.
+
+    >>> import etswarm
+    >>> t = etswarm.experiment("paper-example-3", {"trigger.alpha": [0.25, 2.0]}, steps=3000,
+    ...                        engine="serial")
+    >>> [(r["trigger.alpha"], r["total_events"], r["bound_violations"]) for r in t]
+    [(0.25, 8, 0), (2.0, 108, 0)]
+    """
+    import tempfile
+
+    from etswarm.scenarios.experiments.files import merge_vary
+    from etswarm.scenarios.experiments.files import open_experiment as _open
+    from etswarm.scenarios.experiments.grid import Grid, parse_vary
+    from etswarm.scenarios.experiments.runner import (
+        ExperimentOptions,
+        read_manifest,
+        run_experiment,
+        scenario_of_manifest,
+    )
+
+    opts = ExperimentOptions(engine=engine, workers=workers, scheduler=scheduler, force=force,
+                             tolerance=tolerance, baseline=baseline, swarm=swarm,
+                             figures=figures)
+    if resume:
+        if out is None:
+            raise ValueError("resume=True needs out=, the directory to complete")
+        m = read_manifest(Path(out))
+        return run_experiment(scenario_of_manifest(m), Grid.from_dict(m["grid"]), Path(out),
+                              opts, resume=True)
+    exp = _open(str(scenario))
+    sc = exp.scenario if steps is None else exp.scenario.with_overrides(steps=steps)
+    grid = parse_vary(merge_vary(exp.vary, _vary_items(vary)), sc, seeds=seeds)
+    where = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="etswarm-exp-"))
+    return run_experiment(sc, grid, where, opts)
+
+
+def open_experiment(path: str | Path) -> ExperimentTable:
+    """The table of an experiment directory written by ``etswarm experiment``."""
+    from etswarm.scenarios.experiments.table import ExperimentTable
+
+    return ExperimentTable.read(path)

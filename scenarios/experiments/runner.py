@@ -25,7 +25,7 @@ from etswarm.scenarios.experiments.point import DEFAULT_TOLERANCE, ExperimentSpe
 from etswarm.scenarios.experiments.table import MANIFEST, ExperimentTable, TableWriter
 
 __all__ = ["ExperimentOptions", "Progress", "run_experiment", "FORMAT", "COUNT_DEFINITION",
-           "SEED_MAPPING", "read_manifest"]
+           "SEED_MAPPING", "read_manifest", "scenario_of_manifest", "row_scenario"]
 
 FORMAT = "etswarm-experiment-1"
 COUNT_DEFINITION = ("events: broadcasts after t0, as etswarm simulate's events/total_events "
@@ -203,3 +203,23 @@ def scenario_of_manifest(manifest: dict[str, Any]) -> Scenario:
     """The base scenario an experiment directory was made from."""
     sc = manifest["scenario"]
     return parse_scenario(sc["toml"], sc.get("source") or sc["name"])
+
+
+def row_scenario(table: ExperimentTable, point: int, seed: int = 0) -> Scenario:
+    """The scenario of row ``(point, seed)`` of an experiment (the one ``etswarm simulate``
+    takes to reproduce the row; ``observer.mu=optimal`` resolved to the row's ``mu``)."""
+    from etswarm.scenarios.experiments.grid import OPTIMAL
+    from etswarm.scenarios.experiments.point import point_scenario
+
+    base = scenario_of_manifest(table.manifest)
+    grid = Grid.from_dict(table.manifest["grid"])
+    opts = table.manifest.get("options", {})
+    spec = ExperimentSpec(base.model_dump(by_alias=True, exclude_none=True), base.name, grid,
+                          force=bool(opts.get("force")))
+    rows = table.where(point=point, seed=seed)
+    mu = rows[0].get("mu") if rows else None
+    optimal = grid.values(point).get("observer.mu") == OPTIMAL
+    if optimal and mu is None:
+        raise SpecError(f"row ({point}, {seed}) has no mu (its h is pathological or the row is "
+                        "missing)", field="point")
+    return point_scenario(spec, point, seed, float(mu) if optimal else None)
