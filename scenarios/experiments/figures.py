@@ -86,7 +86,10 @@ def series(rows: Sequence[dict[str, Any]], axis: Axis, others: Sequence[Axis], c
 
 
 def _key_label(others: Sequence[Axis], key: tuple[Any, ...]) -> str:
-    return ", ".join(f"{o.field.split('.')[-1]} = {fmt_num(_num(v), 3) if isinstance(v, float) else v}"
+    def value(v: Any) -> str:
+        return fmt_num(_num(v), 3) if isinstance(v, float) else str(v)
+
+    return ", ".join(f"{o.field.split('.')[-1]} = {value(v)}"
                      for o, v in zip(others, key, strict=True)) or "all points"
 
 

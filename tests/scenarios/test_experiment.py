@@ -26,7 +26,7 @@ from etswarm.scenarios.experiments.figures import pareto_front
 from etswarm.scenarios.experiments.grid import parse_vary
 from etswarm.scenarios.experiments.measures import baseline_period, error_integral, settle_time
 from etswarm.scenarios.experiments.point import baseline_problem
-from etswarm.scenarios.experiments.runner import ExperimentOptions, run_experiment, row_scenario
+from etswarm.scenarios.experiments.runner import ExperimentOptions, row_scenario, run_experiment
 from etswarm.scenarios.experiments.table import ExperimentTable
 from etswarm.scenarios.library import open_scenario
 from etswarm.scenarios.results.verdict import theorem1_verdict
