@@ -21,7 +21,7 @@ from pathlib import Path
 
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.spec.scenario import Scenario
-from etswarm.scenarios.library import LIBRARY, library_names, open_scenario
+from etswarm.scenarios.library import LIBRARY, library_names, open_problem
 
 __all__ = ["ExperimentFile", "EXPERIMENTS", "experiment_names", "open_experiment",
            "merge_vary"]
@@ -49,6 +49,8 @@ def _experiment_path(arg: str) -> Path | None:
     p = Path(arg)
     if p.is_file():
         try:
+            if p.stat().st_size > 1 << 20:      # a scenario, or not ours: open_scenario says
+                return None
             head = tomllib.loads(p.read_text(errors="replace"))
         except (tomllib.TOMLDecodeError, OSError):
             return None
@@ -63,7 +65,7 @@ def open_experiment(arg: str) -> ExperimentFile:
     """A scenario (file or library name) or an experiment file (file or library name)."""
     path = _experiment_path(arg)
     if path is None:
-        return ExperimentFile(open_scenario(arg))
+        return ExperimentFile(open_problem(arg)[0])   # its problem builds (errors as simulate's)
     src = str(arg)
     try:
         data = tomllib.loads(path.read_text())
@@ -84,7 +86,7 @@ def open_experiment(arg: str) -> ExperimentFile:
     if not isinstance(ref, str):
         raise SpecError("must be a scenario file or library name", source=src, field="scenario")
     local = path.parent / ref
-    sc = open_scenario(str(local) if local.is_file() else ref)
+    sc = open_problem(str(local) if local.is_file() else ref)[0]
     return ExperimentFile(sc, tuple(vary), seeds, str(data.get("name") or path.stem))
 
 

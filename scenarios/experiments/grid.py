@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from etswarm.protocol.errors import SpecError
+from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec.scenario import Scenario, scenario_from_dict
 
 __all__ = ["Axis", "Grid", "parse_vary", "parse_values", "OPTIMAL", "MODEL_SECTIONS",
@@ -115,7 +116,8 @@ def parse_values(field: str, spec: str) -> tuple[Any, ...]:
                         field=where)
     if text == OPTIMAL:
         if field != "observer.mu":
-            raise SpecError("'optimal' is for observer.mu only (mu* at each h)", field=where)
+            raise SpecError("'optimal' is for observer.mu only (mu* at each h); give numbers "
+                            "for this field, e.g. 0.1:1:10", field=where)
         return (OPTIMAL,)
     if ":" in text:
         parts = text.split(":")
@@ -131,7 +133,8 @@ def parse_values(field: str, spec: str) -> tuple[Any, ...]:
                             "for one value write it alone", field=where)
         n = int(parts[2])
         if log and not (lo > 0 and hi > 0):
-            raise SpecError(f"a log range needs 0 < lo and 0 < hi, got {text!r}", field=where)
+            raise SpecError(f"a log range needs 0 < lo and 0 < hi, got {text!r}; give e.g. "
+                            "log:1e-3:1:10", field=where)
         vals = np.geomspace(lo, hi, n) if log else np.linspace(lo, hi, n)
         return tuple(float(v) for v in vals)
     tokens = [t for t in text.split(",")]
@@ -190,8 +193,8 @@ def _check_field(field: str, base: dict[str, Any]) -> None:
             if not isinstance(node, list) or step >= len(node):
                 have = len(node) if isinstance(node, list) else 0
                 raise SpecError(f"index {step} is out of range: the scenario's "
-                                f"{'.'.join(map(str, path[:k]))} has {have} entries",
-                                field=where)
+                                f"{'.'.join(map(str, path[:k]))} has {have} entries; give an "
+                                f"index below {have}", field=where)
             node = node[step]
         elif isinstance(node, dict):
             node = node.get(step)
@@ -307,8 +310,8 @@ class Grid:
 
 def parse_vary(items: Sequence[str], base: Scenario, *, seeds: int = 1) -> Grid:
     """The grid of ``--vary FIELD=SPEC`` options over ``base``; each field is checked against
-    the scenario format, and each value alone against the scenario's validation (the error
-    names the option, the field and the fix)."""
+    the scenario format, and each value alone against the scenario's validation and the
+    construction of its problem (the error names the option, the field and the fix)."""
     data = base.model_dump(by_alias=True, exclude_none=True)
     axes = []
     for item in items:
@@ -322,7 +325,8 @@ def parse_vary(items: Sequence[str], base: Scenario, *, seeds: int = 1) -> Grid:
             if v == OPTIMAL:
                 continue
             try:
-                scenario_from_dict(point_data(data, {field: v}, 0), base.source)
+                Problem.from_scenario(scenario_from_dict(point_data(data, {field: v}, 0),
+                                                         base.source))
             except SpecError as exc:
                 raise SpecError(f"{v!r} is not valid here: {exc.message}",
                                 field=f"--vary {field}") from None

@@ -346,4 +346,6 @@ SCENARIO_COMMANDS: dict[str, list[str]] = {
     "plot rho": ["plot", "rho"],
     "plot errors": ["plot", "errors"],
     "plot steps": ["plot", "steps"],
+    "experiment": ["experiment", "--vary", "trigger.alpha=1", "--no-figures", "--out",
+                   "/nonexistent-etswarm-battery/exp"],
 }

@@ -92,6 +92,18 @@ COMMANDS: dict[str, tuple[list[str], dict[str, list[str]], str]] = {
                "--start-timeout": SECONDS_BAD, "--rt-priority": PRIORITY_BAD,
                "--trace-out": [DIR, ""], "--parent-pid": ["0", "-1", "abc"],
                "--checkpoint-period": PERIOD_BAD, "--ids": IDS_BAD}, "SCENARIO"),
+    "experiment": (["experiment", SC, "--vary", "trigger.alpha=1", "--out", f"{DIR}/exp",
+                    "--no-figures"],
+                   {"--vary": ["", "alpha", "trigger.alpa=1", "trigger.alpha=", "trigger.alpha=a",
+                               "trigger.alpha=1:2", "trigger.alpha=1:2:1", "trigger.alpha=-1",
+                               "trigger.sigma=optimal", "observer.h=0", "x.y=1",
+                               "trigger.alpha=log:0:1:3", "initial.v[9]=1"],
+                    "--seeds": INT_BAD, "--steps": INT_BAD, "--out": OUT_DIR_BAD,
+                    "--resume": [FILE, DIR, ""], "--engine": CHOICE_BAD,
+                    "--workers": INT_BAD, "--scheduler": ["", "127.0.0.1:8786", "garbage"],
+                    "--tolerance": POSITIVE_BAD, "--swarm": INT_BAD,
+                    "--swarm-points": ["", "a", "-1", "1.5"],
+                    "--swarm-time-scale": POSITIVE_BAD}, "SCENARIO"),
     "host": (["host", SC, "--ids", "1-2", "--run-id", "battery"],
              {"--ids": IDS_BAD, "--agents-per-process": PER_PROCESS_BAD,
               "--connect": CONNECT_BAD, "--listen": ENDPOINT_BAD, "--run-id": RUN_ID_BAD,
@@ -107,7 +119,8 @@ FLAGS = {"analyze": ["--json", "--no-bound", "--no-scaling"],
                  "--multicast", "--overwrite"],
          "watch": ["--json", "--no-dashboard", "--ascii"], "report": ["--json"],
          "agent": ["--multicast", "--lowlatency", "--rejoin", "--trace-dir"],
-         "host": ["--multicast", "--lowlatency", "--trace-dir"]}
+         "host": ["--multicast", "--lowlatency", "--trace-dir"],
+         "experiment": ["--json", "--force", "--no-baseline", "--no-figures"]}
 for _plot in ("map", "rho", "errors", "steps", "broadcasts", "latency"):
     FLAGS[f"plot {_plot}"] = ["--json"]
 
