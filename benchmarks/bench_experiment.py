@@ -31,7 +31,7 @@ N200_GRID = ["observer.mu=log:2:14.5:20", "trigger.alpha=log:0.01:1:20"]
 
 
 def _time(scenario: str, items: list[str], *, steps: int, engine: str, workers: int,
-          first: int | None = None) -> tuple[float, int, int]:
+          first: int | None = None, scheduler: str | None = None) -> tuple[float, int, int]:
     """Wall seconds, rows and bound violations of one experiment (``first``: about the first
     ``first`` points of the grid, its outermost axis cut short)."""
     sc = open_scenario(scenario).with_overrides(steps=steps)
@@ -46,7 +46,8 @@ def _time(scenario: str, items: list[str], *, steps: int, engine: str, workers: 
     try:
         t0 = time.perf_counter()
         table = run_experiment(sc, grid, out / "e",
-                               ExperimentOptions(engine=engine, workers=workers, figures=False))
+                               ExperimentOptions(engine=engine, workers=workers,
+                                                 scheduler=scheduler, figures=False))
         wall = time.perf_counter() - t0
     finally:
         shutil.rmtree(out, ignore_errors=True)
@@ -54,26 +55,34 @@ def _time(scenario: str, items: list[str], *, steps: int, engine: str, workers: 
     return wall, len(table), violations
 
 
+def _dask_rows() -> list[dict[str, Any]]:
+    """Points per second on a two-worker LocalCluster (started before the clock runs)."""
+    label = "Example 3, 400 points: dask, LocalCluster of 2 workers"
+    try:
+        from distributed import LocalCluster
+    except ImportError:
+        return [{"name": label, "value": float("nan"), "unit": "points/s",
+                 "target": "skipped: pip install 'etswarm[cluster]'"}]
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        start = time.perf_counter() - t0
+        wall, n, _ = _time("paper-example-3", EX3_GRID, steps=20000, engine="dask", workers=2,
+                           first=400, scheduler=cluster.scheduler_address)
+    return [{"name": f"{label} (cluster started)", "value": n / wall, "unit": "points/s"},
+            {"name": "  ... starting the LocalCluster", "value": start, "unit": "s"}]
+
+
 def run() -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = [{"name": "load average (1 min) at the start",
                                    "value": os.getloadavg()[0], "unit": ""}]
-    rates = {}
     for label, engine, workers in (("local, 1 worker", "local", 1),
-                                   ("local, 2 workers", "local", 2),
-                                   ("dask LocalCluster, 2 workers", "dask", 2)):
-        if engine == "dask":
-            try:
-                import distributed  # noqa: F401
-            except ImportError:
-                rows.append({"name": f"Example 3, 400 points: {label}", "value": float("nan"),
-                             "unit": "points/s", "target": "skipped: pip install "
-                             "'etswarm[cluster]'"})
-                continue
+                                   ("local, 2 workers", "local", 2)):
         wall, n, _ = _time("paper-example-3", EX3_GRID, steps=20000, engine=engine,
                            workers=workers, first=400)
-        rates[label] = n / wall
-        rows.append({"name": f"Example 3, {n} points: {label}", "value": n / wall,
-                     "unit": "points/s"})
+        rows.append({"name": f"Example 3, {n} points: {label} (pool start included)",
+                     "value": n / wall, "unit": "points/s"})
+    rows += _dask_rows()
     wall, n, bad = _time("paper-example-3", EX3_GRID, steps=20000, engine="local", workers=2)
     rows.append({"name": f"Example 3, {n} points x 20000 steps, local, 2 workers",
                  "value": wall, "unit": "s", "target": "60 s", "ok": wall <= 60})

@@ -7,8 +7,8 @@ keys, and the table is the same row for row whichever engine made it.
 
 * ``serial``: in this process (tests, debugging).
 * ``local`` (the default): a :mod:`multiprocessing` pool of ``workers`` processes (default one
-  per core), started by a fork server that has imported etswarm once; the workers ignore SIGINT,
-  so Ctrl-C reaches this process only, which ends the pool.
+  per core), started by a fork server that has imported etswarm once, one BLAS thread each; the
+  workers ignore SIGINT, so Ctrl-C reaches this process only, which ends the pool.
 * ``dask``: an existing Dask distributed cluster (``scheduler="tcp://HOST:PORT"``), or a
   ``LocalCluster`` of ``workers`` processes on 127.0.0.1; the spec is scattered to every worker
   once, and a task lost with a worker is run again elsewhere by the scheduler. Dask is the
@@ -21,7 +21,9 @@ import math
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 from etswarm.protocol.errors import SpecError
@@ -82,10 +84,35 @@ def _pool_chunk(chunk: Chunk) -> ChunkResult:
     return run_chunk(_SPEC, chunk)
 
 
+#: one BLAS thread per worker: many small matrices, one worker per core (OpenBLAS threads
+#: oversubscribe the cores and spin: expm of a 4 x 4 matrix took 7 ms instead of 0.1 ms)
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def _main_without_a_file() -> Iterator[None]:
+    """Hide ``__main__.__file__`` while the fork server starts when it names no file (a script
+    read from stdin): the server would import it, fail, and the pool would restart its workers
+    for ever. Nothing of ``__main__`` is needed: the tasks live in this module."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or path is None or os.path.isfile(path):
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
+
 def _local(spec: ExperimentSpec, chunks: list[Chunk], workers: int) -> Iterator[ChunkResult]:
+    for var in BLAS_THREADS:          # read by the fork server when it imports numpy
+        os.environ.setdefault(var, "1")
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["etswarm.scenarios.experiments.point"])
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec,))
+    with _main_without_a_file():
+        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec,))
     try:
         yield from pool.imap_unordered(_pool_chunk, chunks)
         pool.close()
