@@ -173,13 +173,16 @@ def _rate_figure(rows: list[dict[str, Any]], grid: Grid, axis: Axis, name: str
                 ax.plot(x, R[a], color=c, marker="o", ms=2.2)
                 if grid.seeds > 1:
                     ax.fill_between(x, Rmin[a], Rmax[a], color=c, alpha=0.18, lw=0)
-                ax.plot(x, np.minimum(B[a], 1.0), color=c, ls=(0, (4, 2)), lw=0.9)
+                ax.plot(x, np.minimum(B[a], 1.0), color=c, ls=(0, (4, 2)), lw=0.9,
+                        marker="_", ms=5)
                 if len(keys) > 1:
                     for c0 in _crossings(x, G[a]):
                         cross_any = True
                         ax.axvline(c0, color=c, ls=":", lw=0.8)
                 handles.append(Line2D([], [], color=c, marker="o", ms=2.2,
-                                      label=_key_label(others, k)))
+                                      label=_key_label(others, k) if others else
+                                      "measured" + (" (median, range over seeds)"
+                                                    if grid.seeds > 1 else "")))
         for c0 in cross:
             ax.axvline(c0, color="0.2", ls=":", lw=0.9)
         handles.append(Line2D([], [], color="black", ls=(0, (4, 2)), lw=0.9,
