@@ -6,6 +6,16 @@ peers that do not listen get nothing from each other). Multicast scouting is OFF
 for (``multicast=True``, optionally on one interface): explicit endpoints are the default on a
 LAN as on localhost.
 
+Of two peers that learn of each other (by gossip or multicast), only the one with the greater
+Zenoh id dials the other (:data:`AUTOCONNECT_STRATEGY`). Zenoh's default, both dial, opens two
+links at once whenever a peer joins a mesh; the default transport closes the redundant one, but
+the lowlatency transport (``transport/unicast/lowlatency``, one link per peer) then reads one
+link's bytes as garbage (``Rx task finished with result Err(Batch len is invalid. Received 196610
+but negotiated max len is 49152)``), drops the transport of that pair, and gossip never dials
+again: the two agents never see each other's liveliness (nor data) and the run stays "joined
+but not ready". Measured here with 5 peers and a rendezvous: 14 of 40 lowlatency meshes lost a
+pair with both dialling, 0 of 40 with one (``tests/agents/test_zenoh_mesh.py``).
+
 A secured session (``credentials``, see :mod:`.credentials` and ``docs/security.md``) adds
 Zenoh's own mechanisms:
 
@@ -34,7 +44,8 @@ from etswarm.protocol.wire.acl import access_control
 if TYPE_CHECKING:
     from etswarm.agents.transport.credentials import Credentials
 
-__all__ = ["LOOPBACK_ANY_PORT", "RUN_LEASE_MS", "make_config", "secure_endpoint"]
+__all__ = ["LOOPBACK_ANY_PORT", "RUN_LEASE_MS", "AUTOCONNECT_STRATEGY", "make_config",
+           "secure_endpoint"]
 
 #: listen on loopback, any free port (the default for agents of a localhost run)
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
@@ -42,6 +53,10 @@ LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 #: without keep-alives (4 per lease), so the runner notices a dead agent within a second; a
 #: killed process closes its links at once (Zenoh's default lease is 10 s)
 RUN_LEASE_MS = 800
+#: of two peers that discover each other, only the one with the greater Zenoh id connects (one
+#: link per pair, never two opened at once: see the module docstring); peers always connect to a
+#: router they discover
+AUTOCONNECT_STRATEGY = '{ peer: { to_router: "always", to_peer: "greater-zid" } }'
 _TLS = "transport/link/tls/"
 
 
@@ -108,6 +123,8 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
     conf.insert_json5("connect/endpoints",
                       json.dumps([secure_endpoint(e, kind) for e in connect]))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
+    for scouting in ("gossip", "multicast"):
+        conf.insert_json5(f"scouting/{scouting}/autoconnect_strategy", AUTOCONNECT_STRATEGY)
     if multicast and multicast_interface:
         conf.insert_json5("scouting/multicast/interface", json.dumps(multicast_interface))
     if lease_ms is not None:

@@ -5,9 +5,8 @@ named in one line."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import json
+from pathlib import Path
 
 import pytest
 from battery_kit import FIX_WORDS, make_run_dir, one_line_error, run_cli
