@@ -83,6 +83,13 @@ class Incident:
         return f"agent {self.agent} {what} near step {self.step}, {self.cause}{host}{back}{line}"
 
 
+#: how long the runner waits for the exit status of a local agent whose liveliness vanished
+#: before it records the death without one: Zenoh's liveliness DELETE of a killed process can
+#: arrive before the process is reaped (seen: "its liveliness vanished" of a SIGKILLed host,
+#: without "killed by SIGKILL")
+EXIT_STATUS_WAIT_NS = 1_000_000_000
+
+
 class Casualties:
     """Deaths and restarts of one run's agents (``ids``; ``remote`` ones are never
     relaunched: they run elsewhere)."""
@@ -97,6 +104,7 @@ class Casualties:
         self.dead: set[int] = set()          # dead for good
         self.returning: set[int] = set()     # dead, a replacement launched and not yet seen
         self._exits_seen: dict[int, int] = {}
+        self._vanished_at: dict[int, int] = {}   # liveliness gone, exit status not yet known
 
     def waiting_for(self, watch: SwarmMonitor) -> set[int]:
         """Agents the run still waits for: alive (or coming back) and not done."""
@@ -127,16 +135,22 @@ class Casualties:
             rc = exited.get(i)
             if not gone and rc is None:
                 continue
-            new.append(self._record(i, watch, gone, rc))
+            if rc is None and i not in self.remote:     # its exit status is on its way
+                first = self._vanished_at.setdefault(i, self.now_ns())
+                if self.now_ns() - first < EXIT_STATUS_WAIT_NS:
+                    continue
+            new.append(self._record(i, watch, gone, rc, self._vanished_at.pop(i, None)))
         return new
 
-    def _record(self, i: int, watch: SwarmMonitor, gone: bool, rc: int | None) -> Incident:
+    def _record(self, i: int, watch: SwarmMonitor, gone: bool, rc: int | None,
+                noticed_ns: int | None = None) -> Incident:
+        """The incident of agent ``i``, noticed at ``noticed_ns`` (default: now)."""
         kill = self.problem.faults.kill_of(i)
         tel = watch.telemetry.get(i)
         how = "its liveliness vanished" if gone else "its process ended"
         rc_text = describe_exit(rc) if rc is not None else ""
         inc = Incident(agent=i, planned=kill is not None, step=tel.step if tel else 0,
-                       detected_unix_ns=self.now_ns(),
+                       detected_unix_ns=self.now_ns() if noticed_ns is None else noticed_ns,
                        cause=how + (f", {rc_text}" if rc_text else ""),
                        log_line=self.launcher.last_log_line(i) if rc is not None else "",
                        restart_planned=kill.restart if kill is not None else None)
