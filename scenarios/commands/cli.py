@@ -164,8 +164,14 @@ def _dispatch(args: argparse.Namespace) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt as exc:
-        from etswarm.scenarios.commands.interrupt import EXIT_INTERRUPTED, interrupted_line
+        from etswarm.scenarios.commands.interrupt import (
+            EXIT_INTERRUPTED,
+            in_supervised_child,
+            interrupted_line,
+        )
 
+        if in_supervised_child():   # stopped by the supervising parent, which says the line
+            raise
         print(interrupted_line(exc), file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:

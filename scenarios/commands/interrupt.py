@@ -135,9 +135,21 @@ def deferred_signals() -> Iterator[_Deferred]:
             signal.signal(s, h)
 
 
+#: set in the forked child of :func:`run_supervised`: the parent says the one line
+_SUPERVISED_CHILD = False
+
+
+def in_supervised_child() -> bool:
+    """Whether this process is the worker of :func:`run_supervised` (its parent prints the one
+    line of an interruption; the child must stay silent)."""
+    return _SUPERVISED_CHILD
+
+
 def _child(work: Callable[[], int]) -> None:
     """In the forked child: do the work, flush, and leave without running the parent's
     clean-ups (``os._exit``)."""
+    global _SUPERVISED_CHILD
+    _SUPERVISED_CHILD = True
     code = 1
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)      # the parent answers Ctrl-C

@@ -141,8 +141,10 @@ def _dask(spec: ExperimentSpec, chunks: list[Chunk], workers: int, scheduler: st
                                 "start one (dask scheduler) or check the address",
                                 field="--scheduler") from None
         with client:
-            spec_f = client.scatter(spec, broadcast=True)
-            futs = [client.submit(run_chunk, spec_f, ch, pure=False, retries=2)
+            # the spec goes with each task, not scattered: scattered data has no recipe, so
+            # a worker killed while it held the only copy (one that joined after the scatter
+            # has none) cancels every task that needs it ("already forgotten")
+            futs = [client.submit(run_chunk, spec, ch, pure=False, retries=2)
                     for ch in chunks]
             try:
                 for fut in as_completed(futs):

@@ -66,8 +66,9 @@ def _one(spec: ExperimentSpec, row: dict[str, Any], out: Path, time_scale: float
         result = run_swarm(problem, cfg, scenario_toml=sc.to_toml())
     except SwarmError as exc:
         return {"swarm_run_dir": str(run_dir), "swarm_error": str(exc)}
-    report, bound = build_report(result)
-    write_run_files(result, report, bound)
+    typed, bound = build_report(result)
+    write_run_files(result, typed, bound)
+    report = typed.to_json()            # the report's keys, as report.json has them
     first = report.get("first_difference")
     return {
         "swarm_total_events": report["total_events"],
