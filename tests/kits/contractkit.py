@@ -56,6 +56,9 @@ CASES: dict[str, list[str]] = {
     # of a run directory (map, errors and steps take 2-6 s each to draw)
     "plot-rho": ["plot", "rho", "paper-example-2", "--out", f"{TMP}/rho", "--json"],
     "plot-latency": ["plot", "latency", RUN, "--out", f"{TMP}/latency", "--json"],
+    # the replay's summary: recorded later than the others (it exited 2 until the replay was
+    # fixed), from the main that fixed it; ``python tests/kits/contractkit.py COMMIT CASE``
+    "watch-replay": ["watch", RUN, "--json"],
 }
 
 
@@ -204,6 +207,25 @@ def record(commit: str) -> None:
                                          "keys": scenario_keys()}, indent=1) + "\n")
 
 
+def record_case(commit: str, name: str) -> None:
+    """Add (or write again) one case's shape, recorded from the code on ``sys.path``; the other
+    cases keep theirs (the case names the commit it was recorded from)."""
+    import tempfile
+
+    from battery_kit import make_run_dir
+
+    data = json.loads(JSON_OUTPUTS.read_text())
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        run = make_run_dir(tmp / "run")
+        data["cases"][name] = {"argv": CASES[name], "commit": commit,
+                               "shape": shape(json_of(fill(CASES[name], tmp, run)))}
+    JSON_OUTPUTS.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+
+
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    record(sys.argv[1])
+    if len(sys.argv) > 2:
+        record_case(sys.argv[1], sys.argv[2])
+    else:
+        record(sys.argv[1])

@@ -48,13 +48,6 @@ def test_json_output_keeps_every_recorded_key(case: str, places: tuple[Path, Pat
     assert missing(RECORDED[case]["shape"], now) == []
 
 
-@pytest.mark.skip(reason="etswarm watch RUN_DIR --json exits 2 on main 00966ae ('--run-id: must "
-                         "be 1-64 characters ..., got None'): nothing to record until the replay "
-                         "is fixed (another task); record it then, from that main")
-def test_watch_replay_json_keeps_every_recorded_key() -> None:
-    raise AssertionError("not recorded")
-
-
 def test_the_comparison_fails_on_a_removed_renamed_or_retyped_key() -> None:
     """The check itself: a key removed, renamed, nested deeper or of another kind is named; one
     added, or a value absent (null) in one case, is not."""
