@@ -52,7 +52,7 @@ def write_failure(path: str | Path, exc: OSError) -> str:
     """``cannot write PATH: CAUSE`` in words (a full disk, the file size limit, ...)."""
     code = exc.errno
     name = errno.errorcode.get(code, str(code)) if code is not None else type(exc).__name__
-    why = _HINTS.get(code, os.strerror(code).lower() if code is not None else str(exc))
+    why = (_HINTS.get(code, os.strerror(code).lower()) if code is not None else str(exc))
     return f"cannot write {path}: {why} ({name})"
 
 

@@ -166,7 +166,7 @@ class RunDirectory:
         if not (p.exists() or p.is_symlink()):
             return []
         rows = max_rows if max_rows is not None else 1 << 22
-        out = []
+        out: list[tuple[int, TelemetryMessage]] = []
         with io.TextIOWrapper(open_regular(p, 64 + rows * _TELEMETRY_ROW_BYTES), newline="",
                               errors="replace") as f:
             r = csv.reader(f)

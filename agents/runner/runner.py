@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import sys
 import time
@@ -461,15 +462,16 @@ class Runner:
         disk = read_agent_records(self.dir.agents, self.problem, run_id=self.run_id,
                                   start=(start.epoch_ns, start.period_ns, start.window))
         got = assemble_traces(self.problem, replies, disk, watch.events, meta)
-        traces, sources, errors = got.traces, got.sources, []
+        traces, sources = got.traces, got.sources
+        errors: list[str] = []
         for i, data in sorted(replies.items()):
             if sources.get(i) == "reply":   # atomic: a local agent rewrites it on exit too
-                self._write(errors, self.dir.trace(i), lambda i=i, d=data:
-                            self.dir.write_trace(i, d))
+                self._write(errors, self.dir.trace(i), functools.partial(self.dir.write_trace,
+                                                                         i, data))
         for i, tr in traces.items():       # a dead agent's record, from its journal or the wire
             if tr["meta"].get("rebuilt_from") in ("journal", "wire"):
-                self._write(errors, self.dir.trace(i), lambda i=i, tr=tr:
-                            self.dir.write_trace(i, trace_npz(tr)))
+                self._write(errors, self.dir.trace(i),
+                            functools.partial(self.dir.write_trace, i, trace_npz(tr)))
         self._write(errors, self.dir.path / "telemetry.csv",
                     lambda: self.dir.write_telemetry(watch.telemetry_log))
         wire: list[WireRow] = [("eta", e.sender, e.step, e.index, e.size, e.send_ns,

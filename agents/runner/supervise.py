@@ -23,10 +23,6 @@ __all__ = ["Launcher", "ChildSet", "last_error_line"]
 class Launcher(Protocol):
     """What the runner needs from whatever starts its agents (processes, or tasks in tests)."""
 
-    def pids(self) -> list[int]:
-        """Every process started, earlier incarnations' included."""
-        return sorted({p.pid for p in self._started})
-
     def exited(self) -> dict[int, int]:
         """Agents that have ended, with their exit codes."""
         ...
