@@ -135,12 +135,22 @@ class Casualties:
             rc = exited.get(i)
             if not gone and rc is None:
                 continue
-            if rc is None and i not in self.remote:     # its exit status is on its way
+            if rc is None and self._exit_status_coming(i, pres):
                 first = self._vanished_at.setdefault(i, self.now_ns())
                 if self.now_ns() - first < EXIT_STATUS_WAIT_NS:
                     continue
             new.append(self._record(i, watch, gone, rc, self._vanished_at.pop(i, None)))
         return new
+
+    def _exit_status_coming(self, i: int, pres: Presence) -> bool:
+        """Whether agent ``i``'s vanishing may be its process's end, whose exit status the
+        launcher will have: not for a remote agent, nor for one of a packed host whose other
+        agents are still alive (the host lives on: an agent of it was killed alone)."""
+        if i in self.remote:
+            return False
+        where = getattr(self.launcher, "process_of", None)
+        proc = where(i) if where is not None else None
+        return proc is None or not any(pres.has("alive", j) for j in proc[1] if j != i)
 
     def _record(self, i: int, watch: SwarmMonitor, gone: bool, rc: int | None,
                 noticed_ns: int | None = None) -> Incident:

@@ -70,3 +70,24 @@ def test_a_remote_agent_has_no_exit_status_to_wait_for():
     _vanish(pres, 4)
     (inc,) = cas.poll(watch)
     assert inc.agent == 4 and inc.cause == "its liveliness vanished"
+
+
+def test_an_agent_killed_alone_in_a_living_packed_host_is_recorded_at_once():
+    clock, launcher, pres, watch, cas = _world()
+    launcher.process_of = lambda i: (4242, (1, 2, 3, 4))
+    _vanish(pres, 2)                              # its host lives on: no exit status comes
+    (inc,) = cas.poll(watch)
+    assert inc.agent == 2 and inc.pid == 4242 and inc.process_agents == [1, 2, 3, 4]
+
+
+def test_a_whole_packed_host_that_vanishes_waits_for_its_exit_status():
+    clock, launcher, pres, watch, cas = _world()
+    launcher.process_of = lambda i: (4242, (1, 2, 3, 4))
+    for i in (1, 2, 3, 4):
+        _vanish(pres, i)
+    assert cas.poll(watch) == []
+    for i in (1, 2, 3, 4):
+        launcher.rc[i] = -9
+    incs = cas.poll(watch)
+    assert sorted(x.agent for x in incs) == [1, 2, 3, 4]
+    assert all("killed by SIGKILL" in x.cause for x in incs)
