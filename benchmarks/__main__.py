@@ -3,6 +3,9 @@
 Each ``run()`` returns a list of dicts with at least ``name``, ``value``, ``unit``, and optionally
 ``target`` (a human-readable goal) and ``ok`` (bool). ``python -m benchmarks [NAME ...]`` runs only
 modules whose name contains one of the given substrings. ``--json`` prints all rows as JSON.
+
+A module that fails (an exception, e.g. a swarm that never became ready) becomes one failed row
+with its error, and the bench goes on with the next module: one failure never costs the run.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import json
 import pkgutil
 import sys
 import time
+import traceback
 
 import benchmarks
 
@@ -25,25 +29,31 @@ def main(argv: list[str]) -> int:
     rows: list[dict] = []
     failed = 0
     for name in names:
-        mod = importlib.import_module(f"benchmarks.{name}")
         t0 = time.perf_counter()
-        out = mod.run()
+        try:
+            out = importlib.import_module(f"benchmarks.{name}").run()
+        except Exception as exc:      # a failed row; the next module runs (KeyboardInterrupt ends)
+            last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+            out = [{"name": "the module failed", "value": None, "unit": "", "ok": False,
+                    "error": last[:300]}]
         for r in out:
             r.setdefault("module", name)
             rows.append(r)
             if r.get("ok") is False:
                 failed += 1
             if not as_json:
-                ok = {True: "PASS", False: "MISS", None: "    "}[r.get("ok")]
+                ok = "FAIL" if r.get("error") else \
+                    {True: "PASS", False: "MISS", None: "    "}[r.get("ok")]
+                value = f"{r['value']:>12.4g}" if r.get("value") is not None else f"{'-':>12}"
                 tgt = f"  (target: {r['target']})" if r.get("target") else ""
-                print(f"{ok}  {name:<24} {r['name']:<52} {r['value']:>12.4g} {r['unit']}{tgt}",
-                      flush=True)
+                tgt += f"  error: {r['error']}" if r.get("error") else ""
+                print(f"{ok}  {name:<24} {r['name']:<52} {value} {r['unit']}{tgt}", flush=True)
         if not as_json:
             print(f"      {name} took {time.perf_counter() - t0:.1f} s", flush=True)
     if as_json:
         print(json.dumps(rows, indent=2))
     else:
-        print(f"{len(rows)} measures, {failed} below target")
+        print(f"{len(rows)} measures, {failed} below target or failed")
     return 0
 
 
