@@ -16,7 +16,8 @@ For scripts and notebooks::
     p = etswarm.load("paper-example-3")         # a scenario file or a library name
     a = etswarm.analyze(p)                      # is h pathological, and why; mu*; Theorem 3
     r = etswarm.simulate(p)                     # exact simulation: r.event_steps, r.error ...
-    s = etswarm.run(p, out="runs/ex3", in_process=True)   # the swarm runtime, in process
+    s = etswarm.run(p, out="runs/ex3", in_process=True)   # the swarm runtime, in process:
+    s.verdict, s.report                         # ... its report.json, as etswarm run writes it
     rec = etswarm.open_run("runs/ex3")          # a finished run directory
     t = etswarm.experiment("paper-example-3", {"trigger.alpha": "0.05:2:40"})  # a grid
 
@@ -46,6 +47,8 @@ _EXPORTS = {
     "Scenario": "etswarm.protocol.spec.scenario",
     "SimulationResult": "etswarm.protocol.sim.result",
     "SpecError": "etswarm.protocol.errors",
+    "RefusalError": "etswarm.scenarios.results.verdict",
+    "SwarmReport": "etswarm.scenarios.report.model",
     "SwarmRun": "etswarm.agents.runner.runner",
 }
 

@@ -83,6 +83,10 @@ class Topology:
     def followers(self) -> int:
         return int(self.a0.shape[0])
 
+    def __repr__(self) -> str:
+        return (f"Topology(N={self.followers}, edges={int(self.indices.shape[0])}, "
+                f"leader_links={int(np.count_nonzero(self.a0))})")
+
     @property
     def edge_count(self) -> int:
         """Edges between followers plus edges from the leader."""

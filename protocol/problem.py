@@ -205,6 +205,15 @@ class Problem:
             raise SpecError(f"must be an integer >= 0, got {steps!r}", field="steps")
         return dataclasses.replace(self, steps=int(steps))
 
+    def __repr__(self) -> str:
+        """The name, sizes and key numbers (never the arrays)."""
+        kinds = sorted({t.kind for t in self.triggers})
+        trig = kinds[0] if len(kinds) == 1 else "/".join(kinds)
+        extra = (f", keepalive={self.keepalive}" if self.keepalive else "") + \
+            (", faults" if self.faults else "")
+        return (f"Problem({self.name!r}, n={self.n}, N={self.N}, h={self.h:g}, mu={self.mu:g}, "
+                f"steps={self.steps}, trigger={trig!r}{extra})")
+
     # -- sizes and per-agent views --------------------------------------------------------------
     @property
     def N(self) -> int:

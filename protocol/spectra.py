@@ -183,6 +183,11 @@ class Spectra:
     decomposition: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, compare=False, repr=False)
 
+    def __repr__(self) -> str:
+        return (f"Spectra(eig_H={int(self.mult_H.sum())} ({self.lam_H.size} distinct), "
+                f"eig_S={int(self.mult_S.sum())} ({self.lam_S.size} distinct), "
+                f"pairs={len(self.pairs)})")
+
     @classmethod
     def of(cls, S: np.ndarray, H: Any, *, keep_vectors: bool = False) -> Spectra:
         """The spectra of ``S`` and ``H`` (dense or ``scipy.sparse``; by

@@ -82,6 +82,16 @@ class Analysis:
         """The ``etswarm analyze --json`` object."""
         return analysis.analyze(self.problem)
 
+    def __repr__(self) -> str:
+        iv = self.mu_interval
+        ivs = "None" if iv is None else f"({iv[0]:.6g}, {iv[1]:.6g})"
+        b = self.bound
+        s = "" if b is None else \
+            f", s_star={'none' if b.s_star is None else format(b.s_star, '.6g')}"
+        return (f"Analysis({self.problem.name!r}, h={self.problem.h:g}, "
+                f"feasible={self.feasible}, mu_interval={ivs}, "
+                f"mu_optimal={self.mu_optimal:.6g}, rho_optimal={self.rho_optimal:.6g}{s})")
+
 
 def analyze(problem: Problem) -> Analysis:
     """Analyse ``problem`` (see :class:`Analysis`)."""
@@ -125,23 +135,37 @@ def check_bound(problem: Problem, result: SimulationResult) -> BoundCheck | None
 
 
 def run(problem: Problem, *, out: str | Path, in_process: bool = False, force: bool = False,
-        **config: Any) -> SwarmRun:
+        figure: bool = True, **config: Any) -> SwarmRun:
     """Run ``problem`` as a swarm: real processes over Zenoh, or (``in_process=True``) the same
     runtime in this process over the in-memory network in virtual time. ``config`` takes the
     fields of :class:`~etswarm.agents.runner.runner.RunConfig` (``time_scale``, ``window``...).
     Like :func:`simulate`, a pathological ``h`` or an infeasible ``mu`` raises
-    :class:`RefusalError` unless ``force=True``."""
-    refuse_or_force(problem, force=force, action="run", source=problem.name,
-                    names={"observer.h": "h", "observer.mu": "mu"},
-                    overridden={"observer.h": True, "observer.mu": True})
+    :class:`RefusalError` unless ``force=True``.
+
+    Either way the run directory ``out`` gets what ``etswarm run`` writes there — the traces,
+    ``report.json``, ``events.csv``, ``error.csv``, ``wire.csv`` and (``figure``) ``report.png``
+    — and the report says how the agents ran (``run.mode``: ``"processes"`` or
+    ``"in-process"``; ``run.virtual_time``). The returned run carries its report
+    (``.report``, a :class:`~etswarm.scenarios.report.model.SwarmReport`) and its verdict
+    (``.verdict``); ``.write_errors`` lists the files that could not be written."""
+    from etswarm.scenarios.report.build import build_report, write_run_files
+
+    forced = refuse_or_force(problem, force=force, action="run", source=problem.name,
+                             names={"observer.h": "h", "observer.mu": "mu"},
+                             overridden={"observer.h": True, "observer.mu": True})
     cfg = RunConfig(out=Path(out), **config)
     if in_process:
         from etswarm.agents.runner.inprocess import run_in_process
 
-        return run_in_process(problem, cfg, out=out)
-    from etswarm.agents.runner.swarm import run_swarm
+        result = run_in_process(problem, cfg, out=out)
+    else:
+        from etswarm.agents.runner.swarm import run_swarm
 
-    return run_swarm(problem, cfg)
+        result = run_swarm(problem, cfg)
+    report, bound = build_report(result, secure=cfg.secure or "off", forced=forced)
+    result.write_errors += write_run_files(result, report, bound, figure=figure)
+    result.report = report
+    return result
 
 
 @dataclass(frozen=True)
@@ -152,6 +176,16 @@ class RunRecord:
     problem: Problem
     traces: dict[int, dict[str, Any]]
     report: dict[str, Any] | None
+
+    @property
+    def verdict(self) -> str | None:
+        """The report's verdict (``None``: no ``report.json``)."""
+        return None if self.report is None else self.report.get("verdict")
+
+    def __repr__(self) -> str:
+        v = "no report" if self.report is None else f"verdict={self.verdict!r}"
+        return (f"RunRecord('{self.path}', {self.problem.name!r}, agents={len(self.traces)}, "
+                f"steps={self.problem.steps}, {v})")
 
 
 def open_run(path: str | Path) -> RunRecord:

@@ -154,7 +154,9 @@ async def run_in_process_async(problem: Problem, cfg: RunConfig, *, out: Path,
                         launcher=launcher, launch=launcher.launch, clock=LoopClock(),
                         progress=progress, endpoint="memory", view=view,
                         relaunch=launcher.relaunch, control_key=launcher.control_key)
-        return await runner.run()
+        result = await runner.run()
+        result.mode, result.virtual_time = "in-process", isinstance(loop, VirtualTimeLoop)
+        return result
     finally:
         transport.close()
         await launcher.wait_all(1.0)

@@ -170,6 +170,30 @@ class SwarmRun:
     interrupted_phase: str | None = None
     #: files that could not be written (one line each: the path and the cause)
     write_errors: list[str] = field(default_factory=list)
+    #: how the agents ran: ``"processes"`` (:func:`~etswarm.agents.runner.swarm.run_swarm`),
+    #: ``"in-process"`` (:func:`~etswarm.agents.runner.inprocess.run_in_process`: tasks on one
+    #: loop over the in-memory network), ``None``: not known (a run rebuilt from its files)
+    mode: str | None = None
+    #: the in-process run's time was virtual (no wall-clock pace); ``None``: not known
+    virtual_time: bool | None = None
+    #: the run's report (a :class:`~etswarm.scenarios.report.model.SwarmReport`) once one was
+    #: made for it (``etswarm.run`` makes and writes it); ``None`` before
+    report: Any = None
+
+    def __repr__(self) -> str:
+        how = self.mode or "run"
+        if self.virtual_time:
+            how += ", virtual time"
+        tail = f", verdict={self.verdict!r}" if self.report is not None else ""
+        part = f", partial={self.partial!r}" if self.partial is not None else ""
+        return (f"SwarmRun({self.problem.name!r}, {how}, agents={self.problem.N + 1}, "
+                f"steps={self.steps}, h={self.problem.h:g}, run_dir='{self.run_dir}'"
+                f"{part}{tail})")
+
+    @property
+    def verdict(self) -> str | None:
+        """The report's verdict (``"exact"``, ``"differs"`` ...), ``None`` without a report."""
+        return None if self.report is None else self.report.verdict
 
     @property
     def steps(self) -> int:

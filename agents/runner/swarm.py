@@ -277,7 +277,9 @@ async def _run_real(problem: Problem, cfg: RunConfig, scenario_toml: str | None,
         runner = Runner(problem, cfg, run_id=run_id, run_dir=run_dir, transport=transport,
                         launcher=children, launch=launch, clock=clock, progress=progress,
                         view=view, endpoint=endpoint, relaunch=relaunch, control_key=secret)
-        return await runner.run()
+        result = await runner.run()
+        result.mode, result.virtual_time = "processes", False
+        return result
     finally:
         if runner is not None:
             where.phase = runner.cancelled_in or runner.phase

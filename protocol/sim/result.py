@@ -61,6 +61,22 @@ class SimulationResult:
             if a is not None:
                 a.setflags(write=False)
 
+    def __repr__(self) -> str:
+        err = self.final_error_max
+        tail = "" if err is None else f", final_error={err:.6g}"
+        return (f"SimulationResult(steps={self.steps}, h={self.h:g}, followers={self.followers}, "
+                f"total_events={self.total_events}{tail})")
+
+    @property
+    def final_error_max(self) -> float | None:
+        r""":math:`\max_i\|\eta_i(t_K) - v(t_K)\|` (``None`` without recorded errors or
+        when no follower is alive at the end)."""
+        if self.error is None or self.error.shape[0] == 0:
+            return None
+        last = self.error[-1]
+        last = last[np.isfinite(last)]
+        return float(last.max()) if last.size else None
+
     @property
     def events_per_follower(self) -> np.ndarray:
         """Number of events of each follower after :math:`t_0`, shape (N,)

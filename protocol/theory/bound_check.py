@@ -43,6 +43,14 @@ class BoundCheck:
     applicable: bool = True
     forced: int = 0
 
+    def __repr__(self) -> str:
+        if not self.applicable:
+            return "BoundCheck(not applicable)"
+        more = "".join(f", {k}={v}" for k, v in (("skipped", self.skipped),
+                                                 ("forced", self.forced)) if v)
+        return (f"BoundCheck(checked={self.checked}, violations={self.violations}, "
+                f"min_margin={self.min_margin:.6g}{more})")
+
 
 def _event_arrays(event_steps: Sequence[np.ndarray], N: int) -> list[np.ndarray]:
     """The followers' event steps as int64 arrays, each checked: integer, strictly increasing,

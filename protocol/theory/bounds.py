@@ -122,6 +122,13 @@ class InterEventBound:
         r""":math:`\ln x = \ln\gamma + \alpha h` (``-inf`` when :math:`\gamma = 0`)."""
         return math.log(self.gamma) + self.alpha * self.h if self.gamma > 0 else -math.inf
 
+    def __repr__(self) -> str:
+        head = f"InterEventBound(h={self.h:g}, mu={self.mu:g}, N={self.N}, "
+        if not self.applicable:
+            return head + f"gamma={self.gamma:.6g}, beta={self.beta:.6g}, not applicable)"
+        s = "none" if self.s_star is None else f"{self.s_star:.6g}"
+        return head + f"gamma={self.gamma:.6g}, beta={self.beta:.6g}, s_star={s})"
+
     @property
     def x(self) -> float:
         r""":math:`x = \gamma e^{\alpha h}`; Theorem 3's cases are :math:`x<1`, :math:`x\ge1`."""

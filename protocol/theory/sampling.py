@@ -211,6 +211,14 @@ class SamplingReport:
     mu_interval: tuple[float, float] | None
     reasons: list[str] = field(default_factory=list)
 
+    def __repr__(self) -> str:
+        iv = "None" if self.mu_interval is None else \
+            f"({self.mu_interval[0]:.6g}, {self.mu_interval[1]:.6g})"
+        failing = [k for k, ok in self.conditions.items() if not ok]
+        tail = f", failing={failing}" if failing else ""
+        return (f"SamplingReport(h={self.h:g}, feasible={self.feasible}, mu_interval={iv}, "
+                f"pairs={len(self.pairs)}{tail})")
+
 
 def _fmt(z: complex) -> str:
     z = complex(z)

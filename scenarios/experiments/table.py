@@ -111,6 +111,11 @@ class ExperimentTable:
     def __len__(self) -> int:
         return len(self.points)
 
+    def __repr__(self) -> str:
+        where = self.manifest.get("out")
+        return (f"ExperimentTable(points={len(self.points)}, followers={len(self.followers)}, "
+                f"columns={len(self.header)}" + (f", out='{where}'" if where else "") + ")")
+
     def __iter__(self) -> Iterator[dict[str, Any]]:
         return iter(self.points)
 

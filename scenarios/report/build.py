@@ -376,7 +376,7 @@ def _run_info(run: SwarmRun, secure: str | None) -> RunInfo:
         window=run.start.window, period_ms=run.pacing.period_ms,
         timings_s={k: round(v, 4) for k, v in run.timings.items()},
         invalid_messages=int(sum(t["meta"].get("invalid", 0) for t in run.traces.values())),
-        secure=secure)
+        secure=secure, mode=run.mode, virtual_time=run.virtual_time)
 
 
 def _bound_at_events(rows: list[FollowerRow], res: SimulationResult,
@@ -465,7 +465,8 @@ def write_run_files(run: SwarmRun, report: SwarmReport, bound: InterEventBound |
     try:
         simulation_figure(np.arange(K + 1) * h, err, swarm_events(run), curve, h,
                           d.path / "report.png",
-                          title=f"{run.problem.name}: swarm of {run.problem.N + 1} processes")
+                          title=f"{run.problem.name}: swarm of {run.problem.N + 1} "
+                          + ("agents in one process" if run.mode == "in-process" else "processes"))
     except OSError as exc:
         failures.append(write_failure(d.path / "report.png", exc))
     return failures

@@ -74,6 +74,13 @@ class SwarmReport(RunSummary):
             self.comparison.verdict, self.comparison.verdict_reason = judge(self)
         return self
 
+    def __repr__(self) -> str:
+        how = f", {self.run.mode}" if self.run.mode else ""
+        return (f"SwarmReport({self.scenario!r}{how}, agents={self.agents}, steps={self.steps}, "
+                f"total_events={self.counts.total_events}, verdict={self.verdict!r})")
+
+    __str__ = __repr__
+
     @property
     def verdict(self) -> str:
         """One of :data:`VERDICTS` (:mod:`.verdict`)."""

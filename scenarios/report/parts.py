@@ -221,9 +221,13 @@ FaultEffect = Annotated[LinkFaultEffect | KillFaultEffect | TotalFaultEffect,
 
 class RunInfo(JsonPart):
     """The run's id and directory, its pacing, its timings (s), the messages it refused as
-    invalid, and (``secure``, in a run's own report) its security mode."""
+    invalid, (``secure``, in a run's own report) its security mode, and how its agents ran:
+    ``mode`` ``"processes"`` or ``"in-process"`` (tasks of one process over the in-memory
+    network: ``etswarm.run(..., in_process=True)``), ``virtual_time`` whether its clock was
+    virtual (``period_ms`` is then of virtual time, not of the wall clock); both absent when
+    not known (a report rebuilt from the files of a run, or of an earlier version)."""
 
-    OMIT_NONE: ClassVar[tuple[str, ...]] = ("secure",)
+    OMIT_NONE: ClassVar[tuple[str, ...]] = ("secure", "mode", "virtual_time")
 
     run_id: str
     run_dir: str
@@ -233,6 +237,15 @@ class RunInfo(JsonPart):
     timings_s: dict[str, float]
     invalid_messages: int
     secure: str | None = None
+    mode: Literal["processes", "in-process"] | None = None
+    virtual_time: bool | None = None
+
+    @property
+    def pacing_text(self) -> str:
+        """How the steps were paced, in words: the period of a step, of the wall clock or of
+        virtual time (a run of thousands of steps then takes milliseconds)."""
+        clock = " of virtual time" if self.virtual_time else ""
+        return f"{self.period_ms:.3g} ms{clock} per step"
 
 
 class RejectCount(JsonPart):

@@ -122,15 +122,25 @@ def _records_rows(head: Table, r: SwarmReport) -> None:
                                                       f"{rj.runner.total})" if rj.total else ""))
 
 
+def _agents_row(r: SwarmReport) -> tuple[str, str]:
+    """How many agents, and how they ran (processes, or tasks of one process)."""
+    if r.run.mode == "in-process":
+        return "agents (in process)", (f"{r.agents}, tasks of one process over the in-memory "
+                                       "network")
+    if r.run.mode is None:
+        return "agents", str(r.agents)
+    return "agents (processes)", str(r.agents)
+
+
 def _head(r: SwarmReport) -> Table:
     head = Table(title=f"swarm run {escape(r.run.run_id)} — {escape(r.scenario)}",
                  show_header=False, title_justify="left")
     head.add_column("measure")
     head.add_column("value")
     b = r.broadcasts
-    head.add_row("agents (processes)", str(r.agents))
+    head.add_row(*_agents_row(r))
     head.add_row("steps, h, time scale", f"{r.steps}, {r.h:g}, {r.run.time_scale:g} "
-                 f"({r.run.period_ms:.3g} ms per step)")
+                 f"({r.run.pacing_text})")
     _comparison_rows(head, r)
     saving = 100 * b.saving if b.saving is not None else None
     head.add_row("broadcasts sent / periodic", f"{b.sent} / {b.periodic} after t0 "
