@@ -42,6 +42,8 @@ _EXPORTS = {
     "open_experiment": "etswarm.scenarios.api",
     "ExperimentTable": "etswarm.scenarios.experiments.table",
     "Analysis": "etswarm.scenarios.api",
+    "Sweep": "etswarm.scenarios.api",
+    "Table": "etswarm.protocol.sim.tables",
     "RunRecord": "etswarm.scenarios.api",
     "Problem": "etswarm.protocol.problem",
     "Scenario": "etswarm.protocol.spec.scenario",

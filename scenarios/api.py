@@ -10,9 +10,12 @@
 (64, [0, 578, 1938])
 
 Every function returns typed results — :class:`~etswarm.protocol.problem.Problem`,
-:class:`Analysis`, :class:`~etswarm.protocol.sim.result.SimulationResult`,
-:class:`~etswarm.agents.runner.runner.SwarmRun`, :class:`RunRecord` — with numpy arrays inside; the
-``--json`` dicts of the command line are one method away (``Analysis.to_dict``).
+:class:`Analysis`, :class:`Sweep`, :class:`~etswarm.protocol.sim.result.SimulationResult`,
+:class:`~etswarm.agents.runner.runner.SwarmRun` (with its report), :class:`RunRecord` — with numpy
+arrays inside and short reprs; the ``--json`` dicts of the command line are one method away
+(``Analysis.to_dict``, ``Sweep.to_dict``); tables (:class:`~etswarm.protocol.sim.tables.Table`:
+``SimulationResult.events_table()``, ``inter_event_table()``, ``error_table()``,
+``Sweep.table()``) offer ``to_pandas()`` when pandas is installed.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from etswarm.agents.records.rundir import RunDirectory
 from etswarm.agents.runner.runner import RunConfig, SwarmRun
@@ -37,10 +42,11 @@ from etswarm.scenarios.results.verdict import RefusalError, refuse_or_force
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
 
+    from etswarm.protocol.sim.tables import Table
     from etswarm.scenarios.experiments.table import ExperimentTable
 
 __all__ = ["load", "analyze", "sweep", "simulate", "check_bound", "run", "open_run",
-           "experiment", "open_experiment", "Analysis", "RunRecord", "RefusalError"]
+           "experiment", "open_experiment", "Analysis", "Sweep", "RunRecord", "RefusalError"]
 
 
 def load(scenario: str | Path, *, h: float | None = None, mu: float | None = None,
@@ -107,10 +113,93 @@ def analyze(problem: Problem) -> Analysis:
                     float(rho_at(geo, problem.mu)[0]), theorem3_bound(problem))
 
 
-def sweep(problem: Problem, h0: float, h1: float, n: int) -> dict[str, Any]:
-    """Theorem 1 over ``n`` values of ``h`` in ``[h0, h1]`` with the exact feasible set (the
-    ``etswarm analyze --sweep --json`` object)."""
-    return analysis.sweep(problem, h0, h1, n)
+@dataclass(frozen=True)
+class Sweep:
+    """Theorem 1 over ``points`` sampling periods ``h`` of ``[h0, h1]`` (:func:`sweep`).
+
+    Per ``h`` (arrays of ``points`` values): ``feasible``, the gain interval ``mu_lo``,
+    ``mu_hi`` (NaN where infeasible), ``mu_optimal`` and ``rho_optimal``; over the range: the
+    exact feasible ``intervals`` (boundaries bisected to 1e-13), the ``boundaries`` (dicts:
+    ``h``, ``enters``, ``conditions``, ``reason``), the ``isolated_infeasible`` points,
+    ``feasible_fraction`` (of the ``points``), ``grid_points`` (the internal grid the
+    boundaries were found on, at least 4096: not the sweep's points), ``notes`` and
+    ``compare_D``. :meth:`to_dict` is the ``etswarm analyze --sweep --json`` object,
+    :meth:`table` the per-``h`` columns (``.to_pandas()`` with pandas).
+    """
+
+    name: str
+    h: np.ndarray
+    feasible: np.ndarray
+    mu_lo: np.ndarray
+    mu_hi: np.ndarray
+    mu_optimal: np.ndarray
+    rho_optimal: np.ndarray
+    intervals: list[tuple[float, float]]
+    boundaries: list[dict[str, Any]]
+    isolated_infeasible: list[float]
+    feasible_fraction: float
+    grid_points: int
+    notes: list[str]
+    compare_D: dict[str, Any]   # noqa: N815 (the JSON key)
+    data: dict[str, Any]
+
+    @classmethod
+    def from_dict(cls, name: str, d: dict[str, Any]) -> Sweep:
+        def arr(key: str, dtype: Any = float) -> np.ndarray:
+            a = np.array([np.nan if x is None else x for x in d[key]], dtype=dtype)
+            a.setflags(write=False)
+            return a
+
+        return cls(name, arr("h"), arr("feasible", bool), arr("mu_lo"), arr("mu_hi"),
+                   arr("mu_optimal"), arr("rho_optimal"),
+                   [(float(a), float(b)) for a, b in d["intervals"]], list(d["boundaries"]),
+                   list(d["isolated_infeasible"]), float(d["feasible_fraction"]),
+                   int(d["grid_points"]), list(d["notes"]), dict(d["compare_D"]), d)
+
+    @property
+    def points(self) -> int:
+        """The number of sampling periods asked (the length of every per-``h`` array)."""
+        return int(self.h.size)
+
+    def __len__(self) -> int:
+        return self.points
+
+    def __repr__(self) -> str:
+        ivs = ", ".join(f"({a:.6g}, {b:.6g})" for a, b in self.intervals[:3])
+        more = f", ... {len(self.intervals) - 3} more" if len(self.intervals) > 3 else ""
+        return (f"Sweep({self.name!r}, points={self.points}, h=[{self.h[0]:.6g}, "
+                f"{self.h[-1]:.6g}], feasible_fraction={self.feasible_fraction:.4g}, "
+                f"intervals=[{ivs}{more}])")
+
+    def table(self) -> Table:
+        """The per-``h`` columns: ``h``, ``feasible``, ``mu_lo``, ``mu_hi``, ``mu_optimal``,
+        ``rho_optimal``."""
+        from etswarm.protocol.sim.tables import Table
+
+        return Table("sweep", {"h": self.h, "feasible": self.feasible, "mu_lo": self.mu_lo,
+                               "mu_hi": self.mu_hi, "mu_optimal": self.mu_optimal,
+                               "rho_optimal": self.rho_optimal})
+
+    def to_pandas(self) -> Any:
+        """:meth:`table` as a ``pandas.DataFrame`` (needs pandas)."""
+        return self.table().to_pandas()
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``etswarm analyze --sweep --json`` object."""
+        return json.loads(json.dumps(self.data))
+
+
+def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = True) -> Sweep:
+    """Theorem 1 at ``n`` sampling periods evenly spaced over ``[h0, h1]`` (ends included) and
+    the exact feasible set there (:class:`Sweep`: ``len(result) == n``), with a diagonal
+    scaling ``D`` compared unless ``scaling=False`` — ``etswarm analyze --sweep H0:H1:N``.
+
+    >>> import etswarm
+    >>> s = etswarm.sweep(etswarm.load("paper-example-1"), 0.01, 0.1, 200)
+    >>> s.points, len(s.h), float(s.h[0]), float(s.h[-1])
+    (200, 200, 0.01, 0.1)
+    """
+    return Sweep.from_dict(problem.name, analysis.sweep(problem, h0, h1, n, scaling=scaling))
 
 
 def simulate(problem: Problem, *, record_errors: bool = True, force: bool = False

@@ -8,6 +8,7 @@ import numpy as np
 
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.sim.counts import events_after_t0
+from etswarm.protocol.sim.tables import Table, error_table, events_table, inter_event_table
 
 __all__ = ["SimulationResult", "NonFiniteStateError"]
 
@@ -87,6 +88,22 @@ class SimulationResult:
     def total_events(self) -> int:
         """All events after :math:`t_0`."""
         return int(self.events_per_follower.sum())
+
+    def events_table(self) -> Table:
+        """Every event of every follower, :math:`t_0` included, as a
+        :class:`~etswarm.protocol.sim.tables.Table` (``.to_pandas()`` with pandas)."""
+        return events_table(self.event_steps, self.h)
+
+    def inter_event_table(self) -> Table:
+        """Every inter-event interval of every follower (:mod:`~etswarm.protocol.sim.tables`)."""
+        return inter_event_table(self.event_steps, self.h)
+
+    def error_table(self) -> Table:
+        """The error of every follower at every step (:mod:`~etswarm.protocol.sim.tables`);
+        :class:`ValueError` when the errors were not recorded."""
+        if self.error is None:
+            raise ValueError("no errors recorded: simulate with record_errors=True")
+        return error_table(self.error, self.h)
 
     def inter_event_steps(self, i: int) -> np.ndarray:
         r"""Follower ``i``'s inter-event steps :math:`s^i_l` (eq. (4a)), ``i`` in 1..N."""

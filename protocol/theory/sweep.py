@@ -41,7 +41,10 @@ class Boundary:
 
 @dataclass(frozen=True)
 class PeriodSweep:
-    """Theorem 1 over ``[h0, h1]``: the user's grid and the exact feasible set."""
+    """Theorem 1 over ``[h0, h1]``: the user's grid (``h``, ``feasible``: the ``n`` points
+    asked) and the exact feasible set; ``grid_points`` is the size of the internal grid the
+    boundaries were found on (at least 4096 points, denser where ``S`` rotates fast: not the
+    number of points of ``h``)."""
 
     h: np.ndarray
     feasible: np.ndarray
@@ -211,6 +214,7 @@ def sweep_periods(spectra: Spectra, h0: float, h1: float, n: int, *, xtol: float
     iso = sorted(set(iii) | set(_touch_points(spectra, grid, feas, xtol)))
     iso = [p for p in iso if any(lo < p < hi for lo, hi in intervals)]
     user_feas = feasible_mask(spectra, user)
-    notes.append(f"grid of {m} points (spacing {spacing:.3g}); boundaries bisected to "
+    notes.append(f"{n} points asked (h, feasible, mu_lo ... at each); the boundaries found on "
+                 f"an internal grid of {m} points (spacing {spacing:.3g}) and bisected to "
                  f"{xtol:g} relative")
     return PeriodSweep(user, user_feas, intervals, boundaries, iso, m, xtol, notes)

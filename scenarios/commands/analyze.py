@@ -202,8 +202,8 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
 def render_sweep(name: str, out: dict[str, Any]) -> RenderableType:
     """The report of ``etswarm analyze --sweep`` as rich renderables."""
     parts: list[RenderableType] = [Text.from_markup(
-        f"[bold]{name}[/]: feasible sampling periods (Theorem 1), "
-        f"{100 * out['feasible_fraction']:.1f}% of the grid")]
+        f"[bold]{name}[/]: feasible sampling periods (Theorem 1): "
+        f"{100 * out['feasible_fraction']:.1f}% of the {out['points']} points asked")]
     t = Table(title="Feasible intervals of h")
     t.add_column("from")
     t.add_column("to")

@@ -160,7 +160,12 @@ def inter_event_summary(problem: Problem, *, beta_max_steps: int | None = None
 def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = True
           ) -> dict[str, Any]:
     """Theorem 1 over ``n`` values of ``h`` in ``[h0, h1]``, the exact boundaries of the feasible
-    set, the per-``h`` gain interval and optimal gain, and the same with a scaling ``D``."""
+    set, the per-``h`` gain interval and optimal gain, and the same with a scaling ``D``.
+
+    ``points`` is ``n``, the length of every per-``h`` list (``h``, ``feasible``, ``mu_lo``,
+    ``mu_hi``, ``mu_optimal``, ``rho_optimal``; ``feasible_fraction`` is over them);
+    ``grid_points`` the size of the internal grid the boundaries were found on (at least 4096,
+    :func:`~etswarm.protocol.theory.sweep.grid_points`), which is not the sweep's."""
     S = problem.S
     skipped = scaling_skipped(problem) if scaling else None
     scaling = scaling and skipped is None
@@ -199,6 +204,7 @@ def sweep(problem: Problem, h0: float, h1: float, n: int, *, scaling: bool = Tru
         "mu_lo": list(lo), "mu_hi": list(hi),
         "mu_optimal": [float(x) for x in og.mu], "rho_optimal": [float(x) for x in og.rho],
         "feasible_fraction": float(np.mean(feas)),
+        "points": int(sw.h.size),
         "grid_points": sw.grid_points,
         "notes": notes,
         "compare_D": compare,

@@ -91,3 +91,47 @@ def test_results_print_short(problem, in_process_run):
     assert repr(s).startswith("SwarmRun('paper-example-3', in-process, virtual time, agents=5")
     assert "verdict='exact'" in repr(s) and "verdict='exact'" in repr(rec)
     assert Path(str(out)).name in repr(rec)
+
+
+# --------------------------------------------------------------------------- sweep
+def test_a_sweep_is_typed_and_has_the_points_asked(capsys):
+    """n = 500 gave 500 values of h but said 4096 (the internal grid's size, at least 4096,
+    reported as the sweep's): now ``points`` is n, and the grid is named as the internal one."""
+    s = etswarm.sweep(etswarm.load("paper-example-3"), 1e-4, 0.1, 500)
+    assert isinstance(s, etswarm.Sweep) and not isinstance(s, dict)
+    assert s.points == len(s) == 500 == s.h.size == s.feasible.size == s.mu_optimal.size
+    assert s.h[0] == 1e-4 and s.h[-1] == 0.1 and s.intervals == [(1e-4, 0.1)]
+    assert s.grid_points == 4096 and s.to_dict()["points"] == 500
+    assert "points=500" in repr(s) and len(repr(s)) < 300
+    assert main(["analyze", "paper-example-3", "--sweep", "1e-4:0.1:500", "--json"]) == 0
+    import json
+
+    js = json.loads(capsys.readouterr().out)
+    assert js["points"] == 500 == len(js["h"]) and js["grid_points"] == 4096
+    assert main(["analyze", "paper-example-3", "--sweep", "1e-4:0.1:500"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "of the 500 points asked" in text and "% of the grid" not in text
+    assert text.count("4096") == 1 and "internal grid of 4096 points" in text
+
+
+# --------------------------------------------------------------------------- tables
+def test_tables_of_a_simulation(problem):
+    r = etswarm.simulate(problem)
+    ev, ie, err = r.events_table(), r.inter_event_table(), r.error_table()
+    assert len(ev) == sum(len(e) for e in r.event_steps)
+    assert len(ie) == r.total_events
+    assert ie["steps"].tolist() == [int(x) for i in range(1, 5) for x in r.inter_event_steps(i)]
+    assert len(err) == STEPS + 1 and list(err.columns)[:3] == ["step", "t", "e1"]
+    assert ev.to_csv().splitlines()[0] == "follower,l,step,t,inter_event_steps"
+    assert "Table('events'" in repr(ev)
+
+
+def test_tables_to_pandas(problem):
+    pd = pytest.importorskip("pandas")
+    r = etswarm.simulate(problem)
+    df = r.events_table().to_pandas()
+    assert isinstance(df, pd.DataFrame) and list(df.columns)[:3] == ["follower", "l", "step"]
+    assert len(r.error_table().to_pandas()) == STEPS + 1
+    assert len(r.inter_event_table().to_pandas()) == r.total_events
+    sw = etswarm.sweep(problem, 1e-4, 0.01, 50).to_pandas()
+    assert len(sw) == 50 and "mu_optimal" in sw.columns
