@@ -1,6 +1,7 @@
 """Scenario errors as one line each: ``source: field: message``, the field as the user wrote it.
 
-:func:`from_pydantic` turns pydantic's first error into a :class:`~etswarm.protocol.errors.
+:func:`from_pydantic` turns pydantic's first error (:func:`first_error`: an unknown key before
+the missing one it was a typo of) into a :class:`~etswarm.protocol.errors.
 SpecError` whose field is a dotted path (``graph.edges[3]``, ``trigger.agents[0].id``) and
 whose message says what was wrong and how to fix it: a missing key gets an example, an unknown
 key the closest allowed one, a wrong type the type wanted. Validators raise :class:`InsideError`
@@ -18,7 +19,7 @@ from pydantic import BaseModel
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.spec.toml_writer import model_in, toml_value
 
-__all__ = ["InsideError", "from_pydantic", "with_source", "describe"]
+__all__ = ["InsideError", "from_pydantic", "first_error", "with_source", "describe"]
 
 
 class InsideError(ValueError):
@@ -78,8 +79,51 @@ def with_source(exc: SpecError, source: str) -> SpecError:
     return type(exc)(_raw_message(exc), field=exc.field, source=source)
 
 
-def from_pydantic(err: dict[str, Any], source: str, root: type[BaseModel]) -> SpecError:
-    """Turn the first pydantic error into a :class:`SpecError` with a dotted field."""
+def first_error(errors: Sequence[dict[str, Any]]) -> tuple[dict[str, Any], list[str]]:
+    """The error to report of pydantic's ``errors``, and the keys missing beside it.
+
+    A typo (``hh = 0.1`` for ``h``, a ``[triger]`` section) makes two errors: the key it
+    should have been is missing, the one written is unknown. The unknown one is reported — it
+    is what was typed, and the missing key is the likely fix — else the first error."""
+    missing: dict[tuple[Any, ...], list[str]] = {}
+    for e in errors:
+        if e["type"] == "missing" and e["loc"]:
+            missing.setdefault(tuple(e["loc"][:-1]), []).append(str(e["loc"][-1]))
+    for e in errors:
+        if e["type"] == "extra_forbidden" and tuple(e["loc"][:-1]) in missing:
+            return e, missing[tuple(e["loc"][:-1])]
+    return errors[0], []
+
+
+def _unknown(loc: tuple[Any, ...], given: Any, source: str, root: type[BaseModel],
+             missing: Sequence[str]) -> SpecError:
+    """An unknown key (or section: a table) with the likely name: a missing key like it first,
+    else the closest allowed one (:mod:`difflib`)."""
+    parent, key = loc[:-1], str(loc[-1])
+    cls = _model_at(root, parent)
+    fields = cls.model_fields if cls is not None else {}
+    names = [f.alias or k for k, f in fields.items()]
+    close = (difflib.get_close_matches(key, list(missing), n=1, cutoff=0.5)
+             or difflib.get_close_matches(key, names, n=1))
+    field = _join(loc)
+    tables = [f.alias or k for k, f in fields.items() if model_in(f.annotation) is not None]
+    if isinstance(given, dict) and not parent:
+        guess = f"did you mean [{close[0]}]? " if close else ""
+        others = [n for n in names if n not in tables]
+        return SpecError(f"unknown key '{key}' at the top level (the section [{key}]); "
+                         f"{guess}sections are "
+                         + ", ".join(f"[{n}]" for n in tables)
+                         + (f" (and the keys {', '.join(others)})" if others else ""),
+                         field=field, source=source)
+    guess = f"did you mean '{close[0]}'? " if close else ""
+    return SpecError(f"unknown key '{key}' {_where(parent)}; {guess}allowed keys are "
+                     f"{', '.join(names)}", field=field, source=source)
+
+
+def from_pydantic(err: dict[str, Any], source: str, root: type[BaseModel],
+                  missing: Sequence[str] = ()) -> SpecError:
+    """Turn a pydantic error (:func:`first_error`'s) into a :class:`SpecError` with a dotted
+    field; ``missing``: the keys missing beside an unknown one (its likely name)."""
     kind, loc, given = err["type"], tuple(err["loc"]), err.get("input")
     ctx = err.get("ctx") or {}
     cause = ctx.get("error")
@@ -101,13 +145,7 @@ def from_pydantic(err: dict[str, Any], source: str, root: type[BaseModel]) -> Sp
         return SpecError(f"required key '{key}' is missing {_where(parent)}; add it{hint}",
                          field=field, source=source)
     if kind == "extra_forbidden":
-        parent, key = loc[:-1], loc[-1]
-        cls = _model_at(root, parent)
-        names = [f.alias or k for k, f in cls.model_fields.items()] if cls is not None else []
-        close = difflib.get_close_matches(str(key), names, n=1)
-        guess = f"did you mean '{close[0]}'? " if close else ""
-        return SpecError(f"unknown key '{key}' {_where(parent)}; {guess}allowed keys are "
-                         f"{', '.join(names)}", field=field, source=source)
+        return _unknown(loc, given, source, root, missing)
     messages = {
         "model_type": f"expected a table ([{field}] section), got {describe(given)}",
         "model_attributes_type": f"expected a table ([{field}] section), got {describe(given)}",

@@ -62,7 +62,7 @@ from pydantic import (
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.faults import FaultPlan
 from etswarm.protocol.graph import Topology
-from etswarm.protocol.spec.errors import describe, from_pydantic, with_source
+from etswarm.protocol.spec.errors import describe, first_error, from_pydantic, with_source
 from etswarm.protocol.spec.faults import FaultsSpec
 from etswarm.protocol.spec.sections import (
     CONFIG,
@@ -302,7 +302,8 @@ def _validate(data: object, source: str) -> Scenario:
     try:
         scenario = Scenario.model_validate(data)
     except ValidationError as exc:
-        raise from_pydantic(dict(exc.errors()[0]), source, Scenario) from None
+        err, missing = first_error([dict(e) for e in exc.errors()])
+        raise from_pydantic(err, source, Scenario, missing) from None
     except SpecError as exc:  # raised outside pydantic's wrapping (defensive)
         raise with_source(exc, source) from None
     scenario._source = source

@@ -395,6 +395,35 @@ def test_load_scenario_attaches_the_path(tmp_path):
         load_scenario(tmp_path / "nope.toml")
 
 
+@pytest.mark.parametrize(("old", "new", "message"), [
+    # a typo of a required key: 'h' is missing and 'hh' unknown; the typo is what is said
+    ("h = 0.001", "hh = 0.1", "observer.hh: unknown key 'hh' in [observer]; did you mean 'h'? "
+                              "allowed keys are h, mu, D"),
+    ("mu = 1.5", "mu_ = 1.5", "observer.mu_: unknown key 'mu_' in [observer]; did you mean "
+                              "'mu'?"),
+    # a typo of a section: [trigger] is missing and [triger] unknown
+    ("[trigger]", "[triger]", "triger: unknown key 'triger' at the top level (the section "
+                              "[triger]); did you mean [trigger]? sections are [system], "
+                              "[graph], [observer], [trigger]"),
+    ("[initial]", "[inital]", "inital: unknown key 'inital' at the top level (the section "
+                              "[inital]); did you mean [initial]?"),
+    # an optional section (nothing missing): the closest name still
+    ("[run]\nsteps = 20000\nseed = 0\n", "[run]\nsteps = 20000\nseed = 0\n[fault]\n",
+     "fault: unknown key 'fault' at the top level (the section [fault]); did you mean "
+     "[faults]?"),
+])
+def test_a_typo_names_the_file_and_the_likely_name_in_one_line(tmp_path, old, new, message):
+    """Issue 14: ``hh = 0.1`` said "required key 'h' is missing", ``[triger]`` "required
+    section [trigger] is missing": true, but not what was typed, nor its fix."""
+    path = tmp_path / "typo.toml"
+    path.write_text(variant(old, new), encoding="utf-8")
+    with pytest.raises(SpecError) as info:
+        load_scenario(path)
+    text = str(info.value)
+    assert text.startswith(f"{path}: {message}"), text
+    assert "\n" not in text and "missing" not in text
+
+
 # -- the shipped library ---------------------------------------------------------------------
 
 LIBRARY_FILES = sorted(LIBRARY.glob("*.toml"))
