@@ -2,8 +2,9 @@
 
 One run directory: the tables ``etswarm run`` printed at the end (``--json``: the same object
 as ``etswarm run --json``), from ``report.json`` — or rebuilt from the agents' traces when there
-is none. Two: the runs' main measures side by side (events, bound margins, deadline misses,
-latency, error) with their difference.
+is none. Two: the runs' main measures side by side (what was run: steps, h, mu, time scale,
+processes or in process; then events, bound margins, deadline misses, latency, error) with their
+difference.
 """
 
 from __future__ import annotations
@@ -43,6 +44,11 @@ REPORT_KEYS = frozenset({"run", "scenario", "steps", "h", "agents", "broadcasts"
 #: (label, path into the report) of the measures compared side by side
 COMPARED: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("steps", ("steps",)),
+    ("h", ("h",)),
+    ("mu", ("mu",)),
+    ("time scale", ("run", "time_scale")),
+    ("ms per step", ("run", "period_ms")),
+    ("agents ran as", ("run", "mode")),
     ("followers", ("followers",)),
     ("events after t0", ("total_events",)),
     ("broadcast saving", ("broadcast_saving",)),

@@ -71,6 +71,21 @@ def test_two_runs_side_by_side(runs, capsys):
     assert "B − A" in capsys.readouterr().out
 
 
+def test_two_runs_side_by_side_say_what_was_run(runs, capsys):
+    """Issue 14: the time scale, h and mu of both runs (and how their agents ran), so that a
+    difference is read against what differed."""
+    (a, ra), (b, rb) = runs
+    m = _json(capsys, ["report", str(a), str(b), "--json"])["measures"]
+    assert m["h"] == [ra["h"], rb["h"], 0.0] and m["mu"] == [1.5, 1.5, 0.0]
+    assert m["time scale"] == [1.0, 1.0, 0.0] and m["ms per step"][:2] == [1.0, 1.0]
+    assert m["agents ran as"] == ["in-process", "in-process", None]
+    assert main(["report", str(a), str(b)]) == 0
+    rows = {line.split("│")[1].strip(): [c.strip() for c in line.split("│")[2:4]]
+            for line in capsys.readouterr().out.splitlines() if line.count("│") >= 4}
+    assert rows["h"] == ["0.001", "0.001"] and rows["mu"] == ["1.5", "1.5"]
+    assert rows["time scale"] == ["1", "1"] and rows["agents ran as"] == ["in-process"] * 2
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["report", "/nonexistent/run"], "no such run directory"),
     (["report", "."], "not a run directory"),
