@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console, Group, RenderableType
+from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
@@ -27,12 +27,12 @@ from etswarm.scenarios.commands.argtypes import (
     sweep_range,
 )
 from etswarm.scenarios.library import open_problem
-from etswarm.scenarios.report.render import rows_shown
+from etswarm.scenarios.report.render import rows_shown, stdout_console
 from etswarm.scenarios.results.analysis import analyze, sweep
 from etswarm.scenarios.results.costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
-from etswarm.scenarios.results.numbers import fmt_interval, fmt_number
+from etswarm.scenarios.results.numbers import fmt_interval, fmt_number, s_star_text
 
 __all__ = ["add_parser", "parse_sweep", "AnalyzeOptions", "render_analysis", "render_sweep",
            "check_sweep_range"]
@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     if opts.json:
         print(dumps(out))
     else:
-        Console().print(renderable)
+        stdout_console().print(renderable)
     return 0
 
 
@@ -148,6 +148,17 @@ def _c(pair: list[float]) -> str:
 
 def _ok(x: bool | None) -> str:
     return {True: "[green]yes[/]", False: "[red]NO[/]", None: "—"}[x]
+
+
+def _theorem3_text(ie: dict[str, Any]) -> Text:
+    """Theorems 3-4 in one line, gamma, beta and s*(h) at one precision (10 digits)."""
+    if not ie["applicable"]:
+        return Text(f"Theorem 3: {ie['reason']}")
+    s = s_star_text(ie["s_star"], applicable=True, x=ie["gamma_e_alpha_h"], digits=10)
+    cert = "" if ie["beta_certified"] else " (scan capped: a lower bound, see --beta-steps)"
+    tau = "" if ie["tau_d_star"] is None else f", tau_d* = {fmt_number(ie['tau_d_star'], 10)}"
+    return Text(f"Theorem 3: gamma = {fmt_number(ie['gamma'], 10)}, beta = "
+                f"{fmt_number(ie['beta'], 10)}{cert}, s*(h) = {s}{tau}")
 
 
 def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
@@ -165,21 +176,24 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
     g.add_column("value")
     iv = out["mu_interval"]
     g.add_row("feasible mu interval", fmt_interval(iv, 10))
-    g.add_row("optimal mu* (exact minimax)", f"{out['mu_optimal']:.10g}")
-    g.add_row("rho(F(mu*))", f"{out['rho_optimal']:.10g}")
+    g.add_row("optimal mu* (exact minimax)", fmt_number(out["mu_optimal"], 10))
+    g.add_row("rho(F(mu*))", fmt_number(out["rho_optimal"], 10))
     g.add_row("optimum at", out["optimum_kind"] + ("" if out["property2_holds"] else
                                                    "  (Property 2 does not hold here)"))
-    g.add_row("Property 1 lower bound", f"{out['rho_lower_bound']:.10g}")
+    g.add_row("Property 1 lower bound", fmt_number(out["rho_lower_bound"], 10))
     g.add_row(f"rho(F(mu)) at mu = {out['mu']:g}",
-              f"{out['rho_at_mu']:.10g}" + ("" if out["mu_in_interval"] else
+              fmt_number(out["rho_at_mu"], 10) + ("" if out["mu_in_interval"] else
                                              "  [red](mu outside the interval)[/]"))
     eig_H, more_eig = rows_shown(out["eig_H"], "eigenvalues")
     g.add_row("eig(H)", ", ".join(_c(z) for z in eig_H) + (f" {more_eig}" if more_eig else ""))
     g.add_row("eig(S)", ", ".join(_c(z) for z in out["eig_S"]))
     p = Table(title="Eigen-pairs (one per conjugate class)")
-    for col in ("lambda_i(H)", "lambda_q(S)", "Q", "psi", "I", "II", "III", "(mu_lo, mu_hi)"):
-        p.add_column(col)
     shown, more = rows_shown(out["pairs"], "eigen-pairs")
+    for col in ("lambda_i(H)", "lambda_q(S)", "Q", "psi", "I", "II", "III", "(mu_lo, mu_hi)"):
+        key = {"lambda_i(H)": "lambda_H", "lambda_q(S)": "lambda_S"}.get(col)
+        # an eigenvalue is never cut: its column is as wide as its widest value
+        width = max((len(_c(r[key])) for r in shown), default=0) if key else None
+        p.add_column(col, min_width=width, no_wrap=key is not None)
     for r in shown:
         iv = r["mu_interval"]
         p.add_row(_c(r["lambda_H"]), _c(r["lambda_S"]), f"Q{r['Q']}", f"{r['psi']:.5g}",
@@ -187,6 +201,8 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
                   fmt_interval(iv, 6, empty="—"))
     parts += [t, g, p] + ([Text(more, style="dim")] if more else [])
     parts += [Text.from_markup(f"[red]•[/] {reason}") for reason in out["reasons"]]
+    if out.get("inter_event") is not None:
+        parts.append(_theorem3_text(out["inter_event"]))
     cd = out["compare_D"]
     w = cd["with_D"]
     if w is not None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console, Group, RenderableType
+from rich.console import Group, RenderableType
 from rich.table import Table
 
 from etswarm.agents.records.atomic import write_failure
@@ -27,7 +27,7 @@ from etswarm.protocol.problem import Problem
 from etswarm.scenarios.report.build import build_report
 from etswarm.scenarios.report.model import SwarmReport
 from etswarm.scenarios.report.rebuild import read_report_json, rebuild_run
-from etswarm.scenarios.report.render import render_report
+from etswarm.scenarios.report.render import render_report, stdout_console
 from etswarm.scenarios.results.costs import simulate_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     if opts.json:
         print(dumps(out))
     else:
-        (Console() if sys.stdout.isatty() else Console(width=110)).print(renderable)
+        stdout_console().print(renderable)
     for line in notes:          # what was left out, or not saved: after the report, one line each
         print(f"etswarm: {line}", file=sys.stderr)
     return 1 if failures else 0

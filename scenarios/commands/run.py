@@ -59,7 +59,7 @@ from etswarm.scenarios.commands.interrupt import (
 from etswarm.scenarios.library import open_problem
 from etswarm.scenarios.report.build import build_report, write_run_files
 from etswarm.scenarios.report.model import SwarmReport
-from etswarm.scenarios.report.render import render_report
+from etswarm.scenarios.report.render import render_report, stdout_console
 from etswarm.scenarios.results.costs import bound_costs, run_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
@@ -443,10 +443,7 @@ def _show(opts: RunOptions, result: SwarmRun, report: SwarmReport) -> None:
     if opts.json:
         print(dumps(report.to_json()))
     else:
-        from rich.console import Console
-
-        console = Console() if sys.stdout.isatty() else Console(width=110)
-        console.print(render_report(report))
+        stdout_console().print(render_report(report))
         print(f"run directory: {result.run_dir}")
 
 

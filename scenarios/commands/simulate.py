@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.console import Console, Group, RenderableType
+from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
@@ -29,7 +29,7 @@ from etswarm.scenarios.commands.argtypes import (
 )
 from etswarm.scenarios.commands.fault_options import add_fault_arguments, fault_overrides
 from etswarm.scenarios.library import open_problem
-from etswarm.scenarios.report.render import rows_shown
+from etswarm.scenarios.report.render import rows_shown, stdout_console
 from etswarm.scenarios.results.costs import CHECK_WAY_OUT, simulate_costs, spectra_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     if opts.json:
         print(dumps(out))
     else:
-        Console().print(render_simulation(summary, forced))
+        stdout_console().print(render_simulation(summary, forced))
     return 0
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from rich.console import Group, RenderableType
+from rich.console import Console, Group, RenderableType
 from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
@@ -19,7 +19,23 @@ from etswarm.scenarios.report.verdict import describe_difference
 from etswarm.scenarios.results.numbers import VACUOUS
 from etswarm.scenarios.results.numbers import fmt_number as f
 
-__all__ = ["render_report", "verdict_lines", "ROWS_MAX", "rows_shown"]
+__all__ = ["render_report", "verdict_lines", "ROWS_MAX", "rows_shown", "stdout_console",
+           "PIPE_WIDTH"]
+
+#: the width of what the commands print to a pipe or a file (a terminal's own width otherwise):
+#: rich's default of 80 columns cut complex eigenvalues and long rows with "…"
+PIPE_WIDTH = 110
+
+
+def stdout_console() -> Console:
+    """The console a command prints its tables on: the terminal's, or :data:`PIPE_WIDTH` wide
+    when stdout is a pipe or a file (``COLUMNS`` still wins when set)."""
+    import os
+    import sys
+
+    if sys.stdout.isatty() or os.environ.get("COLUMNS"):
+        return Console()
+    return Console(width=PIPE_WIDTH)
 
 #: a printed table lists at most this many rows (per follower, per eigen-pair); --json has all
 ROWS_MAX = 40

@@ -429,6 +429,20 @@ def test_a_typo_names_the_file_and_the_likely_name_in_one_line(tmp_path, old, ne
 LIBRARY_FILES = sorted(LIBRARY.glob("*.toml"))
 
 
+def test_library_names_the_paper_by_its_printed_numbers():
+    """Issue 14: 'satisfies Theorem radio', 'Corollary corral': the paper's LaTeX labels
+    (docs/paper-map.md's label column) leaked into the scenarios' comments for the printed
+    'Theorem 1', 'Corollary 2'."""
+    import re
+
+    word = re.compile(r"\b(Theorems?|Lemmas?|Corollar(?:y|ies)|Propert(?:y|ies)|Remarks?|"
+                      r"Assumptions?|Fig\.|Section)\s+([^\s,;:.)]+)")
+    bad = [f"{path.name}: {m.group(0)}" for path in LIBRARY_FILES
+           for m in word.finditer(path.read_text(encoding="utf-8"))
+           if not re.match(r"(\d|[IVX]+\b)", m.group(2))]
+    assert bad == []
+
+
 def test_library_has_the_paper_examples():
     assert {p.stem for p in LIBRARY_FILES} >= {
         "paper-example-1", "paper-example-1-pathological", "paper-example-2",

@@ -79,6 +79,25 @@ def test_analyze_prints_the_mu_intervals_alike(capsys):
     assert "[0.0," not in text
 
 
+def test_analyze_on_a_pipe_cuts_no_eigenvalue(capsys, monkeypatch):
+    """Issue 14: on a pipe rich printed 80 columns and cut '2.41964-0.606291j' to
+    '2.41964-0.60…'; the commands print 110 columns there, and an eigenvalue column is as wide
+    as its widest value."""
+    monkeypatch.delenv("COLUMNS", raising=False)
+    assert main(["analyze", "paper-example-1"]) == 0
+    out = capsys.readouterr().out
+    assert "…" not in out
+    assert out.count("2.41964-0.606291j") == 2 and out.count("2.41964+0.606291j") == 2
+    assert "mu interval (0, 110.1680625), rho* = 0.9092344642" in out     # on one line
+
+
+def test_analyze_prints_theorem3_at_one_precision(capsys):
+    text = _out(capsys, ["analyze", "paper-example-3"])
+    assert ("Theorem 3: gamma = 0.9994270511, beta = 1.008786456, s*(h) = 4.597225289, "
+            "tau_d* = 0.004597225289") in text
+    assert "optimal mu* (exact minimax) │ 591.3719" in text     # fmt_number, 10 digits
+
+
 # --------------------------------------------------------------------------- h too small
 def test_the_smallest_h_is_where_alpha_underflows():
     """alpha_(i,q) ~ (|lambda_i(H)| h)^2 (eq. (15)) underflows below |lambda_i(H)| h =
