@@ -271,6 +271,33 @@ class RunRecord:
         """The report's verdict (``None``: no ``report.json``)."""
         return None if self.report is None else self.report.get("verdict")
 
+    def _event_steps(self) -> list[np.ndarray]:
+        return [np.asarray(self.traces[i]["tx_step"], dtype=np.int64)
+                for i in range(1, self.problem.N + 1)]
+
+    def events_table(self) -> Table:
+        """Every broadcast of every follower as the agents recorded it (``follower``, ``l``,
+        ``step``, ``t``, ``inter_event_steps``; ``.to_pandas()`` with pandas)."""
+        from etswarm.protocol.sim.tables import events_table
+
+        return events_table(self._event_steps(), self.problem.h)
+
+    def inter_event_table(self) -> Table:
+        """Every inter-event interval of every follower, from the traces."""
+        from etswarm.protocol.sim.tables import inter_event_table
+
+        return inter_event_table(self._event_steps(), self.problem.h)
+
+    def error_table(self) -> Table:
+        r""":math:`\|\eta_i(t_k) - v(t_k)\|` of every follower at every step, from the traces."""
+        from etswarm.protocol.sim.tables import error_table
+
+        v = np.asarray(self.traces[0]["v"])
+        with np.errstate(over="ignore", invalid="ignore"):
+            err = np.stack([np.linalg.norm(np.asarray(self.traces[i]["eta"]) - v, axis=1)
+                            for i in range(1, self.problem.N + 1)], axis=1)
+        return error_table(err, self.problem.h)
+
     def __repr__(self) -> str:
         v = "no report" if self.report is None else f"verdict={self.verdict!r}"
         return (f"RunRecord('{self.path}', {self.problem.name!r}, agents={len(self.traces)}, "

@@ -135,3 +135,24 @@ def test_tables_to_pandas(problem):
     assert len(r.inter_event_table().to_pandas()) == r.total_events
     sw = etswarm.sweep(problem, 1e-4, 0.01, 50).to_pandas()
     assert len(sw) == 50 and "mu_optimal" in sw.columns
+
+
+def test_tables_of_a_run_match_the_simulation(problem, in_process_run):
+    _, out = in_process_run
+    rec, r = etswarm.open_run(out), etswarm.simulate(problem)
+    assert rec.events_table()["step"].tolist() == r.events_table()["step"].tolist()
+    assert rec.inter_event_table()["steps"].tolist() == r.inter_event_table()["steps"].tolist()
+    import numpy as np
+
+    np.testing.assert_allclose(rec.error_table()["e1"], r.error_table()["e1"], rtol=1e-9,
+                               atol=1e-12)
+    pd = pytest.importorskip("pandas")
+    assert isinstance(rec.events_table().to_pandas(), pd.DataFrame)
+
+
+def test_to_pandas_without_pandas_says_how_to_get_it(problem, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pandas", None)        # as if it were not installed
+    with pytest.raises(ImportError, match="pip install pandas"):
+        etswarm.simulate(problem).events_table().to_pandas()
