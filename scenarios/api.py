@@ -113,7 +113,7 @@ def analyze(problem: Problem) -> Analysis:
                     float(rho_at(geo, problem.mu)[0]), theorem3_bound(problem))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Sweep:
     """Theorem 1 over ``points`` sampling periods ``h`` of ``[h0, h1]`` (:func:`sweep`).
 

@@ -55,6 +55,11 @@ class PeriodSweep:
     xtol: float
     notes: list[str] = field(default_factory=list)
 
+    def __repr__(self) -> str:
+        return (f"PeriodSweep(points={self.h.size}, h=[{self.h[0]:.6g}, {self.h[-1]:.6g}], "
+                f"intervals={len(self.intervals)}, boundaries={len(self.boundaries)}, "
+                f"grid_points={self.grid_points})")
+
 
 def _bisect(spectra: Spectra, lo: np.ndarray, hi: np.ndarray, f_lo: np.ndarray, xtol: float
             ) -> np.ndarray:

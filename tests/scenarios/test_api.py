@@ -103,6 +103,10 @@ def test_a_sweep_is_typed_and_has_the_points_asked(capsys):
     assert s.h[0] == 1e-4 and s.h[-1] == 0.1 and s.intervals == [(1e-4, 0.1)]
     assert s.grid_points == 4096 and s.to_dict()["points"] == 500
     assert "points=500" in repr(s) and len(repr(s)) < 300
+    from etswarm.protocol.theory.sweep import sweep_periods
+
+    ps = repr(sweep_periods(etswarm.load("paper-example-3").spectra, 1e-4, 0.1, 500))
+    assert ps.startswith("PeriodSweep(points=500") and "array(" not in ps
     assert main(["analyze", "paper-example-3", "--sweep", "1e-4:0.1:500", "--json"]) == 0
     import json
 
