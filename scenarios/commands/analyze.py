@@ -215,6 +215,10 @@ def render_analysis(name: str, out: dict[str, Any]) -> RenderableType:
     return Group(*parts)
 
 
+#: the digits of every sampling period a sweep prints (its ends are bisected to 1e-13)
+SWEEP_DIGITS = 12
+
+
 def render_sweep(name: str, out: dict[str, Any]) -> RenderableType:
     """The report of ``etswarm analyze --sweep`` as rich renderables."""
     parts: list[RenderableType] = [Text.from_markup(
@@ -224,18 +228,20 @@ def render_sweep(name: str, out: dict[str, Any]) -> RenderableType:
     t.add_column("from")
     t.add_column("to")
     for a, b in out["intervals"]:
-        t.add_row(f"{a:.12g}", f"{b:.12g}")
+        t.add_row(fmt_number(a, SWEEP_DIGITS), fmt_number(b, SWEEP_DIGITS))
     parts.append(t)
     for b in out["boundaries"]:
         word = "enters" if b["enters"] else "leaves"
-        parts.append(Text(f"h = {b['h']:.12g} {word} the feasible set: {b['reason']}"))
+        parts.append(Text(f"h = {fmt_number(b['h'], SWEEP_DIGITS)} {word} the feasible set: "
+                          f"{b['reason']}"))
     if out["isolated_infeasible"]:
         parts.append(Text("isolated pathological points: "
-                          + ", ".join(f"{x:.12g}" for x in out["isolated_infeasible"])))
+                          + ", ".join(fmt_number(x, SWEEP_DIGITS)
+                                      for x in out["isolated_infeasible"])))
     for label in ("with_D", "without_D"):
         if label in out["compare_D"]:
             ivs = out["compare_D"][label]["intervals"]
             parts.append(Text(f"{label.replace('_', ' ')}: "
-                              + ", ".join(fmt_interval(iv, 6) for iv in ivs)))
+                              + ", ".join(fmt_interval(iv, SWEEP_DIGITS) for iv in ivs)))
     parts += [Text(note, style="dim") for note in out["notes"]]
     return Group(*parts)

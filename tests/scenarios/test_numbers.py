@@ -98,6 +98,15 @@ def test_analyze_prints_theorem3_at_one_precision(capsys):
     assert "optimal mu* (exact minimax) │ 591.3719" in text     # fmt_number, 10 digits
 
 
+def test_a_sweep_prints_every_sampling_period_alike(capsys):
+    """The feasible intervals at 12 digits and those with D at 6 ('(0.0628319, ...)' beside
+    '0.0628318530718'): one precision for every h of a sweep."""
+    text = _out(capsys, ["analyze", "paper-example-1", "--sweep", "0.01:0.1:200"])
+    assert "│ 0.0628318530718 │ 0.0893374730218 │" in text
+    assert "with D: (0.01, 0.0314159265359), (0.0628318530718, 0.0942477796077)" in text
+    assert "h = 0.0893374730218 leaves the feasible set" in text
+
+
 # --------------------------------------------------------------------------- h too small
 def test_the_smallest_h_is_where_alpha_underflows():
     """alpha_(i,q) ~ (|lambda_i(H)| h)^2 (eq. (15)) underflows below |lambda_i(H)| h =
