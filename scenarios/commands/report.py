@@ -2,8 +2,9 @@
 
 One run directory: the tables ``etswarm run`` printed at the end (``--json``: the same object
 as ``etswarm run --json``), from ``report.json`` — or rebuilt from the agents' traces when there
-is none. Two: the runs' main measures side by side (events, bound margins, deadline misses,
-latency, error) with their difference.
+is none. Two: the runs' main measures side by side (what was run: steps, h, mu, time scale,
+processes or in process; then events, bound margins, deadline misses, latency, error) with their
+difference.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console, Group, RenderableType
+from rich.console import Group, RenderableType
 from rich.table import Table
 
 from etswarm.agents.records.atomic import write_failure
@@ -26,7 +27,7 @@ from etswarm.protocol.problem import Problem
 from etswarm.scenarios.report.build import build_report
 from etswarm.scenarios.report.model import SwarmReport
 from etswarm.scenarios.report.rebuild import read_report_json, rebuild_run
-from etswarm.scenarios.report.render import render_report
+from etswarm.scenarios.report.render import render_report, stdout_console
 from etswarm.scenarios.results.costs import simulate_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
@@ -43,6 +44,11 @@ REPORT_KEYS = frozenset({"run", "scenario", "steps", "h", "agents", "broadcasts"
 #: (label, path into the report) of the measures compared side by side
 COMPARED: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("steps", ("steps",)),
+    ("h", ("h",)),
+    ("mu", ("mu",)),
+    ("time scale", ("run", "time_scale")),
+    ("ms per step", ("run", "period_ms")),
+    ("agents ran as", ("run", "mode")),
     ("followers", ("followers",)),
     ("events after t0", ("total_events",)),
     ("broadcast saving", ("broadcast_saving",)),
@@ -208,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     if opts.json:
         print(dumps(out))
     else:
-        (Console() if sys.stdout.isatty() else Console(width=110)).print(renderable)
+        stdout_console().print(renderable)
     for line in notes:          # what was left out, or not saved: after the report, one line each
         print(f"etswarm: {line}", file=sys.stderr)
     return 1 if failures else 0

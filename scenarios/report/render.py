@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from rich.console import Group, RenderableType
+from rich.console import Console, Group, RenderableType
 from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
@@ -19,7 +19,23 @@ from etswarm.scenarios.report.verdict import describe_difference
 from etswarm.scenarios.results.numbers import VACUOUS
 from etswarm.scenarios.results.numbers import fmt_number as f
 
-__all__ = ["render_report", "verdict_lines", "ROWS_MAX", "rows_shown"]
+__all__ = ["render_report", "verdict_lines", "ROWS_MAX", "rows_shown", "stdout_console",
+           "PIPE_WIDTH"]
+
+#: the width of what the commands print to a pipe or a file (a terminal's own width otherwise):
+#: rich's default of 80 columns cut complex eigenvalues and long rows with "…"
+PIPE_WIDTH = 110
+
+
+def stdout_console() -> Console:
+    """The console a command prints its tables on: the terminal's, or :data:`PIPE_WIDTH` wide
+    when stdout is a pipe or a file (``COLUMNS`` still wins when set)."""
+    import os
+    import sys
+
+    if sys.stdout.isatty() or os.environ.get("COLUMNS"):
+        return Console()
+    return Console(width=PIPE_WIDTH)
 
 #: a printed table lists at most this many rows (per follower, per eigen-pair); --json has all
 ROWS_MAX = 40
@@ -122,15 +138,25 @@ def _records_rows(head: Table, r: SwarmReport) -> None:
                                                       f"{rj.runner.total})" if rj.total else ""))
 
 
+def _agents_row(r: SwarmReport) -> tuple[str, str]:
+    """How many agents, and how they ran (processes, or tasks of one process)."""
+    if r.run.mode == "in-process":
+        return "agents (in process)", (f"{r.agents}, tasks of one process over the in-memory "
+                                       "network")
+    if r.run.mode is None:
+        return "agents", str(r.agents)
+    return "agents (processes)", str(r.agents)
+
+
 def _head(r: SwarmReport) -> Table:
     head = Table(title=f"swarm run {escape(r.run.run_id)} — {escape(r.scenario)}",
                  show_header=False, title_justify="left")
     head.add_column("measure")
     head.add_column("value")
     b = r.broadcasts
-    head.add_row("agents (processes)", str(r.agents))
+    head.add_row(*_agents_row(r))
     head.add_row("steps, h, time scale", f"{r.steps}, {r.h:g}, {r.run.time_scale:g} "
-                 f"({r.run.period_ms:.3g} ms per step)")
+                 f"({r.run.pacing_text})")
     _comparison_rows(head, r)
     saving = 100 * b.saving if b.saving is not None else None
     head.add_row("broadcasts sent / periodic", f"{b.sent} / {b.periodic} after t0 "
