@@ -105,10 +105,10 @@ def _notes(scenario: Scenario, grid: Grid) -> list[str]:
 
 def _manifest(scenario: Scenario, spec: ExperimentSpec, opts: ExperimentOptions,
               workers: int) -> dict[str, Any]:
-    from etswarm.scenarios.version import __version__
+    from etswarm.scenarios.version import installed_version
 
     return {
-        "format": FORMAT, "etswarm_version": __version__,
+        "format": FORMAT, "etswarm_version": installed_version(),
         "scenario": {"name": scenario.name, "source": scenario.source,
                      "toml": scenario.to_toml()},
         "grid": spec.grid.to_dict(), "seeds": spec.grid.seeds, "seed_mapping": SEED_MAPPING,

@@ -38,8 +38,10 @@ def test_an_in_process_run_writes_the_report_of_a_run_labelled_in_process(in_pro
     assert rec.report["verdict"] == "exact" and rec.report["steps"] == STEPS
 
 
-def test_etswarm_report_does_not_call_an_in_process_run_processes(in_process_run, capsys):
+def test_etswarm_report_does_not_call_an_in_process_run_processes(in_process_run, capsys,
+                                                                  monkeypatch):
     _, out = in_process_run
+    monkeypatch.setenv("COLUMNS", "200")        # a row of the table on one line, not wrapped
     assert main(["report", str(out)]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "agents (processes)" not in text and "agents (in process)" in text
