@@ -11,7 +11,6 @@ so the same :class:`~etswarm.scenarios.dashboard.state.DashboardModel` and
 from __future__ import annotations
 
 import bisect
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +22,12 @@ from etswarm.protocol.theory.bounds import InterEventBound
 from etswarm.protocol.wire.keys import key
 from etswarm.protocol.wire.messages import StartMessage, TelemetryMessage, vector_size
 from etswarm.scenarios.dashboard.state import DashboardModel, Snapshot, report_verdict
-from etswarm.scenarios.report.rebuild import open_plan, read_telemetry, read_traces
+from etswarm.scenarios.report.rebuild import (
+    open_plan,
+    read_report_json,
+    read_telemetry,
+    read_traces,
+)
 
 __all__ = ["Replay", "ReplayClock", "load_replay"]
 
@@ -170,8 +174,10 @@ def load_replay(path: str | Path) -> Replay:
 
 def _verdict(path: Path) -> tuple[str | None, str | None]:
     """The verdict of the run's report, if it has one that can be read."""
-    try:
-        report = json.loads(path.read_text())
-    except (OSError, ValueError):
+    if not (path.exists() or path.is_symlink()):
+        return None, None
+    try:        # bounded: a link to /dev/zero, a FIFO, JSON nested 100000 deep are no report
+        report = read_report_json(path.parent)
+    except SpecError:
         return None, None
     return report_verdict(report) if isinstance(report, dict) else (None, None)
