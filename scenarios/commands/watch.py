@@ -108,7 +108,8 @@ def check_run_dir(text: str) -> Path:
 def replay_notes(run_dir: Path) -> list[str]:
     """One line per record a replay of ``run_dir`` cannot use (a follower then shows no
     broadcasts), naming the file and the cause; :class:`SpecError` when none is usable."""
-    from etswarm.scenarios.report.rebuild import read_traces
+    from etswarm.agents.records.rundir import RunDirectory
+    from etswarm.scenarios.report.rebuild import read_telemetry, read_traces
 
     problem = open_plan(run_dir)
     ts = read_traces(run_dir, problem)
@@ -117,8 +118,10 @@ def replay_notes(run_dir: Path) -> list[str]:
         raise SpecError(f"no usable agent trace to replay: {first}; give a run directory whose "
                         "traces are whole" if first else "the run directory holds no agent "
                         "trace to replay; give a run that started", source=str(run_dir))
-    return [f"{run_dir}/{ts.reason(i)}; agent {i} is not replayed"
-            for i in range(problem.N + 1) if i not in ts.traces and i in ts.rejected]
+    notes = [f"{ts.reason(i)}; agent {i} is not replayed"
+             for i in range(problem.N + 1) if i not in ts.traces]
+    read_telemetry(RunDirectory(run_dir), problem, ts, notes)      # a damaged one: a line
+    return [f"{run_dir}/{line}" for line in notes]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
