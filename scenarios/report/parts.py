@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import Field
+from pydantic import Field, StrictBool
 
 from etswarm.scenarios.results.jsonout import JsonPart
 from etswarm.scenarios.results.summary import FaultLine
@@ -100,9 +100,10 @@ class Comparison(JsonPart):
     ``compared_steps`` (a ``partial`` run's: those every agent made), and the verdict in one
     word and one sentence (:mod:`.verdict`)."""
 
-    matches_reference: bool | None      # None: not checked (followers left out, no difference)
+    # strict: a report.json saying "yes" or 1 is damaged, not a match
+    matches_reference: StrictBool | None  # None: not checked (followers left out, no difference)
     first_difference: Difference | None
-    matches_replay: bool | None
+    matches_replay: StrictBool | None
     replay_first_difference: Difference | None
     reference: ReferenceInfo
     partial: str | None
