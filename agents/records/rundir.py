@@ -169,7 +169,13 @@ class RunDirectory:
         out = []
         with io.TextIOWrapper(open_regular(p, 64 + rows * _TELEMETRY_ROW_BYTES), newline="",
                               errors="replace") as f:
-            r = csv.reader(f)
+            last = [""]
+
+            def lines() -> Any:
+                for text in f:
+                    last[0] = text
+                    yield text
+            r = csv.reader(lines())
             try:
                 header = next(r, None)
                 if header is None or tuple(header[:len(_TELEMETRY_COLUMNS)]) != \
@@ -182,7 +188,13 @@ class RunDirectory:
                 for line, row in enumerate(r, start=2):
                     if len(out) >= rows:
                         raise ValueError(f"more than the {rows} rows the run can have")
+                    if len(row) != len(header):
+                        raise ValueError(f"row {line}: {len(row)} columns, but the header has "
+                                         f"{len(header)} (a truncated or edited file?)")
                     out.append(_telemetry_row(row, has_rej, x0, line))
+                if not last[0].endswith(("\n", "\r")):      # every row the runner writes ends
+                    raise ValueError(f"row {len(out) + 1}: cut short (no line end): a "
+                                     "truncated file")
             except csv.Error as exc:
                 raise ValueError(f"not a CSV file ({exc})") from None
         return out
