@@ -162,6 +162,8 @@ def read_journal(path: Path, *, max_bytes: int = DEFAULT_TRACE_BYTES,
             meta = _meta(body, path)
     if head is None:
         raise ValueError(f"{path}: not an etswarm trace journal")
+    if not meta:
+        raise ValueError(f"{path}: no META record (cut before its first checkpoint ended)")
     T = np.concatenate(tx) if tx else np.zeros((0, 4), dtype=np.int64)
     R = np.concatenate(rx) if rx else np.zeros((0, 7), dtype=np.int64)
     out: dict[str, Any] = {

@@ -341,7 +341,8 @@ def _load(path: Path, read: Callable[[Path], dict[str, Any]]) -> tuple[dict[str,
     except OSError as exc:
         return None, f"{_where(path)}: cannot be read: {describe_os_error(exc)}"
     except (ValueError, KeyError, TypeError, IndexError) as exc:
-        return None, f"{_where(path)}: {exc}"
+        why = str(exc).removeprefix(f"{path}: ")          # named once (the journal names it)
+        return None, f"{_where(path)}: {why}"
 
 
 def read_agent_records(agents: Path, problem: Problem, *, run_id: str | None = None,
