@@ -22,7 +22,6 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from etswarm.agents.records.rundir import RunDirectory
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.sim.counts import broadcast_saving, periodic_after_t0
@@ -77,9 +76,10 @@ def open_run(path: str | Path) -> SwarmRecord:
                         "rest)", source=str(path))
     missing = [i for i in range(1, problem.N + 1) if i not in ts.traces]
     if missing:
-        raise SpecError(f"no readable trace for follower(s) {', '.join(map(str, missing))} "
+        more = f" (and follower(s) {', '.join(map(str, missing[1:]))})" if missing[1:] else ""
+        raise SpecError(f"{ts.reason(missing[0])}{more}: no trace for follower {missing[0]} "
                         "(the run did not finish?); give a finished run's directory",
-                        source=str(RunDirectory(p).agents))
+                        source=str(p))
     return SwarmRecord(p, problem, ts.traces)
 
 
