@@ -36,7 +36,7 @@ from etswarm.scenarios.plots.style import (
     new_figure,
     quantile_bands,
 )
-from etswarm.scenarios.report.rebuild import open_plan, read_traces
+from etswarm.scenarios.report.rebuild import open_plan, plan_mismatch, read_traces
 
 __all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
            "LatencyData", "latency_data", "draw_latency"]
@@ -69,6 +69,8 @@ def open_run(path: str | Path) -> SwarmRecord:
         raise SpecError(f"not a run directory (no plan.npz); {hint}", source=str(path))
     problem = open_plan(p)
     ts = read_traces(p, problem)
+    if (wrong_plan := plan_mismatch(ts, problem, p)) is not None:
+        raise wrong_plan
     bad = sorted(i for i in ts.rejected if 1 <= i <= problem.N and i not in ts.traces)
     if bad:
         raise SpecError(f"{ts.reason(bad[0])}; the figure needs every follower's trace: give "

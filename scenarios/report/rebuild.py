@@ -30,6 +30,7 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.messages import StartMessage
 
 __all__ = ["Rebuilt", "open_plan", "read_traces", "read_telemetry", "rebuild_run",
+           "plan_mismatch",
            "read_report_json",
            "REPORT_MAX_BYTES", "TELEMETRY_RATE_HZ"]
 
@@ -74,6 +75,18 @@ def read_traces(path: Path, problem: Problem) -> TraceSet:
     return d.read_traces(problem)
 
 
+def plan_mismatch(ts: TraceSet, problem: Problem, path: Path) -> SpecError | None:
+    """When every agent's records are refused as of another plan (``meta.digest``,
+    ``meta.steps``), the plan is the odd one out: the error that names ``plan.npz``."""
+    lines = [ts.rejected.get(i) for i in range(problem.N + 1)]
+    if ts.traces or not all(lines) or not all(
+            ("meta.digest:" in x or "meta.steps:" in x) for ls in lines for x in ls or []):
+        return None
+    return SpecError(f"plan.npz is not the plan these traces ran: all {problem.N + 1} agents' "
+                     f"records disagree with it (e.g. {lines[0][0]}); give the run's own "
+                     "plan.npz, or another run directory", source=str(path))
+
+
 def read_telemetry(d: RunDirectory, problem: Problem, ts: TraceSet, notes: list[str]
                    ) -> list[Any]:
     """``telemetry.csv``, at most the rows such a run can have; a damaged one is left out
@@ -95,6 +108,8 @@ def rebuild_run(path: Path) -> Rebuilt:
     name them; :attr:`Rebuilt.notes` has one line per record not used."""
     problem = open_plan(path)
     ts = read_traces(path, problem)
+    if (wrong_plan := plan_mismatch(ts, problem, path)) is not None:
+        raise wrong_plan
     if not ts.traces:
         why = next((line for lines in ts.rejected.values() for line in lines), None)
         notes = [line for lines in ts.rejected.values() for line in lines]
