@@ -222,6 +222,11 @@ def unreachable_followers(A: Any, a0: np.ndarray) -> list[int]:
     return [int(i) + 1 for i in np.flatnonzero(~_reachable(t.indptr, t.indices, t.a0))]
 
 
+#: the largest edge weight: its square, and its products with estimates of up to 1e150 (the
+#: wire's magnitude limit), stay within float64
+MAX_WEIGHT = 1e150
+
+
 def _check_assumption1(t: Topology, field: str) -> None:
     missing = unreachable_followers(t, t.a0)
     if missing:
@@ -261,6 +266,11 @@ def topology_from_edges(followers: int, edges: Sequence[Sequence[float]],
             raise SpecError(f"self-loop on follower {i}; remove it", field=where)
         if not (np.isfinite(w) and w > 0):
             raise SpecError(f"weight must be a finite number > 0, got {w!r}", field=where)
+        if w > MAX_WEIGHT:
+            raise SpecError(f"weight {w:g} is too large: H's entries are squared and multiplied "
+                            f"(its eigenvalues, mu*h*H*eta), which overflow float64 beyond "
+                            f"{MAX_WEIGHT:g}; rescale the weights (divide every one by the same "
+                            "factor)", field=where)
         if j == 0:
             if a0[i - 1]:
                 raise SpecError(f"duplicate edge [0, {i}]; remove one of them", field=where)

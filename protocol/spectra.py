@@ -163,6 +163,28 @@ def robust_eigenvalues(A: Any, *, keep: list[Any] | None = None) -> np.ndarray:
     return w[order]
 
 
+#: entries of H spanning more than this (largest / smallest) leave its small eigenvalues
+#: below float64's rounding of the large ones
+MAX_SPAN = 1e12
+
+
+def _unresolved(H: Any, bad: np.ndarray) -> None:
+    """Raise the precision error when eigenvalues ``bad`` (real part <= 0) are rounding: H's
+    nonzero entries span more than :data:`MAX_SPAN` (a graph of Assumption 1 has none; its
+    spanning tree is checked before)."""
+    data = np.abs(H.data if hasattr(H, "data") and not isinstance(H, np.ndarray)
+                  else np.asarray(H)).ravel()
+    data = data[data > 0]
+    if not data.size:
+        return
+    lo, hi = float(data.min()), float(data.max())
+    if hi / lo > MAX_SPAN:
+        raise SpecError(f"H's eigenvalues cannot be resolved in float64: its entries span "
+                        f"{lo:g} .. {hi:g} ({hi / lo:.0e}, more than {MAX_SPAN:.0e}), so its "
+                        f"small eigenvalues are lost to rounding (one came out as {bad[0]:.3g}); "
+                        "give weights within a smaller range", field="graph")
+
+
 @dataclass(frozen=True)
 class Spectra:
     r"""Distinct eigenvalues of :math:`H` (or :math:`DH`) and :math:`S` with multiplicities.
@@ -193,6 +215,7 @@ class Spectra:
                            return_counts=True)
         lS, mS = np.unique(robust_eigenvalues(S), return_counts=True)
         if np.any(lH.real <= 0):
+            _unresolved(H, lH[lH.real <= 0])
             raise SpecError("every eigenvalue of H must have a positive real part (Assumption 1); "
                             f"got {lH[lH.real <= 0]}", field="graph")
         pairs = [(i, q) for i, li in enumerate(lH) for q, lq in enumerate(lS)

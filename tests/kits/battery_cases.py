@@ -208,6 +208,9 @@ SCENARIO_CASES: list[FileCase] = [
              "initial.eta[1][1]", "must be a finite number"),
     FileCase("weight overflowing to inf", _text(variant("[2,4]]", "[2,4,1e309]]")),
              "graph.edges[8]", "finite number > 0"),
+    FileCase("weight 1e308", _text(variant("[2,4]]", "[2,4,1e308]]")),
+             "graph.edges[8]", "weight 1e+308 is too large: H's entries are squared and "
+             "multiplied (its eigenvalues, mu*h*H*eta), which overflow float64"),
     # huge magnitudes
     FileCase("S huge", _text(variant(_S, "S = [[0.0, 1e300], [-1e300, 0.0]]")), "observer.h",
              "lose all accuracy"),

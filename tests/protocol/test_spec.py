@@ -241,6 +241,9 @@ INVALID = {
                      r"graph\.edges\[9\]: 'to' must be an integer vertex id"),
     "short edge": (variant("[2,4]]", "[2,4],[0]]"),
                    r"graph\.edges\[9\]: expected \[from, to\] or \[from, to, weight\], got \[0\]"),
+    "huge weight": (variant("[2,4]]", "[2,4,1e308]]"),
+                    r"graph\.edges\[8\]: weight 1e\+308 is too large: .*overflow float64 beyond "
+                    r"1e\+150; rescale the weights"),
     "bad weight": (variant("[2,4]]", "[2,4,-1.0]]"),
                    r"graph\.edges\[8\]: weight must be a finite number > 0, got -1\.0"),
     "no spanning tree": (variant("[0,1],[0,2],[4,1],[1,2],", "[0,1],[4,1],"),
@@ -436,3 +439,18 @@ def test_library_parameters_match_the_paper():
             if k.startswith("paper-") and "example-3" not in k} == {"periodic"}
     assert p["paper-example-3-alpha2"].triggers()[0] == Trigger("exponential", 1.0, 2.0)
     assert parse_scenario(BASE) == p["paper-example-3"].model_copy(update={"description": ""})
+
+
+@pytest.mark.parametrize("weight", [1e20, 1e100, 1e150])
+def test_weights_spanning_beyond_float64_name_the_span_not_assumption_1(weight):
+    """A spanning tree is there (checked first), so an eigenvalue of H at 0 is rounding: the
+    message says the weights span too much, not that Assumption 1 fails."""
+    from etswarm.protocol.graph import topology_from_edges
+    from etswarm.protocol.spectra import Spectra
+
+    edges = [[0, 1, weight], [0, 2], [4, 1], [1, 2], [4, 3], [3, 4], [3, 2], [2, 3], [2, 4]]
+    t = topology_from_edges(4, edges)
+    with pytest.raises(SpecError, match=r"cannot be resolved in float64: its entries span 1 \.\. "
+                                        r".*give weights within a smaller range") as exc:
+        Spectra.of(np.array([[0.0, 1.0], [-1.0, 0.0]]), t.H)
+    assert "Assumption 1" not in exc.value.message
