@@ -130,3 +130,26 @@ def test_run_force_over_zenoh_reports_forced_and_matches(tmp_path: Path) -> None
     assert json.loads((out / "report.json").read_text())["forced"] is True
     code, text, _ = run_cli(["report", str(out)])
     assert code == 0 and "forced" in text
+
+
+@pytest.mark.parametrize("option", ["--listen", "--agent-listen"])
+def test_an_address_this_host_lacks_is_one_line_before_anything_starts(
+        option: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``run --listen tcp/1.2.3.4:7447`` (no interface of this host has 1.2.3.4): exit 2 and one
+    line naming the option and the cause, from the checks of the places; nothing is written,
+    and the swarm is never started (the step after the checks would fail the test)."""
+    import etswarm.scenarios.commands.run as run_cmd
+
+    def not_reached(*a: object, **k: object) -> None:
+        raise AssertionError("the run went on past the checks of its places")
+
+    monkeypatch.setattr(run_cmd, "_resolve_run_dir", not_reached)
+    out = tmp_path / "run"
+    code, stdout, err = run_cli(["run", "paper-example-3", "--steps", "50", "--json", "--out",
+                                 str(out), option, "tcp/1.2.3.4:7447"])
+    lines = err.splitlines()
+    assert code == 2 and stdout == "" and len(lines) == 1, err
+    assert lines[0].startswith(f"etswarm: error: {option}: 1.2.3.4 is not an address of this "
+                               "host"), lines[0]
+    assert "EADDRNOTAVAIL" in lines[0] and "give an address of this host" in lines[0]
+    assert not out.exists()
