@@ -25,6 +25,7 @@ import io
 import re
 import secrets
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -166,12 +167,12 @@ class RunDirectory:
         if not (p.exists() or p.is_symlink()):
             return []
         rows = max_rows if max_rows is not None else 1 << 22
-        out = []
+        out: list[tuple[int, TelemetryMessage]] = []
         with io.TextIOWrapper(open_regular(p, 64 + rows * _TELEMETRY_ROW_BYTES), newline="",
                               errors="replace") as f:
             last = [""]
 
-            def lines() -> Any:
+            def lines() -> Iterator[str]:
                 for text in f:
                     last[0] = text
                     yield text
