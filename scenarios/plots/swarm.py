@@ -22,7 +22,6 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from etswarm.agents.records.rundir import RunDirectory
 from etswarm.protocol.errors import SpecError
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.sim.counts import broadcast_saving, periodic_after_t0
@@ -37,7 +36,7 @@ from etswarm.scenarios.plots.style import (
     new_figure,
     quantile_bands,
 )
-from etswarm.scenarios.report.rebuild import open_plan, read_traces
+from etswarm.scenarios.report.rebuild import open_plan, plan_mismatch, read_traces
 
 __all__ = ["SwarmRecord", "open_run", "BroadcastData", "broadcast_data", "draw_broadcasts",
            "LatencyData", "latency_data", "draw_latency"]
@@ -70,6 +69,8 @@ def open_run(path: str | Path) -> SwarmRecord:
         raise SpecError(f"not a run directory (no plan.npz); {hint}", source=str(path))
     problem = open_plan(p)
     ts = read_traces(p, problem)
+    if (wrong_plan := plan_mismatch(ts, problem, p)) is not None:
+        raise wrong_plan
     bad = sorted(i for i in ts.rejected if 1 <= i <= problem.N and i not in ts.traces)
     if bad:
         raise SpecError(f"{ts.reason(bad[0])}; the figure needs every follower's trace: give "
@@ -77,9 +78,10 @@ def open_run(path: str | Path) -> SwarmRecord:
                         "rest)", source=str(path))
     missing = [i for i in range(1, problem.N + 1) if i not in ts.traces]
     if missing:
-        raise SpecError(f"no readable trace for follower(s) {', '.join(map(str, missing))} "
+        more = f" (and follower(s) {', '.join(map(str, missing[1:]))})" if missing[1:] else ""
+        raise SpecError(f"{ts.reason(missing[0])}{more}: no trace for follower {missing[0]} "
                         "(the run did not finish?); give a finished run's directory",
-                        source=str(RunDirectory(p).agents))
+                        source=str(p))
     return SwarmRecord(p, problem, ts.traces)
 
 
