@@ -108,7 +108,7 @@ def _unknown(loc: tuple[Any, ...], given: Any, source: str, root: type[BaseModel
     field = _join(loc)
     tables = [f.alias or k for k, f in fields.items() if model_in(f.annotation) is not None]
     if isinstance(given, dict) and not parent:
-        guess = f"did you mean [{close[0]}]? " if close else ""
+        guess = f"did you mean [{close[0]}]? " if close else "remove it or rename it: "
         others = [n for n in names if n not in tables]
         return SpecError(f"unknown key '{key}' at the top level (the section [{key}]); "
                          f"{guess}sections are "
