@@ -57,6 +57,12 @@ RUN_LEASE_MS = 800
 #: link per pair, never two opened at once: see the module docstring); peers always connect to a
 #: router they discover
 AUTOCONNECT_STRATEGY = '{ peer: { to_router: "always", to_peer: "greater-zid" } }'
+#: how long a client's ``open()`` keeps trying to reach its router (Zenoh's default for a
+#: client is one attempt): 200 agent clients dialling one router at once on a loaded 2-core
+#: machine saw 12 handshakes fail ("Unable to connect to any of [...]") and the run refused
+CLIENT_CONNECT_MS = 10_000
+#: the pause between a client's attempts, doubling from 100 ms up to 1 s
+CLIENT_RETRY = "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"
 _TLS = "transport/link/tls/"
 
 
@@ -125,6 +131,10 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     for scouting in ("gossip", "multicast"):
         conf.insert_json5(f"scouting/{scouting}/autoconnect_strategy", AUTOCONNECT_STRATEGY)
+    if mode == "client" and connect:
+        conf.insert_json5("connect/timeout_ms",
+                          f"{{ router: -1, peer: -1, client: {CLIENT_CONNECT_MS} }}")
+        conf.insert_json5("connect/retry", CLIENT_RETRY)
     if multicast and multicast_interface:
         conf.insert_json5("scouting/multicast/interface", json.dumps(multicast_interface))
     if lease_ms is not None:

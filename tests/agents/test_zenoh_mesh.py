@@ -31,3 +31,30 @@ def test_every_peer_sees_every_other_in_every_mesh(lowlatency):
         assert missing == {}, (f"mesh {r + 1} of {ROUNDS}: peers that never saw some others' "
                                f"liveliness (peer: whom it missed): {missing}")
     assert time.monotonic() - t0 < ROUNDS * 45     # bounded: each mesh reports or fails
+
+
+def test_a_client_waits_for_a_router_that_comes_late():
+    """A star's agent (a client) keeps dialling its router while it starts: Zenoh's default, one
+    attempt, failed 12 of 200 clients that dialled one router at once on a loaded machine."""
+    import threading
+
+    from etswarm.agents.runner.swarm import free_tcp_port
+    from etswarm.agents.transport.zenoh_config import CLIENT_CONNECT_MS, make_config
+    from etswarm.agents.transport.zenoh_session import ZenohTransport
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router: list[ZenohTransport] = []
+    late = threading.Timer(1.0, lambda: router.append(
+        ZenohTransport.open(make_config(listen=[endpoint], mode="router"))))
+    late.start()
+    t0 = time.monotonic()
+    client = ZenohTransport.open(make_config(listen=[], connect=[endpoint], mode="client"))
+    try:
+        waited = time.monotonic() - t0
+        assert 0.8 < waited < CLIENT_CONNECT_MS / 1000, waited
+        assert client.links() == 1
+    finally:
+        late.join()
+        client.close()
+        for r in router:
+            r.close()
