@@ -224,7 +224,7 @@ async def run_agent(problem: Problem, opts: AgentOptions) -> int:
     listen = [] if mode == "client" else opts.listen
     conf = make_config(listen=listen, connect=opts.connect, mode=mode,
                        multicast=opts.multicast, multicast_interface=opts.multicast_interface,
-                       lowlatency=opts.lowlatency, credentials=cred)
+                       lowlatency=opts.lowlatency, credentials=cred, keep_dialling=True)
     clock = real_clock()
     transport = ZenohTransport.open(conf)
     try:

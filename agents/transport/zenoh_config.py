@@ -107,7 +107,8 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
                 mode: str = "peer", multicast: bool = False,
                 multicast_interface: str | None = None,
                 lowlatency: bool = False, lease_ms: int | None = RUN_LEASE_MS,
-                credentials: Credentials | None = None) -> zenoh.Config:
+                credentials: Credentials | None = None,
+                keep_dialling: bool = False) -> zenoh.Config:
     """Return a :class:`zenoh.Config` for one swarm session.
 
     ``listen``/``connect``: Zenoh endpoints such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer``
@@ -115,7 +116,10 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
     default; ``multicast_interface`` pins it, e.g. ``"lo"`` or ``"eth0"``); ``lowlatency``: the
     ``transport/unicast/lowlatency`` transport (which needs QoS off); ``lease_ms``: the link
     lease this session announces (``None``: Zenoh's default); ``credentials``: a secured
-    session (module docstring), its identity and run from the credentials.
+    session (module docstring), its identity and run from the credentials; ``keep_dialling``:
+    a client's ``open()`` keeps trying to reach its router for :data:`CLIENT_CONNECT_MS`
+    (an agent starting with hundreds of others; a watcher or a stranger with wrong credentials
+    is refused at the first attempt, as Zenoh does by default).
 
     Raises ``ValueError`` for an unknown mode; Zenoh raises ``ZError`` for a bad endpoint.
     """
@@ -131,7 +135,7 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
     conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast)))
     for scouting in ("gossip", "multicast"):
         conf.insert_json5(f"scouting/{scouting}/autoconnect_strategy", AUTOCONNECT_STRATEGY)
-    if mode == "client" and connect:
+    if keep_dialling and mode == "client" and connect:
         conf.insert_json5("connect/timeout_ms",
                           f"{{ router: -1, peer: -1, client: {CLIENT_CONNECT_MS} }}")
         conf.insert_json5("connect/retry", CLIENT_RETRY)

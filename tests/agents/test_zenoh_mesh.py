@@ -48,7 +48,8 @@ def test_a_client_waits_for_a_router_that_comes_late():
         ZenohTransport.open(make_config(listen=[endpoint], mode="router"))))
     late.start()
     t0 = time.monotonic()
-    client = ZenohTransport.open(make_config(listen=[], connect=[endpoint], mode="client"))
+    client = ZenohTransport.open(make_config(listen=[], connect=[endpoint], mode="client",
+                                             keep_dialling=True))
     try:
         waited = time.monotonic() - t0
         assert 0.8 < waited < CLIENT_CONNECT_MS / 1000, waited
