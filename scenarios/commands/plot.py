@@ -194,10 +194,12 @@ def _errors(o: PlotOptions, width: float) -> Made:
 
 
 def _steps(o: PlotOptions, width: float) -> Made:
-    from etswarm.scenarios.plots.sim import draw_steps, steps_panel, steps_table
+    from etswarm.scenarios.plots.sim import draw_steps, every_step, steps_panel, steps_table
 
     panels = [steps_panel(p, beta_max_steps=o.beta_steps) for p in _problems(o, bound=True)]
     notes = [f"{q.name}: {q.note}".replace("\n", " ") for q in panels if q.note]
+    notes += [f"{q.name}: every step is an event (every s^i_l is 1), drawn as words, not "
+              "points" for q in panels if every_step(q)]
     notes += [f"{q.name}: {q.reason}" for q in panels if q.curve is None]
     name = "+".join(q.name for q in panels)
     return name, lambda: draw_steps(panels, width=width), steps_table(panels), notes

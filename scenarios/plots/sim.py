@@ -19,17 +19,18 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.ticker import FixedLocator, NullLocator
+from matplotlib.ticker import FixedLocator, MaxNLocator, NullLocator
 
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bounds import theorem3_bound
 from etswarm.protocol.theory.sampling import analyze_sampling
-from etswarm.scenarios.plots.style import DOUBLE, SINGLE, Column, Table, fmt_num, new_figure
+from etswarm.scenarios.plots.style import DOUBLE, FEW, SINGLE, Column, Table, fmt_num, new_figure
 
 __all__ = ["ErrorPanel", "error_panel", "errors_table", "draw_errors", "StepsPanel",
-           "steps_panel", "steps_table", "draw_steps", "simulate_finite", "panel_labels"]
+           "steps_panel", "steps_table", "draw_steps", "every_step", "simulate_finite",
+           "panel_labels"]
 
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")
 _RASTER_POINTS = 4000    # scatter plots with more points are rasterized inside the SVG
@@ -265,33 +266,69 @@ def steps_table(panels: Sequence[StepsPanel]) -> Table:
                   "s_star"), tuple(cols))
 
 
+def every_step(p: StepsPanel) -> bool:
+    """Every follower fired at every step (the periodic trigger): each s is 1."""
+    return all(e.size == p.steps + 1 for e in p.event_steps) and p.steps > 0
+
+
 def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> Figure:
     r"""Scatter of :math:`s^i_l` at :math:`t = k_{l+1}h` with :math:`s(k,h)` and
-    :math:`s^*(h)` over it, log scale; one legend for all panels, in the first."""
+    :math:`s^*(h)` over it, log scale; one legend for all panels, in the first.
+
+    Up to :data:`~.style.FEW` followers, a marker and a legend entry each; beyond, the points
+    are coloured by follower with one colour bar. A panel whose followers fired at every step
+    (the periodic trigger) says so in words instead of a line of ones."""
     fig, axes = _grid(len(panels), width)
     fig.set_figheight(fig.get_figheight() + 0.45)   # the two-line titles and the axis labels
+    n = max(len(p.event_steps) for p in panels)
+    many = n > FEW
+    rng = np.random.default_rng(0)                  # the drawing order of a coloured swarm
+    pts = None
     for ax, p in zip(axes, panels, strict=True):
         total = sum(max(e.size - 1, 0) for e in p.event_steps)
-        top = 1.0
-        for i, ev in enumerate(p.event_steps):
-            s = np.diff(ev)
+        top, low = 1.0, 0.5
+        if every_step(p):
+            ax.text(0.5, 0.5, f"every step is an event:\nall {len(p.event_steps)} followers "
+                    f"broadcast at each of\nthe {p.steps} steps ($s^i_l = 1$)"
+                    + ("" if p.curve is not None else "\n\nTheorem 3 does not apply\n"
+                       "(f_i is not positive: no envelope (30))"),
+                    transform=ax.transAxes, ha="center", va="center", fontsize=7)
+        elif many:
+            who = np.concatenate([np.full(max(e.size - 1, 0), i + 1)
+                                  for i, e in enumerate(p.event_steps)])
+            at = np.concatenate([e[1:] * p.h for e in p.event_steps])
+            s = np.concatenate([np.diff(e) for e in p.event_steps])
             if s.size:
                 top = max(top, float(s.max()))
-            ax.plot(ev[1:] * p.h, s, ls="none", marker=MARKERS[i % len(MARKERS)],
-                    ms=3.2 if total < 500 else 1.6, mfc="none", mew=0.7, alpha=0.85,
-                    color=f"C{i % 10}", rasterized=total > _RASTER_POINTS)
+                order = rng.permutation(s.size)     # no follower drawn over all the others
+                pts = ax.scatter(at[order], s[order], c=who[order], s=1.5, cmap="viridis",
+                                 vmin=1, vmax=n, lw=0, rasterized=s.size > _RASTER_POINTS)
+        else:
+            for i, ev in enumerate(p.event_steps):
+                s = np.diff(ev)
+                if s.size:
+                    top = max(top, float(s.max()))
+                ax.plot(ev[1:] * p.h, s, ls="none", marker=MARKERS[i % len(MARKERS)],
+                        ms=3.2 if total < 500 else 1.6, mfc="none", mew=0.7, alpha=0.85,
+                        color=f"C{i % 10}", rasterized=total > _RASTER_POINTS)
         if p.curve is not None:
             k = np.arange(p.curve.size)
+            pos = p.curve[p.curve > 0]
             ax.plot(k * p.h, np.where(p.curve > 0, p.curve, np.nan), color="black", lw=1.2,
                     zorder=4)
-            top = max(top, float(np.nanmax(p.curve)))
+            if pos.size:
+                top = max(top, float(pos.max()))
+                low = min(low, 0.5 * float(pos.min()))
         if p.s_star is not None:
+            if 0 < p.s_star < 1:     # a vacuous bound: room for its label below it
+                low = min(low, p.s_star / 30)
             ax.axhline(p.s_star, color="0.3", lw=0.9, ls=(0, (4, 2)), zorder=3)
             ax.annotate(f"$s^*(h)$ = {fmt_num(p.s_star)}", (1.0, p.s_star),
                         xycoords=("axes fraction", "data"), xytext=(-3, -3),
-                        textcoords="offset points", ha="right", va="top", fontsize=6.5)
+                        textcoords="offset points", ha="right", va="top", fontsize=6.5,
+                        annotation_clip=True)
         ax.set_yscale("log")
-        ax.set_ylim(0.5, top * 40)
+        ax.set_ylim(low, top * (150 if many else 40))   # the top for the legend
         ax.set_xlim(0, p.steps * p.h)
         ax.set_xlabel(r"event time $t = k_{l+1}h$ (s)")
         ax.set_ylabel(r"inter-event steps $s^i_l$ (steps of $h$)")
@@ -299,6 +336,8 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
             rel = "<" if p.x < 1 else r"\geq"
             sub = (f"α = {fmt_num(p.alpha or 0.0)}, $\\gamma e^{{\\alpha h}}$ = {p.x:.6f} "
                    f"${rel}$ 1" + ("" if p.s_star is not None else ": $s(k,h) \\to 0$"))
+            if p.s_star is not None and p.s_star < 1:
+                sub += "\n$s^*(h) < 1$: the bound guarantees no step beyond one"
         else:
             sub = "Theorem 3 does not apply (f_i has no envelope (30))"
         ax.set_title(f"{p.name} (h = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)})\n{sub}",
@@ -306,20 +345,26 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
         if p.note:
             ax.text(0.02, 0.03, p.note, transform=ax.transAxes, fontsize=6.5, va="bottom",
                     color="#a00000")
-    n = max(len(p.event_steps) for p in panels)
-    handles = [Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=4, mfc="none",
-                      mew=0.8, color=f"C{i % 10}", label=f"$s^{{{i + 1}}}_l$ (follower {i + 1})")
-               for i in range(n if n <= LEGEND_MAX else 3)]
-    if n > LEGEND_MAX:   # a legend of 1000 mathtext entries took minutes to lay out; one row
-        handles.append(Line2D([], [], ls="none", label=f"... followers 4..{n}"))
+    handles = [] if many else [
+        Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=4, mfc="none",
+               mew=0.8, color=f"C{i % 10}", label=f"$s^{{{i + 1}}}_l$ (follower {i + 1})")
+        for i in range(n)]
     if any(p.curve is not None for p in panels):
         handles.append(Line2D([], [], color="black", lw=1.2,
                               label="$s(k,h)$ (Theorem 3, eq. (34a))"))
     if any(p.s_star is not None for p in panels):
         handles.append(Line2D([], [], color="0.3", lw=0.9, ls=(0, (4, 2)),
                               label="$s^*(h)$ (eq. (34b))"))
+    if pts is not None:      # a colour bar for the followers, under the panels
+        cb = fig.colorbar(pts, ax=axes, location="bottom", fraction=0.05, pad=0.02,
+                          aspect=40)
+        cb.set_label(f"follower (1..{n}), colour of its $s^i_l$", fontsize=7)
+        cb.ax.tick_params(labelsize=6.5)
+        cb.locator = MaxNLocator(nbins=8, integer=True)
+        cb.update_ticks()
     # inside the first panel, above the points (the y range leaves a decade free at the top):
     # a legend outside the panels overlapped the x axis and was clipped at single width
-    axes[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2), fontsize=5.5,
-                   framealpha=0.85, columnspacing=1.0, handletextpad=0.4)
+    if handles and not all(every_step(p) for p in panels):
+        axes[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2),
+                       fontsize=5.5, framealpha=0.85, columnspacing=1.0, handletextpad=0.4)
     return fig

@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from etswarm.agents.records.atomic import atomic_write  # noqa: E402
 from etswarm.protocol.spectra import Spectra  # noqa: E402
@@ -31,7 +32,7 @@ from etswarm.scenarios.plots.style import (  # noqa: E402
 )
 from etswarm.scenarios.plots.theory import draw_map, map_data  # noqa: E402
 
-__all__ = ["feasibility_map", "simulation_figure"]
+__all__ = ["feasibility_map", "simulation_figure", "draw_simulation"]
 
 
 def feasibility_map(spectra: Spectra, h0: float, h1: float, path: str | Path, *,
@@ -55,21 +56,31 @@ def feasibility_map(spectra: Spectra, h0: float, h1: float, path: str | Path, *,
 def simulation_figure(t: np.ndarray, error: np.ndarray, event_steps: list[np.ndarray],
                       bound: np.ndarray | None, h: float, path: str | Path, *,
                       title: str = "") -> Path:
+    """:func:`draw_simulation` written to ``path`` (its suffix picks the format), matplotlib's
+    warnings kept from the user (:func:`~.style.quietly`)."""
+    with quietly():
+        return _save(draw_simulation(t, error, event_steps, bound, h, title=title), path)
+
+
+def draw_simulation(t: np.ndarray, error: np.ndarray, event_steps: list[np.ndarray],
+                    bound: np.ndarray | None, h: float, *, title: str = "") -> Figure:
     """Estimation errors over time and the inter-event steps against Theorem 3's s(k,h).
 
     Up to :data:`~.style.FEW` followers: a curve and a legend entry each. Beyond: the errors
     as quantile bands over the followers with the three largest final errors named, and the
     inter-event steps as points coloured by follower (a colour bar, not a legend)."""
     N = error.shape[1]
-    with quietly():
-        fig, axes = plt.subplots(2, 1, figsize=(8, 7), dpi=110, sharex=True,
-                                 layout="constrained")
-        a1, a2 = axes
-        _errors(a1, t, error)
-        _steps(fig, a2, event_steps, bound, h, N)
-        a2.set_xlabel("t (s)")
-        fig.suptitle(title)
-        return _save(fig, path)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), dpi=110, sharex=True, layout="constrained")
+    a1, a2 = axes
+    _errors(a1, t, error)
+    _steps(fig, a2, event_steps, bound, h, N)
+    a2.set_xlabel("t (s)")
+    fig.suptitle(title)
+    return fig
+
+
+#: legends beside the panels, never over the curves
+_OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
 
 
 def _errors(ax: Axes, t: np.ndarray, error: np.ndarray) -> None:
@@ -78,16 +89,19 @@ def _errors(ax: Axes, t: np.ndarray, error: np.ndarray) -> None:
     ax.set_yscale("log")
     if N <= FEW:
         for i in range(N):
-            ax.plot(t, e[:, i], lw=0.8, label=f"follower {i + 1}")
-        ax.legend(fontsize=7, ncol=4, loc="best")
+            ax.plot(t, e[:, i], lw=0.8, ls=("-", "--", "-.", ":")[i % 4],
+                    label=f"follower {i + 1}")
+        ax.legend(fontsize=7, **_OUTSIDE)
     else:
         handles = quantile_bands(ax, t, e, what=f"{N} followers", log=True)
+        handles[-1].set_zorder(3)                      # the median over the named followers
+        handles[-1].set_color("#08306b")
         last = error[-1] if error.shape[0] else np.zeros(N)
         for j, i in enumerate(extremes(last, 3)):
-            (line,) = ax.plot(t, e[:, i], lw=0.7, color=f"C{j + 1}",
-                              label=f"follower {i + 1} (largest final errors #{j + 1})")
+            (line,) = ax.plot(t, e[:, i], lw=0.5, alpha=0.8, color=f"C{j + 1}",
+                              label=f"follower {i + 1}\n(largest final error #{j + 1})")
             handles.append(line)
-        ax.legend(handles=handles, fontsize=7, ncol=2, loc="best")
+        ax.legend(handles=handles, fontsize=7, **_OUTSIDE)
     ax.set_ylabel(r"$\|\eta_i(t_k) - v(t_k)\|$")
 
 
@@ -98,13 +112,18 @@ def _steps(fig: Figure, ax: Axes, event_steps: list[np.ndarray], bound: np.ndarr
             if len(ev) > 1:
                 ax.plot(ev[1:] * h, np.diff(ev), ".", ms=3, label=f"$s^{{{i + 1}}}_l$")
     else:
-        who = [np.full(max(len(ev) - 1, 0), i + 1) for i, ev in enumerate(event_steps)]
-        at = [ev[1:] * h for ev in event_steps]
-        s = [np.diff(ev) for ev in event_steps]
-        if sum(x.size for x in s):
-            pts = ax.scatter(np.concatenate(at), np.concatenate(s), c=np.concatenate(who),
-                             s=2, cmap="viridis", vmin=1, vmax=N, lw=0, rasterized=True)
-            fig.colorbar(pts, ax=ax, label="follower", pad=0.01, fraction=0.04)
+        who = np.concatenate([np.full(max(len(ev) - 1, 0), i + 1)
+                              for i, ev in enumerate(event_steps)])
+        at = np.concatenate([np.asarray(ev[1:]) * h for ev in event_steps])
+        s = np.concatenate([np.diff(ev) for ev in event_steps])
+        if s.size:
+            order = np.random.default_rng(0).permutation(s.size)   # no follower on top
+            pts = ax.scatter(at[order], s[order], c=who[order], s=2, cmap="viridis", vmin=1,
+                             vmax=N, lw=0, rasterized=True)
+            cb = fig.colorbar(pts, ax=ax, label="follower", location="bottom", pad=0.03,
+                              fraction=0.05, aspect=50)
+            cb.locator = MaxNLocator(nbins=10, integer=True)
+            cb.update_ticks()
     if bound is not None:
         k = np.arange(len(bound))
         ax.plot(k * h, np.where(bound > 0, bound, np.nan), "k-", lw=1,
@@ -113,7 +132,7 @@ def _steps(fig: Figure, ax: Axes, event_steps: list[np.ndarray], bound: np.ndarr
     ax.set_ylabel("inter-event steps (steps of h)")
     handles, _ = ax.get_legend_handles_labels()
     if handles:
-        ax.legend(fontsize=7, ncol=4 if N <= FEW else 1, loc="best")
+        ax.legend(fontsize=7, **_OUTSIDE)
 
 
 def _save(fig: Figure, path: str | Path) -> Path:

@@ -132,7 +132,7 @@ def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
     ax = ax[0, 0]
     t = d.steps * d.h
     ax.plot(t, d.periodic, color="black", ls=(0, (4, 2)), lw=1.1,
-            label=f"periodic, N = {N} per step")
+            label=f"periodic ({N} per step)")
     ax.plot(t, d.total, color="#c8102e", lw=1.6, drawstyle="steps-post",
             label="event-triggered, all followers")
     if N <= FEW:
@@ -140,10 +140,10 @@ def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
             ax.plot(t, d.cumulative[:, i], lw=0.8, drawstyle="steps-post", color=f"C{i % 10}",
                     ls=("-", "--", "-.", ":")[i % 4], label=f"follower {i + 1}")
     else:
-        quantile_bands(ax, t, d.cumulative, what="one follower", log=True, step=True)
+        quantile_bands(ax, t, d.cumulative, what="per follower", log=True, step=True)
         for j, i in enumerate(extremes(d.cumulative[-1].astype(float), 3)):
             ax.plot(t, d.cumulative[:, i], lw=0.7, drawstyle="steps-post", color=f"C{j + 1}",
-                    label=f"follower {i + 1} ({int(d.cumulative[-1, i])}, busiest #{j + 1})")
+                    label=f"busiest #{j + 1}: follower {i + 1} ({int(d.cumulative[-1, i])})")
     ax.set_yscale("log")
     ax.set_xlim(0, t[-1] if t.size > 1 else d.h)
     ax.set_ylim(0.7, 2 * float(d.periodic[-1]))
@@ -153,10 +153,11 @@ def draw_broadcasts(d: BroadcastData, *, width: float = SINGLE) -> Figure:
     t0 = int(d.total[0])
     sent = int(d.total[-1]) - t0                     # after t0, as the report counts them
     saving = broadcast_saving(sent, N, K)
-    ax.set_title(f"{d.name}\n{sent} broadcasts after t0 vs {periodic_after_t0(N, K)} periodic "
+    ax.set_title(f"{d.name}\n{sent} broadcasts after t0 vs {periodic_after_t0(N, K)} periodic\n"
                  f"({fmt_num(100 * saving if saving is not None else None)} % saved; "
                  f"plus {t0} at t0)", fontsize=7.5)
-    fig.legend(loc="outside lower center", ncol=2, frameon=False)
+    fig.legend(loc="outside lower center", ncol=2, frameon=False, columnspacing=1.2,
+               handlelength=1.5)
     return fig
 
 
@@ -254,12 +255,15 @@ def _log_hist(ax: Axes, x: np.ndarray, color: str, what: str) -> str:
     counts, _, _ = ax.hist(pos, bins=list(bins), color=color, alpha=0.8, lw=0)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_ylim(0.7, 3 * float(np.max(counts)))
+    ax.set_ylim(0.7, 20 * float(np.max(counts)))    # the top decade for the legend
     return f"\n{zeros} at 0 µs, not on the log axis" if zeros else ""
 
 
-#: up to this many receiving followers panel (b) labels each bar with its id
-BAR_LABELS = 20
+#: up to this many receiving followers panel (b) labels each bar with its id; beyond, it
+#: names the three with the most misses in the legend's title
+BAR_LABELS = 10
+#: beyond this many receiving followers panel (b) draws filled steps, not bars
+BAR_STAIRS = 100
 
 
 def draw_latency(d: LatencyData, *, width: float = DOUBLE) -> Figure:
@@ -280,27 +284,35 @@ def draw_latency(d: LatencyData, *, width: float = DOUBLE) -> Figure:
     a1.set_title(f"(a) publish to receive: {d.latency_us.size} messages{zeros}")
     N = d.late_events.size
     ids = np.arange(1, N + 1)
-    width_bar = 0.8 if N <= 100 else 1.0
-    a2.bar(ids, d.late_events, width_bar, color="C0", lw=0, label="follower broadcasts")
-    a2.bar(ids, d.late_samples, width_bar, bottom=d.late_events, color="C1", lw=0,
-           label="leader samples")
     late = d.late_events + d.late_samples
+    if N <= BAR_STAIRS:
+        width_bar = 0.8
+        a2.bar(ids, d.late_events, width_bar, color="C0", lw=0, label="follower broadcasts")
+        a2.bar(ids, d.late_samples, width_bar, bottom=d.late_events, color="C1", lw=0,
+               label="leader samples")
+    else:                    # a bar of a pixel or less each: filled steps, stacked
+        edges = np.arange(N + 1) + 0.5
+        a2.stairs(late, edges, fill=True, color="C1", lw=0, label="leader samples")
+        a2.stairs(d.late_events, edges, fill=True, color="C0", lw=0,
+                  label="follower broadcasts")
+    a2.set_xlim(0.5, N + 0.5)
+    title = None
     if N <= BAR_LABELS:
         a2.set_xticks(ids)
     else:                    # a tick per follower overlapped: automatic ticks, the worst named
-        a2.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
-        a2.set_xlim(0.5 - width_bar / 2, N + 0.5 + width_bar / 2)
-        top = extremes(late.astype(float), 3)
-        for i in top:
-            if late[i] > 0:
-                a2.annotate(str(i + 1), (i + 1, late[i]), xytext=(0, 1.5),
-                            textcoords="offset points", ha="center", va="bottom", fontsize=6)
+        a2.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
+        top = [i for i in extremes(late.astype(float), 3) if late[i] > 0]
+        if top:
+            title = "most: " + ", ".join(f"{i + 1} ({int(late[i])})" for i in top)
     a2.set_xlabel("receiving follower")
     a2.set_ylabel("messages applied late (count)")
     total = int(late.sum())
     a2.set_title(f"(b) deadline misses (rx_late): {total}")
-    a2.legend(loc="upper right")
-    a2.set_ylim(0, max(1.0, 1.35 * float(late.max(initial=0))))
+    handles, labels = a2.get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda j: labels[j] != "follower broadcasts")
+    a2.legend([handles[j] for j in order], [labels[j] for j in order], loc="upper right",
+              title=title, title_fontsize=6.5)
+    a2.set_ylim(0, max(1.0, 1.6 * float(late.max(initial=0))))
     a2.grid(axis="x", visible=False)
     zeros = _log_hist(a3, d.tick_late_us, "C2", "ticks")
     if np.isfinite(d.period_us) and d.tick_late_us.size and (d.tick_late_us > 0).any():
