@@ -329,6 +329,9 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
                         annotation_clip=True)
         ax.set_yscale("log")
         ax.set_ylim(low, top * (150 if many else 40))   # the top for the legend
+        if every_step(p):    # no point on the axis: no scale either
+            ax.yaxis.set_major_locator(NullLocator())
+            ax.yaxis.set_minor_locator(NullLocator())
         ax.set_xlim(0, p.steps * p.h)
         ax.set_xlabel(r"event time $t = k_{l+1}h$ (s)")
         ax.set_ylabel(r"inter-event steps $s^i_l$ (steps of $h$)")
@@ -364,7 +367,8 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
         cb.update_ticks()
     # inside the first panel, above the points (the y range leaves a decade free at the top):
     # a legend outside the panels overlapped the x axis and was clipped at single width
-    if handles and not all(every_step(p) for p in panels):
-        axes[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2),
+    drawn = [ax for ax, p in zip(axes, panels, strict=True) if not every_step(p)]
+    if handles and drawn:
+        drawn[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2),
                        fontsize=5.5, framealpha=0.85, columnspacing=1.0, handletextpad=0.4)
     return fig

@@ -107,6 +107,15 @@ def _errors(ax: Axes, t: np.ndarray, error: np.ndarray) -> None:
 
 def _steps(fig: Figure, ax: Axes, event_steps: list[np.ndarray], bound: np.ndarray | None,
            h: float, N: int) -> None:
+    K = max((int(ev[-1]) for ev in event_steps if len(ev)), default=0)
+    if K > 0 and all(len(ev) == K + 1 for ev in event_steps):   # the periodic trigger
+        ax.text(0.5, 0.5, f"every step is an event: all {N} followers broadcast\nat each of "
+                f"the {K} steps (every inter-event step is 1)"
+                + ("" if bound is not None else "\n\nTheorem 3 does not apply"),
+                transform=ax.transAxes, ha="center", va="center", fontsize=9)
+        ax.set_yticks([])
+        ax.set_ylabel("inter-event steps (steps of h)")
+        return
     if N <= FEW:
         for i, ev in enumerate(event_steps):
             if len(ev) > 1:

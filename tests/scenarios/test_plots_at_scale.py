@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
+from etswarm.protocol.sim.simulator import simulate
 from etswarm.scenarios.library import open_problem
 from etswarm.scenarios.plots.sim import draw_steps, every_step, steps_panel
 from etswarm.scenarios.plots.style import paper_style
@@ -88,3 +89,14 @@ def test_steps_of_a_periodic_scenario_say_every_step_is_an_event() -> None:
         plt.close(fig)
     assert "every step is an event" in words and "Theorem 3 does not apply" in words
     assert lines == []                                   # no line of ones
+
+
+def test_simulate_figure_of_a_periodic_scenario_says_every_step_is_an_event() -> None:
+    p = open_problem("paper-example-1", steps=300)[1]
+    res = simulate(p)
+    with paper_style():
+        fig = draw_simulation(**fk.simulation_args(p, res))
+        fk.check_figure(fig)
+        words = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
+        plt.close(fig)
+    assert "every step is an event" in words and "Theorem 3 does not apply" in words
