@@ -41,7 +41,10 @@ __all__ = ["RunDirectory", "RunDirectoryError", "atomic_write", "make_run_id", "
 #: the run's control secret (written by the runner; ``agents.runtime.control``)
 CONTROL_KEY_NAME = "control.key"
 RUN_FILES = ("scenario.toml", "plan.npz", "report.json", "report.png", "events.csv", "error.csv",
-             "wire.csv", "telemetry.csv", "faults.csv", "control.key")
+             "wire.csv", "telemetry.csv", "faults.csv", "control.key",
+             # what 'etswarm plot broadcasts|latency RUN_DIR' writes there without --out
+             *(f"{fig}.{ext}" for fig in ("broadcasts", "latency")
+               for ext in ("png", "svg", "csv")))
 #: an agent's trace, journal or log, or a packed host's log (``host-<ids>.log``)
 _AGENT_FILE = re.compile(r"(\.)?agent-\d+\.(npz|log)(\.journal|\.\d+\.(tmp|ckpt))?"
                          r"|host-[0-9,-]+\.log")

@@ -1,7 +1,9 @@
 """``etswarm plot FIGURE SOURCE... [--out PREFIX] [--json]``: figures as PNG, SVG and CSV.
 
 One subcommand per figure; each writes ``PREFIX.png`` (300 dpi), ``PREFIX.svg`` and
-``PREFIX.csv`` (the plotted data) and prints their paths (``--json``: one JSON object):
+``PREFIX.csv`` (the plotted data) and prints their paths (``--json``: one JSON object).
+``PREFIX`` is ``--out``, by default ``figures/<scenario>-<figure>`` for a scenario's figure and
+``RUN_DIR/<figure>`` for a run directory's (:func:`default_prefix`):
 
 * ``map SCENARIO [--h0 H0] [--h1 H1]`` — the (h, mu) feasibility map (paper Figs. 3, 6);
 * ``rho SCENARIO [--h H] [--mu MU]`` — rho(F(mu)) and the parabolas |z_{i,q}(mu)|;
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -97,8 +100,14 @@ class PlotOutput:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plot", help="figures (PNG, SVG and a CSV of the plotted data)",
                        description="Write a figure as PREFIX.png, PREFIX.svg and PREFIX.csv "
-                                   "(exactly the plotted data).", allow_abbrev=False)
+                                   "(exactly the plotted data) and print the three paths. "
+                                   "PREFIX is --out, or by default figures/<scenario>-<figure> "
+                                   "(a folder made in the current directory) for a scenario's "
+                                   "figure and RUN_DIR/<figure> for a run's.",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       allow_abbrev=False)
     figs = p.add_subparsers(dest="figure", required=True, metavar="FIGURE")
+    usages: list[str] = []
     for name, (takes, text) in FIGURES.items():
         f = figs.add_parser(name, help=text, description=text, allow_abbrev=False)
         if takes == "scenario":
@@ -110,7 +119,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         else:
             f.add_argument("source", metavar="RUN_DIR", help="a run directory of 'etswarm run'")
         f.add_argument("--out", metavar="PREFIX", type=output_file,
-                       help=f"write PREFIX.png, .svg, .csv (default ./<name>-{name})")
+                       help="write PREFIX.png, .svg, .csv (default "
+                            + (f"RUN_DIR/{name}" if takes == "run"
+                               else f"figures/<scenario>-{name}") + ")")
         f.add_argument("--json", action="store_true", help="print one JSON object")
         f.add_argument("--width", choices=tuple(WIDTHS), default=None,
                        help="single (3.5 in) or double column (7.2 in)")
@@ -132,7 +143,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             f.add_argument("--beta-steps", type=positive_int, metavar="K",
                            help="powers of F the scan for Theorem 3's beta may take")
         f.set_defaults(func=run)
-
+        usage = " ".join(f.format_usage().split()).removeprefix("usage: ")
+        usages.append(textwrap.fill(usage.replace(" [-h]", ""), 78, initial_indent="  ",
+                                    subsequent_indent="      ", break_on_hyphens=False))
+    p.epilog = "each figure's options (etswarm plot FIGURE --help says more):\n" + \
+        "\n".join(usages)
 
 
 def _map(o: PlotOptions, width: float) -> Made:
@@ -237,9 +252,34 @@ def make_figure(o: PlotOptions) -> PlotOutput:
     """Compute the figure's data, draw it and write its three files."""
     from etswarm.scenarios.plots.style import write_figure
 
+    prefix = o.out
+    if prefix is None and FIGURES[o.figure][0] == "run" and Path(o.sources[0]).is_dir():
+        prefix = default_prefix(o, "")          # checked before the work, like --out (what is
+                                                # not a directory open_run explains)
     name, draw, table, notes = _MAKERS[o.figure](o, _default_width(o))
-    prefix = o.out if o.out is not None else Path(f"{name}-{o.figure}")
+    if prefix is None:
+        prefix = default_prefix(o, name)
     return PlotOutput(o.figure, write_figure(prefix, draw, table), notes)
+
+
+#: where ``etswarm plot`` writes a scenario's figure without --out
+FIGURES_DIR = Path("figures")
+
+
+def default_prefix(o: PlotOptions, name: str) -> Path:
+    """Without ``--out``: ``RUN_DIR/<figure>`` for a run's figure, ``figures/<name>-<figure>``
+    for a scenario's (never files loose in the current directory), checked writable."""
+    from etswarm.scenarios.commands.argtypes import check_writable
+
+    if FIGURES[o.figure][0] == "run":
+        prefix = Path(o.sources[0]) / o.figure
+    else:
+        prefix = FIGURES_DIR / f"{name}-{o.figure}"
+    try:
+        check_writable(prefix, str(prefix), room=4)
+    except ValueError as exc:
+        raise SpecError(f"{exc}; give --out PREFIX elsewhere", field="--out") from None
+    return prefix
 
 
 def run(args: argparse.Namespace) -> int:

@@ -82,8 +82,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def write_simulation(out: Path, sim: SimulationRun, report: dict[str, Any], scenario: Scenario
-                     ) -> None:
-    """``result.npz`` (arrays), ``report.json`` and ``scenario.toml`` in ``out``."""
+                     ) -> list[Path]:
+    """``result.npz`` (arrays), ``report.json`` and ``scenario.toml`` in ``out``; their
+    paths."""
     import io
 
     out.mkdir(parents=True, exist_ok=True)
@@ -98,6 +99,7 @@ def write_simulation(out: Path, sim: SimulationRun, report: dict[str, Any], scen
     atomic_write(out / "result.npz", buf.getvalue())
     atomic_write(out / "report.json", dumps(report, indent=2))
     atomic_write(out / "scenario.toml", scenario.to_toml())
+    return [out / "result.npz", out / "report.json", out / "scenario.toml"]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -124,8 +126,9 @@ def run(args: argparse.Namespace) -> int:
     out = summary.to_json()
     out.update(forced_keys(forced))
     plot = opts.plot
+    written: list[Path] = []
     if opts.out is not None:
-        write_simulation(opts.out, sim, out, sc)
+        written = write_simulation(opts.out, sim, out, sc)
         out["out"] = str(opts.out)
         plot = plot or opts.out / "simulation.png"
     res = sim.result
@@ -135,12 +138,17 @@ def run(args: argparse.Namespace) -> int:
         curve = sim.bound.s(np.arange(res.steps + 1)) \
             if sim.bound is not None and sim.bound.applicable else None
         t = np.arange(res.steps + 1) * res.h
-        out["plot"] = str(simulation_figure(t, res.error, list(res.event_steps), curve, res.h,
-                                            plot, title=problem.name))
+        written.append(simulation_figure(t, res.error, list(res.event_steps), curve, res.h,
+                                         plot, title=problem.name))
+        out["plot"] = str(written[-1])
+    if written:
+        out["files"] = [str(p) for p in written]
     if opts.json:
         print(dumps(out))
     else:
         Console().print(render_simulation(summary, forced))
+        for p in written:                 # every file written, one path a line
+            print(f"wrote {p}")
     return 0
 
 

@@ -89,7 +89,7 @@ def test_map_bands_are_corollary2(capsys: pytest.CaptureFixture[str], tmp_path: 
                                   monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     out = plot(capsys, "map", "paper-example-1", "--h0", "0.01", "--h1", "0.1")
-    assert out["files"]["png"] == "paper-example-1-map.png"     # the default prefix
+    assert out["files"]["png"] == "figures/paper-example-1-map.png"     # the default prefix
     t = read_csv(out["files"]["csv"])
     h, feas = num(t["h"]), num(t["feasible"]) == 1
     _, p = open_problem("paper-example-1")
@@ -292,3 +292,52 @@ def test_docs_figures_exist_and_their_commands_name_real_files() -> None:
         if line.startswith("$E plot") and "--out docs/figures/" in line:
             stem = line.split("--out ")[1].split()[0]
             assert (docs.parent / f"{stem}.png").is_file(), stem
+
+
+# ---------------------------------------------------------------------------------- places
+def test_without_out_figures_go_to_figures_and_every_path_is_printed(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+        ) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["plot", "rho", "paper-example-1"]) == 0
+    printed = capsys.readouterr().out.split()
+    assert printed == [f"figures/paper-example-1-rho.{x}" for x in ("png", "svg", "csv")]
+    assert all((tmp_path / p).is_file() for p in printed)
+    assert [p.name for p in tmp_path.iterdir()] == ["figures"]   # nothing loose in the cwd
+
+
+def test_without_out_a_runs_figures_go_into_its_directory(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        swarm_run: tuple[Path, dict]) -> None:
+    run_dir = tmp_path / "run"
+    shutil.copytree(swarm_run[0], run_dir)
+    monkeypatch.chdir(tmp_path)
+    for fig in ("broadcasts", "latency"):
+        assert main(["plot", fig, str(run_dir)]) == 0
+        printed = capsys.readouterr().out.split()
+        assert printed == [str(run_dir / f"{fig}.{x}") for x in ("png", "svg", "csv")]
+        assert all(Path(p).is_file() for p in printed)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    RunDirectory(run_dir).check_free(overwrite=True)     # 'run --overwrite' replaces them too
+
+
+def test_plot_help_lists_every_figures_options(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plot", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for fig in ("map", "rho", "errors", "steps", "broadcasts", "latency"):
+        assert f"etswarm plot {fig} [--out PREFIX]" in text
+    for opt in ("--h0 H0", "--mu MU", "--steps STEPS", "--beta-steps K", "--mu-scale",
+                "RUN_DIR", "plot FIGURE --help", "figures/<scenario>-<figure>"):
+        assert opt in text, opt
+
+
+def test_simulate_out_lists_the_files_it_wrote(capsys: pytest.CaptureFixture[str],
+                                               tmp_path: Path) -> None:
+    out = tmp_path / "sim"
+    assert main(["simulate", "paper-example-3", "--steps", "300", "--out", str(out)]) == 0
+    wrote = [ln.removeprefix("wrote ") for ln in capsys.readouterr().out.splitlines()
+             if ln.startswith("wrote ")]
+    assert sorted(wrote) == sorted(str(p) for p in out.iterdir())
+    assert main(["simulate", "paper-example-3", "--steps", "300", "--out", str(out),
+                 "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["files"] == wrote
