@@ -9,9 +9,10 @@ bug of issue 12: ``No module named 'etswarm.protocol.theory'``); here every modu
 the wheel, and the sdist must hold them too, with README.md and LICENSE. The wheel is built from
 the sdist (``python -m build`` builds the sdist, then the wheel from the unpacked sdist), so a
 file the sdist lacks cannot reach the wheel either. One build, one virtualenv, shared by every
-check (a module fixture). The tour's two swarm runs are the README's command lines with
-``--steps 300`` added (the full runs take 35 s; ``tests/agents/test_swarm_example3.py`` runs the
-full length from the checkout).
+check (a module fixture). The tour is read by ``tests/kits/readmekit.py``, as
+``test_readme_tour.py`` reads it from the checkout: its two swarm runs and its grid get
+``--steps 300`` (the full runs take 35 s; ``tests/agents/test_swarm_example3.py`` runs the full
+length from the checkout).
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ import ast
 import json
 import os
 import re
-import shlex
 import shutil
 import subprocess
 import sys
@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from readmekit import TourCommand, python_example, tour
 
 pytestmark = [pytest.mark.swarm, pytest.mark.slow]
 
@@ -43,8 +44,6 @@ LAYERS = {"etswarm": "etswarm", "protocol": "etswarm/protocol", "agents": "etswa
 LEFT_BEHIND = (".git", ".venv", "build", "dist", "runs", "*.egg-info", "__pycache__", ".*_cache",
                ".hypothesis")
 VERSION = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
-#: the swarm runs of the tour, shortened (see the module's docstring)
-SHORT_RUN = ["--steps", "300"]
 
 
 @dataclass(frozen=True)
@@ -162,44 +161,25 @@ def test_version_from_outside_the_checkout(installed: Installed) -> None:
     assert Path(where).is_relative_to(installed.bin.parent) and not Path(where).is_relative_to(ROOT)
 
 
-def _tour() -> list[str]:
-    """The command lines of the README's tour (``.venv/bin/etswarm ...``), comments dropped."""
-    text = (ROOT / "README.md").read_text()
-    block = re.search(r"## A short tour\n.*?```sh\n(.*?)```", text, re.S)
-    assert block, "README.md has no tour"
-    return [re.sub(r"\s+#.*$", "", line).removeprefix(".venv/bin/")
-            for line in block.group(1).splitlines() if line.startswith(".venv/bin/etswarm ")]
-
-
-TOUR = _tour()
+TOUR = tour()
 
 
 def test_the_tour_is_read_from_the_readme() -> None:
-    assert len(TOUR) >= 8 and all(c.startswith("etswarm ") for c in TOUR)
-    assert {c.split()[1] for c in TOUR} >= {"analyze", "simulate", "run", "plot"}
+    assert len(TOUR) >= 8
+    assert {c.command for c in TOUR} >= {"analyze", "simulate", "run", "plot"}
 
 
-@pytest.mark.parametrize("line", TOUR)
-def test_every_command_of_the_readme_tour(line: str, installed: Installed) -> None:
-    command, _, jq = line.partition("|")
-    argv = shlex.split(command)
-    if argv[1] == "run":
-        argv += SHORT_RUN
+@pytest.mark.parametrize("c", TOUR, ids=[" ".join(c.argv) for c in TOUR])
+def test_every_command_of_the_readme_tour(c: TourCommand, installed: Installed) -> None:
+    argv = ["etswarm", *c.short()]
     r = installed.run(argv, timeout=180)
-    assert r.returncode == 0, f"{line}: exit {r.returncode}\n{r.stdout[-2000:]}\n{r.stderr[-3000:]}"
+    assert r.returncode == 0, f"{c.line}: exit {r.returncode}\n{r.stdout[-2000:]}\n" \
+                              f"{r.stderr[-3000:]}"
     assert "Traceback" not in r.stderr
-    if "--json" in argv:
+    if c.json:
         out = json.loads(r.stdout)
-        if jq:                                    # `| jq .KEY`: the key, and what it claims
-            assert shlex.split(jq)[0] == "jq"
-            assert out[shlex.split(jq)[1].removeprefix(".")] is True, r.stdout[-2000:]
-
-
-def _python_example() -> str:
-    text = (ROOT / "README.md").read_text()
-    m = re.search(r"From Python.*?```python\n(.*?)```", text, re.S)
-    assert m, "README.md has no Python example"
-    return m.group(1)
+        if c.jq_key:                              # `| jq .KEY`: the key, and what it claims
+            assert out[c.jq_key] == c.expected, r.stdout[-2000:]
 
 
 RUNNER = """
@@ -222,7 +202,7 @@ for node in ast.parse(src).body:
 
 
 def test_the_readme_python_example(installed: Installed) -> None:
-    code = _python_example()
+    code = python_example()
     ast.parse(code)
     r = installed.run(["python", "-c", RUNNER], input=code, timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
