@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -26,7 +27,17 @@ from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.protocol.theory.bounds import theorem3_bound
 from etswarm.protocol.theory.sampling import analyze_sampling
-from etswarm.scenarios.plots.style import DOUBLE, FEW, SINGLE, Column, Table, fmt_num, new_figure
+from etswarm.scenarios.plots.style import (
+    DOUBLE,
+    FEW,
+    SINGLE,
+    Column,
+    Table,
+    extremes,
+    fmt_num,
+    new_figure,
+    quantile_bands,
+)
 
 __all__ = ["ErrorPanel", "error_panel", "errors_table", "draw_errors", "StepsPanel",
            "steps_panel", "steps_table", "draw_steps", "every_step", "simulate_finite",
@@ -158,10 +169,6 @@ def errors_table(panels: Sequence[ErrorPanel]) -> Table:
     return Table(tuple(head), tuple(cols))
 
 
-#: followers named one by one in a legend; beyond, one entry stands for the rest
-LEGEND_MAX = 12
-
-
 def _legend_corner(p: ErrorPanel) -> str:
     """Where the curves are not: a growing error leaves the upper left free, a decaying one the
     upper right (an overflow note takes the upper left, so its legend goes lower right)."""
@@ -179,21 +186,34 @@ def _legend_corner(p: ErrorPanel) -> str:
 
 
 def draw_errors(panels: Sequence[ErrorPanel], *, width: float | None = None) -> Figure:
-    r"""One log-scale panel of :math:`\|\eta_i(t_k) - v(t_k)\|` per scenario (a legend entry
-    per follower up to :data:`LEGEND_MAX` followers, one entry for all of them beyond)."""
+    r"""One log-scale panel of :math:`\|\eta_i(t_k) - v(t_k)\|` per scenario: a curve and a
+    legend entry per follower up to :data:`~.style.FEW` followers; beyond, the followers'
+    quantile bands (:func:`~.style.quantile_bands`) and the three largest last errors named."""
     fig, axes = _grid(len(panels), width)
     for ax, p in zip(axes, panels, strict=True):
         t = p.t
-        many = p.error.shape[1] > LEGEND_MAX
-        for i in range(p.error.shape[1]):
-            e = p.error[:, i]
-            label = (f"followers 1..{p.error.shape[1]}" if i == 0 else None) if many \
-                else f"follower {i + 1}"
-            ax.plot(t, np.where(np.isfinite(e) & (e > 0), e, np.nan), lw=0.9,
-                    ls=("-", "--", "-.", ":")[i % 4], label=label)
+        N = p.error.shape[1]
+        pos = np.where(np.isfinite(p.error) & (p.error > 0), p.error, np.nan)
+        if N <= FEW:
+            for i in range(N):
+                ax.plot(t, pos[:, i], lw=0.9, ls=("-", "--", "-.", ":")[i % 4],
+                        label=f"follower {i + 1}")
+        else:    # the swarm as bands, the three largest last errors named
+            bands = quantile_bands(ax, t, pos, log=True)
+            for b, label in zip(bands, (f"min-max of {N}", "10-90 %", "median"), strict=True):
+                b.set_label(label)
+            bands[-1].set_color("#08306b")
+            bands[-1].set_zorder(3)
+            last = pos[-1] if pos.shape[0] else np.zeros(N)
+            for j, i in enumerate(extremes(last, 3)):
+                ax.plot(t, pos[:, i], lw=0.5, alpha=0.8, color=f"C{j + 1}",
+                        label=(f"largest final: {i + 1}", f"2nd: {i + 1}", f"3rd: {i + 1}")[j])
         e = p.error[np.isfinite(p.error) & (p.error > 0)]
         if e.size:
-            _log_limits(ax, float(e.min()), float(e.max()))
+            lo, hi = float(e.min()), float(e.max())
+            if N > FEW:      # free decades at the top for the legend over the bands
+                hi = min(hi * 10.0 ** (0.3 + 0.15 * math.log10(hi / lo)), 1e300)
+            _log_limits(ax, lo, hi)
         else:
             ax.set_yscale("log")
         ax.set_xlim(0, t[-1] if t.size > 1 else p.h)
@@ -201,7 +221,11 @@ def draw_errors(panels: Sequence[ErrorPanel], *, width: float | None = None) -> 
         ax.set_ylabel(r"$\|\eta_i(t_k) - v(t_k)\|$")
         ax.set_title(f"{p.name}\nh = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)}\n{p.verdict}",
                      fontsize=7)
-        ax.legend(ncol=1 if p.note or p.error.shape[1] < 3 else 2, loc=_legend_corner(p))
+        if N <= FEW:
+            ax.legend(ncol=1 if p.note or N < 3 else 2, loc=_legend_corner(p))
+        else:
+            ax.legend(ncol=3, loc="upper center", fontsize=5.5, columnspacing=0.8,
+                      handlelength=1.2, handletextpad=0.4)
         if p.note:  # only a divergent run overflows: its upper left corner is empty
             ax.text(0.03, 0.97, p.note, transform=ax.transAxes, fontsize=6.5, va="top",
                     color="#a00000",
@@ -280,12 +304,12 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
     (the periodic trigger) says so in words instead of a line of ones."""
     fig, axes = _grid(len(panels), width)
     fig.set_figheight(fig.get_figheight() + 0.45)   # the two-line titles and the axis labels
-    n = max(len(p.event_steps) for p in panels)
-    many = n > FEW
     rng = np.random.default_rng(0)                  # the drawing order of a coloured swarm
-    pts = None
+    coloured: list[tuple[Axes, Any, int]] = []      # (panel, points, followers)
     for ax, p in zip(axes, panels, strict=True):
         total = sum(max(e.size - 1, 0) for e in p.event_steps)
+        N = len(p.event_steps)
+        many = N > FEW
         top, low = 1.0, 0.5
         if every_step(p):
             ax.text(0.5, 0.5, f"every step is an event:\nall {len(p.event_steps)} followers "
@@ -301,8 +325,9 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
             if s.size:
                 top = max(top, float(s.max()))
                 order = rng.permutation(s.size)     # no follower drawn over all the others
-                pts = ax.scatter(at[order], s[order], c=who[order], s=1.5, cmap="viridis",
-                                 vmin=1, vmax=n, lw=0, rasterized=s.size > _RASTER_POINTS)
+                coloured.append((ax, ax.scatter(at[order], s[order], c=who[order], s=1.5,
+                                                cmap="viridis", vmin=1, vmax=N, lw=0,
+                                                rasterized=s.size > _RASTER_POINTS), N))
         else:
             for i, ev in enumerate(p.event_steps):
                 s = np.diff(ev)
@@ -348,7 +373,8 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
         if p.note:
             ax.text(0.02, 0.03, p.note, transform=ax.transAxes, fontsize=6.5, va="bottom",
                     color="#a00000")
-    handles = [] if many else [
+    n = max((len(p.event_steps) for p in panels if len(p.event_steps) <= FEW), default=0)
+    handles = [
         Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=4, mfc="none",
                mew=0.8, color=f"C{i % 10}", label=f"$s^{{{i + 1}}}_l$ (follower {i + 1})")
         for i in range(n)]
@@ -358,12 +384,16 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
     if any(p.s_star is not None for p in panels):
         handles.append(Line2D([], [], color="0.3", lw=0.9, ls=(0, (4, 2)),
                               label="$s^*(h)$ (eq. (34b))"))
-    if pts is not None:      # a colour bar for the followers, under the panels
-        cb = fig.colorbar(pts, ax=axes, location="bottom", fraction=0.05, pad=0.02,
-                          aspect=40)
-        cb.set_label(f"follower (1..{n}), colour of its $s^i_l$", fontsize=7)
+    # a colour bar for the followers under the panels, one under each when their swarms differ
+    sizes = {N for _, _, N in coloured}
+    bars = [(axes, coloured[0][1], coloured[0][2])] if len(sizes) == 1 else \
+        [(ax, pts, N) for ax, pts, N in coloured]
+    for under, pts, N in bars:
+        cb = fig.colorbar(pts, ax=under, location="bottom", fraction=0.05, pad=0.02,
+                          aspect=40 if len(bars) == 1 else 25)
+        cb.set_label(f"follower (1..{N}), colour of its $s^i_l$", fontsize=7)
         cb.ax.tick_params(labelsize=6.5)
-        cb.locator = MaxNLocator(nbins=8, integer=True)
+        cb.locator = MaxNLocator(nbins=8 if len(bars) == 1 else 5, integer=True)
         cb.update_ticks()
     # inside the first panel, above the points (the y range leaves a decade free at the top):
     # a legend outside the panels overlapped the x axis and was clipped at single width

@@ -149,10 +149,11 @@ def check_figure(fig: Figure) -> None:
 
 # ------------------------------------------------------------------------------ to look at
 def write_all(out: Path, sizes: tuple[int, ...] = (4, 20, 200, 1000)) -> list[Path]:
-    """Every figure at every size as ``OUT/<figure>-<N>.png``."""
+    """Every figure at every size as ``OUT/<figure>-<N>.png``, and ``steps`` and ``errors`` of
+    two swarms of different sizes side by side (``OUT/<figure>-mixed.png``)."""
     import matplotlib.pyplot as plt
 
-    from etswarm.scenarios.plots.sim import draw_steps, steps_panel
+    from etswarm.scenarios.plots.sim import draw_errors, draw_steps, error_panel, steps_panel
     from etswarm.scenarios.plots.style import PNG_DPI, paper_style
     from etswarm.scenarios.plots.summary import draw_simulation
     from etswarm.scenarios.plots.swarm import (
@@ -171,7 +172,8 @@ def write_all(out: Path, sizes: tuple[int, ...] = (4, 20, 200, 1000)) -> list[Pa
             figs = {"report": lambda p=p, res=res: draw_simulation(**simulation_args(p, res)),
                     "broadcasts": lambda rec=rec: draw_broadcasts(broadcast_data(rec)),
                     "latency": lambda rec=rec: draw_latency(latency_data(rec)),
-                    "steps": lambda p=p: draw_steps([steps_panel(p)])}
+                    "steps": lambda p=p: draw_steps([steps_panel(p)]),
+                    "errors": lambda p=p: draw_errors([error_panel(p)])}
             for name, make in figs.items():
                 fig = make()
                 problems = []
@@ -186,6 +188,20 @@ def write_all(out: Path, sizes: tuple[int, ...] = (4, 20, 200, 1000)) -> list[Pa
                 plt.close(fig)
                 print(path, "; ".join(problems) or "ok")
                 written.append(path)
+    mixed = [problem(N) for N in sizes[-2:]]
+    with paper_style():
+        for name, fig in (("steps", draw_steps([steps_panel(p) for p in mixed])),
+                          ("errors", draw_errors([error_panel(p) for p in mixed]))):
+            path = out / f"{name}-mixed.png"
+            try:
+                check_figure(fig)
+                verdict = "ok"
+            except (AssertionError, Warning) as exc:
+                verdict = str(exc) or repr(exc)
+            fig.savefig(path, dpi=PNG_DPI // 2)
+            plt.close(fig)
+            print(path, verdict)
+            written.append(path)
     return written
 
 

@@ -1,9 +1,10 @@
 """Figures at scale (issue 14): every figure of a swarm (``report.png`` and ``simulate
---plot``, ``plot broadcasts``, ``plot latency``, ``plot steps``) drawn at 4 and 200 followers
-(``plot broadcasts`` at 1000 too) with every warning an error, legends of at most a dozen
-entries, every artist inside the figure and no title, label or legend over another
-(:mod:`tests.kits.figurekit`); a periodic scenario's ``plot steps`` says in words that every step
-is an event and Theorem 3 does not apply."""
+--plot``, ``plot broadcasts``, ``plot latency``, ``plot steps``, ``plot errors``) drawn at 4
+and 200 followers (``plot broadcasts`` at 1000 too, ``steps`` and ``errors`` with panels of
+both sizes) with every warning an error, legends of at most a dozen entries, every artist
+inside the figure and no title, label or legend over another (:mod:`tests.kits.figurekit`); a
+periodic scenario's ``plot steps`` says in words that every step is an event and Theorem 3
+does not apply."""
 
 from __future__ import annotations
 
@@ -14,7 +15,13 @@ import pytest
 
 from etswarm.protocol.sim.simulator import simulate
 from etswarm.scenarios.library import open_problem
-from etswarm.scenarios.plots.sim import draw_steps, every_step, steps_panel
+from etswarm.scenarios.plots.sim import (
+    draw_errors,
+    draw_steps,
+    error_panel,
+    every_step,
+    steps_panel,
+)
 from etswarm.scenarios.plots.style import paper_style
 from etswarm.scenarios.plots.summary import draw_simulation
 from etswarm.scenarios.plots.swarm import (
@@ -55,6 +62,17 @@ def test_latency(swarm: tuple) -> None:
 
 def test_steps(swarm: tuple) -> None:
     _checked(lambda: draw_steps([steps_panel(swarm[0])]))
+
+
+def test_errors(swarm: tuple) -> None:
+    _checked(lambda: draw_errors([error_panel(swarm[0])]))
+
+
+def test_steps_and_errors_of_swarms_of_different_sizes() -> None:
+    """A panel of 4 followers (markers, a legend) beside one of 200 (colours, its own bar)."""
+    ps = [fk.problem(4, 2000), fk.problem(200, 300)]
+    _checked(lambda: draw_steps([steps_panel(p) for p in ps]))
+    _checked(lambda: draw_errors([error_panel(p) for p in ps]))
 
 
 def test_broadcasts_of_1000_followers() -> None:
