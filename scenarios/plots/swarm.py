@@ -295,7 +295,8 @@ def draw_latency(d: LatencyData, *, width: float = DOUBLE) -> Figure:
         a2.stairs(late, edges, fill=True, color="C1", lw=0, label="leader samples")
         a2.stairs(d.late_events, edges, fill=True, color="C0", lw=0,
                   label="follower broadcasts")
-    a2.set_xlim(0.5, N + 0.5)
+    pad = 0.5 + 0.015 * N                    # the first and last bars clear of the axes
+    a2.set_xlim(0.5 - pad, N + 0.5 + pad)
     title = None
     if N <= BAR_LABELS:
         a2.set_xticks(ids)
