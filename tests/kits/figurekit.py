@@ -136,14 +136,34 @@ def overlapping_texts(fig: Figure) -> list[str]:
     return bad
 
 
+def crowded_ticks(fig: Figure) -> list[str]:
+    """Tick labels of one axis that overlap each other (a label per follower at 20 of them)."""
+    r = fig.canvas.get_renderer()
+    bad = []
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        for axis in (ax.xaxis, ax.yaxis):
+            boxes = [t.get_window_extent(r) for t in axis.get_ticklabels()
+                     if t.get_visible() and t.get_text()]
+            lo, hi = axis.get_view_interval()
+            for a, b in zip(boxes, boxes[1:], strict=False):
+                ib = a.intersection(a, b)
+                if ib is not None and ib.width > 0.5 and ib.height > 0.5:
+                    bad.append(f"tick labels overlap on {ax.get_title()[:30]!r} "
+                               f"({axis.axis_name}, view {lo:g}..{hi:g})")
+                    break
+    return bad
+
+
 def check_figure(fig: Figure) -> None:
     """Draw ``fig`` strictly; legends of at most :data:`LEGEND_MAX` entries; nothing outside
-    the figure; no title, label or legend over another."""
+    the figure; no title, label or legend over another, no tick label over its neighbour."""
     draw_strictly(fig)
     for lg in legends(fig):
         n = len(lg.get_texts())
         assert n <= LEGEND_MAX, f"a legend of {n} entries"
-    bad = outside(fig) + overlapping_texts(fig)
+    bad = outside(fig) + overlapping_texts(fig) + crowded_ticks(fig)
     assert not bad, "; ".join(bad)
 
 

@@ -60,6 +60,11 @@ def test_latency(swarm: tuple) -> None:
     _checked(lambda: draw_latency(latency_data(swarm[2])))
 
 
+def test_latency_of_20_followers_labels_no_bar_over_another() -> None:
+    p, res = fk.simulated(20, steps=600)
+    _checked(lambda: draw_latency(latency_data(fk.swarm_record(p, res))))
+
+
 def test_steps(swarm: tuple) -> None:
     _checked(lambda: draw_steps([steps_panel(swarm[0])]))
 
