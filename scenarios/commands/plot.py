@@ -253,9 +253,11 @@ def make_figure(o: PlotOptions) -> PlotOutput:
     from etswarm.scenarios.plots.style import write_figure
 
     prefix = o.out
-    if prefix is None and FIGURES[o.figure][0] == "run" and Path(o.sources[0]).is_dir():
-        prefix = default_prefix(o, "")          # checked before the work, like --out (what is
-                                                # not a directory open_run explains)
+    if prefix is None:                          # checked before the work, like --out
+        if FIGURES[o.figure][0] != "run":
+            _writable(FIGURES_DIR / o.figure, f"{FIGURES_DIR}/")   # the name comes later
+        elif Path(o.sources[0]).is_dir():       # what is not, open_run explains
+            prefix = default_prefix(o, "")
     name, draw, table, notes = _MAKERS[o.figure](o, _default_width(o))
     if prefix is None:
         prefix = default_prefix(o, name)
@@ -269,17 +271,22 @@ FIGURES_DIR = Path("figures")
 def default_prefix(o: PlotOptions, name: str) -> Path:
     """Without ``--out``: ``RUN_DIR/<figure>`` for a run's figure, ``figures/<name>-<figure>``
     for a scenario's (never files loose in the current directory), checked writable."""
-    from etswarm.scenarios.commands.argtypes import check_writable
-
     if FIGURES[o.figure][0] == "run":
         prefix = Path(o.sources[0]) / o.figure
     else:
         prefix = FIGURES_DIR / f"{name}-{o.figure}"
-    try:
-        check_writable(prefix, str(prefix), room=4)
-    except ValueError as exc:
-        raise SpecError(f"{exc}; give --out PREFIX elsewhere", field="--out") from None
+    _writable(prefix, room=4)
     return prefix
+
+
+def _writable(path: Path, text: str | None = None, room: int = 0) -> None:
+    from etswarm.scenarios.commands.argtypes import check_writable
+
+    try:
+        check_writable(path, text or str(path), room=room)
+    except ValueError as exc:
+        raise SpecError(f"{exc} (the default place; or give --out PREFIX)",
+                        field="--out") from None
 
 
 def run(args: argparse.Namespace) -> int:

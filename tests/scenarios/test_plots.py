@@ -341,3 +341,13 @@ def test_simulate_out_lists_the_files_it_wrote(capsys: pytest.CaptureFixture[str
     assert main(["simulate", "paper-example-3", "--steps", "300", "--out", str(out),
                  "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["files"] == wrote
+
+
+def test_a_default_place_that_cannot_be_written_is_refused_before_the_work(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+        ) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "figures").write_text("a file where the folder would go")
+    assert main(["plot", "map", "paper-example-1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'figures/'" in err[0] and "--out" in err[0], err
