@@ -28,10 +28,13 @@ step.
 
 The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
 the sink :meth:`Inbox.sink_for` bound to the neighbour whose key they came on (an append to a
-deque: no wake-up of the loop per message); the loop drains it once per step and passes every
-payload through the :class:`~etswarm.protocol.wire.inbound.InboundFilter` — what it refuses is
-counted by reason (the trace's ``rejects``) and never reaches the observer, so no input can make
-an agent raise. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts
+deque: no wake-up of the loop per message) of the process's
+:class:`~etswarm.agents.runtime.intake.Intake` (one subscription per key and one decode per
+publication, however many agents of a packed host listen); once per step the follower takes
+from its :class:`~etswarm.agents.runtime.intake.Mailbox` what passed the intake's
+:class:`~etswarm.protocol.wire.inbound.InboundFilter` — what it refuses is counted by reason
+(the trace's ``rejects``) and never reaches the observer, so no input can make an agent raise.
+``publish(payload, send_unix_ns)`` is the transport's send (the process puts
 the send time in the publication's attachment).
 """
 
@@ -45,12 +48,12 @@ import numpy as np
 
 from etswarm.agents.records.trace import TraceRecorder
 from etswarm.agents.runtime.clock import Clock, StepSchedule
+from etswarm.agents.runtime.intake import Inbox, Intake, Mailbox, log_reject
 from etswarm.agents.runtime.steps import StepLoop
 from etswarm.protocol.faults import DROPPED, AgentKill, FaultPlan
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
-from etswarm.protocol.wire.inbound import InboundFilter
-from etswarm.protocol.wire.messages import TelemetryMessage, VectorMessage, decode_send_time
-from etswarm.protocol.wire.rejects import MAX_MAGNITUDE, RejectCounts
+from etswarm.protocol.wire.messages import TelemetryMessage, VectorMessage
+from etswarm.protocol.wire.rejects import MAX_MAGNITUDE
 
 __all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED",
            "log_reject"]
@@ -59,53 +62,6 @@ log = logging.getLogger(__name__)
 
 #: ``publish(payload, send_unix_ns)``
 Publish = Callable[[bytes, int], None]
-#: ``(sender the key says, payload, attachment, recv_ns)``; sender ``None``: key unknown
-Received = tuple[int | None, bytes, bytes | None, int]
-
-
-class Inbox:
-    """Publications handed over from transport threads; the sinks are :meth:`sink_for` (bound
-    to the agent whose key a subscription is on) and :meth:`put` (key unknown).
-
-    A sink only appends (``deque.append`` is thread-safe and wakes nobody); the loop drains
-    once per step (:meth:`drain_raw`), and decodes and filters there, off the receive path.
-    """
-
-    def __init__(self) -> None:
-        self._q: collections.deque[Received] = collections.deque()
-
-    def sink_for(self, sender: int) -> Callable[[bytes, bytes | None, int], None]:
-        """The sink of the subscription to agent ``sender``'s key."""
-        append = self._q.append
-        return lambda payload, attachment, recv_ns: append((sender, payload, attachment,
-                                                            recv_ns))
-
-    def put(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        self._q.append((None, payload, attachment, recv_ns))
-
-    def drain_raw(self) -> list[Received]:
-        """Everything received so far, oldest first."""
-        out = []
-        q = self._q
-        while q:
-            out.append(q.popleft())
-        return out
-
-    def drain(self) -> list[tuple[bytes, int, int]]:
-        """Everything received so far as ``(payload, send_ns, recv_ns)``, oldest first."""
-        return [(p, decode_send_time(a), r) for _, p, a, r in self.drain_raw()]
-
-
-def log_reject(who: str, counts: RejectCounts, inbound: InboundFilter) -> None:
-    """Log a reject: the first of each reason, and the 10th, 100th, ... at warning level."""
-    exc = inbound.last_error
-    if exc is None:
-        return
-    c = counts[str(exc.reason)]
-    level = logging.WARNING if c > 0 and 10 ** int(len(str(c)) - 1) == c else logging.DEBUG
-    log.log(level, "%s: refused a message (%s, %d so far): %s", who, exc.reason, c, exc)
-
-
 #: the latency percentiles of telemetry are over the last this many received messages
 LATENCY_WINDOW = 512
 #: ``rx_applied_step`` of a message an injected link fault dropped
@@ -234,16 +190,18 @@ class FollowerAgent(_Agent):
     """Follower ``i``: the :class:`~etswarm.protocol.observer.FollowerObserver` on a schedule."""
 
     def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
-                 clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None,
-                 faults: FaultPlan | None = None, kill: AgentKill | None = None,
-                 inbound: InboundFilter | None = None):
+                 clock: Clock, trace: TraceRecorder, mailbox: Mailbox | None = None,
+                 faults: FaultPlan | None = None, kill: AgentKill | None = None):
         super().__init__(observer.id, publish=publish, clock=clock, trace=trace, kill=kill)
         self.obs = observer
         self.n = observer.E.shape[0]
         self.max_sender = max_sender
-        self.inbox = inbox if inbox is not None else Inbox()
-        self.inbound = inbound if inbound is not None else InboundFilter(
-            n=self.n, max_sender=max_sender, counts=trace.rejects)
+        if mailbox is None:      # alone: an intake of its own, every sender's messages to it
+            intake = Intake(n=self.n, max_sender=max_sender, who=f"follower {self.id}")
+            mailbox = Mailbox(self.id, trace.rejects, intake)
+            intake.listen(None, mailbox)
+        #: its share of the process's :class:`~etswarm.agents.runtime.intake.Intake`
+        self.mailbox = mailbox
         self.faults = faults if faults is not None and faults.has_link_faults else None
         # accepted, not yet applied: (message, step of the update that applies it, send, recv)
         self._pending: list[tuple[VectorMessage, int, int, int]] = []
@@ -251,14 +209,13 @@ class FollowerAgent(_Agent):
         self.first_step = observer.k   # > 0 for a restarted follower (its rejoin step)
         trace.states[observer.k] = observer.eta
 
+    @property
+    def inbox(self) -> Inbox:
+        """Where the transport's sinks put what arrives (the intake's, shared in a host)."""
+        return self.mailbox.intake.inbox
+
     def _collect(self) -> None:
-        inbound = self.inbound
-        for sender, payload, att, recv_ns in self.inbox.drain_raw():
-            msg = inbound.data(payload, att, sender)
-            if msg is None:
-                log_reject(f"follower {self.id}", inbound.counts, inbound)
-                continue
-            send_ns = decode_send_time(att)
+        for msg, send_ns, recv_ns in self.mailbox.take():   # decoded and filtered once
             due = msg.step
             if self.faults is not None:
                 d = self.faults.fate(msg.sender, self.id, msg.step)
@@ -291,7 +248,7 @@ class FollowerAgent(_Agent):
 
     def begin(self, schedule: StepSchedule, steps: int) -> None:
         self._schedule, self._end = schedule, steps
-        self.inbound.steps = steps   # from now on a step beyond K is refused
+        self.mailbox.intake.set_steps(steps)   # from now on a step beyond K is refused
 
     def at_tick(self, k: int, woke_ns: int) -> None:
         """Step ``k`` at :math:`t_k`: evaluate the trigger, publish the broadcast on an event

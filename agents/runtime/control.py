@@ -25,7 +25,7 @@ import stat
 from pathlib import Path
 
 from etswarm.agents.records.rundir import CONTROL_KEY_NAME
-from etswarm.agents.runtime.agent import log_reject
+from etswarm.agents.runtime.intake import log_reject
 from etswarm.agents.transport.base import Transport
 from etswarm.protocol.wire.control import CONTROL_KEY_MARK, ControlKeyRecord
 from etswarm.protocol.wire.inbound import InboundFilter

@@ -4,15 +4,21 @@ Like composable nodes in a ROS 2 component container, the K agents of a packed h
 is per process and keep what is per agent. Shared (:class:`HostContext`): the event loop, the
 one transport session, the clock, the one :class:`~etswarm.agents.runtime.steps.StepLoop` (one
 timer: per step one wake-up for all K agents, instead of K), one liveliness watch of the run (each
-token change reaches the process once, not K times), the control key fetched once, and one telemetry
-task (K telemetry publications a period, checkpoints of the K traces staggered over the periods).
+token change reaches the process once, not K times), the control key fetched once, one telemetry
+task (K telemetry publications a period, checkpoints of the K traces staggered over the periods),
+and one data intake (:class:`~etswarm.agents.runtime.intake.Intake`: one subscriber per data key
+the host's agents need, each publication received, decoded and filtered once and handed to every
+local agent that listens to its sender).
 Per agent (a :class:`HostMember`, the agent's process object): its observer state machine and
-predictors, its inbox and inbound filter, its own publishers, subscribers, queryables and
-liveliness tokens on its own keys (:mod:`etswarm.protocol.wire.keys`) — so the network sees exactly
-the traffic of K separate processes; agents of one host still talk through the session (no
+predictors, its mailbox of the intake and its reject counts, its control filter, its own
+publishers, control subscriber, queryables and liveliness tokens on its own keys
+(:mod:`etswarm.protocol.wire.keys`) — so the network sees exactly the traffic of K separate
+processes (one put per event; a session gets a publication once however many of its
+subscribers match it); agents of one host still talk through the session (no
 shortcut past the wire), so latency, misses and the bound check mean the same. Each agent
 declares through its own :class:`ScopedTransport`: when one agent of a host dies (an injected
-kill) its declarations go — its liveliness token vanishes — and the others run on.
+kill) its declarations go — its liveliness token vanishes, it leaves the intake (the last
+listener of a key undeclares its subscriber) — and the others run on.
 
 :func:`run_agents_over` runs K agents to the end over one transport; a lone agent is the case
 K = 1 of the same code.
@@ -29,6 +35,7 @@ from typing import Any, Protocol
 
 from etswarm.agents.runtime.bridge import LoopBridge, Presence
 from etswarm.agents.runtime.clock import Clock, StepSchedule
+from etswarm.agents.runtime.intake import Intake
 from etswarm.agents.runtime.steps import StepLoop
 from etswarm.agents.transport.base import (
     Declared,
@@ -77,29 +84,30 @@ class ScopedTransport:
         self._decls: list[Declared | Publisher] = []
         self.closed = False
 
-    def _keep(self, d: Any) -> Any:
+    def keep(self, d: Any) -> Any:
+        """Undo ``d`` (anything with ``undeclare``) with this agent's declarations."""
         if d is not None and hasattr(d, "undeclare"):
             self._decls.append(d)
         return d
 
     def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
                   ) -> Publisher:
-        return self._keep(self.base.publisher(key, realtime=realtime, reliable=reliable))
+        return self.keep(self.base.publisher(key, realtime=realtime, reliable=reliable))
 
     def put(self, key: str, payload: bytes) -> None:
         self.base.put(key, payload)
 
     def subscribe(self, key_expr: str, sink: Sink) -> Declared:
-        return self._keep(self.base.subscribe(key_expr, sink))
+        return self.keep(self.base.subscribe(key_expr, sink))
 
     def token(self, key: str) -> Declared:
-        return self._keep(self.base.token(key))
+        return self.keep(self.base.token(key))
 
     def watch_presence(self, key_expr: str, sink: PresenceSink) -> Declared:
-        return self._keep(self.base.watch_presence(key_expr, sink))
+        return self.keep(self.base.watch_presence(key_expr, sink))
 
     def queryable(self, key: str, handler: Callable[[Query], None]) -> Declared:
-        return self._keep(self.base.queryable(key, handler))
+        return self.keep(self.base.queryable(key, handler))
 
     async def query(self, selector: str, timeout: float) -> list[Reply]:
         return await self.base.query(selector, timeout)
@@ -135,8 +143,9 @@ class HostMember(Protocol):
 class HostContext:
     """What the agents of one process share (see the module docstring)."""
 
-    def __init__(self, transport: Transport, clock: Clock):
+    def __init__(self, transport: Transport, clock: Clock, name: str | None = None):
         self.transport, self.clock = transport, clock
+        self.name = name          # for log lines, e.g. "host of agents 1-25"
         self.bridge = LoopBridge(asyncio.get_running_loop())
         self.presence = Presence()
         self.steps = StepLoop(clock)
@@ -146,6 +155,17 @@ class HostContext:
         self._tel: asyncio.Task[None] | None = None
         self._turn = 0
         self._schedules: dict[tuple[int, float, float], StepSchedule] = {}
+        self._intakes: dict[str, Intake] = {}
+
+    def intake(self, run_id: str, n: int, max_sender: int, who: str = "agent") -> Intake:
+        """The process's data intake of run ``run_id``, made by the first agent that asks (its
+        log lines name the host, else ``who``); its subscriptions are on the shared session."""
+        it = self._intakes.get(run_id)
+        if it is None:
+            it = self._intakes[run_id] = Intake(n=n, max_sender=max_sender, run_id=run_id,
+                                                subscribe=self.transport.subscribe,
+                                                who=self.name or who)
+        return it
 
     def schedule(self, epoch_unix_ns: int, period_ns: float, window: float) -> StepSchedule:
         """The step schedule of a start (``epoch`` a Unix time), mapped to the clock once for

@@ -3,7 +3,8 @@
 ``python -m etswarm.agents PLAN --ids 3-40 ...`` (spawned by ``etswarm run --agents-per-process
 K``, or by ``etswarm host`` on another machine) runs every agent of ``--ids`` as its own
 :class:`~etswarm.agents.runtime.process.AgentProcess` over the process's one session and one
-:class:`~etswarm.agents.runtime.host.HostContext` (one loop, one timer, one liveliness watch). Agent
+:class:`~etswarm.agents.runtime.host.HostContext` (one loop, one timer, one liveliness watch, one
+data intake: each publication received and decoded once, however many of its agents need it). Agent
 ``i``'s trace is ``--trace-dir``/agent-<i>.npz. An injected kill ends agent ``i`` only: it
 checkpoints its trace and undeclares its keys (its liveliness token vanishes), the others run on;
 a planned restart comes back as its own single-agent process (``--rejoin``), started by the
@@ -64,8 +65,9 @@ async def run_agents_over(problem: Problem, opts: AgentOptions, transport: Trans
                           clock: Clock) -> int:
     """Every agent of ``opts.hosted()`` over ``transport`` (closed by the caller), on one
     :class:`HostContext`; the host's exit code (:func:`host_exit_code`)."""
-    host = HostContext(transport, clock)
     ids = opts.hosted()
+    host = HostContext(transport, clock, name=f"host of agents {format_ids(ids)}"
+                       if len(ids) > 1 else None)
     if opts.ids:
         dup = await _duplicates(host, opts)
         if dup:

@@ -21,13 +21,16 @@ checkpoint (:func:`~etswarm.agents.runtime.rejoin.rejoin_plan`) and runs to the 
 
 The transport is a :class:`~etswarm.agents.transport.base.Transport`: a Zenoh session in a real run
 (:func:`run_agent`), a :class:`~etswarm.agents.transport.memory.MemoryTransport` in tests and
-in-process swarms. Transport sinks never block: data publications are appended to the follower's
-:class:`~etswarm.agents.runtime.agent.Inbox` by a sink bound to the neighbour whose key they came
-on; control, presence and queries go to the loop through
-:class:`~etswarm.agents.runtime.bridge.LoopBridge`. Everything received passes the agent's one
-:class:`~etswarm.protocol.wire.inbound.InboundFilter` (control: the HMAC tag of
-:mod:`etswarm.protocol.wire.control` first, see :mod:`.control`); its reject counts by reason go
-into the trace's meta and, as a total, into the telemetry.
+in-process swarms. Transport sinks never block: data publications are appended to the
+process's :class:`~etswarm.agents.runtime.intake.Intake` (one subscription per neighbour key for
+all the agents of a host) by a sink bound to the neighbour whose key they came on, decoded and
+filtered there once, and handed to the :class:`~etswarm.agents.runtime.intake.Mailbox` of each
+local follower that listens (a refusal is counted for each of them); control, presence and
+queries go to the loop through :class:`~etswarm.agents.runtime.bridge.LoopBridge`, control
+through the agent's own :class:`~etswarm.protocol.wire.inbound.InboundFilter` (the HMAC tag of
+:mod:`etswarm.protocol.wire.control` first, see :mod:`.control`). Reject counts by reason go into
+the trace's meta and, as a total, into the telemetry; the process's data-path counters into the
+meta's ``process_rx``.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ import time
 
 from etswarm.agents.records.journal import TraceFile
 from etswarm.agents.records.trace import TraceRecorder
-from etswarm.agents.runtime.agent import AgentKilledError, FollowerAgent, Inbox, LeaderAgent
+from etswarm.agents.runtime.agent import AgentKilledError, FollowerAgent, LeaderAgent
 from etswarm.agents.runtime.clock import Clock, StepSchedule
 from etswarm.agents.runtime.control import (
     ControlChannel,
@@ -49,6 +52,7 @@ from etswarm.agents.runtime.control import (
     read_control_key_file,
 )
 from etswarm.agents.runtime.host import HostContext, ScopedTransport
+from etswarm.agents.runtime.intake import Mailbox
 from etswarm.agents.runtime.lifecycle import wait_first
 from etswarm.agents.runtime.options import (
     EXIT_ABORTED,
@@ -123,7 +127,10 @@ class AgentProcess:
         if secret is not None:
             self.ctl.set_key(secret)
         self.presence = self.host.presence
-        self.inbox = Inbox()
+        #: a follower's share of the process's data intake (one subscription per key, one
+        #: decode per publication, however many agents of the host listen)
+        self.intake = self.host.intake(opts.run_id, problem.n, problem.N, f"follower {self.id}")
+        self.mailbox = Mailbox(self.id, self.rejects, self.intake) if self.id > 0 else None
         self.agent: FollowerAgent | LeaderAgent | None = None
         self.trace: TraceRecorder | None = None
         self.state = "joining"
@@ -138,10 +145,10 @@ class AgentProcess:
     def declare(self) -> None:
         t, b = self.transport, self.bridge
         t.subscribe(self._k("ctl"), b.sink(self.ctl.on_ctl))
-        if self.id > 0:
-            for j in self.problem.in_neighbours(self.id):   # one sink per neighbour's key
-                t.subscribe(self._k("v") if j == 0 else self._k("eta", j),
-                            self.inbox.sink_for(j))
+        if self.mailbox is not None:     # the host subscribes once per neighbour's key
+            for j in self.problem.in_neighbours(self.id):
+                t.keep(self.mailbox.intake.listen(
+                    j, self.mailbox, self._k("v") if j == 0 else self._k("eta", j)))
         own = self._k("v") if self.id == 0 else self._k("eta", self.id)
         self.data_pub = t.publisher(own, realtime=True)
         self.tele_pub = t.publisher(self._k("telemetry", self.id), reliable=False)
@@ -192,12 +199,24 @@ class AgentProcess:
                 query.reply_err(f"agent {self.id} has not started")
             else:
                 k = self._k("trace", self.id)
-                for header, part in split_chunks(self.trace.to_npz_bytes(), TRACE_CHUNK):
+                for header, part in split_chunks(self._trace_bytes(), TRACE_CHUNK):
                     query.reply(k, part, self._signed(k, part, header))
         except Exception as exc:  # noqa: BLE001
             log.warning("trace reply failed: %s", exc)
         finally:
             query.drop()
+
+    def _note_process_rx(self) -> None:
+        """The process's data-path counters as they are now into the trace's meta
+        (``process_rx``: :meth:`~etswarm.agents.runtime.intake.Intake.stats`; the same for every
+        agent of a packed host)."""
+        if self.trace is not None:
+            self.trace.meta["process_rx"] = self.intake.stats()
+
+    def _trace_bytes(self) -> bytes:
+        assert self.trace is not None
+        self._note_process_rx()
+        return self.trace.to_npz_bytes()
 
     # -- stages ---------------------------------------------------------------------------------
     async def wait_ready(self) -> None:
@@ -281,8 +300,8 @@ class AgentProcess:
                 obs.restore(rejoin.snapshot)
                 obs.resume(rejoin.step, rejoin.predictions)
             self.agent = FollowerAgent(obs, max_sender=p.N, publish=self.publish,
-                                       clock=self.clock, trace=self.trace, inbox=self.inbox,
-                                       faults=p.faults, kill=kill, inbound=self.inbound)
+                                       clock=self.clock, trace=self.trace, mailbox=self.mailbox,
+                                       faults=p.faults, kill=kill)
         return self.host.schedule(start.epoch_ns, start.period_ns, start.window)
 
     @property
@@ -358,6 +377,7 @@ class AgentProcess:
         lives = self.trace.meta.setdefault("incarnations", [{"from": 0, "to": None}])
         lives[-1]["to"] = exc.step
         state = self.agent.obs if isinstance(self.agent, FollowerAgent) else self.agent.gen
+        self._note_process_rx()
         self.trace_file.write(checkpoint(self.trace, state))
         log.warning("agent %d: %s", self.id, exc)
         if self.opts.on_kill is not None:
@@ -393,7 +413,7 @@ class AgentProcess:
         liveliness token vanishes); the session is closed by its owner."""
         if self.trace is not None:
             self.trace.meta["cpu_s"] = time.process_time()
-            self.trace_file.write(self.trace.to_npz_bytes())
+            self.trace_file.write(self._trace_bytes())
         self.transport.close()
 
 
