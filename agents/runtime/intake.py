@@ -26,7 +26,9 @@ process's own count of refusals, each counted once, is :attr:`Intake.refused`.
 subscribed key, however many local listeners); ``decodes`` — payloads decoded and filtered
 (each delivery once, so equal to ``deliveries`` once everything is pumped); ``handed`` —
 accepted messages put in mailboxes (one per local listener: what K separate processes would
-have received and decoded); ``refused`` — deliveries the filter refused.
+have received and decoded); ``refused`` — deliveries the filter refused; ``subscriptions`` —
+data subscriptions declared (one per sender in ``senders``, the keys any local agent listened
+to), ``declared`` those still declared.
 """
 
 from __future__ import annotations
@@ -215,4 +217,5 @@ class Intake:
         """The process's data-path counters (see the module docstring)."""
         return {"deliveries": self.deliveries, "decodes": self.decodes,
                 "handed": self.handed, "refused": self.refused,
-                "subscriptions": len(self._subs), "senders": sorted(self.senders)}
+                "subscriptions": len(self.senders), "declared": len(self._subs),
+                "senders": sorted(self.senders)}
