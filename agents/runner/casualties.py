@@ -86,7 +86,8 @@ class Incident:
 #: how long the runner waits for the exit status of a local agent whose liveliness vanished
 #: before it records the death without one: Zenoh's liveliness DELETE of a killed process can
 #: arrive before the process is reaped (seen: "its liveliness vanished" of a SIGKILLed host,
-#: without "killed by SIGKILL")
+#: without "killed by SIGKILL"); not for a planned kill of one agent of a packed host (the process
+#: runs on)
 EXIT_STATUS_WAIT_NS = 1_000_000_000
 
 
@@ -135,12 +136,22 @@ class Casualties:
             rc = exited.get(i)
             if not gone and rc is None:
                 continue
-            if rc is None and i not in self.remote:     # its exit status is on its way
+            if rc is None and i not in self.remote and not self._ends_alone(i):
+                # its exit status is on its way
                 first = self._vanished_at.setdefault(i, self.now_ns())
                 if self.now_ns() - first < EXIT_STATUS_WAIT_NS:
                     continue
             new.append(self._record(i, watch, gone, rc, self._vanished_at.pop(i, None)))
         return new
+
+    def _ends_alone(self, i: int) -> bool:
+        """Agent ``i``'s planned kill ends it alone in a packed host: its process runs on, so
+        no exit status is coming (waiting for one would delay its restart by
+        :data:`EXIT_STATUS_WAIT_NS`)."""
+        if self.problem.faults.kill_of(i) is None:
+            return False
+        where = getattr(self.launcher, "process_of", None)
+        return where is not None and where(i) is not None
 
     def _record(self, i: int, watch: SwarmMonitor, gone: bool, rc: int | None,
                 noticed_ns: int | None = None) -> Incident:

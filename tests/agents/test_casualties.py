@@ -70,3 +70,30 @@ def test_a_remote_agent_has_no_exit_status_to_wait_for():
     _vanish(pres, 4)
     (inc,) = cas.poll(watch)
     assert inc.agent == 4 and inc.cause == "its liveliness vanished"
+
+
+def test_a_planned_kill_in_a_packed_host_is_recorded_and_restarted_at_once():
+    """The host runs on after one agent's injected kill: no exit status is coming, and waiting
+    for one would delay the restart by a second (1000 steps of 1 ms: its neighbours may be
+    gone by then)."""
+    import dataclasses
+
+    from etswarm.protocol.faults import AgentKill, FaultPlan
+
+    clock = [10**18]
+    launcher = _Launcher()
+    launcher.process_of = lambda i: (1234, (0, 1, 2, 3, 4))   # type: ignore[attr-defined]
+    pres = Presence()
+    pres.members["alive"].update(range(5))
+    watch = SimpleNamespace(presence=pres, telemetry={})
+    relaunched: list[int] = []
+    p = dataclasses.replace(example3_problem(100),
+                            faults=FaultPlan(kills=(AgentKill(2, 40, 70),)))
+    cas = Casualties(p, list(range(5)), launcher=launcher, relaunch=relaunched.append,
+                     now_ns=lambda: clock[0])
+    _vanish(pres, 2)
+    (inc,) = cas.poll(watch)
+    assert inc.agent == 2 and inc.planned and inc.restarted and relaunched == [2]
+    assert inc.process_agents == [0, 1, 2, 3, 4]
+    _vanish(pres, 3)                    # not planned: its exit status is waited for
+    assert cas.poll(watch) == []
