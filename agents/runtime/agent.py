@@ -40,9 +40,12 @@ the send time in the publication's attachment).
 
 from __future__ import annotations
 
-import collections
+import bisect
+import itertools
 import logging
-from collections.abc import Callable
+import math
+import operator
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -62,8 +65,71 @@ log = logging.getLogger(__name__)
 
 #: ``publish(payload, send_unix_ns)``
 Publish = Callable[[bytes, int], None]
-#: the latency percentiles of telemetry are over the last this many received messages
+#: the latency percentiles of telemetry are over the last this many received messages (the last
+#: half to whole of it: :class:`LatencySketch`)
 LATENCY_WINDOW = 512
+#: log-scale buckets of :class:`LatencySketch`: exact below 16 ns, then 8 per octave
+_SUB = 8
+_BUCKETS = (64 - 3) * _SUB
+
+
+class LatencySketch:
+    """Streaming p50 / p99 of the latest delivery latencies (ns) for telemetry: a histogram of
+    log-scale buckets (8 per octave, so a quantile is within 1/16 = 6 % of the sample's; exact
+    below 16 ns) over the last ``window / 2`` to ``window`` values — two halves, the full one
+    replacing the older. :meth:`append` is a few integer operations per received message;
+    :meth:`quantiles` one pass over the buckets (no numpy, no sort of the window). A negative
+    latency (clocks of two machines apart) is left out."""
+
+    __slots__ = ("half", "_cur", "_old", "_all", "_n")
+
+    def __init__(self, window: int = LATENCY_WINDOW):
+        self.half = max(1, window // 2)
+        self._cur, self._old = [0] * _BUCKETS, [0] * _BUCKETS
+        self._all = [0] * _BUCKETS        # _cur + _old
+        self._n = 0
+
+    @staticmethod
+    def bucket(ns: int) -> int:
+        if ns < 2 * _SUB:
+            return ns
+        shift = ns.bit_length() - 4               # ns >> shift is in [8, 16)
+        return min(shift * _SUB + (ns >> shift), _BUCKETS - 1)
+
+    @staticmethod
+    def middle(b: int) -> float:
+        """The value a bucket stands for: the middle of its range."""
+        if b < 2 * _SUB:
+            return float(b)
+        shift, m = b // _SUB - 1, _SUB + b % _SUB
+        return (m + 0.5) * (1 << shift)
+
+    def append(self, ns: int) -> None:
+        if ns < 0:
+            return
+        b = self.bucket(ns)
+        self._cur[b] += 1
+        self._all[b] += 1
+        self._n += 1
+        if self._n >= self.half:           # the older half goes
+            self._all = list(map(operator.sub, self._all, self._old))
+            self._old, self._cur, self._n = self._cur, [0] * _BUCKETS, 0
+
+    def extend(self, values: Iterable[int]) -> None:
+        for v in values:
+            self.append(v)
+
+    def __len__(self) -> int:
+        return self._n + sum(self._old)
+
+    def quantiles(self, qs: tuple[float, ...]) -> tuple[float, ...] | None:
+        """The ``qs`` quantiles (in [0, 1]; ns), ``None`` before any value: the middle of
+        the bucket that holds the value of rank ``q * (count - 1)``."""
+        cum = list(itertools.accumulate(self._all))
+        total = cum[-1]
+        if not total:
+            return None
+        return tuple(self.middle(bisect.bisect_right(cum, q * (total - 1))) for q in qs)
 #: ``rx_applied_step`` of a message an injected link fault dropped
 RX_DROPPED = -2
 
@@ -87,7 +153,7 @@ class _Agent:
         self.step = 0          # steps completed
         self.done = False
         self.min_inter = 0     # smallest inter-event step so far (0: none)
-        self.latencies: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
+        self.latencies = LatencySketch(LATENCY_WINDOW)
         self._schedule: StepSchedule | None = None
         self._end = 0
 
@@ -142,13 +208,12 @@ class _Agent:
         """What a live view shows of this agent (built off the step loop, a few times a
         second): progress, broadcasts, misses, latency percentiles, the current state."""
         tx = self.trace.tx
-        lat = np.asarray(self.latencies, dtype=float) / 1e3
-        lat = lat[lat >= 0]
-        p50, p99 = (float(v) for v in np.percentile(lat, [50, 99])) if lat.size else (-1.0, -1.0)
-        x = self._state()
+        q = self.latencies.quantiles((0.5, 0.99))
+        p50, p99 = (q[0] / 1e3, q[1] / 1e3) if q is not None else (-1.0, -1.0)
+        x = self._state().tolist()
         return TelemetryMessage(self.id, self.step, len(tx), self.trace.late, self.done,
                                 tx[-1][0] if tx else 0, self.min_inter, p50, p99,
-                                tuple(float(v) for v in x) if np.all(np.isfinite(x)) else (),
+                                tuple(x) if all(map(math.isfinite, x)) else (),
                                 self.trace.rejects.total())
 
 
@@ -173,9 +238,9 @@ class LeaderAgent(_Agent):
             return
         self._check_kill(k)
         self._tick(k, woke_ns)
-        sample = self.gen.sample()
-        if np.all(np.abs(sample.eta) <= MAX_MAGNITUDE):   # an unstable S over a long run
-            self._send(VectorMessage.from_broadcast(sample))
+        msg = VectorMessage.sendable(self.gen.sample())
+        if msg is not None:                  # None: beyond MAX_MAGNITUDE (an unstable S)
+            self._send(msg)
         elif "diverged_at_step" not in self.trace.meta:
             self.trace.meta["diverged_at_step"] = k
         self.gen.advance()
@@ -259,8 +324,9 @@ class FollowerAgent(_Agent):
         obs = self.obs
         b = obs.decide()
         if b is not None:
-            if np.all(np.abs(b.eta) <= MAX_MAGNITUDE):   # also False for NaN / inf
-                self._send(VectorMessage.from_broadcast(b), forced=b.forced)
+            msg = VectorMessage.sendable(b)           # None for NaN / inf / beyond the limit
+            if msg is not None:
+                self._send(msg, forced=b.forced)
             elif "diverged_at_step" not in self.trace.meta:
                 # a divergent run (a pathological h or mu, forced): nothing valid to send
                 self.trace.meta["diverged_at_step"] = k

@@ -144,6 +144,20 @@ class VectorMessage:
         values = tuple(np.asarray(b.eta, dtype=float).ravel().tolist())
         return cls(kind, int(b.sender), int(b.step), int(b.index), values)
 
+    @classmethod
+    def sendable(cls, b: Broadcast, max_magnitude: float = MAX_MAGNITUDE
+                 ) -> VectorMessage | None:
+        """:meth:`from_broadcast`, or ``None`` if a value is not finite or beyond
+        ``max_magnitude`` (what a receiver refuses: ``non_finite``, ``magnitude``). The sender's
+        per-event check, on the Python floats the message is made of anyway: a finite sum
+        (no NaN, no infinity) and a max of the absolute values, no numpy reduction."""
+        values = np.asarray(b.eta, dtype=float).ravel().tolist()
+        if not (values and math.isfinite(sum(values))
+                and max(map(abs, values)) <= max_magnitude):
+            return None
+        kind = Kind.SAMPLE if b.sender == 0 else Kind.ETA
+        return cls(kind, int(b.sender), int(b.step), int(b.index), tuple(values))
+
     def to_broadcast(self) -> Broadcast:
         b = object.__new__(Broadcast)     # Broadcast(...) with fields that are already checked
         b.__dict__.update(sender=self.sender, step=self.step, index=self.index,

@@ -182,3 +182,43 @@ def test_100_followers_in_4_processes_receive_each_broadcast_once_per_process(tm
             report["first_difference"]
     print(f"100 followers in 4 processes: {received} deliveries for {handed} receptions, "
           f"{report['deadline_misses']} late, {took:.1f} s")
+
+
+# -- the hot path's checks (issue 16, item 4) ------------------------------------------------
+def test_sendable_refuses_what_a_receiver_would_and_keeps_the_rest():
+    import math
+
+    import numpy as np
+
+    from etswarm.protocol.observer import Broadcast
+    from etswarm.protocol.wire.rejects import MAX_MAGNITUDE
+
+    ok = Broadcast(3, 10, 2, np.array([1.0, -2.0]))
+    assert VectorMessage.sendable(ok) == VectorMessage.from_broadcast(ok)
+    assert VectorMessage.sendable(Broadcast(0, 5, 5, np.ones(2))).kind == Kind.SAMPLE
+    for bad in ([math.nan, 1.0], [1.0, math.nan], [math.inf, 0.0], [-math.inf, 0.0],
+                [2 * MAX_MAGNITUDE, 0.0], [0.0, -2 * MAX_MAGNITUDE], [1e308, 1e308]):
+        assert VectorMessage.sendable(Broadcast(3, 10, 2, np.array(bad))) is None, bad
+    edge = Broadcast(3, 10, 2, np.array([MAX_MAGNITUDE, -MAX_MAGNITUDE]))
+    assert VectorMessage.sendable(edge) is not None
+
+
+def test_the_latency_sketch_is_within_its_resolution_of_the_window_percentiles():
+    import numpy as np
+
+    from etswarm.agents.runtime.agent import LatencySketch
+
+    assert LatencySketch().quantiles((0.5, 0.99)) is None
+    rng = np.random.default_rng(3)
+    for scale in (40.0, 9e4, 2e7):
+        x = np.maximum(0, rng.lognormal(0, 0.8, 3000) * scale).astype(int)
+        s = LatencySketch(512)
+        s.extend([-7, *x.tolist()])             # a negative latency is left out
+        n = len(s)
+        assert 256 <= n <= 512
+        ref = np.percentile(x[-n:], [50, 99], method="lower")   # its rank q (n - 1)
+        got = np.array(s.quantiles((0.5, 0.99)))
+        assert np.all(np.abs(got / ref - 1) <= 1 / 16 + 1e-9), (scale, got, ref)
+    small = LatencySketch(8)
+    small.extend([3, 5, 9, 11])
+    assert small.quantiles((0.0, 1.0)) == (3.0, 11.0)     # exact below 16 ns
