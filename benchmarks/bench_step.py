@@ -15,9 +15,12 @@ So the figure is the lower bound of a packed host's CPU per follower-step (targe
 processes on the machine only ever add to it).
 
 Rows: Example 3 (4 followers, n = 2, 2 of them hear the leader every step), a random digraph
-of 50 followers (n = 2), the observer alone (decide + update), the cost of one clock wake-up
-(timerfd, asyncio), the telemetry encode, and an agent process's start-up CPU (import to
-ready-to-step: ``python -c`` of the agent's imports, measured in a child).
+of 50 followers (n = 2), 100 busy followers (a generated random digraph, events at about a third
+of the steps) stepped as one packed host with a copy of each publication per follower and with
+the process's one data intake (issue 16: one decode per publication), the observer alone
+(decide + update), the cost of one clock wake-up (timerfd, asyncio), the telemetry encode,
+and an agent process's start-up CPU (import to ready-to-step: ``python -c`` of the agent's
+imports, measured in a child).
 
 ``python -m benchmarks.bench_step --tree DIR`` runs the same measures on another checkout of
 the project (e.g. an older commit in a temporary worktree), for before/after figures on the
@@ -71,8 +74,12 @@ class LockstepClock:
         pass
 
 
-def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
-    """Step every follower of ``problem`` for ``steps`` steps; (CPU s, follower-steps, events)."""
+def lockstep_cpu(problem: Any, steps: int, shared: bool = False
+                 ) -> tuple[float, int, int] | None:
+    """Step every follower of ``problem`` for ``steps`` steps; (CPU s, follower-steps, events).
+    ``shared``: all followers in one process with one data intake (issue 16: each publication
+    handed to the process once, decoded once; ``None`` on a tree without it), else each
+    follower receives and decodes its own copy (as K separate subscriptions did)."""
     from etswarm.agents.records.trace import TraceRecorder
     from etswarm.agents.runtime.agent import FollowerAgent
     from etswarm.protocol.wire.messages import VectorMessage, encode_send_time
@@ -81,8 +88,19 @@ def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
     clock = LockstepClock()
     agents: dict[int, FollowerAgent] = {}
     listeners = {j: problem.out_neighbours(j) for j in range(problem.N + 1)}
+    intake: Any = None
+    if shared:
+        try:
+            from etswarm.agents.runtime.intake import Intake, Mailbox
+        except ImportError:
+            return None
+        intake = Intake(n=problem.n, max_sender=problem.N)
 
     def publisher(j: int) -> Any:
+        if intake is not None:
+            sink = intake.inbox.sink_for(j)
+            return lambda payload, send_ns: sink(payload, encode_send_time(send_ns), clock.t)
+
         def publish(payload: bytes, send_ns: int) -> None:
             att = encode_send_time(send_ns)
             for i in listeners[j]:
@@ -90,10 +108,16 @@ def lockstep_cpu(problem: Any, steps: int) -> tuple[float, int, int]:
         return publish
 
     for i in range(1, problem.N + 1):
+        kw: dict[str, Any] = {}
+        trace = TraceRecorder(i, steps=steps, n=problem.n)
+        if intake is not None:
+            kw["mailbox"] = box = Mailbox(i, trace.rejects, intake)
+            for j in problem.in_neighbours(i):
+                intake.listen(j, box)
         agents[i] = FollowerAgent(problem.follower(i), max_sender=problem.N,
-                                  publish=publisher(i), clock=clock,
-                                  trace=TraceRecorder(i, steps=steps, n=problem.n))
-    sinks = [agents[i].inbox.sink_for(0) for i in listeners[0]]
+                                  publish=publisher(i), clock=clock, trace=trace, **kw)
+    sinks = [intake.inbox.sink_for(0)] if intake is not None else \
+        [agents[i].inbox.sink_for(0) for i in listeners[0]]
     gen = problem.leader()
     samples = []
     for _ in range(steps + 1):
@@ -268,7 +292,7 @@ def run(tree: Path = ROOT) -> list[dict[str, Any]]:
     from etswarm.protocol.spec.scenario import load_scenario, parse_scenario
 
     sys.path.insert(0, str(ROOT / "tests" / "kits"))
-    from swarmkit import random_scenario_toml
+    from swarmkit import generated_scenario_toml, random_scenario_toml
 
     ex3 = Problem.from_scenario(load_scenario(ROOT / "scenarios" / "library" /
                                               "paper-example-3.toml"), steps=4000)
@@ -278,11 +302,27 @@ def run(tree: Path = ROOT) -> list[dict[str, Any]]:
                               ("random digraph, 50 followers", rnd, 400)):
         per, ev = [], 0
         for _ in range(ROUNDS):
-            cpu, fsteps, ev = lockstep_cpu(prob, steps)
+            cpu, fsteps, ev = lockstep_cpu(prob, steps)  # type: ignore[misc]
             per.append(cpu / fsteps * 1e6)
         rows.append({"name": f"follower-step CPU, {name}", "value": min(per),
                      "unit": "us", "target": "<= 30 us", "ok": min(per) <= 30,
                      "events": ev})
+    # issue 16: a busy swarm (about a third of the steps are events) stepped as one packed
+    # host, with each follower receiving its own copy, then with the process's one intake
+    busy = Problem.from_scenario(parse_scenario(generated_scenario_toml(
+        100, graph='generate = "random"\np = 0.05\nleader_links = [1, 2, 3]', seed=11,
+        steps=100, mu=17.0)))
+    for shared, how in ((False, "a copy per follower"), (True, "one intake per process")):
+        per = []
+        for _ in range(ROUNDS):
+            got = lockstep_cpu(busy, 100, shared=shared)
+            if got is None:
+                break
+            cpu, fsteps, ev = got
+            per.append(cpu / fsteps * 1e6)
+        if per:
+            rows.append({"name": f"follower-step CPU, 100 busy followers, {how}",
+                         "value": min(per), "unit": "us", "events": ev})
     rows.append({"name": "observer decide+update (quiet step), Example 3",
                  "value": min(observer_cpu(ex3, 2000) for _ in range(ROUNDS)),
                  "unit": "us"})

@@ -114,7 +114,9 @@ class Mailbox:
     def take(self) -> list[Accepted]:
         """Pump the intake, then everything handed to this mailbox so far (and forget it)."""
         self.intake.pump()
-        out, self.items = self.items, []
+        out = self.items
+        if out:
+            self.items = []
         return out
 
 
