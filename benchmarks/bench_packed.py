@@ -4,8 +4,9 @@ Rows (``run()``), every swarm in this one run, real Zenoh on loopback, random di
 ``tests/kits/swarmkit.py`` (Example 3's parameters, h = 1 ms in the file, paced by the time scale to
 the period named: about 1 % of the steps are events). The library's ``random-200`` and
 ``random-1000`` fire at 30-35 % of their steps (h = 10 and 50 ms: a step is long against the
-trigger's time scale); the receptions per second they need in real time are rows of their
-own (computed, not run: they exceed what two cores receive, see docs/swarm.md):
+trigger's time scale); the receptions per second they need in real time, and the deliveries per
+second of their busiest packed process (a process receives a publication once: issue 16), are
+rows of their own (computed, not run; see docs/swarm.md):
 
 * 200 followers at 10 ms per step, 1000 steps, packed (``auto``): deadline misses <= 1 %, every
   agent ready <= 3 s after launch, the report matches the reference simulator when no event
@@ -109,21 +110,33 @@ def _swarm(N: int | str, period_ms: float, steps: int, per_process: int | str, s
     return run, rss.peak
 
 
-def _library_load(name: str) -> dict[str, Any]:
+def _library_load(name: str) -> list[dict[str, Any]]:
     """The receptions per second a library scenario asks of the machine in real time (from
     the exact simulation: every broadcast and leader sample times its receivers, over the run's
-    duration). At the ~35-50 us of CPU that one received Zenoh sample costs here (docs/swarm.md)
-    the load in cores is about this / 25 000."""
+    duration), and what each of its packed processes (``auto`` on 2 cores) receives since a
+    process receives a publication once however many of its agents need it (issue 16: the
+    busiest process's deliveries per second, a Zenoh sample each). At the ~35-50 us of CPU that
+    one received Zenoh sample costs here (docs/swarm.md) the load in cores is about the
+    deliveries / 25 000 per process; each local receiver still applies its copy (a few us)."""
+    from etswarm.agents.runtime.host import auto_agents_per_process
     from etswarm.protocol.sim.simulator import simulate
     from etswarm.scenarios.library import open_problem
 
     p = open_problem(name)[1]
     res = simulate(p)
-    rx = len(p.out_neighbours(0)) * (p.steps + 1) + sum(
-        len(p.out_neighbours(i + 1)) * len(e) for i, e in enumerate(res.event_steps))
-    return {"name": f"{name} (library) in real time: receptions per second",
-            "value": rx / (p.steps * p.h),
-            "unit": f"msg/s (events at {100 * res.total_events / (p.N * p.steps):.0f} % of steps)"}
+    pubs = {0: p.steps + 1, **{i + 1: len(e) for i, e in enumerate(res.event_steps)}}
+    rx = sum(len(p.out_neighbours(j)) * n for j, n in pubs.items())
+    k = auto_agents_per_process(p.N + 1, 2)
+    listens = {j: set(p.out_neighbours(j)) for j in pubs}
+    per_process = [sum(n for j, n in pubs.items() if listens[j] & set(range(a, a + k)))
+                   for a in range(0, p.N + 1, k)]
+    T = p.steps * p.h
+    events = f"events at {100 * res.total_events / (p.N * p.steps):.0f} % of steps"
+    return [{"name": f"{name} (library) in real time: receptions per second",
+             "value": rx / T, "unit": f"msg/s ({events})"},
+            {"name": f"{name} (library) in real time: deliveries per second, busiest of "
+                     f"{len(per_process)} processes",
+             "value": max(per_process) / T, "unit": "msg/s"}]
 
 
 def _figures(run: Any) -> dict[str, float]:
@@ -196,7 +209,7 @@ def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | N
 
 def run() -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
-    out += [_library_load("random-200"), _library_load("random-1000")]
+    out += [*_library_load("random-200"), *_library_load("random-1000")]
     r200, _ = _swarm(200, 10.0, 1000, "auto", lead=1.0)
     out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=1.0,
                  ready=3.0, cpu=True)
