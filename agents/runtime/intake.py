@@ -28,7 +28,7 @@ subscribed key, however many local listeners); ``decodes`` — payloads decoded 
 accepted messages put in mailboxes (one per local listener: what K separate processes would
 have received and decoded); ``refused`` — deliveries the filter refused; ``subscriptions`` —
 data subscriptions declared (one per sender in ``senders``, the keys any local agent listened
-to), ``declared`` those still declared.
+to, as id ranges: ``"0-3,7"``), ``declared`` those still declared.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ from collections.abc import Callable
 from typing import Any
 
 from etswarm.agents.transport.base import Declared, Sink
+from etswarm.protocol.wire.idranges import format_ids
 from etswarm.protocol.wire.inbound import InboundFilter
 from etswarm.protocol.wire.messages import VectorMessage, decode_send_time
 from etswarm.protocol.wire.rejects import RejectCounts
@@ -220,4 +221,4 @@ class Intake:
         return {"deliveries": self.deliveries, "decodes": self.decodes,
                 "handed": self.handed, "refused": self.refused,
                 "subscriptions": len(self.senders), "declared": len(self._subs),
-                "senders": sorted(self.senders)}
+                "senders": format_ids(self.senders)}

@@ -31,6 +31,7 @@ from etswarm.agents.runtime.intake import Intake, Mailbox
 from etswarm.agents.transport.memory import MemoryNetwork
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.spec.scenario import load_scenario
+from etswarm.protocol.wire.idranges import parse_agent_ids
 from etswarm.protocol.wire.keys import parse_key
 from etswarm.protocol.wire.messages import Kind, VectorMessage, encode_send_time
 from etswarm.protocol.wire.rejects import RejectCounts
@@ -83,7 +84,7 @@ def test_an_intake_subscribes_once_per_sender_and_counts_a_refusal_for_each_list
     lb.undeclare()
     assert sorted(subs) == ["k/4"]                 # the last listener of 3 left
     st = it.stats()
-    assert st["subscriptions"] == 2 and st["declared"] == 1 and st["senders"] == [3, 4]
+    assert st["subscriptions"] == 2 and st["declared"] == 1 and st["senders"] == "3-4"
 
 
 def _published(traces: dict[int, dict]) -> dict[int, int]:
@@ -102,7 +103,8 @@ def _check_once_per_process(problem: Problem, traces: dict[int, dict],
               for i in ids]
         assert all(r == rx[0] for r in rx), ids    # one process: its agents say the same
         st = rx[0]
-        assert st["senders"] == need and st["subscriptions"] == len(need), ids
+        assert (parse_agent_ids(st["senders"]) if st["senders"] else ()) == tuple(need), ids
+        assert st["subscriptions"] == len(need), ids
         assert st["deliveries"] == st["decodes"] == sum(pub[j] for j in need), (ids, st)
         assert st["handed"] == sum(pub[j] for i in ids if i > 0
                                    for j in problem.in_neighbours(i)), (ids, st)
