@@ -105,9 +105,15 @@ class LatencySketch:
         return (m + 0.5) * (1 << shift)
 
     def append(self, ns: int) -> None:
-        if ns < 0:
-            return
-        b = self.bucket(ns)
+        if ns < 2 * _SUB:                  # bucket(ns), inlined: once per received message
+            if ns < 0:
+                return
+            b = ns
+        else:
+            shift = ns.bit_length() - 4
+            b = shift * _SUB + (ns >> shift)
+            if b >= _BUCKETS:
+                b = _BUCKETS - 1
         self._cur[b] += 1
         self._all[b] += 1
         self._n += 1
@@ -280,27 +286,32 @@ class FollowerAgent(_Agent):
         return self.mailbox.intake.inbox
 
     def _collect(self) -> None:
-        for msg, send_ns, recv_ns in self.mailbox.take():   # decoded and filtered once
-            due = msg.step
-            if self.faults is not None:
-                d = self.faults.fate(msg.sender, self.id, msg.step)
-                if d == DROPPED:
-                    self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns,
-                                         RX_DROPPED, late=False)
-                    continue
-                due += d
-            self._pending.append((msg, due, send_ns, recv_ns))
+        items = self.mailbox.take()           # decoded and filtered once, due at their step
+        if self.faults is None:
+            self._pending.extend(items)
+            return
+        for msg, due, send_ns, recv_ns in items:
+            d = self.faults.fate(msg.sender, self.id, msg.step)
+            if d == DROPPED:
+                self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns,
+                                     RX_DROPPED, late=False)
+                continue
+            self._pending.append((msg, due + d, send_ns, recv_ns))
 
     def _apply(self, k: int) -> None:
         """Apply every collected message due by step ``k`` (oldest step first, then by sender),
         keep the rest; one applied after the step it was due at is late (a deadline miss)."""
         self._collect()
+        pending = self._pending
+        if not pending:                       # the quiet step: nothing arrived
+            return
         now: list[tuple[VectorMessage, int, int, int]] = []
         later: list[tuple[VectorMessage, int, int, int]] = []
-        for item in self._pending:
+        for item in pending:
             (now if item[1] <= k else later).append(item)
         self._pending = later
-        now.sort(key=lambda it: (it[0].step, it[0].sender))
+        if len(now) > 1:
+            now.sort(key=lambda it: (it[0].step, it[0].sender))
         for msg, due, send_ns, recv_ns in now:
             self.obs.receive(msg.to_broadcast())
             # what a restarted follower catches up on at its rejoin step is not late

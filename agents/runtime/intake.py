@@ -50,8 +50,9 @@ log = logging.getLogger("etswarm.agents.runtime.agent")
 
 #: ``(sender the key says, payload, attachment, recv_ns)``; sender ``None``: key unknown
 Received = tuple[int | None, bytes, bytes | None, int]
-#: ``(message, send_unix_ns, recv_ns)``: what a mailbox holds
-Accepted = tuple[VectorMessage, int, int]
+#: ``(message, its step, send_unix_ns, recv_ns)``: what a mailbox holds (the step: when it is
+#: due, unless a link fault delays it; the follower's pending list takes these as they are)
+Accepted = tuple[VectorMessage, int, int, int]
 #: ``subscribe(key_expr, sink)``: a transport's, e.g. a session's
 Subscribe = Callable[[str, Sink], Declared]
 
@@ -205,7 +206,7 @@ class Intake:
                     box.counts.add(reason)
                 log_reject(self.who, self.filter.counts, self.filter)
                 continue
-            item = (msg, decode_send_time(att), recv_ns)
+            item = (msg, msg.step, decode_send_time(att), recv_ns)
             for box in boxes:
                 box.items.append(item)
             for box in anyone:

@@ -72,9 +72,9 @@ def test_an_intake_subscribes_once_per_sender_and_counts_a_refusal_for_each_list
     got_a = a.take()                       # the first to take pumps for all
     assert it.decodes == it.deliveries == 4 and it.handed == 3 and it.refused == 2
     got_b, got_c = b.take(), c.take()
-    assert [(m.sender, m.step, r) for m, _, r in got_a] == [(3, 1, 10)]
-    assert [(m.sender, m.step, r) for m, _, r in got_b] == [(3, 1, 10)]
-    assert [(m.sender, m.step, r) for m, _, r in got_c] == [(4, 2, 13)]
+    assert [(m.sender, m.step, r) for m, _, _, r in got_a] == [(3, 1, 10)]
+    assert [(m.sender, m.step, r) for m, _, _, r in got_b] == [(3, 1, 10)]
+    assert [(m.sender, m.step, r) for m, _, _, r in got_c] == [(4, 2, 13)]
     assert got_a[0][0] is got_b[0][0]      # decoded once, the same message to both
     # each listener of key 3 counts what it would have refused alone; 5 heard nothing wrong
     assert a.counts == b.counts == {"order": 1, "sender_key": 1} and c.counts == {}
