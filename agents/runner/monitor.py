@@ -12,7 +12,9 @@ and publishes nothing). What it holds:
 * ``events`` — every event broadcast heard, decoded: ``(sender, step, index, send_ns, recv_ns)``;
 * ``rejects`` — what it refused, by reason: telemetry and broadcasts pass an
   :class:`~etswarm.protocol.wire.inbound.InboundFilter` (with the run's size known, one subscription
-  per agent's key, so a sender that is not the key's agent is refused too).
+  per agent's key, so a sender that is not the key's agent is refused too); the broadcasts go
+  through the agents' own data intake (:class:`~etswarm.agents.runtime.intake.Intake`, with one
+  mailbox for every sender).
 
 Query replies are read without trusting them (:mod:`etswarm.agents.transport.queries`; here
 :func:`trace_of`): every candidate payload separately, each checked to be what it claims.
@@ -21,7 +23,6 @@ Query replies are read without trusting them (:mod:`etswarm.agents.transport.que
 from __future__ import annotations
 
 import asyncio
-import collections
 import contextlib
 import socket
 from collections.abc import Callable, Iterable
@@ -31,6 +32,7 @@ from typing import Any, TypeVar
 from etswarm.agents.records.trace import load_trace
 from etswarm.agents.records.validate import TraceSpec, check_trace, trace_byte_limit
 from etswarm.agents.runtime.bridge import LoopBridge, Presence
+from etswarm.agents.runtime.intake import Intake, Mailbox
 from etswarm.agents.transport.base import Transport
 from etswarm.agents.transport.queries import fetch_start, gather_chunks
 from etswarm.protocol.problem import Problem
@@ -41,7 +43,7 @@ from etswarm.protocol.wire.messages import (
     Kind,
     StartMessage,
     TelemetryMessage,
-    decode_send_time,
+    vector_size,
 )
 from etswarm.protocol.wire.rejects import RejectCounts
 from etswarm.protocol.wire.status import StatusRecord
@@ -79,12 +81,14 @@ class SwarmMonitor:
         self.telemetry: dict[int, TelemetryMessage] = {}
         self.telemetry_log: list[tuple[int, TelemetryMessage]] = []
         self.events: list[EventRecord] = []
-        self._raw: collections.deque[tuple[int | None, bytes, bytes | None, int]] = \
-            collections.deque()
-        self.heard = 0            # event broadcasts received (any thread increments)
         self.rejects = counts if counts is not None else RejectCounts()
-        self.inbound = InboundFilter(n=n, max_sender=MAX_FOLLOWERS if agents is None
-                                     else agents, counts=self.rejects)
+        most = MAX_FOLLOWERS if agents is None else agents
+        #: the broadcasts: the agents' data intake, with one mailbox for every sender
+        self.intake = Intake(n=n, max_sender=most, who=None)
+        self._box = Mailbox(-1, self.rejects, self.intake)
+        self.intake.listen(None, self._box)
+        #: telemetry
+        self.inbound = InboundFilter(n=n, max_sender=most, counts=self.rejects)
         self.start: StartMessage | None = None
         #: set by a live view once it is up: the runner waits for it (a while) before it
         #: launches the agents, so the view sees the run from t0
@@ -99,12 +103,16 @@ class SwarmMonitor:
         """Messages refused, all reasons together."""
         return self.rejects.total()
 
+    @property
+    def heard(self) -> int:
+        """Event broadcasts received (deliveries of the data subscriptions)."""
+        return self.intake.deliveries
+
     # -- sinks ----------------------------------------------------------------------------------
     def on_event(self, payload: bytes, attachment: bytes | None, recv_ns: int,
                  sender: int | None = None) -> None:
         """An event broadcast (any thread: append only); ``sender``: the key's agent."""
-        self.heard += 1
-        self._raw.append((sender, payload, attachment, recv_ns))
+        self.intake.inbox.put(payload, attachment, recv_ns, sender)
 
     def on_telemetry(self, payload: bytes, attachment: bytes | None, recv_ns: int,
                      sender: int | None = None) -> None:
@@ -119,17 +127,13 @@ class SwarmMonitor:
     def poll(self) -> list[EventRecord]:
         """Filter the broadcasts heard since the last call (on the loop); the new ones."""
         new = []
-        q = self._raw
-        inbound = self.inbound
         if self.start is not None:
-            inbound.steps = int(self.start.steps)
-        while q:
-            sender, payload, att, rx = q.popleft()
-            m = inbound.data(payload, att, sender)
-            if m is None or m.kind != Kind.ETA:
+            self.intake.set_steps(int(self.start.steps))
+        for m, _, send_ns, rx in self._box.take():
+            if m.kind != Kind.ETA:
                 continue
-            new.append(EventRecord(int(m.sender), int(m.step), int(m.index),
-                                   decode_send_time(att), rx, len(payload)))
+            new.append(EventRecord(int(m.sender), int(m.step), int(m.index), send_ns, rx,
+                                   vector_size(len(m.values))))   # its payload's length
         self.events += new
         return new
 
@@ -153,11 +157,8 @@ class SwarmMonitor:
             return
         for i in range(self.agents + 1):
             if i > 0:
-                transport.subscribe(key(k, "eta", i), self._event_sink(i))
+                transport.subscribe(key(k, "eta", i), self.intake.inbox.sink_for(i))
             transport.subscribe(key(k, "telemetry", i), bridge.sink(self._telemetry_sink(i)))
-
-    def _event_sink(self, i: int) -> Callable[[bytes, bytes | None, int], None]:
-        return lambda p, a, r: self.on_event(p, a, r, i)
 
     def _telemetry_sink(self, i: int) -> Callable[[bytes, bytes | None, int], None]:
         return lambda p, a, r: self.on_telemetry(p, a, r, i)

@@ -12,7 +12,8 @@ The network is unchanged (one put per event, the same subscriptions per session,
 run's ACLs are too), and each agent still records the receive time of the one callback.
 
 A lone agent (a process of one, or a :class:`~etswarm.agents.runtime.agent.FollowerAgent` built
-without a host) is the case K = 1 of the same code: one intake with one mailbox.
+without a host) is the case K = 1 of the same code: one intake with one mailbox; so is the
+runner's :class:`~etswarm.agents.runner.monitor.SwarmMonitor` (one mailbox for every sender).
 
 **Rejects.** The filter's decision depends only on the publication and on what was accepted
 before on that key, which every listener of the key has seen alike; so a refused publication is
@@ -87,8 +88,10 @@ class Inbox:
         return lambda payload, attachment, recv_ns: append((sender, payload, attachment,
                                                             recv_ns))
 
-    def put(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        self._q.append((None, payload, attachment, recv_ns))
+    def put(self, payload: bytes, attachment: bytes | None, recv_ns: int,
+            sender: int | None = None) -> None:
+        """One publication; ``sender``: the agent whose key it came on (``None``: unknown)."""
+        self._q.append((sender, payload, attachment, recv_ns))
 
     def drain_raw(self) -> list[Received]:
         """Everything received so far, oldest first."""
@@ -138,12 +141,13 @@ class Intake:
     :class:`InboundFilter` and the mailboxes it fills.
 
     ``subscribe``: the transport's (``None``: no transport, publications come by
-    :attr:`inbox`'s sinks only, e.g. in tests); ``who``: a name for log lines. Call from the
+    :attr:`inbox`'s sinks only, e.g. in tests, or the runner's monitor); ``who``: a name for
+    log lines (``None``: refusals are not logged). ``n`` ``None``: any dimension. Call from the
     event loop (the sinks excepted).
     """
 
-    def __init__(self, *, n: int, max_sender: int, run_id: str = "",
-                 subscribe: Subscribe | None = None, who: str = "agent"):
+    def __init__(self, *, n: int | None, max_sender: int, run_id: str = "",
+                 subscribe: Subscribe | None = None, who: str | None = "agent"):
         self.inbox = Inbox()
         self.filter = InboundFilter(n=n, max_sender=max_sender, run_id=run_id)
         self.who = who
@@ -204,7 +208,8 @@ class Intake:
                 reason = self.filter.last_error.reason  # type: ignore[union-attr]
                 for box in (*boxes, *anyone):
                     box.counts.add(reason)
-                log_reject(self.who, self.filter.counts, self.filter)
+                if self.who is not None:
+                    log_reject(self.who, self.filter.counts, self.filter)
                 continue
             item = (msg, msg.step, decode_send_time(att), recv_ns)
             for box in boxes:
