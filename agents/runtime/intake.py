@@ -118,7 +118,8 @@ class Mailbox:
 
     def take(self) -> list[Accepted]:
         """Pump the intake, then everything handed to this mailbox so far (and forget it)."""
-        self.intake.pump()
+        if self.intake.inbox._q:             # the quiet step: nothing arrived, no call
+            self.intake.pump()
         out = self.items
         if out:
             self.items = []
@@ -195,13 +196,15 @@ class Intake:
         """Decode and filter what arrived (once each), and hand each accepted message to every
         mailbox listening to its sender; a refusal is counted for each of them (the rule of
         the module docstring). Cheap when nothing arrived: every agent's step calls it."""
-        q = self.inbox
-        if not len(q):
+        q = self.inbox._q
+        if not q:
             return
         routes, anyone = self._routes, self._routes.get(None, ())
         check = self.filter.data
-        for sender, payload, att, recv_ns in q.drain_raw():
-            self.decodes += 1
+        n = 0
+        while q:
+            sender, payload, att, recv_ns = q.popleft()
+            n += 1
             boxes = routes.get(sender, ()) if sender is not None else ()
             msg = check(payload, att, sender)
             if msg is None:
@@ -217,6 +220,7 @@ class Intake:
             for box in anyone:
                 box.items.append(item)
             self.handed += len(boxes) + len(anyone)
+        self.decodes += n
 
     def set_steps(self, steps: int) -> None:
         """The run's last step K is known: from now on a step beyond it is refused."""
