@@ -28,29 +28,35 @@ step.
 
 The leader publishes :math:`v(t_k)` at every tick. Messages arrive from any thread through
 the sink :meth:`Inbox.sink_for` bound to the neighbour whose key they came on (an append to a
-deque: no wake-up of the loop per message); the loop drains it once per step and passes every
-payload through the :class:`~etswarm.protocol.wire.inbound.InboundFilter` — what it refuses is
-counted by reason (the trace's ``rejects``) and never reaches the observer, so no input can make
-an agent raise. ``publish(payload, send_unix_ns)`` is the transport's send (the process puts
+deque: no wake-up of the loop per message) of the process's
+:class:`~etswarm.agents.runtime.intake.Intake` (one subscription per key and one decode per
+publication, however many agents of a packed host listen); once per step the follower takes
+from its :class:`~etswarm.agents.runtime.intake.Mailbox` what passed the intake's
+:class:`~etswarm.protocol.wire.inbound.InboundFilter` — what it refuses is counted by reason
+(the trace's ``rejects``) and never reaches the observer, so no input can make an agent raise.
+``publish(payload, send_unix_ns)`` is the transport's send (the process puts
 the send time in the publication's attachment).
 """
 
 from __future__ import annotations
 
-import collections
+import bisect
+import itertools
 import logging
-from collections.abc import Callable
+import math
+import operator
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
 from etswarm.agents.records.trace import TraceRecorder
 from etswarm.agents.runtime.clock import Clock, StepSchedule
+from etswarm.agents.runtime.intake import Inbox, Intake, Mailbox, log_reject
 from etswarm.agents.runtime.steps import StepLoop
 from etswarm.protocol.faults import DROPPED, AgentKill, FaultPlan
 from etswarm.protocol.observer import FollowerObserver, LeaderGenerator
-from etswarm.protocol.wire.inbound import InboundFilter
-from etswarm.protocol.wire.messages import TelemetryMessage, VectorMessage, decode_send_time
-from etswarm.protocol.wire.rejects import MAX_MAGNITUDE, RejectCounts
+from etswarm.protocol.wire.messages import TelemetryMessage, VectorMessage
+from etswarm.protocol.wire.rejects import MAX_MAGNITUDE
 
 __all__ = ["Inbox", "FollowerAgent", "LeaderAgent", "Publish", "AgentKilledError", "RX_DROPPED",
            "log_reject"]
@@ -59,55 +65,77 @@ log = logging.getLogger(__name__)
 
 #: ``publish(payload, send_unix_ns)``
 Publish = Callable[[bytes, int], None]
-#: ``(sender the key says, payload, attachment, recv_ns)``; sender ``None``: key unknown
-Received = tuple[int | None, bytes, bytes | None, int]
-
-
-class Inbox:
-    """Publications handed over from transport threads; the sinks are :meth:`sink_for` (bound
-    to the agent whose key a subscription is on) and :meth:`put` (key unknown).
-
-    A sink only appends (``deque.append`` is thread-safe and wakes nobody); the loop drains
-    once per step (:meth:`drain_raw`), and decodes and filters there, off the receive path.
-    """
-
-    def __init__(self) -> None:
-        self._q: collections.deque[Received] = collections.deque()
-
-    def sink_for(self, sender: int) -> Callable[[bytes, bytes | None, int], None]:
-        """The sink of the subscription to agent ``sender``'s key."""
-        append = self._q.append
-        return lambda payload, attachment, recv_ns: append((sender, payload, attachment,
-                                                            recv_ns))
-
-    def put(self, payload: bytes, attachment: bytes | None, recv_ns: int) -> None:
-        self._q.append((None, payload, attachment, recv_ns))
-
-    def drain_raw(self) -> list[Received]:
-        """Everything received so far, oldest first."""
-        out = []
-        q = self._q
-        while q:
-            out.append(q.popleft())
-        return out
-
-    def drain(self) -> list[tuple[bytes, int, int]]:
-        """Everything received so far as ``(payload, send_ns, recv_ns)``, oldest first."""
-        return [(p, decode_send_time(a), r) for _, p, a, r in self.drain_raw()]
-
-
-def log_reject(who: str, counts: RejectCounts, inbound: InboundFilter) -> None:
-    """Log a reject: the first of each reason, and the 10th, 100th, ... at warning level."""
-    exc = inbound.last_error
-    if exc is None:
-        return
-    c = counts[str(exc.reason)]
-    level = logging.WARNING if c > 0 and 10 ** int(len(str(c)) - 1) == c else logging.DEBUG
-    log.log(level, "%s: refused a message (%s, %d so far): %s", who, exc.reason, c, exc)
-
-
-#: the latency percentiles of telemetry are over the last this many received messages
+#: the latency percentiles of telemetry are over the last this many received messages (the last
+#: half to whole of it: :class:`LatencySketch`)
 LATENCY_WINDOW = 512
+#: log-scale buckets of :class:`LatencySketch`: exact below 16 ns, then 8 per octave
+_SUB = 8
+_BUCKETS = (64 - 3) * _SUB
+
+
+class LatencySketch:
+    """Streaming p50 / p99 of the latest delivery latencies (ns) for telemetry: a histogram of
+    log-scale buckets (8 per octave, so a quantile is within 1/16 = 6 % of the sample's; exact
+    below 16 ns) over the last ``window / 2`` to ``window`` values — two halves, the full one
+    replacing the older. :meth:`append` is a few integer operations per received message;
+    :meth:`quantiles` one pass over the buckets (no numpy, no sort of the window). A negative
+    latency (clocks of two machines apart) is left out."""
+
+    __slots__ = ("half", "_cur", "_old", "_all", "_n")
+
+    def __init__(self, window: int = LATENCY_WINDOW):
+        self.half = max(1, window // 2)
+        self._cur, self._old = [0] * _BUCKETS, [0] * _BUCKETS
+        self._all = [0] * _BUCKETS        # _cur + _old
+        self._n = 0
+
+    @staticmethod
+    def bucket(ns: int) -> int:
+        if ns < 2 * _SUB:
+            return ns
+        shift = ns.bit_length() - 4               # ns >> shift is in [8, 16)
+        return min(shift * _SUB + (ns >> shift), _BUCKETS - 1)
+
+    @staticmethod
+    def middle(b: int) -> float:
+        """The value a bucket stands for: the middle of its range."""
+        if b < 2 * _SUB:
+            return float(b)
+        shift, m = b // _SUB - 1, _SUB + b % _SUB
+        return (m + 0.5) * (1 << shift)
+
+    def append(self, ns: int) -> None:
+        if ns < 2 * _SUB:                  # bucket(ns), inlined: once per received message
+            if ns < 0:
+                return
+            b = ns
+        else:
+            shift = ns.bit_length() - 4
+            b = shift * _SUB + (ns >> shift)
+            if b >= _BUCKETS:
+                b = _BUCKETS - 1
+        self._cur[b] += 1
+        self._all[b] += 1
+        self._n += 1
+        if self._n >= self.half:           # the older half goes
+            self._all = list(map(operator.sub, self._all, self._old))
+            self._old, self._cur, self._n = self._cur, [0] * _BUCKETS, 0
+
+    def extend(self, values: Iterable[int]) -> None:
+        for v in values:
+            self.append(v)
+
+    def __len__(self) -> int:
+        return self._n + sum(self._old)
+
+    def quantiles(self, qs: tuple[float, ...]) -> tuple[float, ...] | None:
+        """The ``qs`` quantiles (in [0, 1]; ns), ``None`` before any value: the middle of
+        the bucket that holds the value of rank ``q * (count - 1)``."""
+        cum = list(itertools.accumulate(self._all))
+        total = cum[-1]
+        if not total:
+            return None
+        return tuple(self.middle(bisect.bisect_right(cum, q * (total - 1))) for q in qs)
 #: ``rx_applied_step`` of a message an injected link fault dropped
 RX_DROPPED = -2
 
@@ -131,7 +159,7 @@ class _Agent:
         self.step = 0          # steps completed
         self.done = False
         self.min_inter = 0     # smallest inter-event step so far (0: none)
-        self.latencies: collections.deque[int] = collections.deque(maxlen=LATENCY_WINDOW)
+        self.latencies = LatencySketch(LATENCY_WINDOW)
         self._schedule: StepSchedule | None = None
         self._end = 0
 
@@ -186,13 +214,12 @@ class _Agent:
         """What a live view shows of this agent (built off the step loop, a few times a
         second): progress, broadcasts, misses, latency percentiles, the current state."""
         tx = self.trace.tx
-        lat = np.asarray(self.latencies, dtype=float) / 1e3
-        lat = lat[lat >= 0]
-        p50, p99 = (float(v) for v in np.percentile(lat, [50, 99])) if lat.size else (-1.0, -1.0)
-        x = self._state()
+        q = self.latencies.quantiles((0.5, 0.99))
+        p50, p99 = (q[0] / 1e3, q[1] / 1e3) if q is not None else (-1.0, -1.0)
+        x = self._state().tolist()
         return TelemetryMessage(self.id, self.step, len(tx), self.trace.late, self.done,
                                 tx[-1][0] if tx else 0, self.min_inter, p50, p99,
-                                tuple(float(v) for v in x) if np.all(np.isfinite(x)) else (),
+                                tuple(x) if all(map(math.isfinite, x)) else (),
                                 self.trace.rejects.total())
 
 
@@ -217,9 +244,9 @@ class LeaderAgent(_Agent):
             return
         self._check_kill(k)
         self._tick(k, woke_ns)
-        sample = self.gen.sample()
-        if np.all(np.abs(sample.eta) <= MAX_MAGNITUDE):   # an unstable S over a long run
-            self._send(VectorMessage.from_broadcast(sample))
+        msg = VectorMessage.sendable(self.gen.sample())
+        if msg is not None:                  # None: beyond MAX_MAGNITUDE (an unstable S)
+            self._send(msg)
         elif "diverged_at_step" not in self.trace.meta:
             self.trace.meta["diverged_at_step"] = k
         self.gen.advance()
@@ -234,16 +261,18 @@ class FollowerAgent(_Agent):
     """Follower ``i``: the :class:`~etswarm.protocol.observer.FollowerObserver` on a schedule."""
 
     def __init__(self, observer: FollowerObserver, *, max_sender: int, publish: Publish,
-                 clock: Clock, trace: TraceRecorder, inbox: Inbox | None = None,
-                 faults: FaultPlan | None = None, kill: AgentKill | None = None,
-                 inbound: InboundFilter | None = None):
+                 clock: Clock, trace: TraceRecorder, mailbox: Mailbox | None = None,
+                 faults: FaultPlan | None = None, kill: AgentKill | None = None):
         super().__init__(observer.id, publish=publish, clock=clock, trace=trace, kill=kill)
         self.obs = observer
         self.n = observer.E.shape[0]
         self.max_sender = max_sender
-        self.inbox = inbox if inbox is not None else Inbox()
-        self.inbound = inbound if inbound is not None else InboundFilter(
-            n=self.n, max_sender=max_sender, counts=trace.rejects)
+        if mailbox is None:      # alone: an intake of its own, every sender's messages to it
+            intake = Intake(n=self.n, max_sender=max_sender, who=f"follower {self.id}")
+            mailbox = Mailbox(self.id, trace.rejects, intake)
+            intake.listen(None, mailbox)
+        #: its share of the process's :class:`~etswarm.agents.runtime.intake.Intake`
+        self.mailbox = mailbox
         self.faults = faults if faults is not None and faults.has_link_faults else None
         # accepted, not yet applied: (message, step of the update that applies it, send, recv)
         self._pending: list[tuple[VectorMessage, int, int, int]] = []
@@ -251,34 +280,38 @@ class FollowerAgent(_Agent):
         self.first_step = observer.k   # > 0 for a restarted follower (its rejoin step)
         trace.states[observer.k] = observer.eta
 
+    @property
+    def inbox(self) -> Inbox:
+        """Where the transport's sinks put what arrives (the intake's, shared in a host)."""
+        return self.mailbox.intake.inbox
+
     def _collect(self) -> None:
-        inbound = self.inbound
-        for sender, payload, att, recv_ns in self.inbox.drain_raw():
-            msg = inbound.data(payload, att, sender)
-            if msg is None:
-                log_reject(f"follower {self.id}", inbound.counts, inbound)
+        items = self.mailbox.take()           # decoded and filtered once, due at their step
+        if self.faults is None:
+            self._pending.extend(items)
+            return
+        for msg, due, send_ns, recv_ns in items:
+            d = self.faults.fate(msg.sender, self.id, msg.step)
+            if d == DROPPED:
+                self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns,
+                                     RX_DROPPED, late=False)
                 continue
-            send_ns = decode_send_time(att)
-            due = msg.step
-            if self.faults is not None:
-                d = self.faults.fate(msg.sender, self.id, msg.step)
-                if d == DROPPED:
-                    self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns,
-                                         RX_DROPPED, late=False)
-                    continue
-                due += d
-            self._pending.append((msg, due, send_ns, recv_ns))
+            self._pending.append((msg, due + d, send_ns, recv_ns))
 
     def _apply(self, k: int) -> None:
         """Apply every collected message due by step ``k`` (oldest step first, then by sender),
         keep the rest; one applied after the step it was due at is late (a deadline miss)."""
         self._collect()
+        pending = self._pending
+        if not pending:                       # the quiet step: nothing arrived
+            return
         now: list[tuple[VectorMessage, int, int, int]] = []
         later: list[tuple[VectorMessage, int, int, int]] = []
-        for item in self._pending:
+        for item in pending:
             (now if item[1] <= k else later).append(item)
         self._pending = later
-        now.sort(key=lambda it: (it[0].step, it[0].sender))
+        if len(now) > 1:
+            now.sort(key=lambda it: (it[0].step, it[0].sender))
         for msg, due, send_ns, recv_ns in now:
             self.obs.receive(msg.to_broadcast())
             # what a restarted follower catches up on at its rejoin step is not late
@@ -291,7 +324,7 @@ class FollowerAgent(_Agent):
 
     def begin(self, schedule: StepSchedule, steps: int) -> None:
         self._schedule, self._end = schedule, steps
-        self.inbound.steps = steps   # from now on a step beyond K is refused
+        self.mailbox.intake.set_steps(steps)   # from now on a step beyond K is refused
 
     def at_tick(self, k: int, woke_ns: int) -> None:
         """Step ``k`` at :math:`t_k`: evaluate the trigger, publish the broadcast on an event
@@ -302,8 +335,9 @@ class FollowerAgent(_Agent):
         obs = self.obs
         b = obs.decide()
         if b is not None:
-            if np.all(np.abs(b.eta) <= MAX_MAGNITUDE):   # also False for NaN / inf
-                self._send(VectorMessage.from_broadcast(b), forced=b.forced)
+            msg = VectorMessage.sendable(b)           # None for NaN / inf / beyond the limit
+            if msg is not None:
+                self._send(msg, forced=b.forced)
             elif "diverged_at_step" not in self.trace.meta:
                 # a divergent run (a pathological h or mu, forced): nothing valid to send
                 self.trace.meta["diverged_at_step"] = k
