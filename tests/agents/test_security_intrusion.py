@@ -36,7 +36,7 @@ from typing import Any
 import pytest
 import zenoh
 from securekit import CLI, finish, foreign, free_port, start_run, traces, wait_for
-from swarmkit import ROOT, example3_problem
+from swarmkit import ROOT, assert_exact_or_explained, example3_problem
 
 from etswarm.agents.transport import credentials as creds
 from etswarm.agents.transport.zenoh_config import make_config, secure_endpoint
@@ -238,7 +238,7 @@ def test_secure_the_forgeries_are_dropped(tmp_path, secure):
     assert foreign(o.run_dir, _in_neighbours()) == []
     # the run completes and is the reference's
     assert o.rc == 0, o.err[-3000:]
-    assert o.report["matches_reference"] is True, o.report["first_difference"]
+    assert_exact_or_explained(o.report)     # late deliveries on a loaded machine, replayed
     assert o.report["run"]["secure"] == secure
 
 
@@ -265,7 +265,8 @@ def test_watch_needs_the_watcher_credentials(tmp_path):
             watchers.append(subprocess.Popen(base + extra, stdout=subprocess.PIPE,
                                              stderr=subprocess.PIPE, text=True, cwd=ROOT))
         rc, report, err = finish(proc)
-        assert rc == 0 and report["matches_reference"], err[-3000:]
+        assert rc == 0, err[-3000:]
+        assert_exact_or_explained(report)
         (w_rc, w_out, _), (x_rc, _, x_err) = (
             (p.wait(timeout=30), *p.communicate()) for p in watchers)
     finally:

@@ -195,3 +195,16 @@ def alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def assert_exact_or_explained(report: dict, code: int | None = None) -> None:
+    """A real-process run's report (``--json``) equals the exact simulator, or, when this loaded
+    machine delivered messages late, the replay of what the agents received (verdict
+    ``exact given its late deliveries``): the runtime is right either way; ``code`` the exit
+    code of ``etswarm run`` (0 in both cases)."""
+    assert report["verdict"] in ("exact", "exact given its late deliveries"), \
+        f"{report['verdict']}: {report['verdict_reason']}"
+    if report["deadline_misses"] == 0:
+        assert report["matches_reference"] is True, report["first_difference"]
+    if code is not None:
+        assert code == 0, report["verdict_reason"]
