@@ -27,8 +27,8 @@ from etswarm.scenarios.commands.argtypes import (
     sweep_range,
 )
 from etswarm.scenarios.library import open_problem
-from etswarm.scenarios.report.render import rows_shown, stdout_console
 from etswarm.scenarios.results.analysis import analyze, sweep
+from etswarm.scenarios.results.console import rows_shown, stdout_console
 from etswarm.scenarios.results.costs import NO_WAY_OUT, analyze_costs, spectra_costs, sweep_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits

@@ -27,7 +27,8 @@ from etswarm.protocol.problem import Problem
 from etswarm.scenarios.report.build import build_report
 from etswarm.scenarios.report.model import SwarmReport
 from etswarm.scenarios.report.rebuild import read_report_json, rebuild_run
-from etswarm.scenarios.report.render import render_report, stdout_console
+from etswarm.scenarios.report.render import render_report
+from etswarm.scenarios.results.console import stdout_console
 from etswarm.scenarios.results.costs import simulate_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits

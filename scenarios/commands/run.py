@@ -59,7 +59,8 @@ from etswarm.scenarios.commands.interrupt import (
 from etswarm.scenarios.library import open_problem
 from etswarm.scenarios.report.build import build_report, write_run_files
 from etswarm.scenarios.report.model import SwarmReport
-from etswarm.scenarios.report.render import render_report, stdout_console
+from etswarm.scenarios.report.render import render_report
+from etswarm.scenarios.results.console import stdout_console
 from etswarm.scenarios.results.costs import bound_costs, run_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits

@@ -29,7 +29,7 @@ from etswarm.scenarios.commands.argtypes import (
 )
 from etswarm.scenarios.commands.fault_options import add_fault_arguments, fault_overrides
 from etswarm.scenarios.library import open_problem
-from etswarm.scenarios.report.render import rows_shown, stdout_console
+from etswarm.scenarios.results.console import rows_shown, stdout_console
 from etswarm.scenarios.results.costs import CHECK_WAY_OUT, simulate_costs, spectra_costs
 from etswarm.scenarios.results.jsonout import dumps
 from etswarm.scenarios.results.limits import machine_limits
