@@ -109,17 +109,9 @@ def replay_notes(run_dir: Path) -> list[str]:
     """One line per record a replay of ``run_dir`` cannot use (a follower then shows no
     broadcasts), naming the file and the cause; :class:`SpecError` when none is usable."""
     from etswarm.agents.records.rundir import RunDirectory
-    from etswarm.scenarios.report.rebuild import plan_mismatch, read_telemetry, read_traces
+    from etswarm.scenarios.report.rebuild import read_telemetry, usable_records
 
-    problem = open_plan(run_dir)
-    ts = read_traces(run_dir, problem)
-    if (wrong_plan := plan_mismatch(ts, problem, run_dir)) is not None:
-        raise wrong_plan
-    if not ts.traces:
-        first = next((line for lines in ts.rejected.values() for line in lines), None)
-        raise SpecError(f"no usable agent trace to replay: {first}; give a run directory whose "
-                        "traces are whole" if first else "the run directory holds no agent "
-                        "trace to replay; give a run that started", source=str(run_dir))
+    problem, ts = usable_records(run_dir, "replay")
     notes = [f"{ts.reason(i)}; agent {i} is not replayed"
              for i in range(problem.N + 1) if i not in ts.traces]
     read_telemetry(RunDirectory(run_dir), problem, ts, notes)      # a damaged one: a line

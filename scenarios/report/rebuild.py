@@ -30,7 +30,7 @@ from etswarm.protocol.problem import Problem
 from etswarm.protocol.wire.messages import StartMessage
 
 __all__ = ["Rebuilt", "open_plan", "read_traces", "read_telemetry", "rebuild_run",
-           "plan_mismatch",
+           "plan_mismatch", "usable_records",
            "read_report_json",
            "REPORT_MAX_BYTES", "TELEMETRY_RATE_HZ"]
 
@@ -102,23 +102,34 @@ def read_telemetry(d: RunDirectory, problem: Problem, ts: TraceSet, notes: list[
     return []
 
 
-def rebuild_run(path: Path) -> Rebuilt:
-    """The :class:`SwarmRun` of the run directory ``path`` (module docstring): ``partial``
-    says which agents did not complete and which were left out; ``left_out`` and ``rejected``
-    name them; :attr:`Rebuilt.notes` has one line per record not used."""
+def usable_records(path: Path, purpose: str) -> tuple[Problem, TraceSet]:
+    """The plan and the checked traces of the run directory ``path``, for ``purpose``
+    (``"report"`` or ``"replay"``); :class:`SpecError` naming the file when the traces are of
+    another plan, or when no trace is usable (the first reason, and how many more)."""
     problem = open_plan(path)
     ts = read_traces(path, problem)
     if (wrong_plan := plan_mismatch(ts, problem, path)) is not None:
         raise wrong_plan
-    if not ts.traces:
-        why = next((line for lines in ts.rejected.values() for line in lines), None)
-        notes = [line for lines in ts.rejected.values() for line in lines]
-        if why is not None:
-            more = f" (and {len(notes) - 1} more)" if len(notes) > 1 else ""
-            raise SpecError(f"no usable agent trace: {why}{more}; give a run directory whose "
-                            "traces are whole", source=str(path))
-        raise SpecError("no agent trace in agents/ (the run never started): nothing to report; "
-                        "give another run directory", source=str(path))
+    if ts.traces:
+        return problem, ts
+    reasons = [line for lines in ts.rejected.values() for line in lines]
+    to = " to replay" if purpose == "replay" else ""
+    if reasons:
+        more = f" (and {len(reasons) - 1} more)" if len(reasons) > 1 and not to else ""
+        raise SpecError(f"no usable agent trace{to}: {reasons[0]}{more}; give a run directory "
+                        "whose traces are whole", source=str(path))
+    if to:
+        raise SpecError("the run directory holds no agent trace to replay; give a run that "
+                        "started", source=str(path))
+    raise SpecError("no agent trace in agents/ (the run never started): nothing to report; "
+                    "give another run directory", source=str(path))
+
+
+def rebuild_run(path: Path) -> Rebuilt:
+    """The :class:`SwarmRun` of the run directory ``path`` (module docstring): ``partial``
+    says which agents did not complete and which were left out; ``left_out`` and ``rejected``
+    name them; :attr:`Rebuilt.notes` has one line per record not used."""
+    problem, ts = usable_records(path, "report")
     first = ts.traces[min(ts.traces)]["meta"]
     assert ts.epoch_ns is not None and ts.period_ns is not None and ts.window is not None
     meta = {"run_id": ts.run_id, "steps": problem.steps, "h": problem.h,

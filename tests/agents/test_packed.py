@@ -28,6 +28,7 @@ from swarmkit import (
     ROOT,
     alive,
     children_of,
+    ended,
     example3_problem,
     generated_scenario_toml,
     random_scenario_toml,
@@ -152,12 +153,7 @@ def _run_cli(*argv: str, timeout: float = 240.0) -> subprocess.Popen:
 
 
 def _finish(proc: subprocess.Popen, timeout: float = 240.0) -> tuple[int, dict, str]:
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, err = proc.communicate()
-        raise AssertionError(f"no end within {timeout} s: {err.decode()[-2000:]}") from None
+    _, out, err = ended(proc, timeout)
     try:
         report = json.loads(out)
     except json.JSONDecodeError:

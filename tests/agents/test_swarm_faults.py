@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from swarmkit import ROOT, alive
+from swarmkit import ROOT, alive, ended
 
 from etswarm.agents.records.journal import read_journal
 from etswarm.agents.records.trace import load_trace
@@ -48,13 +48,7 @@ def _agent_pid(out: Path, i: int, runner: subprocess.Popen[str], timeout: float 
 
 
 def _finish(runner: subprocess.Popen[str], timeout: float = 120.0) -> tuple[int, str, str]:
-    try:
-        out, err = runner.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        runner.kill()
-        out, err = runner.communicate()
-        raise AssertionError("the run did not end in time: " + err[-2000:]) from None
-    return runner.returncode, out, err
+    return ended(runner, timeout)
 
 
 def test_killed_and_frozen_followers_are_noticed_and_the_rest_carries_on(tmp_path):

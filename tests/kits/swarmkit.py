@@ -9,6 +9,7 @@ import signal
 import subprocess
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -208,3 +209,16 @@ def assert_exact_or_explained(report: dict, code: int | None = None) -> None:
         assert report["matches_reference"] is True, report["first_difference"]
     if code is not None:
         assert code == 0, report["verdict_reason"]
+
+
+def ended(proc: subprocess.Popen, timeout: float) -> tuple[int, Any, Any]:
+    """``proc``'s exit code, stdout and stderr once it ends; killed (by its PID) and an
+    ``AssertionError`` with the tail of its stderr when it does not end within ``timeout`` s."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        tail = err.decode(errors="replace") if isinstance(err, bytes) else err
+        raise AssertionError(f"no end within {timeout:g} s: {tail[-2000:]}") from None
+    return proc.returncode, out, err

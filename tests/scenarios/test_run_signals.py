@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
-from swarmkit import ROOT
+from swarmkit import ROOT, ended
 
 STEPS = 1000                 # 1 s of steps at h = 1 ms: a fifth of the run, start-up the rest
 MOMENTS = 10
@@ -55,13 +55,7 @@ def _temporaries(out: Path) -> list[str]:
 
 
 def _finish(p: subprocess.Popen[str], timeout: float = 90.0) -> tuple[int, str, str]:
-    try:
-        out, err = p.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        out, err = p.communicate()
-        raise AssertionError(f"the run did not end within {timeout:g} s: {err[-2000:]}") from None
-    return p.returncode, out, err
+    return ended(p, timeout)
 
 
 @pytest.fixture(scope="module")
