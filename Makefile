@@ -18,13 +18,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# everything, in two passes: what starts no process on both cores (pytest-xdist), then what
-# starts processes or real Zenoh sessions (marker swarm) alone, as its timing needs; both run
-# even when the first fails, and either failing fails the target
+# everything, in one pytest-xdist pass of 3 workers on the 2 cores: the tests that start processes
+# (marker swarm) spend most of their time waiting for real-time steps, so a third worker fills the
+# idle CPU. Each swarm module stays on one worker (its shared swarm starts once) and they start
+# first, the slow ones at the head (tests/conftest.py); every such test holds on a loaded machine
+# (a late message is checked against the replay of what the agents received)
 test: $(STAMP)
-	$(BIN)/pytest -q -n 2 -m "not swarm"; first=$$?; \
-	$(BIN)/pytest -q -m swarm; second=$$?; \
-	test $$first -eq 0 && test $$second -eq 0
+	$(BIN)/pytest -q -n 3 --dist loadgroup --no-loadscope-reorder
 
 # 5 ms per step: 2 ms (time scale 2) was late on this 2-core machine under load (docs/swarm.md,
 # "The verdict"); the report ends with the verdict, and a hint when the pace was not kept

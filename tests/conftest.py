@@ -27,7 +27,17 @@ BATTERIES = Path(__file__).resolve().parent / "batteries"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Every test of ``tests/batteries/`` is a ``battery`` (the markers: ``pyproject.toml``)."""
+    """Every test of ``tests/batteries/`` is a ``battery`` (the markers: ``pyproject.toml``).
+
+    For ``make test`` (one pytest-xdist pass, ``--dist loadgroup --no-loadscope-reorder``): the
+    tests of one module that start processes (``swarm``) stay on one worker, so the swarm a module
+    shares between its checks (a module fixture) is started once; and they run first, the
+    ``slow`` ones at the head, so the long real-time runs overlap one another and the many short
+    CPU-bound tests fill the end instead of waiting behind them."""
     for item in items:
         if BATTERIES in item.path.parents:
             item.add_marker(pytest.mark.battery)
+        if item.get_closest_marker("swarm") is not None:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+    items.sort(key=lambda item: (item.get_closest_marker("swarm") is None,
+                                 item.get_closest_marker("slow") is None))

@@ -4,9 +4,10 @@ agents in one process, one session and one step loop, and the same run as one ag
 In memory and virtual time (fast): every trace of a packed run — states, broadcasts, what each
 follower applied when — is identical to the unpacked run's, for K = 1, 4 and all in one; an
 injected kill in a packed host ends that agent alone (its restart comes back alone), and the
-faulty run matches the per-agent reference. Over Zenoh: 100 followers on a random digraph in 4
-packed host processes match the exact simulator; SIGKILL of one host process takes down exactly
-its agents, the report names them and their process, the others finish.
+faulty run matches the per-agent reference. Over Zenoh: SIGKILL of one host process takes down
+exactly its agents, the report names them and their process, the others finish (100 followers
+on a generated random digraph in 4 packed host processes, against the exact simulator: the
+acceptance test of ``test_receive_once.py``, which also checks the processes' counters).
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from swarmkit import (
     children_of,
     ended,
     example3_problem,
-    generated_scenario_toml,
     random_scenario_toml,
     stop_all,
 )
@@ -46,16 +46,6 @@ from etswarm.protocol.spec.scenario import load_scenario
 from etswarm.scenarios.report.build import build_report
 
 CLI = "import sys; from etswarm.scenarios.commands.cli import main; sys.exit(main(sys.argv[1:]))"
-
-
-def _generated_problem(tmp_path: Path, N: int, seed: int, steps: int, p: float, mu: float
-                       ) -> Path:
-    """A scenario whose graph the scenario file generates (``[graph] generate = "random"``)."""
-    path = tmp_path / f"generated-{N}.toml"
-    path.write_text(generated_scenario_toml(
-        N, graph=f'generate = "random"\np = {p}\nleader_links = [1, 2, 3]', seed=seed,
-        steps=steps, mu=mu))
-    return path
 
 
 def _random_problem(tmp_path: Path, N: int, seed: int, steps: int) -> Path:
@@ -160,24 +150,6 @@ def _finish(proc: subprocess.Popen, timeout: float = 240.0) -> tuple[int, dict, 
         raise AssertionError(f"no report (exit {proc.returncode}): {err.decode()[-2000:]}") \
             from None
     return proc.returncode, report, err.decode()
-
-
-@pytest.mark.swarm
-@pytest.mark.slow
-def test_100_followers_in_4_packed_hosts_match_the_simulator(tmp_path):
-    # 100 x 99 edges drawn with p = 0.05 from seed 11; mu = 17 is 0.9 of its mu* = 18.74
-    sc = _generated_problem(tmp_path, 100, 11, 300, p=0.05, mu=17.0)
-    out = tmp_path / "run"
-    proc = _run_cli("run", str(sc), "--agents-per-process", "26", "--time-scale", "5",
-                    "--json", "--no-bound", "--out", str(out), "--ready-timeout", "60")
-    code, report, err = _finish(proc)
-    hosts = sorted(p.name for p in (out / "agents").glob("host-*.log"))
-    assert hosts == ["host-0-25.log", "host-26-51.log", "host-52-77.log", "host-78-100.log"]
-    assert report["incidents"] == [] and report["compared_steps"] == 300
-    if report["deadline_misses"]:      # a loaded machine: late messages, as they came
-        assert report["matches_replay"] is True, report["replay_first_difference"]
-    else:
-        assert code == 0 and report["matches_reference"] is True, report["first_difference"]
 
 
 def _host_pid(runner_pid: int, ids: str, timeout: float = 60.0) -> int:

@@ -144,7 +144,9 @@ def test_in_memory_a_process_receives_each_publication_once(tmp_path, k):
 
 
 @pytest.mark.swarm
-def test_100_followers_in_4_processes_receive_each_broadcast_once_per_process(tmp_path):
+@pytest.mark.slow
+def test_100_followers_in_4_packed_hosts_receive_once_per_process_and_match_the_simulator(
+        tmp_path):
     # 100 followers, random digraph (p = 0.05, seed 11; mu = 17 is 0.9 of its mu* = 18.74),
     # h = 10 ms at time scale 8: 80 ms steps, 200 steps (16 s), slow enough that none is late
     sc = tmp_path / "generated-100.toml"

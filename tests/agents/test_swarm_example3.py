@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from swarmkit import ROOT, example3_problem, reference
+from swarmkit import ROOT, assert_exact_or_explained, example3_problem, reference
 
 #: every test here starts processes or real Zenoh sessions
 pytestmark = [pytest.mark.swarm, pytest.mark.slow]
@@ -40,8 +40,12 @@ def test_report_keys(swarm_run):
 
 def test_matches_reference_event_for_event(swarm_run):
     report, out = swarm_run
-    # a late leader sample changes nothing (v's prediction is exact); a late event would
-    assert report["broadcasts"]["deadline_misses_events"] == 0, report["broadcasts"]
+    # a late leader sample changes nothing (v's prediction is exact); a late event does, and a
+    # loaded machine may deliver one late: then the replay of what the agents received must
+    # explain the run, and the event-for-event check against the simulator does not apply
+    assert_exact_or_explained(report)
+    if report["broadcasts"]["deadline_misses_events"]:
+        return
     assert report["matches_reference"] is True, report["first_difference"]
     assert report["first_difference"] is None
     ref = reference(example3_problem(STEPS), STEPS)

@@ -205,6 +205,7 @@ def dangerous(good: dict[str, Any], tmp_path_factory: pytest.TempPathFactory
             "code": child.returncode}
 
 
+@pytest.mark.xdist_group("damaged-records-dangerous")   # one child for all, on one worker
 @pytest.mark.parametrize("name", DANGEROUS)
 def test_a_dangerous_damage_is_bounded(name: str, good: dict[str, Any],
                                        dangerous: dict[str, Any]) -> None:
@@ -220,6 +221,7 @@ def test_a_dangerous_damage_is_bounded(name: str, good: dict[str, Any],
         check(name, CASES[name], command, code, out, err, good, figures)
 
 
+@pytest.mark.xdist_group("damaged-records-dangerous")
 def test_the_child_of_the_dangerous_cases_stayed_small(dangerous: dict[str, Any]) -> None:
     assert dangerous["code"] == 0 and dangerous["hung"] is None
     assert len(dangerous["results"]) == len(dangerous["jobs"])

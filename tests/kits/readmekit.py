@@ -1,6 +1,6 @@
-"""The README's tour and Python example as tests read them, so that a test runs exactly what the
-README shows (``tests/scenarios/test_readme_tour.py`` from the checkout, ``test_wheel.py`` from
-an installed wheel) and the two cannot drift.
+"""The README's tour and Python example as a test reads them, so that it runs exactly what the
+README shows (``tests/scenarios/test_wheel.py``, from the wheel installed outside the checkout)
+and the two cannot drift.
 
 The tour is the ``sh`` block under ``## A short tour``: each line that starts with
 ``.venv/bin/etswarm`` is a command, continued over lines that end in ``\\``; ``# ...`` to the end

@@ -9,10 +9,12 @@ bug of issue 12: ``No module named 'etswarm.protocol.theory'``); here every modu
 the wheel, and the sdist must hold them too, with README.md and LICENSE. The wheel is built from
 the sdist (``python -m build`` builds the sdist, then the wheel from the unpacked sdist), so a
 file the sdist lacks cannot reach the wheel either. One build, one virtualenv, shared by every
-check (a module fixture). The tour is read by ``tests/kits/readmekit.py``, as
-``test_readme_tour.py`` reads it from the checkout: its two swarm runs and its grid get
-``--steps 300`` (the full runs take 35 s; ``tests/agents/test_swarm_example3.py`` runs the full
-length from the checkout).
+check (a module fixture). The tour is read from README.md by ``tests/kits/readmekit.py``, so the
+README and the code cannot drift: each command must exit 0 without a traceback, a ``--json``
+command prints one JSON object (and a ``| jq -r .KEY`` its key with the value the README's
+comment quotes), and every path a command says it wrote exists. Its two swarm runs and its grid
+get ``--steps 300`` (the full runs take 35 s; ``tests/agents/test_swarm_example3.py`` runs the
+full length from the checkout).
 """
 
 from __future__ import annotations
@@ -166,7 +168,18 @@ TOUR = tour()
 
 def test_the_tour_is_read_from_the_readme() -> None:
     assert len(TOUR) >= 8
-    assert {c.command for c in TOUR} >= {"analyze", "simulate", "run", "plot"}
+    assert {c.command for c in TOUR} >= {"analyze", "simulate", "run", "plot", "experiment"}
+    assert sum(c.starts_swarm for c in TOUR) >= 1
+    assert all(c.jq_key for c in TOUR if c.jq)
+    grid = next(c for c in TOUR if c.command == "experiment")     # a command over two lines
+    assert grid.argv.count("--vary") == 2 and "--out" in grid.argv
+
+
+def _written(c: TourCommand, out: str) -> list[str]:
+    """The paths a command printed as written: ``plot``'s lines, ``simulate``'s ``wrote``."""
+    if c.command == "plot":
+        return [ln for ln in out.splitlines() if ln.strip()]
+    return [ln.removeprefix("wrote ") for ln in out.splitlines() if ln.startswith("wrote ")]
 
 
 @pytest.mark.parametrize("c", TOUR, ids=[" ".join(c.argv) for c in TOUR])
@@ -180,6 +193,10 @@ def test_every_command_of_the_readme_tour(c: TourCommand, installed: Installed) 
         out = json.loads(r.stdout)
         if c.jq_key:                              # `| jq .KEY`: the key, and what it claims
             assert out[c.jq_key] == c.expected, r.stdout[-2000:]
+    for p in _written(c, r.stdout):               # every path it says it wrote is there
+        assert (installed.outside / p).is_file(), f"{c.line}: said it wrote {p}"
+    if c.command == "plot" or (c.command == "simulate" and "--out" in c.argv):
+        assert _written(c, r.stdout), f"{c.line}: printed no path it wrote"
 
 
 RUNNER = """
