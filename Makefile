@@ -8,7 +8,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: test run bench lint structure venv clean
+.PHONY: test run bench bench-vs lint structure venv clean
 
 venv: $(STAMP)
 
@@ -33,6 +33,12 @@ run: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
+
+# the bench of this checkout beside an older commit's (default: the code before issue 12), module
+# by module in turns on this machine, with the ratio of each measure (benchmarks/versus.py)
+REF ?= a63c138
+bench-vs: $(STAMP)
+	$(BIN)/python -m benchmarks.versus --ref $(REF)
 
 structure: $(STAMP)
 	$(BIN)/python tests/kits/importgraph.py

@@ -8,15 +8,17 @@ trigger's time scale); the receptions per second they need in real time, and the
 second of their busiest packed process (a process receives a publication once: issue 16), are
 rows of their own (computed, not run; see docs/swarm.md):
 
-* 200 followers at 10 ms per step, 1000 steps, packed (``auto``): deadline misses <= 1 %, every
-  agent ready <= 3 s after launch, the report matches the reference simulator when no event
-  broadcast was late;
+* 200 followers at 10 ms per step, 1000 steps, packed (``auto``): deadline misses <= 0.5 %,
+  every agent ready <= 3 s after launch, the report matches the reference simulator when no
+  event broadcast was late;
 * 1000 followers at 50 ms per step, 400 steps, packed: misses <= 1 %, resident memory of the
-  whole process tree (runner + hosts, sampled every 0.25 s during the run) <= 4 GiB, ready <= 10 s;
+  whole process tree (runner + hosts, sampled every 0.25 s during the run) <= 4 GiB, ready <= 5 s;
+  and the same at 20 ms per step: misses <= 1 % (issue 16);
 * 50 followers at 10 ms per step, packed: misses <= 0.5 %, beside the same swarm unpacked
   (one process per agent);
 * CPU per follower-step in a packed host: the host processes' CPU time over the steps
-  (``cpu_s - cpu_start_s`` of their agents' traces) over followers x steps; target <= 30 us;
+  (``cpu_s - cpu_start_s`` of their agents' traces) over followers x steps; targets (issue 16)
+  <= 15 us at 200 and 1000 followers, <= 20 us for the 50-follower graph;
 * the t0 burst (every follower broadcasts at t0): the latest tick at t0, the step-0 broadcasts
   applied late, and their delivery p99; start-up CPU per process (CPU time before its first
   step: imports, session, declarations, readiness), packed and unpacked.
@@ -86,16 +88,18 @@ class _RssSampler:
         self._t.join(5)
 
 
-def _swarm(N: int | str, period_ms: float, steps: int, per_process: int | str, seed: int = 11,
+def _swarm(N: Any, period_ms: float, steps: int, per_process: int | str, seed: int = 11,
            lead: float = 0.5) -> tuple[Any, int]:
-    """One real run (a library scenario by name, or a random digraph of N followers); the run
-    and the peak resident memory of the process tree."""
+    """One real run (a library scenario by name, a random digraph of N followers, or a
+    ``Problem``); the run and the peak resident memory of the process tree."""
     from etswarm.agents.runner.runner import RunConfig
     from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
     from etswarm.protocol.spec.scenario import parse_scenario
 
-    if isinstance(N, str):
+    if isinstance(N, Problem):
+        problem = N
+    elif isinstance(N, str):
         from etswarm.scenarios.library import open_problem
         problem = open_problem(N, steps=steps)[1]
     else:
@@ -175,7 +179,7 @@ def _figures(run: Any) -> dict[str, float]:
 
 
 def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | None,
-          cpu: bool = False) -> list[dict[str, Any]]:
+          cpu: float | None = None) -> list[dict[str, Any]]:
     rows = [{"name": f"{tag}: deadline misses", "value": f["miss_pct"], "unit": "%"}
             if miss is None else
             {"name": f"{tag}: deadline misses", "value": f["miss_pct"], "unit": "%",
@@ -192,10 +196,10 @@ def _rows(tag: str, f: dict[str, float], *, miss: float | None, ready: float | N
         rows.append({"name": f"{tag}: matches the replay of its late messages",
                      "value": f["replay"], "unit": "bool", "target": "1",
                      "ok": bool(f["replay"] == 1.0)})
-    if cpu:
+    if cpu is not None:
         rows.append({"name": f"{tag}: CPU per follower-step (host processes)",
-                     "value": f["cpu_us"], "unit": "us", "target": "<= 30 us",
-                     "ok": bool(f["cpu_us"] <= 30.0)})
+                     "value": f["cpu_us"], "unit": "us", "target": f"<= {cpu:g} us",
+                     "ok": bool(f["cpu_us"] <= cpu)})
     rows += [{"name": f"{tag}: t0 burst, latest tick at t0", "value": f["tick0_ms"],
               "unit": "ms"},
              {"name": f"{tag}: t0 burst, step-0 broadcasts applied late", "value": f["late0"],
@@ -211,19 +215,23 @@ def run() -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     out += [*_library_load("random-200"), *_library_load("random-1000")]
     r200, _ = _swarm(200, 10.0, 1000, "auto", lead=1.0)
-    out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=1.0,
-                 ready=3.0, cpu=True)
+    out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=0.5,
+                 ready=3.0, cpu=15.0)
     del r200
     r1000, peak = _swarm(1000, 50.0, 400, "auto", lead=2.0)
     out += _rows("1000 followers, 50 ms, 400 steps, packed", _figures(r1000), miss=1.0,
-                 ready=10.0, cpu=True)
+                 ready=5.0, cpu=15.0)
     out.append({"name": "1000 followers: resident memory of all processes (peak)",
                 "value": peak / GIB, "unit": "GiB", "target": "<= 4 GiB",
                 "ok": bool(peak <= 4 * GIB)})
     del r1000
+    r1000, _ = _swarm(1000, 20.0, 400, "auto", lead=2.0)
+    out += _rows("1000 followers, 20 ms, 400 steps, packed", _figures(r1000), miss=1.0,
+                 ready=5.0, cpu=15.0)
+    del r1000
     r50p, _ = _swarm(50, 10.0, 500, "auto")
     out += _rows("50 followers, 10 ms, 500 steps, packed", _figures(r50p), miss=0.5,
-                 ready=None, cpu=True)
+                 ready=None, cpu=20.0)
     r50u, _ = _swarm(50, 10.0, 500, 1)
     out += _rows("50 followers, 10 ms, 500 steps, unpacked (beside)", _figures(r50u), miss=None,
                  ready=None)

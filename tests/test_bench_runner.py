@@ -33,3 +33,25 @@ def test_a_failing_module_is_a_failed_row_and_the_bench_goes_on(
     assert len(failed) == 1 and "RuntimeError: joined but not ready: 3" in failed[0]
     assert any(line.startswith("PASS") and "bench_b" in line for line in out)
     assert out[-1] == "2 measures, 1 below target or failed"
+
+
+versus = importlib.import_module("benchmarks.versus")
+
+
+def test_side_by_side_matches_rows_by_name_and_judges_by_unit() -> None:
+    ref = [{"name": "cpu per step", "value": 40.0, "unit": "us"},
+           {"name": "rate", "value": 100.0, "unit": "msg/s"},
+           {"name": "gone", "value": 1.0, "unit": "s"},
+           {"name": "agents", "value": 5, "unit": "procs"}]
+    new = [{"name": "cpu per step", "value": 20.0, "unit": "us"},
+           {"name": "rate", "value": 70.0, "unit": "msg/s"},
+           {"name": "agents", "value": 10, "unit": "procs"},
+           {"name": "fresh", "value": 3.0, "unit": "ms"}]
+    lines = {ln["name"]: ln for ln in versus.compare("bench_x", ref, new)}
+    assert list(lines) == ["cpu per step", "rate", "agents", "fresh", "gone"]
+    assert lines["cpu per step"]["ratio"] == 0.5 and lines["cpu per step"]["verdict"] == "gain"
+    assert lines["rate"]["verdict"] == "LOSS"              # a rate is better higher
+    assert lines["agents"]["ratio"] == 2 and lines["agents"]["verdict"] == ""   # a count
+    assert lines["fresh"]["ref"] is None and lines["fresh"]["ratio"] is None
+    assert lines["gone"]["new"] is None and lines["gone"]["verdict"] == ""
+    assert versus.verdict("s", 1.2) == "" and versus.verdict("s", 1.3) == "LOSS"

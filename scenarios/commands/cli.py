@@ -101,14 +101,22 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{msg}; {see}" if "e.g." not in msg else msg, field=field)
 
 
-def build_parser() -> Parser:
+#: command name -> its module (each module's parser is named after it)
+_MODULE_OF = {m.rpartition(".")[2]: m for m in COMMAND_MODULES}
+
+
+def build_parser(argv: list[str] | None = None) -> Parser:
+    """The whole command line's parser; given ``argv`` whose first word names a command, only
+    that command's module is imported (``analyze`` needs none of ``run``'s or ``plot``'s
+    imports: 0.1 s of start-up), any other ``argv`` (``--help``, a typo) gets every command."""
     parser = Parser(
         prog="etswarm",
         description="Distributed mixed time- and event-triggered observers: analyse, simulate, "
                     "and run a swarm.")
     parser.add_argument("--version", action=_Version, help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    names = [_MODULE_OF[argv[0]]] if argv and argv[0] in _MODULE_OF else COMMAND_MODULES
+    for name in names:
         importlib.import_module(name).add_parser(sub)
     return parser
 
@@ -207,7 +215,7 @@ def main(argv: list[str] | None = None, *, supervise: bool = False) -> int:
 
 
 def _main(argv: list[str] | None, supervise: bool, started: list[bool]) -> int:
-    parser = build_parser()
+    parser = build_parser(sys.argv[1:] if argv is None else argv)
     try:
         args, extras = parser.parse_known_args(argv)
         if extras:
