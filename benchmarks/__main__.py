@@ -51,7 +51,9 @@ def main(argv: list[str]) -> int:
         if not as_json:
             print(f"      {name} took {time.perf_counter() - t0:.1f} s", flush=True)
     if as_json:
-        print(json.dumps(rows, indent=2))
+        # numpy scalars (a count, a flag) as plain numbers
+        print(json.dumps(rows, indent=2, default=lambda o: o.item() if hasattr(o, "item")
+                         else str(o)))
     else:
         print(f"{len(rows)} measures, {failed} below target or failed")
     return 0

@@ -6,9 +6,10 @@ The reference tree is the commit's files (``git archive``) in ``build/bench-ref/
 virtualenv of its own made by its own ``make venv`` (its pyproject, its editable install); it is
 made once and kept. Module by module (the modules of both trees, or those whose name contains a
 ``NAME``), the two trees take turns, the reference first on every other module, so that a slow
-minute of the machine falls on both sides alike. Each module runs in a child, ``python -m
-benchmarks bench_X --json`` in its tree: a module that fails or hangs (``--timeout``, 900 s)
-costs that module on that side only, and is shown as failed.
+minute of the machine falls on both sides alike. Each module runs in a child of its tree's
+virtualenv (a small driver calls its ``run()`` and prints the rows as JSON, whatever an older
+``benchmarks/__main__.py`` can print): a module that fails or hangs (``--timeout``, 900 s) costs
+that module on that side only, and is shown as failed with the last line of its error.
 
 Rows are matched by module and name; a row of one side only is shown with a dash on the other.
 The ratio is this checkout's value over the reference's. A time, a CPU time, a memory or a share
@@ -38,6 +39,16 @@ HIGHER_IS_BETTER = {"/s", "msg/s", "points/s"}
 FLAG = 1.25
 
 
+#: one module's ``run()`` in a tree, its rows as JSON (numpy scalars as numbers) after a marker:
+#: the same driver for both trees, whatever an older ``benchmarks/__main__.py`` can print
+_DRIVER = """import importlib, json, sys
+sys.path.insert(0, ".")
+rows = importlib.import_module("benchmarks." + sys.argv[1]).run()
+plain = lambda o: o.item() if hasattr(o, "item") else str(o)
+print("\\n@@rows@@" + json.dumps(rows, default=plain))
+"""
+
+
 def reference_tree(ref: str) -> Path:
     """The files of commit ``ref`` with their own virtualenv (made once, then reused)."""
     sha = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short=12", f"{ref}^{{commit}}"],
@@ -65,18 +76,17 @@ def run_module(tree: Path, name: str, timeout: float) -> tuple[list[dict[str, An
            "MKL_NUM_THREADS": "1"}
     env.pop("PYTHONPATH", None)
     try:
-        p = subprocess.run([str(tree / ".venv" / "bin" / "python"), "-m", "benchmarks", name,
-                            "--json"], cwd=tree, env=env, capture_output=True, text=True,
-                           timeout=timeout)
+        p = subprocess.run([str(tree / ".venv" / "bin" / "python"), "-c", _DRIVER, name],
+                           cwd=tree, env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return [], f"no end within {timeout:g} s"
     if p.returncode != 0:
         return [], (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1][:200]
     try:
-        rows = json.loads(p.stdout[p.stdout.index("["):])
+        rows = json.loads(p.stdout.rpartition("@@rows@@")[2])
     except ValueError:
         return [], "printed no JSON rows"
-    return [r for r in rows if r.get("module", name) == name], None
+    return rows, None
 
 
 def verdict(unit: str, ratio: float | None) -> str:
@@ -122,7 +132,7 @@ def main(argv: list[str]) -> int:
     tree = reference_tree(args.ref)
     names = sorted(set(modules(ROOT)) | set(modules(tree)))
     names = [n for n in names if not args.names or any(w in n for w in args.names)]
-    print(f"{'':4}  {'module':<18} {'measure':<50} {'ref':>11} {'this':>11} {'ratio':>6} unit")
+    print(f"{'':4}  {'module':<18} {'measure':<64} {'ref':>11} {'this':>11} {'ratio':>6} unit")
     out: list[dict[str, Any]] = []
     for k, name in enumerate(names):
         sides = [("ref", tree), ("new", ROOT)]
@@ -134,7 +144,7 @@ def main(argv: list[str]) -> int:
         for line in compare(name, got["ref"][0], got["new"][0]):
             out.append(line)
             ratio = f"{line['ratio']:>6.2f}" if line["ratio"] is not None else f"{'-':>6}"
-            print(f"{line['verdict']:<4}  {name:<18} {line['name'][:50]:<50} {_fmt(line['ref'])}"
+            print(f"{line['verdict']:<4}  {name:<18} {line['name']:<64} {_fmt(line['ref'])}"
                   f" {_fmt(line['new'])} {ratio} {line['unit']}", flush=True)
         for side in ("ref", "new"):
             if got[side][1] and got[side][1] != "no such module":

@@ -62,7 +62,9 @@ def test_run_directory(swarm_run):
     for name in ("scenario.toml", "plan.npz", "report.json", "events.csv", "error.csv",
                  "wire.csv"):
         assert (out / name).is_file(), name
-    assert json.loads((out / "report.json").read_text())["matches_reference"] is True
+    written = json.loads((out / "report.json").read_text())     # the report it printed
+    assert (written["verdict"], written["matches_reference"]) == \
+        (report["verdict"], report["matches_reference"])
     ev = np.genfromtxt(out / "events.csv", delimiter=",", names=True)
     assert len(ev) == 4 + 4 and set(ev["follower"].astype(int)) == {1, 2, 3, 4}
     err = np.genfromtxt(out / "error.csv", delimiter=",", names=True)

@@ -83,7 +83,9 @@ def test_killed_and_frozen_followers_are_noticed_and_the_rest_carries_on(tmp_pat
         tr = load_trace(out / "agents" / f"agent-{i}.npz")
         assert tr["meta"]["steps"] == 8000
     assert report["trace_sources"]["1"] == "reply" and report["trace_sources"]["3"] == "file"
-    if report["deadline_misses"] == 0:
+    # a late leader sample changes nothing (v's prediction is exact); a late event would, and a
+    # run with a kill has no replay to explain it
+    if report["broadcasts"]["deadline_misses_events"] == 0:
         assert report["matches_reference"] is True, report["first_difference"]
 
 
@@ -108,9 +110,10 @@ def test_a_restarted_follower_rejoins_and_the_run_matches_the_reference(tmp_path
     assert (kill["died_at_step"], kill["rejoined_at_step"]) == (1000, r)
     link = next(f for f in report["faults"] if f["kind"] == "link")["effect"]
     assert 0.1 < link["dropped"] / link["messages"] < 0.3
-    if report["deadline_misses"] == 0:
+    late_events = report["broadcasts"]["deadline_misses_events"]
+    if late_events == 0:      # late leader samples change nothing (v's prediction is exact)
         assert report["matches_reference"] is True, report["first_difference"]
         assert rc == 0
-    else:
-        pytest.skip(f"{report['deadline_misses']} late messages on this loaded machine; the "
+    else:                     # a run with a kill has no replay to explain a late event
+        pytest.skip(f"{late_events} late event broadcasts on this loaded machine; the "
                     "trajectories legitimately differ")

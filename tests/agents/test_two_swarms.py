@@ -6,7 +6,8 @@ each with its own rendezvous, and both meeting at one shared Zenoh endpoint, so 
 sessions are one Zenoh network (the shared node hears both runs). Each run directory must hold
 exactly its own agents' messages: every follower received exactly what its in-neighbours of its
 own run sent (same step, index and send time, once), ``wire.csv`` is exactly the run's own event
-broadcasts, and both reports match the exact simulator. The same scenario and seed make the
+broadcasts, and both reports match the exact simulator (or, when a loaded machine delivered an
+event late, the replay of what the agents received). The same scenario and seed make the
 payloads of the two runs identical: only the send times tell them apart, which is what the
 check compares.
 """
@@ -19,7 +20,7 @@ from collections import Counter
 import pytest
 import zenoh
 from securekit import finish, foreign, free_port, start_run, traces
-from swarmkit import example3_problem
+from swarmkit import assert_exact_or_explained, example3_problem
 
 from etswarm.agents.transport.zenoh_config import make_config
 
@@ -35,8 +36,9 @@ def _in_neighbours() -> dict[int, list[int]]:
 def _check(run_dir, rc, report, err):
     assert rc == 0, err[-3000:]
     assert foreign(run_dir, _in_neighbours()) == []
-    assert report is not None and report["matches_reference"] is True, \
-        (report["first_difference"], report["broadcasts"])
+    assert report is not None
+    # exact, or (a late event on a loaded machine) equal to the replay of what it received
+    assert_exact_or_explained(report, rc)
 
 
 def test_foreign_finds_a_message_of_another_run(tmp_path):
