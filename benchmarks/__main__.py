@@ -20,14 +20,32 @@ import traceback
 import benchmarks
 
 
+def machine_speed() -> dict:
+    """A fixed pure-Python loop (best of 5): how fast this machine is right now. A shared VM's
+    speed varies (here up to 2x between runs an hour apart, with nothing else running in it),
+    so a bench's figures are read beside it."""
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        acc = 0
+        for i in range(300_000):
+            acc += i * i % 7
+        best = min(best, time.perf_counter() - t0)
+    return {"name": "machine speed probe: a fixed pure-Python loop (best of 5)",
+            "value": 1e3 * best, "unit": "ms", "module": "probe"}
+
+
 def main(argv: list[str]) -> int:
     as_json = "--json" in argv
     wanted = [a for a in argv if not a.startswith("--")]
     names = sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__)
                    if m.name.startswith("bench_"))
     names = [n for n in names if not wanted or any(w in n for w in wanted)]
-    rows: list[dict] = []
+    rows: list[dict] = [machine_speed()]
     failed = 0
+    if not as_json:
+        print(f"      {'probe':<24} {rows[0]['name']:<52} {rows[0]['value']:>12.4g} ms",
+              flush=True)
     for name in names:
         t0 = time.perf_counter()
         try:
@@ -50,6 +68,10 @@ def main(argv: list[str]) -> int:
                 print(f"{ok}  {name:<24} {r['name']:<52} {value} {r['unit']}{tgt}", flush=True)
         if not as_json:
             print(f"      {name} took {time.perf_counter() - t0:.1f} s", flush=True)
+    end = machine_speed() | {"name": "machine speed probe at the end"}
+    rows.append(end)
+    if not as_json:
+        print(f"      {'probe':<24} {end['name']:<52} {end['value']:>12.4g} ms", flush=True)
     if as_json:
         # numpy scalars (a count, a flag) as plain numbers
         print(json.dumps(rows, indent=2, default=lambda o: o.item() if hasattr(o, "item")

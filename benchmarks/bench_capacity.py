@@ -8,7 +8,8 @@ agents per process) runs 400 steps at each wall period of the ladder 1, 2, 5, 10
 (the time scale paces the model's step to it), from the shortest up, until one keeps its
 deadlines: at most 0.5 % of the receptions late. That period is the table's entry, with the CPU
 per follower-step (host processes' CPU over the steps, over followers x steps) and the peak
-resident memory of the process tree there. Two columns: the scenario's gain mu = 1.5 (about 1 %
+resident memory of the agent processes there (the bench process that runs the runner is left
+out: it grows over the runs it makes). Two columns: the scenario's gain mu = 1.5 (about 1 %
 of the steps fire) and the optimal gain mu* of Property 2 at that h (a third or more of the
 steps fire: then reception is everything).
 
@@ -54,10 +55,10 @@ def rung(problem: Any, period_ms: float) -> dict[str, float]:
     """One packed run of ``problem`` at ``period_ms`` per step: its misses, CPU, memory."""
     from benchmarks.bench_packed import _figures, _swarm
 
-    run, peak = _swarm(problem, period_ms, STEPS, "auto", lead=max(1.0, problem.N / 500))
+    run, rss = _swarm(problem, period_ms, STEPS, "auto", lead=max(1.0, problem.N / 500))
     f = _figures(run)
     events = sum(len(t["tx_step"]) - 1 for i, t in run.traces.items() if i > 0)
-    return {**f, "rss_mib": peak / MIB,
+    return {**f, "rss_mib": rss.peak_children / MIB,
             "events_pct": 100.0 * events / max(1, problem.N * problem.steps)}
 
 
@@ -81,9 +82,10 @@ def column(gain: str) -> list[dict[str, Any]]:
                 break
         tag = f"capacity, {N} followers, mu = {problem.mu:.3g} ({gain})"
         if found is None:
+            why = f"tried {', '.join(tried)}" if tried else \
+                "not run: a smaller swarm kept no rung"
             rows.append({"name": f"{tag}: shortest step, <= {MISS_PCT:g} % late", "value": None,
-                         "unit": f"> {LADDER_MS[-1]:g} ms (tried {', '.join(tried)})",
-                         "ok": None})
+                         "unit": f"> {LADDER_MS[-1]:g} ms ({why})", "ok": None})
             start = len(LADDER_MS)
             continue
         period, f = found
@@ -92,7 +94,7 @@ def column(gain: str) -> list[dict[str, Any]]:
                  {"name": f"{tag}: events there", "value": f["events_pct"], "unit": "% of steps"},
                  {"name": f"{tag}: CPU per follower-step there", "value": f["cpu_us"],
                   "unit": "us"},
-                 {"name": f"{tag}: resident memory there (peak, all processes)",
+                 {"name": f"{tag}: resident memory there (peak, agent processes)",
                   "value": f["rss_mib"], "unit": "MiB"},
                  {"name": f"{tag}: agent processes", "value": f["processes"], "unit": "procs"},
                  {"name": f"{tag}: all ready after launch", "value": f["ready_s"], "unit": "s"}]

@@ -44,8 +44,9 @@ ROOT = Path(__file__).resolve().parent.parent
 GIB = 1024 ** 3
 
 
-def _tree_rss(root: int) -> int:
-    """Resident bytes of ``root`` and all its descendants (from /proc)."""
+def _tree_rss(root: int, *, with_root: bool = True) -> int:
+    """Resident bytes of ``root`` and all its descendants (from /proc); ``with_root=False``:
+    of its descendants alone (the agent hosts of this process's runner)."""
     parent: dict[int, int] = {}
     rss: dict[int, int] = {}
     for d in os.listdir("/proc"):
@@ -64,20 +65,26 @@ def _tree_rss(root: int) -> int:
         kids = [c for c, pp in parent.items() if pp == p and c not in keep]
         keep.update(kids)
         frontier.extend(kids)
+    if not with_root:
+        keep.discard(root)
     return sum(rss.get(p, 0) for p in keep)
 
 
 class _RssSampler:
-    """The peak of :func:`_tree_rss` of this process, sampled on a thread."""
+    """The peak of :func:`_tree_rss` of this process (``peak``) and of its descendants alone
+    (``peak_children``: what the agent processes hold, without this bench process's own, which
+    grows over the runs it makes), sampled on a thread."""
 
     def __init__(self, period: float = 0.25):
-        self.period, self.peak = period, 0
+        self.period, self.peak, self.peak_children = period, 0, 0
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._loop, daemon=True)
 
     def _loop(self) -> None:
         while not self._stop.wait(self.period):
             self.peak = max(self.peak, _tree_rss(os.getpid()))
+            self.peak_children = max(self.peak_children,
+                                     _tree_rss(os.getpid(), with_root=False))
 
     def __enter__(self) -> _RssSampler:
         self._t.start()
@@ -91,7 +98,7 @@ class _RssSampler:
 def _swarm(N: Any, period_ms: float, steps: int, per_process: int | str, seed: int = 11,
            lead: float = 0.5) -> tuple[Any, int]:
     """One real run (a library scenario by name, a random digraph of N followers, or a
-    ``Problem``); the run and the peak resident memory of the process tree."""
+    ``Problem``); the run and its :class:`_RssSampler` (peak resident memory)."""
     from etswarm.agents.runner.runner import RunConfig
     from etswarm.agents.runner.swarm import run_swarm
     from etswarm.protocol.problem import Problem
@@ -111,7 +118,7 @@ def _swarm(N: Any, period_ms: float, steps: int, per_process: int | str, seed: i
         run = run_swarm(problem, RunConfig(time_scale=period_ms / (problem.h * 1e3),
                                            out=Path(d) / "run", ready_timeout=120,
                                            agents_per_process=per_process, lead=lead))
-    return run, rss.peak
+    return run, rss
 
 
 def _library_load(name: str) -> list[dict[str, Any]]:
@@ -218,12 +225,12 @@ def run() -> list[dict[str, Any]]:
     out += _rows("200 followers, 10 ms, 1000 steps, packed", _figures(r200), miss=0.5,
                  ready=3.0, cpu=15.0)
     del r200
-    r1000, peak = _swarm(1000, 50.0, 400, "auto", lead=2.0)
+    r1000, rss = _swarm(1000, 50.0, 400, "auto", lead=2.0)
     out += _rows("1000 followers, 50 ms, 400 steps, packed", _figures(r1000), miss=1.0,
                  ready=5.0, cpu=15.0)
     out.append({"name": "1000 followers: resident memory of all processes (peak)",
-                "value": peak / GIB, "unit": "GiB", "target": "<= 4 GiB",
-                "ok": bool(peak <= 4 * GIB)})
+                "value": rss.peak / GIB, "unit": "GiB", "target": "<= 4 GiB",
+                "ok": bool(rss.peak <= 4 * GIB)})
     del r1000
     r1000, _ = _swarm(1000, 20.0, 400, "auto", lead=2.0)
     out += _rows("1000 followers, 20 ms, 400 steps, packed", _figures(r1000), miss=1.0,

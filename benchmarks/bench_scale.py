@@ -2,13 +2,13 @@
 
 Each command runs as its own process (``os.wait4`` gives its peak resident memory, forked
 workers included): ``analyze`` and ``simulate`` of the library's ``random-1000`` (1000
-followers, targets 2 s each), ``simulate`` of 10^4 followers x 1000 steps on a generated tree
-with random weights (the Theorem 1 check and Theorem 3's bound included; target 10 s, 2 GB),
-the same on a 10^4-follower random digraph with ``--force --no-bound`` (its Theorem 1 spectrum,
-one strongly connected block of 10^4, is refused at once without them), and that refusal. The
-before/after rows time Theorem 3's constants on the dense path (the dense F, its eigenvalues
-and beta scan, which every graph took before) and on the structured path, in one process each,
-at N = 30, 60 and 100 (the dense path at N = 1000 did not finish in 120 s).
+followers, targets 1.5 s each: issue 16), ``simulate`` of 10^4 followers x 1000 steps on a
+generated tree with random weights (the Theorem 1 check and Theorem 3's bound included; target
+10 s, 2 GB), the same on a 10^4-follower random digraph with ``--force --no-bound`` (its Theorem
+1 spectrum, one strongly connected block of 10^4, is refused at once without them), and that
+refusal. The before/after rows time Theorem 3's constants on the dense path (the dense F, its
+eigenvalues and beta scan, which every graph took before) and on the structured path, in one
+process each, at N = 30, 60 and 100 (the dense path at N = 1000 did not finish in 120 s).
 """
 
 from __future__ import annotations
@@ -96,9 +96,9 @@ def run() -> list[dict]:
                 10_000, graph=graph, seed=1, steps=1000, mu=mu, name=f"{name}-10k"))
         cases = [
             ("analyze random-1000 (1000 followers)", ["analyze", "random-1000", "--json"],
-             2.0, None),
+             1.5, None),
             ("simulate random-1000 (1000 followers, 400 steps)",
-             ["simulate", "random-1000", "--json"], 2.0, None),
+             ["simulate", "random-1000", "--json"], 1.5, None),
             ("simulate 10^4 followers (tree) x 1000 steps", ["simulate", "tree.toml", "--json"],
              10.0, 2048.0),
             ("simulate 10^4 followers (random) x 1000 steps, --force --no-bound",

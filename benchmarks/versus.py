@@ -14,8 +14,9 @@ that module on that side only, and is shown as failed with the last line of its 
 Rows are matched by module and name; a row of one side only is shown with a dash on the other.
 The ratio is this checkout's value over the reference's. A time, a CPU time, a memory or a share
 of misses is better lower, a rate (``/s``) higher; a ratio worse than 1.25 on such a unit is
-flagged ``LOSS`` (the run-to-run noise of the swarm rows on 2 cores is about 20 %; one run cannot
-call a smaller difference), a better one ``gain``; counts and flags are shown without a verdict.
+flagged ``LOSS``, a better one ``gain`` (the run-to-run noise of the swarm rows on 2 cores is
+about 20 %: one run cannot call a smaller difference). Counts, flags and differences (a "ready
+time of A minus B" can be 0 or negative) are shown without a verdict.
 """
 
 from __future__ import annotations
@@ -117,8 +118,10 @@ def compare(name: str, ref_rows: list[dict], new_rows: list[dict]) -> list[dict[
         if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb)) \
                 and va:
             ratio = vb / va
+        # a difference (ready time of A minus B) can be 0 or negative: a ratio, no verdict
+        judged = ratio if ratio is not None and va > 0 and vb > 0 else None
         lines.append({"module": name, "name": key, "unit": unit, "ref": va, "new": vb,
-                      "ratio": ratio, "verdict": verdict(unit, ratio)})
+                      "ratio": ratio, "verdict": verdict(unit, judged)})
     return lines
 
 
@@ -134,6 +137,9 @@ def main(argv: list[str]) -> int:
     names = [n for n in names if not args.names or any(w in n for w in args.names)]
     print(f"{'':4}  {'module':<18} {'measure':<64} {'ref':>11} {'this':>11} {'ratio':>6} unit")
     out: list[dict[str, Any]] = []
+    from benchmarks.__main__ import machine_speed
+    probe = machine_speed()
+    print(f"      {'probe':<18} {probe['name']:<64} {probe['value']:>11.4g} ms", flush=True)
     for k, name in enumerate(names):
         sides = [("ref", tree), ("new", ROOT)]
         got: dict[str, tuple[list[dict], str | None]] = {}
@@ -150,6 +156,8 @@ def main(argv: list[str]) -> int:
             if got[side][1] and got[side][1] != "no such module":
                 print(f"FAIL  {name:<18} {side}: {got[side][1]}", flush=True)
         print(f"      {name} took {time.perf_counter() - t0:.0f} s (both sides)", flush=True)
+    probe = machine_speed()
+    print(f"      {'probe':<18} {'same, at the end':<64} {probe['value']:>11.4g} ms", flush=True)
     losses = [ln for ln in out if ln["verdict"] == "LOSS"]
     print(f"{len(out)} measures, {sum(ln['ratio'] is not None for ln in out)} compared, "
           f"{len(losses)} worse than x{FLAG} (LOSS), "

@@ -32,7 +32,8 @@ def test_a_failing_module_is_a_failed_row_and_the_bench_goes_on(
     failed = [line for line in out if "bench_a" in line and "FAIL" in line]
     assert len(failed) == 1 and "RuntimeError: joined but not ready: 3" in failed[0]
     assert any(line.startswith("PASS") and "bench_b" in line for line in out)
-    assert out[-1] == "2 measures, 1 below target or failed"
+    assert out[-1] == "4 measures, 1 below target or failed"    # and the two speed probes
+    assert sum("machine speed probe" in line for line in out) == 2
 
 
 versus = importlib.import_module("benchmarks.versus")
@@ -55,3 +56,6 @@ def test_side_by_side_matches_rows_by_name_and_judges_by_unit() -> None:
     assert lines["fresh"]["ref"] is None and lines["fresh"]["ratio"] is None
     assert lines["gone"]["new"] is None and lines["gone"]["verdict"] == ""
     assert versus.verdict("s", 1.2) == "" and versus.verdict("s", 1.3) == "LOSS"
+    diff = versus.compare("bench_x", [{"name": "d", "value": -0.1, "unit": "s"}],
+                          [{"name": "d", "value": 0.2, "unit": "s"}])[0]
+    assert diff["ratio"] == -2 and diff["verdict"] == ""      # a difference: no verdict

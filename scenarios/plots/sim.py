@@ -307,72 +307,100 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
     rng = np.random.default_rng(0)                  # the drawing order of a coloured swarm
     coloured: list[tuple[Axes, Any, int]] = []      # (panel, points, followers)
     for ax, p in zip(axes, panels, strict=True):
-        total = sum(max(e.size - 1, 0) for e in p.event_steps)
-        N = len(p.event_steps)
-        many = N > FEW
-        top, low = 1.0, 0.5
-        if every_step(p):
-            ax.text(0.5, 0.5, f"every step is an event:\nall {len(p.event_steps)} followers "
-                    f"broadcast at each of\nthe {p.steps} steps ($s^i_l = 1$)"
-                    + ("" if p.curve is not None else "\n\nTheorem 3 does not apply\n"
-                       "(f_i is not positive: no envelope (30))"),
-                    transform=ax.transAxes, ha="center", va="center", fontsize=7)
-        elif many:
-            who = np.concatenate([np.full(max(e.size - 1, 0), i + 1)
-                                  for i, e in enumerate(p.event_steps)])
-            at = np.concatenate([e[1:] * p.h for e in p.event_steps])
-            s = np.concatenate([np.diff(e) for e in p.event_steps])
-            if s.size:
-                top = max(top, float(s.max()))
-                order = rng.permutation(s.size)     # no follower drawn over all the others
-                coloured.append((ax, ax.scatter(at[order], s[order], c=who[order], s=1.5,
-                                                cmap="viridis", vmin=1, vmax=N, lw=0,
-                                                rasterized=s.size > _RASTER_POINTS), N))
-        else:
-            for i, ev in enumerate(p.event_steps):
-                s = np.diff(ev)
-                if s.size:
-                    top = max(top, float(s.max()))
-                ax.plot(ev[1:] * p.h, s, ls="none", marker=MARKERS[i % len(MARKERS)],
-                        ms=3.2 if total < 500 else 1.6, mfc="none", mew=0.7, alpha=0.85,
-                        color=f"C{i % 10}", rasterized=total > _RASTER_POINTS)
-        if p.curve is not None:
-            k = np.arange(p.curve.size)
-            pos = p.curve[p.curve > 0]
-            ax.plot(k * p.h, np.where(p.curve > 0, p.curve, np.nan), color="black", lw=1.2,
-                    zorder=4)
-            if pos.size:
-                top = max(top, float(pos.max()))
-                low = min(low, 0.5 * float(pos.min()))
-        if p.s_star is not None:
-            if 0 < p.s_star < 1:     # a vacuous bound: room for its label below it
-                low = min(low, p.s_star / 30)
-            ax.axhline(p.s_star, color="0.3", lw=0.9, ls=(0, (4, 2)), zorder=3)
-            ax.annotate(f"$s^*(h)$ = {fmt_num(p.s_star)}", (1.0, p.s_star),
-                        xycoords=("axes fraction", "data"), xytext=(-3, -3),
-                        textcoords="offset points", ha="right", va="top", fontsize=6.5,
-                        annotation_clip=True)
-        ax.set_yscale("log")
-        ax.set_ylim(low, top * (150 if many else 40))   # the top for the legend
-        if every_step(p):    # no point on the axis: no scale either
-            ax.yaxis.set_major_locator(NullLocator())
-            ax.yaxis.set_minor_locator(NullLocator())
-        ax.set_xlim(0, p.steps * p.h)
-        ax.set_xlabel(r"event time $t = k_{l+1}h$ (s)")
-        ax.set_ylabel(r"inter-event steps $s^i_l$ (steps of $h$)")
-        if p.x is not None:
-            rel = "<" if p.x < 1 else r"\geq"
-            sub = (f"α = {fmt_num(p.alpha or 0.0)}, $\\gamma e^{{\\alpha h}}$ = {p.x:.6f} "
-                   f"${rel}$ 1" + ("" if p.s_star is not None else ": $s(k,h) \\to 0$"))
-            if p.s_star is not None and p.s_star < 1:
-                sub += "\n$s^*(h) < 1$: the bound guarantees no step beyond one"
-        else:
-            sub = "Theorem 3 does not apply (f_i has no envelope (30))"
-        ax.set_title(f"{p.name} (h = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)})\n{sub}",
-                     fontsize=7.5)
-        if p.note:
-            ax.text(0.02, 0.03, p.note, transform=ax.transAxes, fontsize=6.5, va="bottom",
-                    color="#a00000")
+        top, points = _steps_points(ax, p, rng)
+        if points is not None:
+            coloured.append((ax, points, len(p.event_steps)))
+        top, low = _steps_bound(ax, p, top, 0.5)
+        _steps_frame(ax, p, top, low)
+    _steps_keys(fig, axes, panels, coloured)
+    return fig
+
+
+def _steps_points(ax: Axes, p: StepsPanel, rng: np.random.Generator) -> tuple[float, Any]:
+    """One panel's :math:`s^i_l` (or the words of a periodic trigger); the highest s drawn (at
+    least 1) and the scatter of a coloured swarm (``None`` up to :data:`~.style.FEW`)."""
+    total = sum(max(e.size - 1, 0) for e in p.event_steps)
+    top = 1.0
+    if every_step(p):
+        ax.text(0.5, 0.5, f"every step is an event:\nall {len(p.event_steps)} followers "
+                f"broadcast at each of\nthe {p.steps} steps ($s^i_l = 1$)"
+                + ("" if p.curve is not None else "\n\nTheorem 3 does not apply\n"
+                   "(f_i is not positive: no envelope (30))"),
+                transform=ax.transAxes, ha="center", va="center", fontsize=7)
+        return top, None
+    N = len(p.event_steps)
+    if N > FEW:
+        who = np.concatenate([np.full(max(e.size - 1, 0), i + 1)
+                              for i, e in enumerate(p.event_steps)])
+        at = np.concatenate([e[1:] * p.h for e in p.event_steps])
+        s = np.concatenate([np.diff(e) for e in p.event_steps])
+        if not s.size:
+            return top, None
+        order = rng.permutation(s.size)     # no follower drawn over all the others
+        return max(top, float(s.max())), ax.scatter(
+            at[order], s[order], c=who[order], s=1.5, cmap="viridis", vmin=1, vmax=N, lw=0,
+            rasterized=s.size > _RASTER_POINTS)
+    for i, ev in enumerate(p.event_steps):
+        s = np.diff(ev)
+        if s.size:
+            top = max(top, float(s.max()))
+        ax.plot(ev[1:] * p.h, s, ls="none", marker=MARKERS[i % len(MARKERS)],
+                ms=3.2 if total < 500 else 1.6, mfc="none", mew=0.7, alpha=0.85,
+                color=f"C{i % 10}", rasterized=total > _RASTER_POINTS)
+    return top, None
+
+
+def _steps_bound(ax: Axes, p: StepsPanel, top: float, low: float) -> tuple[float, float]:
+    """Theorem 3's :math:`s(k,h)` (34a) and :math:`s^*(h)` (34b) over the points; the y range
+    they need."""
+    if p.curve is not None:
+        k = np.arange(p.curve.size)
+        pos = p.curve[p.curve > 0]
+        ax.plot(k * p.h, np.where(p.curve > 0, p.curve, np.nan), color="black", lw=1.2,
+                zorder=4)
+        if pos.size:
+            top = max(top, float(pos.max()))
+            low = min(low, 0.5 * float(pos.min()))
+    if p.s_star is not None:
+        if 0 < p.s_star < 1:     # a vacuous bound: room for its label below it
+            low = min(low, p.s_star / 30)
+        ax.axhline(p.s_star, color="0.3", lw=0.9, ls=(0, (4, 2)), zorder=3)
+        ax.annotate(f"$s^*(h)$ = {fmt_num(p.s_star)}", (1.0, p.s_star),
+                    xycoords=("axes fraction", "data"), xytext=(-3, -3),
+                    textcoords="offset points", ha="right", va="top", fontsize=6.5,
+                    annotation_clip=True)
+    return top, low
+
+
+def _steps_frame(ax: Axes, p: StepsPanel, top: float, low: float) -> None:
+    """One panel's scale, limits (a decade free at the top for the legend), labels and title."""
+    ax.set_yscale("log")
+    ax.set_ylim(low, top * (150 if len(p.event_steps) > FEW else 40))
+    if every_step(p):    # no point on the axis: no scale either
+        ax.yaxis.set_major_locator(NullLocator())
+        ax.yaxis.set_minor_locator(NullLocator())
+    ax.set_xlim(0, p.steps * p.h)
+    ax.set_xlabel(r"event time $t = k_{l+1}h$ (s)")
+    ax.set_ylabel(r"inter-event steps $s^i_l$ (steps of $h$)")
+    if p.x is not None:
+        rel = "<" if p.x < 1 else r"\geq"
+        sub = (f"α = {fmt_num(p.alpha or 0.0)}, $\\gamma e^{{\\alpha h}}$ = {p.x:.6f} "
+               f"${rel}$ 1" + ("" if p.s_star is not None else ": $s(k,h) \\to 0$"))
+        if p.s_star is not None and p.s_star < 1:
+            sub += "\n$s^*(h) < 1$: the bound guarantees no step beyond one"
+    else:
+        sub = "Theorem 3 does not apply (f_i has no envelope (30))"
+    ax.set_title(f"{p.name} (h = {fmt_num(p.h)} s, μ = {fmt_num(p.mu)})\n{sub}",
+                 fontsize=7.5)
+    if p.note:
+        ax.text(0.02, 0.03, p.note, transform=ax.transAxes, fontsize=6.5, va="bottom",
+                color="#a00000")
+
+
+def _steps_keys(fig: Figure, axes: Sequence[Axes], panels: Sequence[StepsPanel],
+                coloured: list[tuple[Axes, Any, int]]) -> None:
+    """The legend (a marker per follower up to :data:`~.style.FEW`, the two bounds) inside the
+    first drawn panel, and a colour bar under the coloured swarms."""
     n = max((len(p.event_steps) for p in panels if len(p.event_steps) <= FEW), default=0)
     handles = [
         Line2D([], [], ls="none", marker=MARKERS[i % len(MARKERS)], ms=4, mfc="none",
@@ -401,4 +429,3 @@ def draw_steps(panels: Sequence[StepsPanel], *, width: float | None = None) -> F
     if handles and drawn:
         drawn[0].legend(handles=handles, loc="upper right", ncol=min(len(handles), 2),
                        fontsize=5.5, framealpha=0.85, columnspacing=1.0, handletextpad=0.4)
-    return fig

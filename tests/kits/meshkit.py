@@ -11,18 +11,24 @@ loopback and connects to the rendezvous, gossip links the peers), watches ``aliv
 :meth:`~etswarm.agents.runtime.bridge.Presence.wait_for` — exactly what
 :meth:`~etswarm.agents.runtime.process.AgentProcess.wait_ready` does. It prints one JSON line
 (who it still misses after ``TIMEOUT`` s) and keeps its token until its stdin closes, so that
-the others can still see it.
+the others can still see it. Its stages go to its stderr (a log file); a peer that does not
+report in time is asked for the stacks of its threads (``faulthandler``, SIGUSR1) and the
+failure shows its process state, its stages and those stacks: a loaded machine's rare hang
+(one mesh of about 16 beside two CPU hogs) says where it hung.
 """
 
 from __future__ import annotations
 
 import asyncio
+import faulthandler
 import json
 import os
 import select
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -37,14 +43,22 @@ __all__ = ["form_mesh", "START_S"]
 START_S = 30.0
 
 
+def _stage(what: str, t0: float = time.monotonic()) -> None:
+    """A peer's progress on its stderr (a log file of the test), to tell where one got stuck."""
+    print(f"{time.monotonic() - t0:8.3f} s  {what}", file=sys.stderr, flush=True)
+
+
 async def _peer(endpoint: str, run_id: str, me: int, k: int, lowlatency: bool,
                 timeout: float) -> None:
+    _stage("opening the session")
     t = ZenohTransport.open(make_config(connect=[endpoint], lowlatency=lowlatency))
+    _stage("session open")
     try:
         loop = asyncio.get_running_loop()
         presence = Presence()
         t.watch_presence(key(run_id, "alive", "*"), LoopBridge(loop).sink(presence.on_change))
         t.token(key(run_id, "alive", me))
+        _stage("token declared, waiting for the others")
         want: set[int | str] = {RUNNER, *range(k)}
         t0 = time.monotonic()
         try:
@@ -54,6 +68,7 @@ async def _peer(endpoint: str, run_id: str, me: int, k: int, lowlatency: bool,
             pass
         print(json.dumps({"id": me, "missing": sorted(map(str, presence.missing("alive", want))),
                           "s": round(time.monotonic() - t0, 3)}), flush=True)
+        _stage("reported")
         await loop.run_in_executor(None, sys.stdin.read)     # until the test closes stdin
     finally:
         t.close()
@@ -69,20 +84,24 @@ def form_mesh(k: int, *, lowlatency: bool, timeout: float = 10.0) -> dict[int, l
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     rendezvous = ZenohTransport.open(make_config(listen=[endpoint], lowlatency=lowlatency))
     peers: list[subprocess.Popen[str]] = []
+    logs = Path(tempfile.mkdtemp(prefix="etswarm-mesh-"))
     try:
         rendezvous.token(key(run_id, "alive", RUNNER))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
-        peers = [subprocess.Popen([sys.executable, __file__, endpoint, run_id, str(i), str(k),
-                                   str(int(lowlatency)), str(timeout)],
-                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                  env=env) for i in range(k)]
+        for i in range(k):        # each peer's stderr: its stages (the post-mortem reads it)
+            with (logs / f"peer-{i}.log").open("w") as log:
+                peers.append(subprocess.Popen(
+                    [sys.executable, __file__, endpoint, run_id, str(i), str(k),
+                     str(int(lowlatency)), str(timeout)], stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE, stderr=log, text=True, env=env))
         missing: dict[int, list[str]] = {}
         deadline = time.monotonic() + timeout + START_S
         for i, p in enumerate(peers):
             assert p.stdout is not None
             ready, _, _ = select.select([p.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            assert ready, f"mesh peer {i} did not report within {timeout + START_S:g} s"
+            assert ready, f"mesh peer {i} did not report within {timeout + START_S:g} s: " \
+                          f"{_post_mortem(p, logs / f'peer-{i}.log')}"
             line = p.stdout.readline()
             assert line, f"mesh peer {i} ended without a report (exit {p.wait()})"
             got = json.loads(line)
@@ -101,8 +120,23 @@ def form_mesh(k: int, *, lowlatency: bool, timeout: float = 10.0) -> dict[int, l
                 os.kill(p.pid, signal.SIGKILL)
                 p.wait()
         rendezvous.close()
+        shutil.rmtree(logs, ignore_errors=True)
+
+
+def _post_mortem(p: subprocess.Popen[str], log: Path) -> str:
+    """What a peer that did not report was doing: its process state, its stages and the stacks
+    of its Python threads (``faulthandler`` on SIGUSR1)."""
+    try:
+        state = next(ln for ln in Path(f"/proc/{p.pid}/status").read_text().splitlines()
+                     if ln.startswith("State:"))
+        os.kill(p.pid, signal.SIGUSR1)
+        time.sleep(1.0)
+    except (OSError, StopIteration):
+        state = f"ended (exit {p.poll()})"
+    return f"{state}\n{log.read_text(errors='replace')[-6000:]}"
 
 
 if __name__ == "__main__":
+    faulthandler.register(signal.SIGUSR1, all_threads=True)     # the test's post-mortem
     ep, rid, who, count, low, wait = sys.argv[1:7]
     asyncio.run(_peer(ep, rid, int(who), int(count), low == "1", float(wait)))

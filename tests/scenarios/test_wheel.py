@@ -109,11 +109,15 @@ def _modules(folder: str) -> list[Path]:
 
 
 def _library() -> list[str]:
-    return sorted(p.name for p in (ROOT / "scenarios" / "library").glob("*.toml"))
+    """The library's scenarios and experiment grids, as paths below it."""
+    lib = ROOT / "scenarios" / "library"
+    return sorted(p.relative_to(lib).as_posix() for p in lib.rglob("*.toml"))
 
 
 def test_the_build_says_nothing_deprecated(installed: Installed) -> None:
-    assert "Deprecat" not in installed.build_log, installed.build_log[-3000:]
+    # nor warns: a folder of data that looks like a package ("Package would be ignored")
+    for word in ("Deprecat", "BuildBackendWarning", "would be ignored"):
+        assert word not in installed.build_log, installed.build_log[-3000:]
 
 
 def test_the_wheel_holds_every_module_scenario_and_marker(installed: Installed) -> None:
