@@ -86,7 +86,7 @@ def test_a_watcher_process_over_zenoh(tmp_path):
     run_id = f"watch-{port}"
     runner = subprocess.Popen(
         [sys.executable, "-c", CLI, "run", "paper-example-3", "--steps", "1200", "--time-scale",
-         "4", "--json", "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}", "--lead", "2",
+         "4", "--json", "--run-id", run_id, "--listen", f"tcp/127.0.0.1:{port}", "--lead", "8",
          "--out", str(tmp_path / "run")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     watcher = None
@@ -95,6 +95,8 @@ def test_a_watcher_process_over_zenoh(tmp_path):
         while not (tmp_path / "run" / "plan.npz").exists():   # the runner is up
             assert runner.poll() is None and time.monotonic() < deadline, runner.stderr.read()
             time.sleep(0.05)
+        # the watcher must join before t0 to hear the t0 broadcasts: the run waits --lead 8 s
+        # after its agents are ready (a watcher's start took over 2 s on a loaded machine)
         watcher = subprocess.Popen(
             [sys.executable, "-c", CLI, "watch", "--run-id", run_id, "--connect",
              f"tcp/127.0.0.1:{port}", "--json", "--timeout", "20"],
