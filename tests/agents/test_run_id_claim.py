@@ -134,8 +134,11 @@ def test_two_runners_of_one_run_id_on_one_network(tmp_path):
     it refuses at once (exit 2, one line naming the first runner's endpoint, nothing written),
     and the first run is untouched (its report matches, no message of another run in it)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # 3000 steps at 5 ms: 15 s of run, so the first runner is still there when the second one
+    # has started and dialled it (at 1 ms per step the first run was over before a second
+    # runner, slow to start on a loaded machine, reached it: "no Zenoh node answers")
     first = start_run(tmp_path / "first", "--run-id", "twin", "--listen", endpoint,
-                      steps=3000, time_scale=1)
+                      steps=3000, time_scale=5)
     try:
         assert _runner_answers(endpoint, "twin", 60.0), "the first runner never answered"
         t0 = time.monotonic()
@@ -144,8 +147,10 @@ def test_two_runners_of_one_run_id_on_one_network(tmp_path):
              "--run-id", "twin", "--rendezvous", endpoint, "--out", str(tmp_path / "second")],
             capture_output=True, text=True, timeout=60, cwd=ROOT)
         took = time.monotonic() - t0
+        still_running = first.poll() is None
     finally:
         rc, report, err = finish(first)
+    assert still_running, "the first run ended before the second runner was done: lengthen it"
     assert second.returncode == 2, second.stderr
     lines = second.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("etswarm: error: --run-id: "), lines
