@@ -174,8 +174,19 @@ def intrude(tmp_path: Path, secure: str | None) -> tuple[Outcome, str]:
             else:
                 sessions[name] = s
         wait_for(lambda: tele.get(4, 0) >= FORGE_AT, 60, f"step {FORGE_AT} of the run")
-        outcome.linked = {n: bool(list(s.info.peers_zid()) + list(s.info.routers_zid()))
-                          for n, s in sessions.items() if n != "witness"}
+
+        def linked(s: zenoh.Session) -> bool:
+            return bool(list(s.info.peers_zid()) + list(s.info.routers_zid()))
+
+        # the one who may link (a stranger on an open run, the insider on a secured one) gets
+        # up to 20 s: on a loaded machine its link was not up yet at this step (bounded wait;
+        # the assertions below say whether it linked)
+        may_link = "insider" if secure else "stranger"
+        if may_link in sessions:
+            deadline = time.monotonic() + 20
+            while not linked(sessions[may_link]) and time.monotonic() < deadline:
+                time.sleep(0.05)
+        outcome.linked = {n: linked(s) for n, s in sessions.items() if n != "witness"}
         outcome.linked.update({n: False for n in outcome.refused})
         forged_key = key(run_id, "eta", 2)
         for j in range(10):
