@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -44,8 +45,8 @@ from etswarm.protocol.wire.acl import access_control
 if TYPE_CHECKING:
     from etswarm.agents.transport.credentials import Credentials
 
-__all__ = ["LOOPBACK_ANY_PORT", "RUN_LEASE_MS", "AUTOCONNECT_STRATEGY", "make_config",
-           "secure_endpoint"]
+__all__ = ["LOOPBACK_ANY_PORT", "RUN_LEASE_MS", "AUTOCONNECT_STRATEGY", "RUNTIME_WORKERS",
+           "make_config", "secure_endpoint", "use_runtime_workers"]
 
 #: listen on loopback, any free port (the default for agents of a localhost run)
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
@@ -64,6 +65,21 @@ CLIENT_CONNECT_MS = 10_000
 #: the pause between a client's attempts, doubling from 100 ms up to 1 s
 CLIENT_RETRY = "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"
 _TLS = "transport/link/tls/"
+#: Zenoh's runtime pools (the ``ZENOH_RUNTIME`` variable, in RON), set before a process's first
+#: session: two workers for ``app`` and ``net`` (Zenoh's default is one). With one, a
+#: declaration can hang for good while links are being opened: the worker that holds the
+#: routing lock parks in ``block_in_place`` and its pool has no second worker to drive what it
+#: waits for (eclipse-zenoh/zenoh-c#1308, zenoh#2581; upstream measured 8 hangs in 9 sweeps
+#: with one worker, 0 in 7 with two). Here: ``docs/swarm.md``, "A rarer hang".
+RUNTIME_WORKERS = "(app: (worker_threads: 2), net: (worker_threads: 2))"
+
+
+def use_runtime_workers() -> None:
+    """Give this process's Zenoh runtime :data:`RUNTIME_WORKERS`, unless ``ZENOH_RUNTIME`` is
+    set already (a user's own setting wins). Zenoh reads the variable once, when the process
+    opens its first session; :func:`make_config` calls this, and so does
+    :meth:`~etswarm.agents.transport.zenoh_session.ZenohTransport.open`."""
+    os.environ.setdefault("ZENOH_RUNTIME", RUNTIME_WORKERS)
 
 
 def secure_endpoint(endpoint: str, kind: str | None) -> str:
@@ -125,6 +141,7 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
     """
     if mode not in ("peer", "router", "client"):
         raise ValueError(f"zenoh mode must be peer, router or client, got {mode!r}")
+    use_runtime_workers()
     kind = credentials.kind if credentials is not None else None
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))

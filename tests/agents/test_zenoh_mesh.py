@@ -59,3 +59,38 @@ def test_a_client_waits_for_a_router_that_comes_late():
         client.close()
         for r in router:
             r.close()
+
+
+_THREADS = """
+import collections, os, time
+from etswarm.agents.transport.zenoh_config import make_config
+from etswarm.agents.transport.zenoh_session import ZenohTransport
+t = ZenohTransport.open(make_config())
+for _ in range(100):      # a pool starts its workers when first used: at most 5 s
+    names = collections.Counter(open(f"/proc/self/task/{n}/comm").read().strip().rsplit("-", 1)[0]
+                                for n in os.listdir("/proc/self/task"))
+    if names["app"] and names["net"]:
+        break
+    time.sleep(0.05)
+t.close()
+print(names["app"], names["net"])
+"""
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "2 2"), ("(app: (worker_threads: 3))", "3 1")],
+                         ids=["etswarm's", "the user's"])
+def test_a_session_has_two_app_and_two_net_workers_unless_the_user_says(preset, expected):
+    """With one worker in Zenoh's ``app`` or ``net`` pool a declaration can hang for good while
+    links open (:data:`~etswarm.agents.transport.zenoh_config.RUNTIME_WORKERS`): a fresh process
+    that opens a session has two of each, counted by its thread names; a ``ZENOH_RUNTIME`` the
+    user set is kept as it is."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if preset is not None:
+        env["ZENOH_RUNTIME"] = preset
+    out = subprocess.run([sys.executable, "-c", _THREADS], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split("\n")[-2] == expected
