@@ -2,8 +2,10 @@
 
 One subcommand per figure; each writes ``PREFIX.png`` (300 dpi), ``PREFIX.svg`` and
 ``PREFIX.csv`` (the plotted data) and prints their paths (``--json``: one JSON object).
-``PREFIX`` is ``--out``, by default ``figures/<scenario>-<figure>`` for a scenario's figure and
-``RUN_DIR/<figure>`` for a run directory's (:func:`default_prefix`):
+``PREFIX`` is ``--out`` (a name ending in ``.png``, ``.svg`` or ``.csv`` is taken as one of
+the three files': ``--out s4.png`` writes ``s4.png``, ``s4.svg``, ``s4.csv``), by default
+``figures/<scenario>-<figure>`` for a scenario's figure and ``RUN_DIR/<figure>`` for a run
+directory's (:func:`default_prefix`):
 
 * ``map SCENARIO [--h0 H0] [--h1 H1]`` — the (h, mu) feasibility map (paper Figs. 3, 6);
 * ``rho SCENARIO [--h H] [--mu MU]`` — rho(F(mu)) and the parabolas |z_{i,q}(mu)|;
@@ -119,7 +121,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         else:
             f.add_argument("source", metavar="RUN_DIR", help="a run directory of 'etswarm run'")
         f.add_argument("--out", metavar="PREFIX", type=output_file,
-                       help="write PREFIX.png, .svg, .csv (default "
+                       help="write PREFIX.png, .svg, .csv (PREFIX may end in one of them: "
+                            "--out s4.png is s4.png, s4.svg, s4.csv; default "
                             + (f"RUN_DIR/{name}" if takes == "run"
                                else f"figures/<scenario>-{name}") + ")")
         f.add_argument("--json", action="store_true", help="print one JSON object")

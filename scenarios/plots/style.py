@@ -203,9 +203,19 @@ class FigureFiles:
         return {"png": str(self.png), "svg": str(self.svg), "csv": str(self.csv)}
 
 
+#: the endings of the files a figure writes: a ``PREFIX`` that ends in one of them is the file's
+#: name given in full (``--out s4.png`` writes ``s4.png``, ``s4.svg`` and ``s4.csv``)
+FIGURE_ENDINGS = (".png", ".svg", ".csv")
+
+
 def prefix_path(prefix: str | Path, suffix: str) -> Path:
-    """``PREFIX`` + ``suffix`` (``run.v2`` + ``.png`` is ``run.v2.png``: no suffix replaced)."""
-    return Path(f"{prefix}{suffix}")
+    """``PREFIX`` + ``suffix``: ``run.v2`` + ``.png`` is ``run.v2.png`` (no suffix replaced),
+    but ``s4.png`` (or ``.svg``, ``.csv``, any case) is the stem ``s4`` given as a file name:
+    ``s4.png`` + ``.svg`` is ``s4.svg``, not ``s4.png.svg``."""
+    text = str(prefix)
+    if text.lower().endswith(FIGURE_ENDINGS) and len(Path(text).name) > 4:
+        text = text[:-4]
+    return Path(f"{text}{suffix}")
 
 
 def write_figure(prefix: str | Path, draw: Callable[[], Figure], table: Table) -> FigureFiles:

@@ -306,6 +306,20 @@ def test_without_out_figures_go_to_figures_and_every_path_is_printed(
     assert [p.name for p in tmp_path.iterdir()] == ["figures"]   # nothing loose in the cwd
 
 
+@pytest.mark.parametrize("out, stem", [("s4.png", "s4"), ("s4.SVG", "s4"), ("s4.csv", "s4"),
+                                       ("run.v2", "run.v2"), ("d/.png", "d/.png")])
+def test_out_given_as_a_file_name_is_its_stem(capsys: pytest.CaptureFixture[str],
+                                              tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              out: str, stem: str) -> None:
+    """``--out s4.png`` writes ``s4.png``, ``s4.svg``, ``s4.csv`` (it wrote ``s4.png.png``); a
+    prefix with another dot keeps it; a bare ``.png`` is a name, not an ending."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["plot", "rho", "paper-example-1", "--out", out]) == 0
+    printed = capsys.readouterr().out.split()
+    assert printed == [f"{stem}.{x}" for x in ("png", "svg", "csv")]
+    assert all((tmp_path / p).is_file() for p in printed)
+
+
 def test_without_out_a_runs_figures_go_into_its_directory(
         capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         swarm_run: tuple[Path, dict]) -> None:
