@@ -236,13 +236,25 @@ def _main(argv: list[str] | None, supervise: bool, started: list[bool]) -> int:
     return _dispatch(args)
 
 
+#: the BLAS thread counts of the command line unless the user's environment sets them: one.
+#: etswarm's matrices are small or its work is many small products, where a second BLAS thread
+#: only spins: ``etswarm analyze random-1000`` took 3.4-4.4 s of wall and 5.6-7.7 CPU-s with
+#: OpenBLAS's default on 2 cores, 3.0 s and 2.9-3.0 CPU-s with one (the bench's setting, from
+#: the Makefile). The agents the runner starts inherit it.
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def entry() -> None:
-    """Console-script entry point: SIGTERM raises like SIGINT from here on
-    (:func:`~.interrupt.install_handlers`), so a signal at any moment ends in one line."""
+    """Console-script entry point: the BLAS thread counts (:data:`BLAS_THREADS`, before numpy is
+    imported); SIGTERM raises like SIGINT from here on (:func:`~.interrupt.install_handlers`),
+    so a signal at any moment ends in one line."""
+    import os
     import signal
 
     from etswarm.scenarios.commands.interrupt import install_handlers
 
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
     install_handlers()
     code = main(supervise=True)
     # the work is done and said: a signal while the interpreter shuts down (Python would restore

@@ -162,3 +162,32 @@ def test_bad_numeric_flags_exit_2_naming_the_flag(argv: list[str], flag: str,
     err = capsys.readouterr().err
     assert err.startswith(f"etswarm: error: {flag}: must be a finite number > 0")
     assert len(err.splitlines()) == 1
+
+
+_BLAS = """
+import atexit, os, sys
+atexit.register(lambda: print(os.environ.get("OPENBLAS_NUM_THREADS"),
+                              os.environ.get("OMP_NUM_THREADS"), os.environ.get("MKL_NUM_THREADS")))
+from etswarm.scenarios.commands.cli import entry
+sys.argv = ["etswarm", "analyze", "paper-example-1", "--json"]
+print("numpy before the command:", "numpy" in sys.modules)    # the counts act only before it
+entry()
+"""
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "1 1 1"), ("2", "2 1 1")],
+                         ids=["unset", "the user's"])
+def test_the_command_line_uses_one_blas_thread_unless_the_user_says(preset, expected):
+    """One BLAS thread for the command (``BLAS_THREADS``: a second only spins on etswarm's
+    small products), set before numpy is imported; a count the user set is kept."""
+    import os
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    out = subprocess.run([sys.executable, "-c", _BLAS], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "numpy before the command: False"
+    assert lines[-1] == expected
