@@ -16,6 +16,10 @@ rows of their own (computed, not run; see docs/swarm.md):
   and the same at 20 ms per step: misses <= 1 % (issue 16);
 * 50 followers at 10 ms per step, packed: misses <= 0.5 %, beside the same swarm unpacked
   (one process per agent);
+* the gain a user picks (issue 16): 300 followers on the library's kind of digraph (``random``,
+  p = 0.02, the leader heard by followers 1-6, Example 3's leader, h = 10 ms in the model) at
+  mu = 0.9 mu* (Property 2), where about a third of the steps fire and reception is everything:
+  20 ms per step, 400 steps, packed: misses <= 1 %;
 * CPU per follower-step in a packed host: the host processes' CPU time over the steps
   (``cpu_s - cpu_start_s`` of their agents' traces) over followers x steps; targets (issue 16)
   <= 15 us at 200 and 1000 followers, <= 20 us for the 50-follower graph;
@@ -119,6 +123,43 @@ def _swarm(N: Any, period_ms: float, steps: int, per_process: int | str, seed: i
                                            out=Path(d) / "run", ready_timeout=120,
                                            agents_per_process=per_process, lead=lead))
     return run, rss
+
+
+#: the issue-16 scenario at the gain a user picks; ``{mu}`` is 0.9 mu* at h (:func:`mu_star_300`)
+SCENARIO_300 = """name = "random-300-mu"
+[system]
+S = [[0.0, 1.0], [-1.0, 0.0]]
+[graph]
+followers = 300
+generate = "random"
+p = 0.02
+leader_links = [1, 2, 3, 4, 5, 6]
+seed = 1
+[observer]
+h = 0.01
+mu = {mu}
+[trigger]
+kind = "exponential"
+sigma = 1.0
+alpha = 0.05
+[initial]
+v = [1.0, 0.0]
+eta = "random"
+[run]
+steps = 400
+seed = 1
+"""
+
+
+def problem_300() -> Any:
+    """:data:`SCENARIO_300` at mu = 0.9 mu*, mu* the optimal gain of Property 2 at its h."""
+    from etswarm.protocol.problem import Problem
+    from etswarm.protocol.spec.scenario import parse_scenario
+    from etswarm.scenarios.results.analysis import theorem1_gains
+
+    p = Problem.from_scenario(parse_scenario(SCENARIO_300.format(mu=1.0)))
+    mu_star = theorem1_gains(p.spectra, p.h, p.mu)[1]["mu_optimal"]
+    return Problem.from_scenario(parse_scenario(SCENARIO_300.format(mu=0.9 * mu_star)))
 
 
 def _library_load(name: str) -> list[dict[str, Any]]:
@@ -236,6 +277,17 @@ def run() -> list[dict[str, Any]]:
     out += _rows("1000 followers, 20 ms, 400 steps, packed", _figures(r1000), miss=1.0,
                  ready=5.0, cpu=15.0)
     del r1000
+    p300 = problem_300()
+    r300, _ = _swarm(p300, 20.0, 400, "auto", lead=1.0)
+    f300 = _figures(r300)
+    out += _rows(f"300 followers at 0.9 mu* (mu = {p300.mu:.3g}), 20 ms, 400 steps, packed",
+                 f300, miss=1.0, ready=None)
+    events = sum(len(t["tx_step"]) - 1 for i, t in r300.traces.items() if i > 0)
+    out.append({"name": "300 followers at 0.9 mu*: events, share of follower-steps",
+                "value": 100.0 * events / (p300.N * p300.steps), "unit": "% of steps"})
+    out.append({"name": "300 followers at 0.9 mu*: CPU per follower-step (host processes)",
+                "value": f300["cpu_us"], "unit": "us"})
+    del r300
     r50p, _ = _swarm(50, 10.0, 500, "auto")
     out += _rows("50 followers, 10 ms, 500 steps, packed", _figures(r50p), miss=0.5,
                  ready=None, cpu=20.0)
