@@ -91,9 +91,11 @@ def test_killed_and_frozen_followers_are_noticed_and_the_rest_carries_on(tmp_pat
 
 def test_a_restarted_follower_rejoins_and_the_run_matches_the_reference(tmp_path):
     out = tmp_path / "run"
-    # 3 ms per step: the replacement process has 6 s (2000 steps) to come up, and its start-up
-    # (about a second of CPU on 2 cores) delays fewer messages
-    runner = _run(out, "--steps", "4000", "--time-scale", "3", "--kill", "2@1000:3000",
+    # 10 ms per step: the replacement process has 6 s (600 steps) to come up, and its start-up
+    # (about a second of CPU on 2 cores) delays few messages by a whole step (at 3 ms per step,
+    # 4-7 event broadcasts were late in each of three quiet runs of make test, so the reference
+    # check below was skipped every time)
+    runner = _run(out, "--steps", "1200", "--time-scale", "10", "--kill", "2@300:900",
                   "--drop", "0.2", "--keepalive", "300")
     rc, stdout, stderr = _finish(runner)
     report = json.loads(stdout)
@@ -102,12 +104,12 @@ def test_a_restarted_follower_rejoins_and_the_run_matches_the_reference(tmp_path
     assert inc["agent"] == 2 and inc["planned"] and inc["restarted"]
     assert inc["detection_ms"] is not None and inc["detection_ms"] < 1000
     t2 = load_trace(out / "agents" / "agent-2.npz")
-    assert t2["meta"]["completed"] and t2["meta"]["killed_at_step"] == 1000
+    assert t2["meta"]["completed"] and t2["meta"]["killed_at_step"] == 300
     r = t2["meta"]["rejoined_at_step"]
-    assert r >= 3000 and t2["meta"]["incarnations"][-1]["from"] == r
-    assert np.all(np.isnan(t2["eta"][1001:r])) and np.all(np.isfinite(t2["eta"][r:]))
+    assert r >= 900 and t2["meta"]["incarnations"][-1]["from"] == r
+    assert np.all(np.isnan(t2["eta"][301:r])) and np.all(np.isfinite(t2["eta"][r:]))
     kill = next(f for f in report["faults"] if f["kind"] == "kill")["effect"]
-    assert (kill["died_at_step"], kill["rejoined_at_step"]) == (1000, r)
+    assert (kill["died_at_step"], kill["rejoined_at_step"]) == (300, r)
     link = next(f for f in report["faults"] if f["kind"] == "link")["effect"]
     assert 0.1 < link["dropped"] / link["messages"] < 0.3
     late_events = report["broadcasts"]["deadline_misses_events"]
