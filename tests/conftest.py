@@ -13,6 +13,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "kits"))
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+# Zenoh's runtime pools with two app and two net workers, for this process and every process a
+# test starts: with Zenoh's one, a declaration can hang for good while links open (an upstream
+# bug, eclipse-zenoh/zenoh#2581; once in two loaded runs of the suite, in the mesh test). The
+# suite checks what etswarm computes and records, not its real-time margins, which the second
+# workers narrow (the bench measures etswarm's own default, Zenoh's; RUNTIME_WORKERS says why).
+from etswarm.agents.transport.zenoh_config import RUNTIME_WORKERS  # noqa: E402
+
+os.environ.setdefault("ZENOH_RUNTIME", RUNTIME_WORKERS)
+
 # property tests are derandomized, so that a CI run is reproducible; explore with
 # `pytest --hypothesis-seed=N` (or a profile of your own) when changing the code under test
 from hypothesis import settings  # noqa: E402

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import base64
 import json
-import os
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -46,7 +45,7 @@ if TYPE_CHECKING:
     from etswarm.agents.transport.credentials import Credentials
 
 __all__ = ["LOOPBACK_ANY_PORT", "RUN_LEASE_MS", "AUTOCONNECT_STRATEGY", "RUNTIME_WORKERS",
-           "make_config", "secure_endpoint", "use_runtime_workers"]
+           "make_config", "secure_endpoint"]
 
 #: listen on loopback, any free port (the default for agents of a localhost run)
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
@@ -65,21 +64,18 @@ CLIENT_CONNECT_MS = 10_000
 #: the pause between a client's attempts, doubling from 100 ms up to 1 s
 CLIENT_RETRY = "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 2 }"
 _TLS = "transport/link/tls/"
-#: Zenoh's runtime pools (the ``ZENOH_RUNTIME`` variable, in RON), set before a process's first
-#: session: two workers for ``app`` and ``net`` (Zenoh's default is one). With one, a
-#: declaration can hang for good while links are being opened: the worker that holds the
-#: routing lock parks in ``block_in_place`` and its pool has no second worker to drive what it
-#: waits for (eclipse-zenoh/zenoh-c#1308, zenoh#2581; upstream measured 8 hangs in 9 sweeps
-#: with one worker, 0 in 7 with two). Here: ``docs/swarm.md``, "A rarer hang".
+#: Zenoh's runtime pools (the ``ZENOH_RUNTIME`` variable, in RON) that avoid a rare hang: two
+#: workers for ``app`` and ``net`` (Zenoh's default is one). With one, a declaration can hang
+#: for good while links are being opened: the worker that holds the routing lock parks in
+#: ``block_in_place`` and its pool has no second worker to drive what it waits for
+#: (eclipse-zenoh/zenoh-c#1308, zenoh#2581; upstream measured 8 hangs in 9 sweeps with one
+#: worker, 0 in 7 with two). etswarm does not set it: measured here, the second workers cost
+#: real time (Example 3 at 1 ms per step, 4 interleaved pairs: deadline misses 3.4-10.7 % with
+#: one, 7.1-22.2 % with two, tick jitter p99 worse in all four), while the hang is rare (about
+#: one mesh in 60 under heavy load) and never silent (the agent never becomes ready and the
+#: runner names it). Set ``ZENOH_RUNTIME`` to this in the environment to trade the one for the
+#: other; the test suite does (``tests/conftest.py``). ``docs/swarm.md``, "A rarer hang".
 RUNTIME_WORKERS = "(app: (worker_threads: 2), net: (worker_threads: 2))"
-
-
-def use_runtime_workers() -> None:
-    """Give this process's Zenoh runtime :data:`RUNTIME_WORKERS`, unless ``ZENOH_RUNTIME`` is
-    set already (a user's own setting wins). Zenoh reads the variable once, when the process
-    opens its first session; :func:`make_config` calls this, and so does
-    :meth:`~etswarm.agents.transport.zenoh_session.ZenohTransport.open`."""
-    os.environ.setdefault("ZENOH_RUNTIME", RUNTIME_WORKERS)
 
 
 def secure_endpoint(endpoint: str, kind: str | None) -> str:
@@ -141,7 +137,6 @@ def make_config(*, listen: Sequence[str] = (LOOPBACK_ANY_PORT,), connect: Sequen
     """
     if mode not in ("peer", "router", "client"):
         raise ValueError(f"zenoh mode must be peer, router or client, got {mode!r}")
-    use_runtime_workers()
     kind = credentials.kind if credentials is not None else None
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))

@@ -19,7 +19,6 @@ from typing import Any
 import zenoh
 
 from etswarm.agents.transport.base import PresenceSink, Query, Reply, Sink
-from etswarm.agents.transport.zenoh_config import use_runtime_workers
 
 __all__ = ["ZenohTransport", "lowlatency_of"]
 
@@ -87,7 +86,6 @@ class ZenohTransport:
 
     @classmethod
     def open(cls, conf: zenoh.Config) -> ZenohTransport:
-        use_runtime_workers()
         return cls(zenoh.open(conf), direct=lowlatency_of(conf))
 
     def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True

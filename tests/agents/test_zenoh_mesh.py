@@ -15,6 +15,8 @@ import time
 import pytest
 from meshkit import form_mesh
 
+from etswarm.agents.transport.zenoh_config import RUNTIME_WORKERS
+
 pytestmark = pytest.mark.swarm
 
 #: peers per mesh; a mesh of 6 peers and the rendezvous has 21 pairs, each opened by gossip
@@ -77,13 +79,14 @@ print(names["app"], names["net"])
 """
 
 
-@pytest.mark.parametrize("preset, expected", [(None, "2 2"), ("(app: (worker_threads: 3))", "3 1")],
-                         ids=["etswarm's", "the user's"])
-def test_a_session_has_two_app_and_two_net_workers_unless_the_user_says(preset, expected):
-    """With one worker in Zenoh's ``app`` or ``net`` pool a declaration can hang for good while
-    links open (:data:`~etswarm.agents.transport.zenoh_config.RUNTIME_WORKERS`): a fresh process
-    that opens a session has two of each, counted by its thread names; a ``ZENOH_RUNTIME`` the
-    user set is kept as it is."""
+@pytest.mark.parametrize("preset, expected", [(None, "1 1"), (RUNTIME_WORKERS, "2 2"),
+                                               ("(app: (worker_threads: 3))", "3 1")],
+                         ids=["zenoh's default", "RUNTIME_WORKERS", "the user's"])
+def test_the_zenoh_runtime_pools_are_the_users_choice(preset, expected):
+    """etswarm leaves Zenoh's runtime pools as they are (one ``app`` and one ``net`` worker), and
+    a ``ZENOH_RUNTIME`` in the environment holds for a session it opens: RUNTIME_WORKERS
+    (which the suite sets for itself, ``tests/conftest.py``) or any other, counted by a fresh
+    process's thread names."""
     import os
     import subprocess
     import sys
@@ -94,3 +97,4 @@ def test_a_session_has_two_app_and_two_net_workers_unless_the_user_says(preset, 
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split("\n")[-2] == expected
+
