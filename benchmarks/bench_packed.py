@@ -125,41 +125,27 @@ def _swarm(N: Any, period_ms: float, steps: int, per_process: int | str, seed: i
     return run, rss
 
 
-#: the issue-16 scenario at the gain a user picks; ``{mu}`` is 0.9 mu* at h (:func:`mu_star_300`)
-SCENARIO_300 = """name = "random-300-mu"
-[system]
-S = [[0.0, 1.0], [-1.0, 0.0]]
-[graph]
-followers = 300
-generate = "random"
-p = 0.02
-leader_links = [1, 2, 3, 4, 5, 6]
-seed = 1
-[observer]
-h = 0.01
-mu = {mu}
-[trigger]
-kind = "exponential"
-sigma = 1.0
-alpha = 0.05
-[initial]
-v = [1.0, 0.0]
-eta = "random"
-[run]
-steps = 400
-seed = 1
-"""
+#: the issue-16 digraph at the gain a user picks (``generated_scenario_toml`` of
+#: ``tests/kits/swarmkit.py``: Example 3's leader, h = 10 ms, the library's trigger)
+GRAPH_300 = 'generate = "random"\np = 0.02\nleader_links = [1, 2, 3, 4, 5, 6]'
 
 
 def problem_300() -> Any:
-    """:data:`SCENARIO_300` at mu = 0.9 mu*, mu* the optimal gain of Property 2 at its h."""
+    """300 followers on :data:`GRAPH_300` (seed 1, 400 steps) at mu = 0.9 mu*, mu* the optimal
+    gain of Property 2 at its h."""
     from etswarm.protocol.problem import Problem
     from etswarm.protocol.spec.scenario import parse_scenario
     from etswarm.scenarios.results.analysis import theorem1_gains
 
-    p = Problem.from_scenario(parse_scenario(SCENARIO_300.format(mu=1.0)))
-    mu_star = theorem1_gains(p.spectra, p.h, p.mu)[1]["mu_optimal"]
-    return Problem.from_scenario(parse_scenario(SCENARIO_300.format(mu=0.9 * mu_star)))
+    sys.path.insert(0, str(ROOT / "tests" / "kits"))
+    from swarmkit import generated_scenario_toml
+
+    def at(mu: float) -> Any:
+        return Problem.from_scenario(parse_scenario(generated_scenario_toml(
+            300, graph=GRAPH_300, seed=1, steps=400, mu=mu, name="random-300-mu")))
+
+    p = at(1.0)
+    return at(0.9 * theorem1_gains(p.spectra, p.h, p.mu)[1]["mu_optimal"])
 
 
 def _library_load(name: str) -> list[dict[str, Any]]:

@@ -10,8 +10,10 @@ import pytest
 # the shared test kits (swarmkit, wirekit, importgraph, ...) are imported by their bare names
 sys.path.insert(0, str(Path(__file__).resolve().parent / "kits"))
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from etswarm.scenarios.commands.cli import BLAS_THREADS  # noqa: E402 - imports no numpy
+
+for _var, _count in BLAS_THREADS.items():
+    os.environ.setdefault(_var, _count)
 
 # Zenoh's runtime pools with two app and two net workers, for this process and every process a
 # test starts: with Zenoh's one, a declaration can hang for good while links open (an upstream

@@ -68,14 +68,20 @@ import collections, os, time
 from etswarm.agents.transport.zenoh_config import make_config
 from etswarm.agents.transport.zenoh_session import ZenohTransport
 t = ZenohTransport.open(make_config())
-for _ in range(100):      # a pool starts its workers when first used: at most 5 s
+# a pool starts its workers when first used, and a new thread takes its name only once it runs:
+# count until both pools are there and the counts held for 5 looks in a row (at most 5 s)
+seen, same = None, 0
+for _ in range(100):
     names = collections.Counter(open(f"/proc/self/task/{n}/comm").read().strip().rsplit("-", 1)[0]
                                 for n in os.listdir("/proc/self/task"))
-    if names["app"] and names["net"]:
+    now = (names["app"], names["net"])
+    same = same + 1 if now == seen and all(now) else 0
+    seen = now
+    if same == 5:
         break
     time.sleep(0.05)
 t.close()
-print(names["app"], names["net"])
+print(*seen)
 """
 
 
