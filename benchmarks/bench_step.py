@@ -136,6 +136,10 @@ def lockstep_cpu(problem: Any, steps: int, shared: bool = False
             s(payload, att, clock.t)
 
     if hasattr(FollowerAgent, "at_tick"):     # step functions, as a packed host's StepLoop
+        settled = hasattr(FollowerAgent, "settled")
+        if settled and shared:                 # one observer bank, as a packed host's
+            from etswarm.protocol.observer import ObserverBank
+            ObserverBank.gather([a.obs for a in followers])
         for a in followers:
             a.begin(sched, steps)
         t0 = time.process_time()
@@ -146,6 +150,9 @@ def lockstep_cpu(problem: Any, steps: int, shared: bool = False
             if k < steps:
                 for a in followers:
                     a.at_deadline(k)
+                if settled:
+                    for a in followers:
+                        a.settled(k)
         cpu = time.process_time() - t0
         for a in followers:
             a.complete()

@@ -31,7 +31,6 @@ A neighbour (or leader sample) that sent nothing keeps its open-loop prediction.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -39,7 +38,8 @@ import numpy as np
 
 from etswarm.protocol.triggers import Trigger
 
-__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator", "QuietRun", "THRESHOLD_CHUNK"]
+__all__ = ["Broadcast", "FollowerObserver", "LeaderGenerator", "ObserverBank", "QuietRun",
+           "THRESHOLD_CHUNK"]
 
 #: thresholds :math:`f_i(t_k)` are evaluated this many steps at a time (one vectorised call)
 THRESHOLD_CHUNK = 256
@@ -119,29 +119,60 @@ class FollowerObserver:
         self.weights = np.array([in_neighbours[j] for j in self.neighbours], dtype=float)
         self._row = {j: r + 1 for r, j in enumerate(self.neighbours)}  # row 0 is own predictor
         n = self.E.shape[0]
-        self.eta = np.array(eta0, dtype=float).reshape(n)
+        eta = np.array(eta0, dtype=float).reshape(n)
         # predictors hat-eta_p(t_k): row 0 own, then one per in-neighbour (0 = leader)
-        self.pred = np.zeros((1 + len(self.neighbours), n))
-        self.pred_step = np.full(1 + len(self.neighbours), -1, dtype=np.int64)
+        pred = np.zeros((1 + len(self.neighbours), n))
+        pred_step = np.full(1 + len(self.neighbours), -1, dtype=np.int64)
         # the t0 broadcasts are known in advance when the initial states are (a shared plan):
         # then a late t0 broadcast changes nothing (it carries exactly these values)
         for j, x in (initial or {}).items():
             row = self._row[j]
-            self.pred[row] = np.asarray(x, dtype=float).reshape(n)
-            self.pred_step[row] = 0
+            pred[row] = np.asarray(x, dtype=float).reshape(n)
+            pred_step[row] = 0
         self.k = 0
         self.events = 0  # index of the next event l
         self.late = 0    # broadcasts applied after their step (rolled forward)
         self.forced = 0  # broadcasts made by the keepalive (or a rejoin), not the trigger
         self.force_next = False  # the next decision broadcasts whatever the trigger says
         self._decided = False
-        # per-step constants and scratch (the same numpy operations as the formulas, in the
-        # same order, only without re-deriving the constants: the numbers are unchanged)
-        self._wsum = self.weights.sum()
-        self._ET = self.E.T                     # a view, as in ``pred @ E.T``
-        self._a, self._b = np.empty(n), np.empty(n)
+        self._wsum = float(self.weights.sum())
         self._thr: list[float] = []             # f_i(t_k) for k = _thr_k0 ..
         self._thr_k0 = 0
+        # the numbers live in a bank (a bank of one until a host gathers its followers into
+        # one: ObserverBank.join); these are views of its rows, set by _bind
+        self._bank: ObserverBank
+        self._slot = 0
+        self._eta = self._P = self._S = eta     # (bound below)
+        ObserverBank(self.E, self.Phi).join(self, eta, pred, pred_step)
+
+    def _bind(self, bank: ObserverBank, slot: int) -> None:
+        """Point this observer's state at row ``slot`` of ``bank`` (its arrays' views)."""
+        rows = 1 + len(self.neighbours)
+        self._bank, self._slot = bank, slot
+        self._eta, self._P, self._S = bank.eta[slot], bank.pred[slot, :rows], \
+            bank.pred_step[slot, :rows]
+        self._views = tuple(_readonly(a) for a in (self._eta, self._P, self._S))
+
+    # -- the state, read only (write through the methods: the bank keeps derived values) ----
+    @property
+    def eta(self) -> np.ndarray:
+        r""":math:`\eta_i(t_k)` (a read-only view: copy it to keep it)."""
+        if self._bank.marked[self._slot]:
+            self._bank.settle()
+        return self._views[0]
+
+    @property
+    def pred(self) -> np.ndarray:
+        r"""The predictors at :math:`t_k` (row 0 own, then one per in-neighbour in
+        :attr:`neighbours` order; a read-only view)."""
+        if self._bank.marked[self._slot]:
+            self._bank.settle()
+        return self._views[1]
+
+    @property
+    def pred_step(self) -> np.ndarray:
+        """The step of the broadcast each predictor holds (-1: none; a read-only view)."""
+        return self._views[2]
 
     def threshold(self, k: int) -> float:
         """:math:`f_i(t_k)` (the trigger at :math:`t_k = kh`), from a cache filled
@@ -164,27 +195,34 @@ class FollowerObserver:
         broadcast) or after :meth:`resume`."""
         if self._decided:
             raise RuntimeError(f"follower {self.id}: decide() called twice at step {self.k}")
+        bank = self._bank
+        if bank.marked[self._slot]:
+            bank.settle()
         self._decided = True
         forced = self._due()
         if forced is None:
             return None
         self.force_next = False
-        self.pred[0] = self.eta
-        self.pred_step[0] = self.k
-        b = Broadcast(self.id, self.k, self.events, self.eta.copy(), forced)
+        eta = self._eta
+        self._P[0] = eta
+        self._S[0] = self.k
+        bank.gaps[self._slot] = None
+        b = Broadcast(self.id, self.k, self.events, eta.copy(), forced)
         self.events += 1
         self.forced += forced
         return b
 
     def _due(self) -> bool | None:
         """Does step k broadcast? ``None``: no; ``False``: the trigger (4) fires (or t0);
-        ``True``: forced (the keepalive is due, or the first decision after a rejoin)."""
+        ``True``: forced (the keepalive is due, or the first decision after a rejoin). The
+        state is settled."""
         if self.k > 0 and not self.force_next:
-            d = self.eta - self.pred[0]
-            gap = math.sqrt(d.dot(d))   # np.linalg.norm's own operations: sqrt(x.dot(x))
+            gap = self._bank.gaps[self._slot]
+            if gap is None:
+                gap = self._bank.gap(self._slot)
             if gap > self.threshold(self.k):
                 return False
-            if self.keepalive and self.k - self.pred_step[0] >= self.keepalive:
+            if self.keepalive and self.k - self._S[0] >= self.keepalive:
                 return True
             return None
         return self.force_next
@@ -196,40 +234,33 @@ class FollowerObserver:
         ignored (returns ``False``). A broadcast from a future step is an error.
         """
         row = self._row.get(b.sender)
-        if row is None or b.step <= self.pred_step[row]:
+        if row is None or b.step <= self._S[row]:
             return False
         if b.step > self.k:
             raise ValueError(f"follower {self.id} at step {self.k} got a broadcast of "
                              f"follower {b.sender} from the future step {b.step}")
+        if self._bank.marked[self._slot]:
+            self._bank.settle()
         x = np.asarray(b.eta, dtype=float)
         late = b.step < self.k
         if late:
             x = np.linalg.matrix_power(self.E, self.k - b.step) @ x
             self.late += 1
-        self.pred[row] = x
-        self.pred_step[row] = b.step
+        self._P[row] = x
+        self._S[row] = b.step
         return late
 
     def update(self) -> None:
-        """Advance :math:`\\eta_i` and every predictor from :math:`t_k` to :math:`t_{k+1}`."""
+        r"""Advance :math:`\eta_i` and every predictor from :math:`t_k` to :math:`t_{k+1}`.
+
+        The arithmetic is the bank's (:meth:`ObserverBank.settle`), done when the state is next
+        read: the followers of a host that update in one step are advanced together, each with
+        exactly the operations it would have alone."""
         if not self._decided:
             raise RuntimeError(f"follower {self.id}: update() before decide() at step {self.k}")
-        self._advance()
-        self._decided = False
-
-    def _advance(self) -> None:
-        # rel = w @ pred[1:] - sum(w) pred[0]; eta = E eta + Phi (gain rel); pred = pred E^T,
-        # each product the same BLAS call as the formula's, into scratch buffers
-        P, a, b = self.pred, self._a, self._b
-        np.matmul(self.weights, P[1:], out=a)
-        np.multiply(self._wsum, P[0], out=b)
-        np.subtract(a, b, out=a)
-        np.multiply(self.gain, a, out=a)
-        eta = self.E @ self.eta
-        eta += np.matmul(self.Phi, a, out=b)
-        self.eta = eta
-        self.pred = P @ self._ET
+        self._bank.mark(self._slot)
         self.k += 1
+        self._decided = False
 
     # -- quiet steps in a batch (a follower that does not hear the leader) -------------------
     def lookahead(self, limit: int) -> QuietRun:
@@ -246,13 +277,13 @@ class FollowerObserver:
         if self._decided:
             raise RuntimeError(f"follower {self.id}: lookahead() after decide() at step "
                                f"{self.k}")
-        twin = self._twin()
+        twin = self.copy()
         etas: list[np.ndarray] = []
         preds: list[np.ndarray] = []
-        while len(etas) < limit and twin._due() is None:   # decide(): no broadcast
-            twin._advance()                                  # update()
-            etas.append(twin.eta)
-            preds.append(twin.pred)
+        while len(etas) < limit and twin.decide() is None:
+            twin.update()
+            etas.append(twin.eta.copy())
+            preds.append(twin.pred.copy())
         return QuietRun(self.k, etas, preds, self._thr, self._thr_k0)
 
     def commit(self, run: QuietRun, steps: int) -> None:
@@ -266,18 +297,30 @@ class FollowerObserver:
             raise ValueError(f"follower {self.id}: can commit 0..{len(run.etas)} quiet steps, "
                              f"not {steps}")
         if steps:
-            self.eta = run.etas[steps - 1]
-            self.pred = run.preds[steps - 1].copy()   # decide() writes into its own
+            self._set(run.etas[steps - 1], run.preds[steps - 1])
             self.k += steps
             self._thr, self._thr_k0 = run.thresholds, run.thresholds_from
 
-    def _twin(self) -> FollowerObserver:
+    def copy(self) -> FollowerObserver:
+        """An independent observer in this very state (a bank of its own)."""
+        if self._bank.marked[self._slot]:
+            self._bank.settle()
         twin = object.__new__(FollowerObserver)
         twin.__dict__.update(self.__dict__)
-        twin.pred = self.pred.copy()
-        twin.pred_step = self.pred_step.copy()
-        twin._a, twin._b = np.empty_like(self._a), np.empty_like(self._b)
+        ObserverBank(self.E, self.Phi).join(twin, self._eta, self._P, self._S)
         return twin
+
+    def _set(self, eta: np.ndarray, pred: np.ndarray | None = None,
+             pred_step: np.ndarray | None = None) -> None:
+        """Write the state (settled first: nothing pending is lost or applied twice)."""
+        if self._bank.marked[self._slot]:
+            self._bank.settle()
+        self._eta[:] = eta
+        if pred is not None:
+            self._P[:] = pred
+        if pred_step is not None:
+            self._S[:] = pred_step
+        self._bank.gaps[self._slot] = None
 
     # -- a rejoin after a death (docs/faults.md) ---------------------------------------------
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -287,13 +330,13 @@ class FollowerObserver:
 
     def restore(self, snap: Mapping[str, np.ndarray]) -> None:
         """Back to a :meth:`snapshot` (taken by this follower, maybe in another process)."""
-        if np.shape(snap["pred"]) != self.pred.shape:
+        if np.shape(snap["pred"]) != self._P.shape:
             raise ValueError(f"follower {self.id}: the checkpoint has predictors of shape "
-                             f"{np.shape(snap['pred'])}, expected {self.pred.shape}")
+                             f"{np.shape(snap['pred'])}, expected {self._P.shape}")
+        self._set(np.asarray(snap["eta"], dtype=float).reshape(self._eta.shape),
+                  np.asarray(snap["pred"], dtype=float),
+                  np.asarray(snap["pred_step"], dtype=np.int64))
         self.k = int(snap["k"])
-        self.eta = np.array(snap["eta"], dtype=float)
-        self.pred = np.array(snap["pred"], dtype=float)
-        self.pred_step = np.array(snap["pred_step"], dtype=np.int64)
         self.events = int(snap["events"])
         self._decided = False
 
@@ -309,16 +352,20 @@ class FollowerObserver:
         """
         if k < self.k:
             raise ValueError(f"follower {self.id}: cannot resume at step {k} < {self.k}")
+        for j in predictions:
+            if j not in self._row:
+                raise ValueError(f"follower {self.id}: {j} is not an in-neighbour")
+        pred = self.pred.copy()
+        step = self.pred_step.copy()
+        eta = self.eta.copy()
         if k > self.k:
             Em = np.linalg.matrix_power(self.E, k - self.k)
-            self.eta = Em @ self.eta
-            self.pred = self.pred @ Em.T
+            eta = Em @ eta
+            pred = pred @ Em.T
         for j, (x, last) in predictions.items():
-            row = self._row.get(j)
-            if row is None:
-                raise ValueError(f"follower {self.id}: {j} is not an in-neighbour")
-            self.pred[row] = np.asarray(x, dtype=float)
-            self.pred_step[row] = last
+            pred[self._row[j]] = np.asarray(x, dtype=float)
+            step[self._row[j]] = last
+        self._set(eta, pred, step)
         self.k = k
         self.events = max(self.events, k)
         self.force_next = True
@@ -329,3 +376,184 @@ class FollowerObserver:
     def own_prediction(self) -> np.ndarray:
         """:math:`\\hat\\eta_i(t_k)` after :meth:`decide`, :math:`\\hat\\eta_i(t_k^-)` before."""
         return self.pred[0].copy()
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+def _times(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    r""":math:`M x` for every row :math:`x` of ``X`` (shape (..., n)), in the order
+    :math:`(Mx)_a = (\dots((M_{a0}x_0 + M_{a1}x_1) + M_{a2}x_2) \dots)`: one rounding per product
+    and per sum (IEEE 754, no fused multiply-add), so each row's numbers do not depend on the
+    other rows, on their count, on the machine or on its BLAS."""
+    out = X[..., 0, None] * M[:, 0]
+    for j in range(1, M.shape[1]):
+        out += X[..., j, None] * M[:, j]
+    return out
+
+
+class ObserverBank:
+    r"""The numbers of many :class:`FollowerObserver` s (one run's: the same :math:`E`,
+    :math:`\Phi`), stored row by row and advanced together.
+
+    Row ``s`` holds follower's :math:`\eta_i` (``eta[s]``), its predictors (``pred[s, :1+d_i]``,
+    row 0 its own; the rows beyond, up to the bank's largest in-degree, are zeros with weight
+    zero) and their steps. :meth:`settle` applies :meth:`FollowerObserver.update`'s arithmetic
+    to every row that updated since:
+
+    .. math::
+        r &= \big(\dots(a_{i1}\hat\eta_{j_1} + a_{i2}\hat\eta_{j_2}) + \dots\big)
+             - d_i^a\,\hat\eta_i, \qquad
+        \eta_i \leftarrow E\eta_i + \Phi(\mu d_i\, r), \qquad
+        \hat\eta_p \leftarrow E\hat\eta_p
+
+    (eqs. (3), (25); :math:`d_i^a = \sum_j a_{ij}`), each product and sum rounded once, in this
+    order (:func:`_times`), and the trigger's gap :math:`\|\eta_i - \hat\eta_i\|` as
+    :math:`\sqrt{(\dots(g_0^2 + g_1^2) + \dots)}` for the next decision. A term of weight zero
+    adds an exact zero, so a row's numbers are the same in a bank of one and in a bank of any
+    size, and on every machine: whether a host steps its followers together (one set of array
+    operations for all) or one by one changes no number.
+
+    Every :class:`FollowerObserver` is in a bank, its own until :meth:`join` moves it; its state
+    is read through it (``eta`` and ``pred`` settle first) and written only by its methods.
+    """
+
+    def __init__(self, E: np.ndarray, Phi: np.ndarray):
+        self.E = np.asarray(E, dtype=float)
+        self.Phi = np.asarray(Phi, dtype=float)
+        self.n = self.E.shape[0]
+        self.members: list[FollowerObserver] = []
+        #: rows updated and not yet advanced (each at most once), and a flag per row
+        self.pending: list[int] = []
+        self.marked: list[bool] = []
+        #: each row's gap for its next decision (None: to be computed)
+        self.gaps: list[float | None] = []
+        self._alloc(0, 0)
+
+    @property
+    def size(self) -> int:
+        return len(self.members)
+
+    def _alloc(self, cap: int, width: int) -> None:
+        n = self.n
+        self.width = width                                       # largest in-degree
+        self.eta = np.zeros((cap, n))
+        self.pred = np.zeros((cap, 1 + width, n))
+        self.pred_step = np.full((cap, 1 + width), -1, dtype=np.int64)
+        self.weights = np.zeros((cap, width))
+        self.wsum = np.zeros(cap)
+        self.gain = np.zeros(cap)
+
+    def _grow(self, cap: int, width: int) -> None:
+        """Room for ``cap`` rows and in-degrees up to ``width``; members keep their numbers."""
+        old = (self.eta, self.pred, self.pred_step, self.weights, self.wsum, self.gain)
+        m, w = self.size, self.width
+        self._alloc(cap, width)
+        self.eta[:m] = old[0][:m]
+        self.pred[:m, :1 + w] = old[1][:m]
+        self.pred_step[:m, :1 + w] = old[2][:m]
+        self.weights[:m, :w] = old[3][:m]
+        self.wsum[:m], self.gain[:m] = old[4][:m], old[5][:m]
+        for s, o in enumerate(self.members):
+            o._bind(self, s)
+
+    def join(self, obs: FollowerObserver, eta: np.ndarray | None = None,
+             pred: np.ndarray | None = None, pred_step: np.ndarray | None = None) -> None:
+        """Move ``obs`` (and its numbers: ``eta``, ``pred``, ``pred_step``, default its own)
+        into this bank, as its next row."""
+        if not (np.array_equal(obs.E, self.E) and np.array_equal(obs.Phi, self.Phi)):
+            raise ValueError(f"follower {obs.id}: another E or Phi than this bank's (a bank "
+                             "holds the followers of one run)")
+        if eta is None:
+            old = obs._bank
+            if old.marked[obs._slot]:
+                old.settle()
+            eta, pred, pred_step = obs._eta.copy(), obs._P.copy(), obs._S.copy()
+        assert pred is not None and pred_step is not None
+        d = len(obs.neighbours)
+        s = self.size
+        if s >= self.eta.shape[0] or d > self.width:
+            self._grow(max(2 * s, 1) if s >= self.eta.shape[0] else self.eta.shape[0],
+                       max(d, self.width))
+        self.members.append(obs)
+        self.gaps.append(None)
+        self.marked.append(False)
+        self.eta[s] = eta
+        self.pred[s, :1 + d] = pred
+        self.pred_step[s, :1 + d] = pred_step
+        self.weights[s, :d] = obs.weights
+        self.wsum[s], self.gain[s] = obs._wsum, obs.gain
+        obs._bind(self, s)
+
+    @classmethod
+    def gather(cls, observers: list[FollowerObserver]) -> ObserverBank:
+        """One bank for ``observers`` (e.g. every follower of a packed host)."""
+        if not observers:
+            raise ValueError("a bank of no followers")
+        bank = cls(observers[0].E, observers[0].Phi)
+        bank._grow(len(observers), max(len(o.neighbours) for o in observers))
+        for o in observers:
+            bank.join(o)
+        return bank
+
+    def mark(self, slot: int) -> None:
+        """Row ``slot`` updated (:meth:`FollowerObserver.update`): advance it at the next
+        :meth:`settle`, which the first read of a marked row's state makes."""
+        self.pending.append(slot)
+        self.marked[slot] = True
+
+    def settle(self) -> None:
+        """Advance every pending row from :math:`t_k` to :math:`t_{k+1}` (the class's
+        equations), all in one set of array operations."""
+        rows = self.pending
+        if not rows:
+            return
+        self.pending = []
+        marked = self.marked
+        for s in rows:
+            marked[s] = False
+        m = len(rows)
+        # (a row is pending at most once: decide() settles before its update() can recur)
+        if m == self.size:
+            sel: slice | np.ndarray = slice(0, m)
+        else:
+            sel = np.array(rows)
+        P = self.pred[sel]
+        W = self.weights[sel]
+        if self.width:
+            rel = W[:, 0, None] * P[:, 1]
+            for r in range(1, self.width):
+                rel += W[:, r, None] * P[:, 1 + r]
+        else:
+            rel = np.zeros((m, self.n))
+        rel -= self.wsum[sel, None] * P[:, 0]
+        rel *= self.gain[sel, None]
+        eta = _times(self.E, self.eta[sel])
+        eta += _times(self.Phi, rel)
+        P = _times(self.E, P)
+        self.eta[sel] = eta
+        self.pred[sel] = P
+        g = eta - P[:, 0]
+        sq = g[:, 0] * g[:, 0]
+        for j in range(1, self.n):
+            sq += g[:, j] * g[:, j]
+        gaps = np.sqrt(sq).tolist()
+        if isinstance(sel, slice):
+            self.gaps[:m] = gaps
+        else:
+            for s, v in zip(rows, gaps, strict=True):
+                self.gaps[s] = v
+
+    def gap(self, slot: int) -> float:
+        r"""Row ``slot``'s :math:`\|\eta_i - \hat\eta_i\|` now (as :meth:`settle` computes
+        it), kept for its decision."""
+        g = self.eta[slot] - self.pred[slot, 0]
+        sq = g[0] * g[0]
+        for j in range(1, self.n):
+            sq += g[j] * g[j]
+        v = float(np.sqrt(sq))
+        self.gaps[slot] = v
+        return v

@@ -175,6 +175,9 @@ class _Agent:
     def at_deadline(self, k: int) -> None:
         raise NotImplementedError
 
+    def settled(self, k: int) -> None:
+        raise NotImplementedError
+
     def _tick(self, k: int, woke: int) -> None:
         assert self._schedule is not None
         self.trace.tick_late_ns[k] = max(0, woke - self._schedule.tick(k))
@@ -254,6 +257,9 @@ class LeaderAgent(_Agent):
         self.step = self.trace.steps_done = k + 1
 
     def at_deadline(self, k: int) -> None:
+        pass
+
+    def settled(self, k: int) -> None:
         pass
 
 
@@ -348,9 +354,14 @@ class FollowerAgent(_Agent):
 
     def at_deadline(self, k: int) -> None:
         """The receive window of step ``k`` closed: apply what is due, update to
-        :math:`t_{k+1}`."""
+        :math:`t_{k+1}` (the arithmetic is done with the other followers of the process, in
+        their observers' bank: :meth:`settled`)."""
         self._apply(k)
         self.obs.update()
+
+    def settled(self, k: int) -> None:
+        r"""Every agent of the loop has updated from step ``k``: record :math:`\eta_i(t_{k+1})`
+        (the first read advances the whole bank at once)."""
         self.trace.states[k + 1] = self.obs.eta
         self.step = self.trace.steps_done = k + 1
 

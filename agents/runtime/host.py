@@ -46,6 +46,7 @@ from etswarm.agents.transport.base import (
     Sink,
     Transport,
 )
+from etswarm.protocol.observer import FollowerObserver, ObserverBank
 from etswarm.protocol.wire.keys import key
 
 __all__ = ["HostContext", "HostMember", "ScopedTransport", "auto_agents_per_process",
@@ -156,6 +157,7 @@ class HostContext:
         self._turn = 0
         self._schedules: dict[tuple[int, float, float], StepSchedule] = {}
         self._intakes: dict[str, Intake] = {}
+        self._banks: dict[str, ObserverBank] = {}
 
     def intake(self, run_id: str, n: int, max_sender: int, who: str = "agent") -> Intake:
         """The process's data intake of run ``run_id``, made by the first agent that asks (its
@@ -166,6 +168,15 @@ class HostContext:
                                                 subscribe=self.transport.subscribe,
                                                 who=self.name or who)
         return it
+
+    def join_bank(self, run_id: str, obs: FollowerObserver) -> None:
+        """Put follower ``obs`` in the process's one observer bank of run ``run_id``: the
+        followers of the process are then advanced together, one set of array operations per
+        step for all (the same numbers as one by one: :class:`ObserverBank`)."""
+        bank = self._banks.get(run_id)
+        if bank is None:
+            bank = self._banks[run_id] = ObserverBank(obs.E, obs.Phi)
+        bank.join(obs)
 
     def schedule(self, epoch_unix_ns: int, period_ns: float, window: float) -> StepSchedule:
         """The step schedule of a start (``epoch`` a Unix time), mapped to the clock once for

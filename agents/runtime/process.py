@@ -299,6 +299,7 @@ class AgentProcess:
             if rejoin is not None:
                 obs.restore(rejoin.snapshot)
                 obs.resume(rejoin.step, rejoin.predictions)
+            self.host.join_bank(self.run_id, obs)
             self.agent = FollowerAgent(obs, max_sender=p.N, publish=self.publish,
                                        clock=self.clock, trace=self.trace, mailbox=self.mailbox,
                                        faults=p.faults, kill=kill)

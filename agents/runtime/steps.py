@@ -1,10 +1,13 @@
 """One timer for every agent of a process: :class:`StepLoop`.
 
-An agent's step :math:`k` is two calls (:class:`Stepper`, implemented by
+An agent's step :math:`k` is three calls (:class:`Stepper`, implemented by
 :class:`~etswarm.agents.runtime.agent.FollowerAgent` and
 :class:`~etswarm.agents.runtime.agent.LeaderAgent`): ``at_tick(k, woke_ns)`` at :math:`t_k` (the
 trigger is evaluated, a broadcast sent) and ``at_deadline(k)`` when the receive window of step
-:math:`k` closes (what arrived is applied, the observer moves to :math:`t_{k+1}`). :class:`StepLoop`
+:math:`k` closes (what arrived is applied, the observer moves to :math:`t_{k+1}`), then, once
+every agent of the loop made that call, ``settled(k)`` (the state at :math:`t_{k+1}` is recorded:
+the process's followers are advanced together there, in their
+:class:`~etswarm.protocol.observer.ObserverBank`). :class:`StepLoop`
 makes those calls for every agent of the process that runs on the same schedule, in one task: per
 step one wake-up at ``tick(k)`` and, if the window is shorter than a step, one at ``deadline(k)`` —
 whatever the number of agents K (``docs/swarm.md``, packed hosts). K = 1 is the same code: a lone
@@ -53,6 +56,11 @@ class Stepper(Protocol):
     def at_tick(self, k: int, woke_ns: int) -> None: ...
 
     def at_deadline(self, k: int) -> None: ...
+
+    def settled(self, k: int) -> None:
+        """After every agent of the group made its ``at_deadline(k)`` (a packed host's
+        followers are advanced together: :class:`~etswarm.protocol.observer.ObserverBank`)."""
+        ...
 
     def complete(self) -> None: ...
 
@@ -106,6 +114,7 @@ class _Group:
                 a.at_tick(m.k, self.clock.now_ns())
                 if m.k < self.steps:
                     a.at_deadline(m.k)
+                    a.settled(m.k)
                 m.k += 1
             if a.first_step <= k and m.k == k:     # (step 0 may be decided in the pre-roll)
                 a.at_tick(k, max(woke, self.clock.now_ns()))
@@ -141,6 +150,12 @@ class _Group:
                 if m.k == k + 1 and m.active:
                     try:
                         m.agent.at_deadline(k)
+                    except Exception as exc:  # noqa: BLE001
+                        self._fail(m, exc)
+            for m in ticked:
+                if m.k == k + 1 and m.active:
+                    try:
+                        m.agent.settled(k)
                     except Exception as exc:  # noqa: BLE001
                         self._fail(m, exc)
         for m in self.members:

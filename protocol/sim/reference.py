@@ -29,7 +29,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from etswarm.protocol.faults import DROPPED
-from etswarm.protocol.observer import Broadcast
+from etswarm.protocol.observer import Broadcast, ObserverBank
 from etswarm.protocol.problem import Problem
 from etswarm.protocol.sim.result import NonFiniteStateError, SimulationResult
 
@@ -82,6 +82,7 @@ class _ReferenceRun:
         self.p, self.deliveries = p, deliveries
         N = p.N
         self.agents = [p.follower(i) for i in range(1, N + 1)]
+        ObserverBank.gather(self.agents)       # advanced together (the same numbers)
         self.listeners = [p.out_neighbours(j) for j in range(N + 1)]
         self.leader = p.leader()
         self.kills = {k.agent: k for k in p.faults.kills}

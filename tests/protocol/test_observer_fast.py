@@ -1,27 +1,40 @@
-"""The optimised FollowerObserver reproduces the original one bit for bit, step by step.
+"""The FollowerObserver's arithmetic, step by step, against two oracles.
 
-The oracle is the observer as it was before the CPU work (``tests/kits/observer_oracle.py``, a
-frozen copy). Both run the same random networks — random S of every spectral kind (``randsys``),
-random digraphs, every trigger kind, random delivery delays (late broadcasts rolled forward),
-a keepalive, a death and a rejoin — and every decision, every broadcast, and every number of
-eta, the predictors and their steps must be identical (compared as raw bytes: 0 ulp).
+* ``tests/kits/observer_ieee.py``: the update and the gap written out in Python floats in the
+  order :class:`~etswarm.protocol.observer.ObserverBank` documents. Every decision, every
+  broadcast and every number of eta, the predictors and their steps must be identical (compared
+  as raw bytes: 0 ulp), for each follower in a bank of its own and for all of them in one bank.
+* ``tests/kits/observer_oracle.py``: the observer as it was before the CPU work (a frozen copy,
+  numpy and BLAS products). The same decisions and broadcasts, the numbers within rounding
+  (a BLAS may fuse a multiply and an add; the bank rounds each).
+
+Both run the same random networks — random S of every spectral kind (``randsys``), random
+digraphs, every trigger kind, random delivery delays (late broadcasts rolled forward), a
+keepalive, a death and a rejoin.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from observer_ieee import IeeeObserver
 from observer_oracle import OracleObserver
 from randsys import random_S, random_topology
 
 from etswarm.protocol.discretize import zoh
-from etswarm.protocol.observer import THRESHOLD_CHUNK, Broadcast, FollowerObserver
+from etswarm.protocol.observer import (
+    THRESHOLD_CHUNK,
+    Broadcast,
+    FollowerObserver,
+    ObserverBank,
+)
 from etswarm.protocol.triggers import Trigger
 
 STEPS = 600   # more than two threshold chunks
 
 
-def _network(seed: int, cls: type, keepalive: int) -> tuple[list, np.ndarray, np.ndarray]:
+def _network(seed: int, cls: type, keepalive: int, bank: bool = False
+             ) -> tuple[list, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     S = random_S(rng)
     n = S.shape[0]
@@ -39,6 +52,8 @@ def _network(seed: int, cls: type, keepalive: int) -> tuple[list, np.ndarray, np
         obs.append(cls(i, nbrs, E=E, Phi=Phi, gain=float(rng.uniform(0.2, 2.0)), trigger=tr,
                        h=h, eta0=eta0, keepalive=keepalive))
     v0 = rng.standard_normal(n)
+    if bank:
+        ObserverBank.gather(obs)
     return obs, E, v0
 
 
@@ -47,10 +62,11 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
 
-def _run(seed: int, cls: type, keepalive: int) -> list[tuple]:
+def _run(seed: int, cls: type, keepalive: int, bank: bool = False) -> list[tuple]:
     """Step a network with random delays (a seeded schedule: the same for both classes);
-    return everything observable at every step."""
-    obs, E, v = _network(seed, cls, keepalive)
+    return everything observable at every step (``bank``: all followers in one
+    :class:`ObserverBank`)."""
+    obs, E, v = _network(seed, cls, keepalive, bank)
     rng = np.random.default_rng(seed + 1000)
     N = len(obs)
     out_nb = {j: [o for o in obs if j in o.neighbours] for j in range(N + 1)}
@@ -68,7 +84,7 @@ def _run(seed: int, cls: type, keepalive: int) -> list[tuple]:
         for o in live:
             b = o.decide()
             log.append((k, o.id, None if b is None else
-                        (b.step, b.index, b.forced, b.eta.tobytes())))
+                        (b.step, b.index, b.forced, b.eta.copy())))
             if b is not None:
                 sent.append((o.id, b))
         for j, b in sent:
@@ -82,21 +98,71 @@ def _run(seed: int, cls: type, keepalive: int) -> list[tuple]:
         if k < STEPS:
             for o in live:
                 o.update()
-                log.append((k, o.id, o.eta.tobytes(), o.pred.tobytes(),
-                            o.pred_step.tobytes(), o.events, o.late, o.forced))
+                log.append((k, o.id, o.eta.copy(), o.pred.copy(), o.pred_step.copy(),
+                            o.events, o.late, o.forced))
             v = E @ v
     for o in obs:
-        log.append(("end", o.id, o.own_prediction.tobytes(), o.k))
+        log.append(("end", o.id, o.own_prediction, o.k))
     return log
+
+
+def _bits(x: object) -> object:
+    """A log entry with its arrays as raw bytes (-0.0 as 0.0: a zero-weight term of a bank's
+    sum adds +0.0, the one value where a bank of many and a bank of one may differ)."""
+    if isinstance(x, np.ndarray):
+        return (x + 0.0 if x.dtype.kind == "f" else x).tobytes()
+    if isinstance(x, tuple):
+        return tuple(_bits(y) for y in x)
+    return x
+
+
+def _close(a: object, b: object) -> bool:
+    """Equal, but arrays of floats within rounding (relative to the entry's largest value)."""
+    if isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype.kind == "f":
+        scale = max(1.0, float(np.nanmax(np.abs(b), initial=0.0)))
+        return a.shape == b.shape and bool(np.all(np.abs(a - b) <= 1e-12 * scale))
+    if isinstance(a, np.ndarray):
+        return bool(np.array_equal(a, b))
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
 
 
 @pytest.mark.parametrize("seed", range(8))
 @pytest.mark.parametrize("keepalive", [0, 37])
-def test_bit_identical_to_the_original_observer(seed: int, keepalive: int) -> None:
+@pytest.mark.parametrize("bank", [False, True], ids=["alone", "one-bank"])
+def test_bit_identical_to_the_float_oracle(seed: int, keepalive: int, bank: bool) -> None:
+    new = _run(seed, FollowerObserver, keepalive, bank)
+    ieee = _run(seed, IeeeObserver, keepalive)
+    assert len(new) == len(ieee)
+    for a, b in zip(new, ieee, strict=True):
+        assert _bits(a) == _bits(b)
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("keepalive", [0, 37])
+def test_the_original_observers_decisions_and_numbers_within_rounding(seed: int,
+                                                                      keepalive: int) -> None:
+    """Until the first decision whose gap is within rounding of its threshold (an unstable S
+    makes the states grow: then the gap, a difference of large numbers, is known only to that
+    many digits and either answer is the formula's); there the two may part."""
     new, old = _run(seed, FollowerObserver, keepalive), _run(seed, OracleObserver, keepalive)
-    assert len(new) == len(old)
+    last: dict[int, tuple] = {}                  # each follower's latest update entry
+    obs, _, _ = _network(seed, OracleObserver, keepalive)
     for a, b in zip(new, old, strict=True):
-        assert a == b
+        if _close(a, b):
+            if len(b) == 8:
+                last[b[1]] = b
+            continue
+        k, i = b[0], b[1]
+        assert k != "end" and (a[2] is None) != (b[2] is None), (a, b)   # a decision parted
+        eta, pred = last[i][2], last[i][3]
+        gap = float(np.linalg.norm(eta - pred[0]))
+        o = obs[i - 1]
+        thr = float(o.trigger.threshold(k * o.h))
+        assert abs(gap - thr) <= 1e-12 * max(1.0, float(np.abs(eta).max())), (k, i, gap, thr)
+        return
+    assert len(new) == len(old)
 
 
 def test_thresholds_cached_equal_the_trigger_per_step() -> None:
@@ -111,12 +177,7 @@ def test_thresholds_cached_equal_the_trigger_per_step() -> None:
 
 
 def _clone(o: FollowerObserver) -> FollowerObserver:
-    import copy
-
-    c = copy.copy(o)
-    c.eta, c.pred, c.pred_step = o.eta.copy(), o.pred.copy(), o.pred_step.copy()
-    c._a, c._b = o._a.copy(), o._b.copy()
-    return c
+    return o.copy()
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -238,8 +238,10 @@ def test_magnitude_limit_passes_legit_runs_and_bounds_one_update(path):
         grow = max(grow, float(np.linalg.norm(Ek, np.inf)))
     for i in range(1, p.N + 1):
         f = p.follower(i)
-        f.pred[:] = MAX_MAGNITUDE * grow
-        f.eta[:] = MAX_MAGNITUDE * grow
+        s = f.snapshot()
+        s["pred"][:] = MAX_MAGNITUDE * grow
+        s["eta"][:] = MAX_MAGNITUDE * grow
+        f.restore(s)
         f.decide()
         f.update()
         assert np.all(np.isfinite(f.eta)), (i, grow)
