@@ -244,7 +244,7 @@ class FollowerObserver:
         x = np.asarray(b.eta, dtype=float)
         late = b.step < self.k
         if late:
-            x = np.linalg.matrix_power(self.E, self.k - b.step) @ x
+            x = self._bank.power(self.k - b.step) @ x
             self.late += 1
         self._P[row] = x
         self._S[row] = b.step
@@ -378,6 +378,10 @@ class FollowerObserver:
         return self.pred[0].copy()
 
 
+#: powers :math:`E^m` a bank keeps for late broadcasts (the first this many distinct m asked)
+_POWERS_KEPT = 64
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     v = a.view()
     v.flags.writeable = False
@@ -431,6 +435,7 @@ class ObserverBank:
         self.marked: list[bool] = []
         #: each row's gap for its next decision (None: to be computed)
         self.gaps: list[float | None] = []
+        self._powers: dict[int, np.ndarray] = {}
         self._alloc(0, 0)
 
     @property
@@ -546,6 +551,17 @@ class ObserverBank:
         else:
             for s, v in zip(rows, gaps, strict=True):
                 self.gaps[s] = v
+
+    def power(self, m: int) -> np.ndarray:
+        """:math:`E^m` (``np.linalg.matrix_power``), kept for the small ``m`` a late broadcast
+        is rolled forward by (the same matrix every time: the same numbers)."""
+        Em = self._powers.get(m)
+        if Em is None:
+            Em = np.linalg.matrix_power(self.E, m)
+            if len(self._powers) < _POWERS_KEPT:
+                Em.flags.writeable = False
+                self._powers[m] = Em
+        return Em
 
     def gap(self, slot: int) -> float:
         r"""Row ``slot``'s :math:`\|\eta_i - \hat\eta_i\|` now (as :meth:`settle` computes
