@@ -336,8 +336,11 @@ class FollowerAgent(_Agent):
         """Step ``k`` at :math:`t_k`: evaluate the trigger, publish the broadcast on an event
         (at :math:`t_K` only the decision: updates go up to :math:`t_K`, as
         protocol.simulator)."""
-        self._check_kill(k)
-        self._tick(k, woke_ns)
+        if self.kill is not None:
+            self._check_kill(k)
+        sch = self._schedule
+        assert sch is not None                  # begin() came first
+        self.trace.tick_late_ns[k] = max(0, woke_ns - sch.tick(k))
         obs = self.obs
         b = obs.decide()
         if b is not None:
@@ -356,7 +359,9 @@ class FollowerAgent(_Agent):
         """The receive window of step ``k`` closed: apply what is due, update to
         :math:`t_{k+1}` (the arithmetic is done with the other followers of the process, in
         their observers' bank: :meth:`settled`)."""
-        self._apply(k)
+        mb = self.mailbox
+        if self._pending or mb.items or mb.intake.inbox._q:    # else: the quiet step
+            self._apply(k)
         self.obs.update()
 
     def settled(self, k: int) -> None:
