@@ -31,7 +31,7 @@ A neighbour (or leader sample) that sent nothing keeps its open-loop prediction.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -233,21 +233,28 @@ class FollowerObserver:
         Broadcasts from non-neighbours and ones older than what the predictor already holds are
         ignored (returns ``False``). A broadcast from a future step is an error.
         """
-        row = self._row.get(b.sender)
-        if row is None or b.step <= self._S[row]:
+        return self.receive_values(b.sender, b.step, b.eta)
+
+    def receive_values(self, sender: int, step: int, eta: Sequence[float] | np.ndarray
+                       ) -> bool:
+        """:meth:`receive` of the broadcast of ``sender`` at ``step`` with value ``eta``
+        (e.g. a decoded message's tuple of floats)."""
+        row = self._row.get(sender)
+        if row is None or step <= self._S[row]:
             return False
-        if b.step > self.k:
+        if step > self.k:
             raise ValueError(f"follower {self.id} at step {self.k} got a broadcast of "
-                             f"follower {b.sender} from the future step {b.step}")
-        if self._bank.marked[self._slot]:
-            self._bank.settle()
-        x = np.asarray(b.eta, dtype=float)
-        late = b.step < self.k
+                             f"follower {sender} from the future step {step}")
+        bank = self._bank
+        if bank.marked[self._slot]:
+            bank.settle()
+        late = step < self.k
         if late:
-            x = self._bank.power(self.k - b.step) @ x
+            self._P[row] = bank.power(self.k - step) @ np.asarray(eta, dtype=float)
             self.late += 1
-        self._P[row] = x
-        self._S[row] = b.step
+        else:
+            self._P[row] = eta
+        self._S[row] = step
         return late
 
     def update(self) -> None:

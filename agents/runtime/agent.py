@@ -318,11 +318,12 @@ class FollowerAgent(_Agent):
         self._pending = later
         if len(now) > 1:
             now.sort(key=lambda it: (it[0].step, it[0].sender))
+        receive, record, first = self.obs.receive_values, self.trace.record_rx, self.first_step
         for msg, due, send_ns, recv_ns in now:
-            self.obs.receive(msg.to_broadcast())
+            receive(msg.sender, msg.step, msg.values)
             # what a restarted follower catches up on at its rejoin step is not late
-            self.trace.record_rx(msg.sender, msg.step, msg.index, send_ns, recv_ns, k,
-                                 late=k > max(due, self.first_step))
+            record(msg.sender, msg.step, msg.index, send_ns, recv_ns, k,
+                   late=k > due and k > first)
             if send_ns:
                 self.latencies.append(recv_ns - send_ns)
 
