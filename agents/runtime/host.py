@@ -91,9 +91,10 @@ class ScopedTransport:
             self._decls.append(d)
         return d
 
-    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
-                  ) -> Publisher:
-        return self.keep(self.base.publisher(key, realtime=realtime, reliable=reliable))
+    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True,
+                  batched: bool = False) -> Publisher:
+        return self.keep(self.base.publisher(key, realtime=realtime, reliable=reliable,
+                                             batched=batched))
 
     def put(self, key: str, payload: bytes) -> None:
         self.base.put(key, payload)
@@ -144,9 +145,11 @@ class HostMember(Protocol):
 class HostContext:
     """What the agents of one process share (see the module docstring)."""
 
-    def __init__(self, transport: Transport, clock: Clock, name: str | None = None):
+    def __init__(self, transport: Transport, clock: Clock, name: str | None = None,
+                 agents: int = 1):
         self.transport, self.clock = transport, clock
         self.name = name          # for log lines, e.g. "host of agents 1-25"
+        self.agents = agents      # how many agents the process hosts (K)
         self.bridge = LoopBridge(asyncio.get_running_loop())
         self.presence = Presence()
         self.steps = StepLoop(clock)

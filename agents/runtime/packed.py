@@ -67,7 +67,7 @@ async def run_agents_over(problem: Problem, opts: AgentOptions, transport: Trans
     :class:`HostContext`; the host's exit code (:func:`host_exit_code`)."""
     ids = opts.hosted()
     host = HostContext(transport, clock, name=f"host of agents {format_ids(ids)}"
-                       if len(ids) > 1 else None)
+                       if len(ids) > 1 else None, agents=len(ids))
     if opts.ids:
         dup = await _duplicates(host, opts)
         if dup:

@@ -150,7 +150,8 @@ class AgentProcess:
                 t.keep(self.mailbox.intake.listen(
                     j, self.mailbox, self._k("v") if j == 0 else self._k("eta", j)))
         own = self._k("v") if self.id == 0 else self._k("eta", self.id)
-        self.data_pub = t.publisher(own, realtime=True)
+        # a packed host's broadcasts of one tick go out batched (docs/swarm.md, packed hosts)
+        self.data_pub = t.publisher(own, realtime=True, batched=self.host.agents > 1)
         self.tele_pub = t.publisher(self._k("telemetry", self.id), reliable=False)
         t.queryable(self._k("trace", self.id), b.sink(self._answer_trace))
         t.queryable(self._k("status", self.id), b.sink(self._answer_status))

@@ -63,10 +63,12 @@ class Transport(Protocol):
     """Publish/subscribe, liveliness and queries on key expressions
     (``etswarm.protocol.wire.keys``)."""
 
-    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
-                  ) -> Publisher:
+    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True,
+                  batched: bool = False) -> Publisher:
         """A long-lived publisher on ``key``; ``realtime``: the event data path (highest
-        priority, no batching); ``reliable=False``: may drop under congestion (telemetry)."""
+        priority; sent at once, unless ``batched``: a packed host's agents, whose broadcasts
+        of one tick may then go out together); ``reliable=False``: may drop under congestion
+        (telemetry)."""
         ...
 
     def put(self, key: str, payload: bytes) -> None:

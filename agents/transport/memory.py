@@ -138,8 +138,8 @@ class MemoryTransport:
         self.net, self.name = net, name
         self.closed = False
 
-    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
-                  ) -> _Publisher:
+    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True,
+                  batched: bool = False) -> _Publisher:
         return _Publisher(self.net, key)
 
     def put(self, key: str, payload: bytes) -> None:

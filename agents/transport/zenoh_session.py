@@ -88,12 +88,18 @@ class ZenohTransport:
     def open(cls, conf: zenoh.Config) -> ZenohTransport:
         return cls(zenoh.open(conf), direct=lowlatency_of(conf))
 
-    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True
-                  ) -> _Publisher:
+    def publisher(self, key: str, *, realtime: bool = False, reliable: bool = True,
+                  batched: bool = False) -> _Publisher:
+        """``realtime``: REAL_TIME priority, blocking, reliable, and ``express`` (each put its
+        own write) unless ``batched``: a packed host's agents put several messages per tick,
+        which Zenoh then writes together. Measured here (two processes, loopback, 30 puts per
+        10 ms): 29-34 µs of the publisher's CPU per put with express, 5.7-6.0 µs batched;
+        one-way p50 146-154 / 162-191 µs for single puts, 148-177 / 205-259 µs in the bursts
+        (docs/swarm.md)."""
         if realtime:
             pub = self.session.declare_publisher(
                 key, congestion_control=zenoh.CongestionControl.BLOCK,
-                priority=zenoh.Priority.REAL_TIME, express=True,
+                priority=zenoh.Priority.REAL_TIME, express=not batched,
                 reliability=zenoh.Reliability.RELIABLE)
         elif reliable:
             pub = self.session.declare_publisher(

@@ -89,6 +89,31 @@ def test_packed_traces_equal_unpacked_in_memory(random12, tmp_path, k):
     assert sorted(one.exit_codes) == sorted(packed.exit_codes)
 
 
+@pytest.mark.parametrize("k", [1, 4])
+def test_a_packed_hosts_data_publishers_are_batched_a_lone_agents_are_not(random12, tmp_path,
+                                                                         k, monkeypatch):
+    from etswarm.agents.transport.memory import MemoryTransport
+
+    asked: dict[str, bool] = {}
+    publisher = MemoryTransport.publisher
+
+    def recording(self, key, *, realtime=False, reliable=True, batched=False):
+        if realtime:
+            asked[key] = batched
+        return publisher(self, key, realtime=realtime, reliable=reliable, batched=batched)
+
+    monkeypatch.setattr(MemoryTransport, "publisher", recording)
+    run = run_in_process(random12, RunConfig(ready_timeout=5.0, agents_per_process=k),
+                         out=tmp_path / "run")
+    assert build_report(run)[0].to_json()["matches_reference"] is True
+    # hosts of k consecutive ids (the last one of 13 % k): batched where the host has others
+    alone = {i for i in range(13) if k == 1 or i // k == 12 // k and 13 % k == 1}
+    assert len(asked) == 13, asked
+    for key_, batched in asked.items():
+        who = int(key_.split("/")[-2])
+        assert batched == (who not in alone), (key_, batched)
+
+
 def test_a_kill_in_a_packed_host_ends_that_agent_alone(tmp_path):
     faults = FaultPlan(links=(LinkFault(drop=0.1),), kills=(AgentKill(2, 400, 700),
                                                            AgentKill(3, 900)), seed=4)
