@@ -232,3 +232,41 @@ def test_commit_refuses_another_state() -> None:
         o.commit(run, 1)
     with pytest.raises(ValueError, match="can commit"):
         o.commit(o.lookahead(2), 3)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_bank_advances_any_subset_of_its_rows_as_each_alone(seed: int) -> None:
+    """Followers in one bank step on their own schedules (a random subset per round: the bank
+    advances some rows, by index), another joins mid-way (the bank grows its rows, and its width
+    when that one has more in-neighbours, and re-binds them): each stays bit for bit what it
+    is alone."""
+    obs, _, _ = _network(seed, FollowerObserver, keepalive=0)
+    twins = [o.copy() for o in obs]                 # each in a bank of its own
+    bank = ObserverBank.gather(obs[:-1])
+    rng = np.random.default_rng(seed)
+    for rnd in range(120):
+        if rnd == 40:                                # the last one joins, with its state
+            bank.join(obs[-1])
+        members = obs if rnd >= 40 else obs[:-1]
+        for o, t in zip(obs, twins, strict=True):
+            if o in members and rng.random() < 0.6:
+                heard = [j for j in o.neighbours if rng.random() < 0.1]
+                for x in (o, t):
+                    x.decide()
+                    for j in heard:
+                        x.receive(Broadcast(j, x.k, x.k, np.full(len(x.eta), 0.3 * j)))
+                    x.update()
+        for o, t in zip(obs, twins, strict=True):
+            assert o.k == t.k
+            assert _bits(o.eta) == _bits(t.eta) and _bits(o.pred) == _bits(t.pred)
+    assert bank.size == len(obs) and obs[-1]._bank is bank
+
+
+def test_a_bank_holds_one_runs_followers_and_its_state_is_read_only() -> None:
+    obs, _, _ = _network(3, FollowerObserver, keepalive=0)
+    other = FollowerObserver(1, {0: 1.0}, E=2 * obs[0].E, Phi=obs[0].Phi, gain=1.0,
+                             trigger=obs[0].trigger, h=obs[0].h, eta0=obs[0].eta)
+    with pytest.raises(ValueError, match="another E or Phi"):
+        ObserverBank.gather(obs).join(other)
+    with pytest.raises(ValueError):
+        obs[0].eta[0] = 1.0                          # read-only: write through the methods
