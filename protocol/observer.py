@@ -31,6 +31,7 @@ A neighbour (or leader sample) that sent nothing keeps its open-loop prediction.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -385,6 +386,8 @@ class FollowerObserver:
         return self.pred[0].copy()
 
 
+#: at most this many rows to advance: one by one in Python floats (fewer calls than numpy's)
+_ROWS_ONE_BY_ONE = 3
 #: powers :math:`E^m` a bank keeps for late broadcasts (the first this many distinct m asked)
 _POWERS_KEPT = 64
 
@@ -422,11 +425,13 @@ class ObserverBank:
         \hat\eta_p \leftarrow E\hat\eta_p
 
     (eqs. (3), (25); :math:`d_i^a = \sum_j a_{ij}`), each product and sum rounded once, in this
-    order (:func:`_times`), and the trigger's gap :math:`\|\eta_i - \hat\eta_i\|` as
-    :math:`\sqrt{(\dots(g_0^2 + g_1^2) + \dots)}` for the next decision. A term of weight zero
-    adds an exact zero, so a row's numbers are the same in a bank of one and in a bank of any
-    size, and on every machine: whether a host steps its followers together (one set of array
-    operations for all) or one by one changes no number.
+    order (:func:`_times`; the neighbours' sum gets a final :math:`+0`, which turns a
+    :math:`-0` into :math:`+0` and changes nothing else), and the trigger's gap
+    :math:`\|\eta_i - \hat\eta_i\|` as :math:`\sqrt{(\dots(g_0^2 + g_1^2) + \dots)}` for the
+    next decision. A term of weight zero adds that same :math:`+0`, so a row's bits are the same
+    in a bank of one and in a bank of any size, and on every machine: whether a host steps its
+    followers together (one set of array operations for all) or one by one (Python floats, the
+    same IEEE 754 operations) changes no number.
 
     Every :class:`FollowerObserver` is in a bank, its own until :meth:`join` moves it; its state
     is read through it (``eta`` and ``pred`` settle first) and written only by its methods.
@@ -436,6 +441,7 @@ class ObserverBank:
         self.E = np.asarray(E, dtype=float)
         self.Phi = np.asarray(Phi, dtype=float)
         self.n = self.E.shape[0]
+        self._E_rows, self._Phi_rows = self.E.tolist(), self.Phi.tolist()
         self.members: list[FollowerObserver] = []
         #: rows updated and not yet advanced (each at most once), and a flag per row
         self.pending: list[int] = []
@@ -519,7 +525,9 @@ class ObserverBank:
 
     def settle(self) -> None:
         """Advance every pending row from :math:`t_k` to :math:`t_{k+1}` (the class's
-        equations), all in one set of array operations."""
+        equations): a few rows one by one in Python floats (:meth:`_advance_row`: a lone
+        follower's bank), more in one set of array operations; the same operations in the same
+        order either way, so the same bits."""
         rows = self.pending
         if not rows:
             return
@@ -528,6 +536,10 @@ class ObserverBank:
         for s in rows:
             marked[s] = False
         m = len(rows)
+        if m <= _ROWS_ONE_BY_ONE:
+            for s in rows:
+                self._advance_row(s)
+            return
         # (a row is pending at most once: decide() settles before its update() can recur)
         if m == self.size:
             sel: slice | np.ndarray = slice(0, m)
@@ -539,6 +551,7 @@ class ObserverBank:
             rel = W[:, 0, None] * P[:, 1]
             for r in range(1, self.width):
                 rel += W[:, r, None] * P[:, 1 + r]
+            rel += 0.0               # what a zero-weight row adds: the same bits in any bank
         else:
             rel = np.zeros((m, self.n))
         rel -= self.wsum[sel, None] * P[:, 0]
@@ -559,6 +572,54 @@ class ObserverBank:
             for s, v in zip(rows, gaps, strict=True):
                 self.gaps[s] = v
 
+    def _advance_row(self, s: int) -> None:
+        """:meth:`settle`'s arithmetic for row ``s`` alone, in Python floats (each operation an
+        IEEE 754 double one, as numpy's elementwise ones: the same bits, at a fraction of the
+        calls for one row)."""
+        E, Phi, n, width = self._E_rows, self._Phi_rows, self.n, self.width
+        P = self.pred[s].tolist()
+        w = self.weights[s].tolist()
+        wsum, gain = float(self.wsum[s]), float(self.gain[s])
+        rel = []
+        for c in range(n):
+            if width:
+                r = w[0] * P[1][c]
+                for q in range(1, width):
+                    r += w[q] * P[1 + q][c]
+                r += 0.0
+            else:
+                r = 0.0
+            r -= wsum * P[0][c]
+            rel.append(r * gain)
+        x = self.eta[s].tolist()
+        eta = []
+        for a in range(n):
+            Ea, Pa = E[a], Phi[a]
+            u = x[0] * Ea[0]
+            v = rel[0] * Pa[0]
+            for j in range(1, n):
+                u += x[j] * Ea[j]
+                v += rel[j] * Pa[j]
+            eta.append(u + v)
+        pred = []
+        for p in P:
+            row = []
+            for a in range(n):
+                Ea = E[a]
+                u = p[0] * Ea[0]
+                for j in range(1, n):
+                    u += p[j] * Ea[j]
+                row.append(u)
+            pred.append(row)
+        self.eta[s] = eta
+        self.pred[s] = pred
+        own = pred[0]
+        sq = (eta[0] - own[0]) * (eta[0] - own[0])
+        for j in range(1, n):
+            g = eta[j] - own[j]
+            sq += g * g
+        self.gaps[s] = math.sqrt(sq)
+
     def power(self, m: int) -> np.ndarray:
         """:math:`E^m` (``np.linalg.matrix_power``), kept for the small ``m`` a late broadcast
         is rolled forward by (the same matrix every time: the same numbers)."""
@@ -573,10 +634,10 @@ class ObserverBank:
     def gap(self, slot: int) -> float:
         r"""Row ``slot``'s :math:`\|\eta_i - \hat\eta_i\|` now (as :meth:`settle` computes
         it), kept for its decision."""
-        g = self.eta[slot] - self.pred[slot, 0]
+        g = (self.eta[slot] - self.pred[slot, 0]).tolist()
         sq = g[0] * g[0]
         for j in range(1, self.n):
             sq += g[j] * g[j]
-        v = float(np.sqrt(sq))
+        v = math.sqrt(sq)
         self.gaps[slot] = v
         return v

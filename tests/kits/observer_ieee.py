@@ -65,6 +65,7 @@ class IeeeObserver(OracleObserver):
             s = w[0] * P[1][c] if w else 0.0
             for r in range(1, len(w)):
                 s = s + w[r] * P[1 + r][c]
+            s = s + 0.0          # the rule's: -0.0 becomes 0.0, nothing else changes
             s = s - wsum * P[0][c]
             rel.append(self.gain * s)
         eta = self.eta.tolist()

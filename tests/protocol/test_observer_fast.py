@@ -107,10 +107,9 @@ def _run(seed: int, cls: type, keepalive: int, bank: bool = False) -> list[tuple
 
 
 def _bits(x: object) -> object:
-    """A log entry with its arrays as raw bytes (-0.0 as 0.0: a zero-weight term of a bank's
-    sum adds +0.0, the one value where a bank of many and a bank of one may differ)."""
+    """A log entry with its arrays as raw bytes."""
     if isinstance(x, np.ndarray):
-        return (x + 0.0 if x.dtype.kind == "f" else x).tobytes()
+        return x.tobytes()
     if isinstance(x, tuple):
         return tuple(_bits(y) for y in x)
     return x
