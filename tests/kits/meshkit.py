@@ -37,7 +37,13 @@ from etswarm.agents.transport.zenoh_config import make_config
 from etswarm.agents.transport.zenoh_session import ZenohTransport
 from etswarm.protocol.wire.keys import RUNNER, key
 
-__all__ = ["form_mesh", "START_S"]
+__all__ = ["form_mesh", "DeclareHangError", "START_S"]
+
+
+class DeclareHangError(AssertionError):
+    """A peer never got out of ``declare_token`` (its last stage is "session open"): Zenoh's
+    runtime deadlock, eclipse-zenoh/zenoh#2581 (``RUNTIME_WORKERS`` in
+    :mod:`etswarm.agents.transport.zenoh_config`), not the mesh's formation."""
 
 #: how long the peers may take to start (interpreter, imports, session), beyond their timeout
 START_S = 30.0
@@ -100,8 +106,14 @@ def form_mesh(k: int, *, lowlatency: bool, timeout: float = 10.0) -> dict[int, l
         for i, p in enumerate(peers):
             assert p.stdout is not None
             ready, _, _ = select.select([p.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            assert ready, f"mesh peer {i} did not report within {timeout + START_S:g} s: " \
-                          f"{_post_mortem(p, logs / f'peer-{i}.log')}"
+            if not ready:
+                log = logs / f"peer-{i}.log"
+                stages = log.read_text(errors="replace")
+                why = f"mesh peer {i} did not report within {timeout + START_S:g} s: " \
+                      f"{_post_mortem(p, log)}"
+                if "session open" in stages and "token declared" not in stages:
+                    raise DeclareHangError(why)
+                raise AssertionError(why)
             line = p.stdout.readline()
             assert line, f"mesh peer {i} ended without a report (exit {p.wait()})"
             got = json.loads(line)
