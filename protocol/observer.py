@@ -442,7 +442,7 @@ class ObserverBank:
         self.Phi = np.asarray(Phi, dtype=float)
         self.n = self.E.shape[0]
         self._E_rows, self._Phi_rows = self.E.tolist(), self.Phi.tolist()
-        self.members: list[FollowerObserver] = []
+        self.members: list[FollowerObserver | None] = []     # None: moved to another bank
         #: rows updated and not yet advanced (each at most once), and a flag per row
         self.pending: list[int] = []
         self.marked: list[bool] = []
@@ -476,7 +476,8 @@ class ObserverBank:
         self.weights[:m, :w] = old[3][:m]
         self.wsum[:m], self.gain[:m] = old[4][:m], old[5][:m]
         for s, o in enumerate(self.members):
-            o._bind(self, s)
+            if o is not None:
+                o._bind(self, s)
 
     def join(self, obs: FollowerObserver, eta: np.ndarray | None = None,
              pred: np.ndarray | None = None, pred_step: np.ndarray | None = None) -> None:
@@ -485,11 +486,12 @@ class ObserverBank:
         if not (np.array_equal(obs.E, self.E) and np.array_equal(obs.Phi, self.Phi)):
             raise ValueError(f"follower {obs.id}: another E or Phi than this bank's (a bank "
                              "holds the followers of one run)")
-        if eta is None:
+        if eta is None:                   # a move: its old bank keeps the row, vacated
             old = obs._bank
             if old.marked[obs._slot]:
                 old.settle()
             eta, pred, pred_step = obs._eta.copy(), obs._P.copy(), obs._S.copy()
+            old.members[obs._slot] = None
         assert pred is not None and pred_step is not None
         d = len(obs.neighbours)
         s = self.size

@@ -259,6 +259,14 @@ def test_a_bank_advances_any_subset_of_its_rows_as_each_alone(seed: int) -> None
             assert o.k == t.k
             assert _bits(o.eta) == _bits(t.eta) and _bits(o.pred) == _bits(t.pred)
     assert bank.size == len(obs) and obs[-1]._bank is bank
+    # a bank that one of them left, and which grows later, does not take it back
+    old = ObserverBank(obs[0].E, obs[0].Phi)
+    first = obs[0].copy()
+    old.join(first)
+    bank.join(first)
+    old.join(obs[-1].copy())                         # grows: 1 -> 2 -> 4 rows
+    old.join(obs[-1].copy())
+    assert first._bank is bank and old.members[0] is None
 
 
 def test_a_bank_holds_one_runs_followers_and_its_state_is_read_only() -> None:
