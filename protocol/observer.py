@@ -386,7 +386,9 @@ class FollowerObserver:
         return self.pred[0].copy()
 
 
-#: at most this many rows to advance: one by one in Python floats (fewer calls than numpy's)
+#: at most this many rows to advance: one by one in Python floats. Measured here (n = 2): one row
+#: costs about 7 us that way and the array path about 25 us for any few rows, so the float path
+#: wins up to 3
 _ROWS_ONE_BY_ONE = 3
 #: powers :math:`E^m` a bank keeps for late broadcasts (the first this many distinct m asked)
 _POWERS_KEPT = 64

@@ -67,6 +67,14 @@ class Stepper(Protocol):
     def finish(self, steps: int) -> None: ...
 
 
+def _at_deadline(a: Stepper, k: int) -> None:
+    a.at_deadline(k)
+
+
+def _settled(a: Stepper, k: int) -> None:
+    a.settled(k)
+
+
 @dataclass(eq=False)
 class _Member:
     agent: Stepper
@@ -124,6 +132,16 @@ class _Group:
             return False
         return True
 
+    def _each(self, ticked: list[_Member], k: int, call: Callable[[Stepper, int], None]
+              ) -> None:
+        """``call(agent, k)`` for each member that ticked step ``k`` and is still in."""
+        for m in ticked:
+            if m.k == k + 1 and m.active:
+                try:
+                    call(m.agent, k)
+                except Exception as exc:  # noqa: BLE001 - as in _tick
+                    self._fail(m, exc)
+
     async def _run(self) -> None:
         clock, sch, steps = self.clock, self.schedule, self.steps
         await asyncio.sleep(0)       # the agents that start together have all joined
@@ -146,18 +164,8 @@ class _Group:
                 break
             if any(m.agent.needs_deadline for m in ticked):
                 await clock.wait_until(sch.deadline(k))
-            for m in ticked:
-                if m.k == k + 1 and m.active:
-                    try:
-                        m.agent.at_deadline(k)
-                    except Exception as exc:  # noqa: BLE001
-                        self._fail(m, exc)
-            for m in ticked:
-                if m.k == k + 1 and m.active:
-                    try:
-                        m.agent.settled(k)
-                    except Exception as exc:  # noqa: BLE001
-                        self._fail(m, exc)
+            self._each(ticked, k, _at_deadline)
+            self._each(ticked, k, _settled)
         for m in self.members:
             m.agent.complete()
         if self.grace and self.members:   # one more window for the last broadcasts

@@ -11,10 +11,9 @@ stress_ready.py`` runs whole swarms 100 times in a row.
 from __future__ import annotations
 
 import time
-import warnings
 
 import pytest
-from meshkit import DeclareHangError, form_mesh
+from meshkit import form_mesh
 
 from etswarm.agents.transport.zenoh_config import RUNTIME_WORKERS
 
@@ -28,27 +27,15 @@ ROUNDS = 8
 
 @pytest.mark.parametrize("lowlatency", [True, False], ids=["lowlatency", "default"])
 def test_every_peer_sees_every_other_in_every_mesh(lowlatency):
-    """A peer stuck inside ``declare_token`` (Zenoh's deadlock zenoh#2581, seen here even with
-    two workers per pool: once in a fresh-clone run of this suite, stop 20) is not a mesh that
-    failed to form: that mesh is formed again, once per test at most, and the hang is reported
-    as a warning with the peer's stacks; a second one fails the test."""
+    """A peer stuck inside ``declare_token`` fails the test as :class:`DeclareHangError`, with
+    its stacks: Zenoh's deadlock zenoh#2581, not the mesh's formation (seen once in 4 fresh-clone
+    runs of this suite in stop 20, with two workers per pool; not fixed here)."""
     t0 = time.monotonic()
-    hangs: list[str] = []
-    r = 0
-    while r < ROUNDS:
-        try:
-            missing = form_mesh(PEERS, lowlatency=lowlatency)
-        except DeclareHangError as exc:
-            hangs.append(str(exc))
-            assert len(hangs) == 1, f"{len(hangs)} peers hung in declare_token: {hangs}"
-            warnings.warn(f"zenoh#2581 (a peer hung in declare_token), mesh {r + 1} formed "
-                          f"again: {exc}", stacklevel=1)
-            continue
+    for r in range(ROUNDS):
+        missing = form_mesh(PEERS, lowlatency=lowlatency)
         assert missing == {}, (f"mesh {r + 1} of {ROUNDS}: peers that never saw some others' "
                                f"liveliness (peer: whom it missed): {missing}")
-        r += 1
-    # bounded: each mesh reports or fails, one of them maybe twice
-    assert time.monotonic() - t0 < (ROUNDS + len(hangs)) * 45
+    assert time.monotonic() - t0 < ROUNDS * 45     # bounded: each mesh reports or fails
 
 
 def test_a_client_waits_for_a_router_that_comes_late():

@@ -17,8 +17,6 @@ import math
 import numpy as np
 from observer_oracle import OracleObserver
 
-from etswarm.protocol.observer import Broadcast
-
 __all__ = ["IeeeObserver"]
 
 
@@ -30,27 +28,10 @@ def _dot(row: list[float], x: list[float]) -> float:
 
 
 class IeeeObserver(OracleObserver):
-    def decide(self) -> Broadcast | None:
-        """The original's decision, its gap summed left to right in floats."""
-        if self._decided:
-            raise RuntimeError(f"follower {self.id}: decide() called twice at step {self.k}")
-        self._decided = True
-        forced = False
-        if self.k > 0 and not self.force_next:
-            d = [a - b for a, b in zip(self.eta.tolist(), self.pred[0].tolist(), strict=True)]
-            gap = math.sqrt(_dot(d, d))
-            if not gap > float(self.trigger.threshold(self.k * self.h)):
-                if not (self.keepalive and self.k - self.pred_step[0] >= self.keepalive):
-                    return None
-                forced = True
-        elif self.force_next:
-            forced, self.force_next = True, False
-        self.pred[0] = self.eta
-        self.pred_step[0] = self.k
-        b = Broadcast(self.id, self.k, self.events, self.eta.copy(), forced)
-        self.events += 1
-        self.forced += forced
-        return b
+    def _gap(self) -> float:
+        """The original's gap, summed left to right in floats."""
+        d = [a - b for a, b in zip(self.eta.tolist(), self.pred[0].tolist(), strict=True)]
+        return math.sqrt(_dot(d, d))
 
     def update(self) -> None:
         if not self._decided:

@@ -71,7 +71,7 @@ class OracleObserver:
         self._decided = True
         forced = False
         if self.k > 0 and not self.force_next:
-            gap = float(np.linalg.norm(self.eta - self.pred[0]))
+            gap = self._gap()
             if not gap > float(self.trigger.threshold(self.k * self.h)):
                 if not (self.keepalive and self.k - self.pred_step[0] >= self.keepalive):
                     return None
@@ -84,6 +84,11 @@ class OracleObserver:
         self.events += 1
         self.forced += forced
         return b
+
+    def _gap(self) -> float:
+        """The trigger's gap, the norm of eta minus the own predictor (a method only so that a
+        test oracle may round it otherwise: ``observer_ieee.py``)."""
+        return float(np.linalg.norm(self.eta - self.pred[0]))
 
     def receive(self, b: Broadcast) -> bool:
         """Apply a neighbour's broadcast (or the leader's sample); return ``True`` if it was late.
